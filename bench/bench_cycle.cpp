@@ -1,0 +1,117 @@
+// One controller cycle (set-point sample + feedback + feedforward), the daemon's hot path.
+// Target (issue 2): < 1 µs per cycle, i.e. < 1 % of the 100 µs period at 10 kHz.
+// Each run also measures a baseline in the same process — one biquad step, the smallest unit of
+// the feedback path — and reports the cycle as a ratio of it, so the figure is comparable
+// across machines. Per-cycle median and p99 come from timing each cycle individually; the
+// cost of the clock pair itself (measured in the same run) is subtracted.
+#include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <chrono>
+#include <vector>
+
+#include "stagectl/control/servo.hpp"
+#include "stagectl/io/config_loader.hpp"
+
+namespace {
+
+using namespace stagectl;
+using Clock = std::chrono::steady_clock;
+
+const ControllerConfig& config() {
+  static const ControllerConfig c =
+      load_controller_config(std::string(STAGECTL_SOURCE_DIR) + "/config/three-body.yaml");
+  return c;
+}
+const ProfileSpec& profile() {
+  static const ProfileSpec p =
+      load_profile(std::string(STAGECTL_SOURCE_DIR) + "/config/profiles/three-body.yaml");
+  return p;
+}
+
+double percentile(std::vector<double>& v, double q) {
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
+}
+
+double clock_overhead_ns() {
+  std::vector<double> samples(20000);
+  for (auto& s : samples) {
+    const auto a = Clock::now();
+    const auto b = Clock::now();
+    s = std::chrono::duration<double, std::nano>(b - a).count();
+  }
+  return percentile(samples, 0.5);
+}
+
+void BM_Biquad(benchmark::State& state) {
+  Biquad section{0.1, 0.2, 0.1, -1.6, 0.64};  // a stable low-pass section
+  double x = 1e-6;
+  for (auto _ : state) {
+    x = section.rt_step(x) * 0.5 + 1e-9;
+    benchmark::DoNotOptimize(x);
+  }
+}
+BENCHMARK(BM_Biquad);
+
+void BM_ControllerCycle(benchmark::State& state) {
+  const SetpointSchedule schedule(profile(), config().trajectory);
+  ServoController servo(config().feedback, config().feedforward, schedule,
+                        config().loop.sample_time());
+  const Theta theta{0.0, -0.08, 0.0, -1e-7};
+  const auto period = static_cast<std::int64_t>(schedule.duration() / config().loop.sample_time());
+  std::int64_t k = 0;
+  double y = 0.0;
+  for (auto _ : state) {
+    const ServoCycle c = servo.rt_cycle(k, y, theta);
+    y = c.reference.position - 1e-7;  // a plausible servo error
+    benchmark::DoNotOptimize(c);
+    k = (k + 1) % period;
+  }
+}
+BENCHMARK(BM_ControllerCycle);
+
+// Per-cycle distribution: median and p99 over individually timed cycles, and the ratio to a
+// biquad step timed the same way in the same run.
+void BM_ControllerCycleDistribution(benchmark::State& state) {
+  const SetpointSchedule schedule(profile(), config().trajectory);
+  ServoController servo(config().feedback, config().feedforward, schedule,
+                        config().loop.sample_time());
+  Biquad section{0.1, 0.2, 0.1, -1.6, 0.64};
+  const Theta theta{0.0, -0.08, 0.0, -1e-7};
+  const auto period = static_cast<std::int64_t>(schedule.duration() / config().loop.sample_time());
+  const double overhead = clock_overhead_ns();
+  std::vector<double> cycle_ns, biquad_ns;
+  cycle_ns.reserve(1 << 20);
+  biquad_ns.reserve(1 << 20);
+  std::int64_t k = 0;
+  double y = 0.0, x = 1e-6;
+  for (auto _ : state) {
+    const auto t0 = Clock::now();
+    const ServoCycle c = servo.rt_cycle(k, y, theta);
+    const auto t1 = Clock::now();
+    x = section.rt_step(x) * 0.5 + 1e-9;
+    const auto t2 = Clock::now();
+    benchmark::DoNotOptimize(c);
+    benchmark::DoNotOptimize(x);
+    y = c.reference.position - 1e-7;
+    k = (k + 1) % period;
+    if (cycle_ns.size() < cycle_ns.capacity()) {
+      cycle_ns.push_back(std::chrono::duration<double, std::nano>(t1 - t0).count() - overhead);
+      biquad_ns.push_back(std::chrono::duration<double, std::nano>(t2 - t1).count() - overhead);
+    }
+  }
+  const double median = percentile(cycle_ns, 0.5);
+  const double p99 = percentile(cycle_ns, 0.99);
+  const double biquad_median = std::max(1.0, percentile(biquad_ns, 0.5));
+  state.counters["cycle_median_ns"] = median;
+  state.counters["cycle_p99_ns"] = p99;
+  state.counters["biquad_median_ns"] = biquad_median;
+  state.counters["cycle_over_biquad"] = median / biquad_median;
+  state.counters["period_fraction_p99"] = p99 * 1e-9 / config().loop.sample_time();
+}
+BENCHMARK(BM_ControllerCycleDistribution)->Iterations(200000);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,97 @@
+// Learning step per sample (regressors, estimator, adaptation) for 4 parameters, next to one
+// FeedbackController::rt_step as the baseline measured in the same run. Target (issue 3):
+// < 2 µs median, i.e. < 2 % of a core at 10 kHz. Run with
+//   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+
+#include "stagectl/control/feedback.hpp"
+#include "stagectl/learning/learner.hpp"
+
+namespace {
+
+using namespace stagectl;
+
+constexpr double kTs = 1e-4;
+
+FeedbackParams three_body_feedback() {
+  // The learning paper's case study (van Keulen et al., section 4).
+  FeedbackParams fb;
+  fb.pid.kp = 5.9218e5;
+  fb.pid.ki = 3.10e7;
+  fb.pid.kd = 1.5708e3;
+  fb.lowpass.frequency_hz = 250.0;
+  fb.lowpass.damping = 0.5;
+  fb.notches = {{1000.0, 0.005, 0.1}, {1420.0, 0.005, 0.1}};
+  return fb;
+}
+
+LearningParams four_parameters(EstimatorKind kind) {
+  LearningParams p;
+  p.enabled = true;
+  p.estimator = kind;
+  p.learn = {true, true, true, true};
+  p.adaptation_rate = {2.0, 2.0, 2.0, 2.0};
+  p.instruments = {150.0, 6.12, 4e-4, -4.217e-7};
+  p.model.include_notches = true;  // the most expensive model loop
+  if (kind == EstimatorKind::kLowpass) {
+    p.lowpass_gain = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  }
+  return p;
+}
+
+// A continuously moving synthetic set-point so that every sample is excited and solved.
+LearningSample sample_at(std::int64_t k) {
+  const double t = static_cast<double>(k) * kTs;
+  const double w = 2.0 * M_PI * 5.0;
+  LearningSample s;
+  s.reference.velocity = 0.1 * w * std::cos(w * t);
+  s.reference.acceleration = -0.1 * w * w * std::sin(w * t);
+  s.reference.jerk = -0.1 * w * w * w * std::cos(w * t);
+  s.reference.snap = 0.1 * w * w * w * w * std::sin(w * t);
+  s.error = 1e-6 * std::sin(w * t + 0.3) + 1e-8 * std::sin(97.0 * t);
+  s.moving = true;
+  return s;
+}
+
+void BM_FeedbackRtStep(benchmark::State& state) {
+  FeedbackParams fb = three_body_feedback();
+  fb.force_limit = 500.0;
+  FeedbackController c(fb, kTs);
+  std::int64_t k = 0;
+  for (auto _ : state) {
+    const double e = 1e-6 * std::sin(1e-3 * static_cast<double>(k++));
+    benchmark::DoNotOptimize(c.rt_step(e, 1.0));
+  }
+}
+BENCHMARK(BM_FeedbackRtStep);
+
+void run_learner(benchmark::State& state, EstimatorKind kind) {
+  FeedforwardParams ff;
+  ff.mass = 4.08;
+  Learner learner(four_parameters(kind), three_body_feedback(), ff, kTs);
+  // Precompute inputs so the benchmark times the learner only.
+  std::vector<LearningSample> samples;
+  for (std::int64_t k = 0; k < 4096; ++k) samples.push_back(sample_at(k));
+  std::size_t i = 0;
+  for (auto _ : state) {
+    learner.step(samples[i]);
+    i = (i + 1) & 4095u;
+    benchmark::DoNotOptimize(learner.theta().data());
+  }
+  if (learner.status().frozen) state.SkipWithError("learner froze during the benchmark");
+  state.counters["updates_per_step"] =
+      static_cast<double>(learner.status().updates) / static_cast<double>(learner.status().samples);
+}
+
+void BM_LearnerStepWindow4(benchmark::State& state) { run_learner(state, EstimatorKind::kWindow); }
+void BM_LearnerStepLowpass4(benchmark::State& state) {
+  run_learner(state, EstimatorKind::kLowpass);
+}
+BENCHMARK(BM_LearnerStepWindow4);
+BENCHMARK(BM_LearnerStepLowpass4);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,23 @@
+# After the experimental paper (van Keulen, Kleefstra, Beerens): a 15 kg wafer stage with the
+# production-style default feedforward — offline-calibrated mass only — and online learning
+# of velocity, acceleration and jerk (snap is not learned: compliance is left to feedback).
+loop: {rate_hz: 10000}
+trajectory: {velocity: 0.5, acceleration: 10.0, jerk: 1000.0, snap: 2.0e5}
+feedback:
+  # kp (1 + s/ωd + ωi/s), eq. (2): ~100 Hz bandwidth on 15 kg, ωd = ω_b/3, ωi = ω_b/10.
+  pid: {kp: 1.87e6, wd_hz: 33.3, wi_hz: 10.0}
+  lowpass: {frequency_hz: 400, damping: 0.7}
+  force_limit: 1000
+feedforward:
+  mass: 14.85        # offline calibration, 1 % light
+  damping: 0.0
+  theta: {velocity: 0, acceleration: 0, jerk: 0, snap: 0}
+learning:
+  enabled: true
+  parameters: [velocity, acceleration, jerk]
+  estimator: window
+  horizon: 0.01
+  adaptation_rate: 2.0
+  instruments: {velocity: 50.0, acceleration: 22.3, jerk: 3.0e-3}
+encoder: {counts_per_meter: 1.0e10}
+actuator: {newton_per_count: 1.0e-6}

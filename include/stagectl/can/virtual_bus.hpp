@@ -1,0 +1,67 @@
+#pragma once
+// An in-process CAN bus with the CanTransport interface, for `can.interface: virtual`: the
+// daemon's loop and the embedded emulator thread talk through it on a machine without CAN.
+//
+// Semantics (chosen to match a SocketCAN raw socket on vcan):
+// - A frame sent on one endpoint is delivered to every *other* open endpoint whose receive
+//   filter matches its identifier (never back to the sender), in send order per sender.
+// - Error frames (CanFrame::error) are delivered to every other endpoint, where rt_receive
+//   decodes and counts them (TransportCounters::error_frames, bus_off, ...) and does not return
+//   them, exactly as SocketCanTransport does.
+// - Each endpoint has a preallocated bounded queue. When it is full the frame is dropped for
+//   that endpoint and counted in its rx_dropped; the send still succeeds (as on a real bus,
+//   where a slow reader does not stall the sender).
+// - rx_timestamp_ns is CLOCK_MONOTONIC at the time the frame was sent (it entered the queue).
+//
+// Thread contract: open_endpoint may be called from any thread at any time (it locks and
+// allocates). Each endpoint is used by one thread at a time; different endpoints may be used
+// concurrently from different threads. rt_send/rt_receive never allocate, lock, throw or log;
+// a waiting rt_receive sleeps on a futex with a timeout (the only syscalls are futex and the
+// clock). Endpoints may outlive the VirtualBus object (they share its state).
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "stagectl/can/transport.hpp"
+
+namespace stagectl {
+
+namespace detail {
+struct VirtualBusState;
+}
+
+struct VirtualEndpointOptions {
+  // Identifiers to receive (compared with CanFrame::id); empty: every data frame.
+  std::vector<std::uint32_t> receive_ids;
+  // Rounded up to a power of two; ≥ 2.
+  std::size_t queue_capacity = 1024;
+  std::string name;  // for diagnostics only
+};
+
+class VirtualBus {
+ public:
+  // Endpoints opened over the bus's lifetime (slots are not reused, so that a sender never
+  // races with a slot being recycled).
+  static constexpr std::size_t kMaxEndpoints = 64;
+
+  VirtualBus();
+  ~VirtualBus();
+  VirtualBus(const VirtualBus&) = delete;
+  VirtualBus& operator=(const VirtualBus&) = delete;
+
+  // Throws std::invalid_argument for a bad capacity, std::length_error when kMaxEndpoints
+  // endpoints have been opened.
+  std::unique_ptr<CanTransport> open(const VirtualEndpointOptions& options);
+  std::unique_ptr<CanTransport> open_endpoint(std::vector<std::uint32_t> receive_ids,
+                                              std::size_t queue_capacity = 1024);
+  // Endpoints currently open.
+  std::size_t open_endpoints() const;
+
+ private:
+  std::shared_ptr<detail::VirtualBusState> state_;
+};
+
+}  // namespace stagectl

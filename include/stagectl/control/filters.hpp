@@ -1,0 +1,62 @@
+#pragma once
+// Continuous-to-discrete conversion by Tustin with frequency pre-warping, and the
+// second-order sections the feedback path runs on. Pure; rt_step allocates nothing.
+
+#include <array>
+#include <complex>
+#include <vector>
+
+#include "stagectl/control/state_space.hpp"
+
+namespace stagectl {
+
+// Continuous second-order section (b2 s² + b1 s + b0) / (a2 s² + a1 s + a0).
+// Coefficients are in ascending powers of s: num = {b0, b1, b2}, den = {a0, a1, a2}.
+// A first-order section has b2 = a2 = 0.
+struct ContinuousSection {
+  std::array<double, 3> num{};
+  std::array<double, 3> den{};
+  std::complex<double> response_at(std::complex<double> s) const;
+};
+
+// Discrete biquad (b0 + b1 z⁻¹ + b2 z⁻²) / (1 + a1 z⁻¹ + a2 z⁻²), transposed direct form II.
+struct Biquad {
+  double b0 = 1.0, b1 = 0.0, b2 = 0.0, a1 = 0.0, a2 = 0.0;
+  double s1 = 0.0, s2 = 0.0;  // state
+
+  double rt_step(double input) {
+    const double output = b0 * input + s1;
+    s1 = b1 * input - a1 * output + s2;
+    s2 = b2 * input - a2 * output;
+    return output;
+  }
+  void reset() { s1 = s2 = 0.0; }
+  std::complex<double> response_at(std::complex<double> z) const;
+  StateSpace state_space() const;
+};
+
+// Tustin (bilinear) transform of a continuous section, pre-warped so the discrete response
+// equals the continuous one exactly at prewarp_hz (0: no pre-warping).
+Biquad tustin(const ContinuousSection& section, double sample_time, double prewarp_hz = 0.0);
+
+// A cascade of biquads in series.
+class SosCascade {
+ public:
+  SosCascade() = default;
+  explicit SosCascade(std::vector<Biquad> sections) : sections_(std::move(sections)) {}
+  double rt_step(double input) {
+    for (auto& section : sections_) input = section.rt_step(input);
+    return input;
+  }
+  void reset() {
+    for (auto& section : sections_) section.reset();
+  }
+  std::complex<double> response_at(std::complex<double> z) const;
+  StateSpace state_space() const;
+  const std::vector<Biquad>& sections() const { return sections_; }
+
+ private:
+  std::vector<Biquad> sections_;
+};
+
+}  // namespace stagectl

@@ -1,0 +1,44 @@
+#pragma once
+// One servo cycle: feedback plus feedforward on the set-point. The same code runs in
+// `stagectl sim` and in the daemon's real-time loop. rt_cycle allocates nothing, never throws.
+
+#include "stagectl/control/feedback.hpp"
+#include "stagectl/control/feedforward.hpp"
+#include "stagectl/trajectory/profile.hpp"
+
+namespace stagectl {
+
+struct ServoCycle {
+  double time = 0.0;          // t_k since the profile start [s]
+  SetpointSample reference;   // r(t_k)
+  SetpointSample ff_reference;  // r(t_k + advance·Ts), what the feedforward used
+  double measured = 0.0;      // y_k as measured
+  double error = 0.0;         // r(t_k) − y_k
+  double u_ff = 0.0;
+  double u_fb = 0.0;
+  double force = 0.0;         // saturated total
+  bool saturated = false;
+  bool moving = false;
+  int move_index = -1;
+};
+
+class ServoController {
+ public:
+  ServoController(const FeedbackParams& feedback, const FeedforwardParams& feedforward,
+                  const SetpointSchedule& schedule, double sample_time);
+
+  // Cycle k: time k·Ts. Real-time safe.
+  ServoCycle rt_cycle(std::int64_t k, double measured_position, const Theta& theta);
+  void reset();
+  const SetpointSchedule& schedule() const { return schedule_; }
+  double sample_time() const { return sample_time_; }
+  const FeedforwardParams& feedforward() const { return feedforward_; }
+
+ private:
+  FeedbackController feedback_;
+  FeedforwardParams feedforward_;
+  SetpointSchedule schedule_;
+  double sample_time_;
+};
+
+}  // namespace stagectl

@@ -1,0 +1,47 @@
+#pragma once
+// Parameter adaptation, van Keulen et al., eqs. (33)-(35), in this project's sign convention
+// (docs/learning.md, "Adaptation"): ẋ = A x − B θ̃, θ = θ₀ + C x, with θ̃ = θ − θ* as
+// estimated. The integrator A = 0, B = ω_F, C = 1 gives d(θ − θ*)/dt = −ω_F (θ − θ*)
+// (van Keulen, Kleefstra, Beerens, eq. (17)). Discretised exactly (ZOH) at Ts.
+
+#include <vector>
+
+#include <Eigen/Dense>
+
+namespace stagectl {
+
+struct AdaptationSystem;
+
+// exp(M) by scaling and squaring with a Taylor series (construction time only).
+Eigen::MatrixXd matrix_exponential(const Eigen::MatrixXd& M);
+
+// Exact ZOH discretisation of ẋ = A x + B u: returns {Ad, Bd}.
+void zoh_discretise(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double sample_time,
+                    Eigen::MatrixXd& Ad, Eigen::MatrixXd& Bd);
+
+// Bandwidth of F(s) = −C (sI − A)⁻¹ B: the highest frequency [rad/s] at which |F(jω)| ≥ 1,
+// searched on a logarithmic grid up to max_frequency; and the largest |eig(A)|.
+double adaptation_bandwidth(const AdaptationSystem& system, double max_frequency);
+double adaptation_max_eigenvalue(const AdaptationSystem& system);
+
+// One parameter's discretised adaptation system. rt_step allocates nothing.
+class Adaptation {
+ public:
+  Adaptation() = default;
+  Adaptation(const AdaptationSystem& system, double theta0, double sample_time);
+
+  // x ← Ad x − Bd θ̃; returns θ₀ + C x. Real-time safe.
+  double rt_step(double theta_error);
+  double output() const;
+  // Trial value of the next output without committing (for the trust region).
+  double rt_peek(double theta_error) const;
+  // Sets the state to the least-norm x with θ₀ + C x = theta.
+  void set_output(double theta);
+
+ private:
+  int n_ = 0;
+  double theta0_ = 0.0;
+  std::vector<double> ad_, bd_, c_, x_, scratch_;
+};
+
+}  // namespace stagectl

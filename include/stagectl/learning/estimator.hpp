@@ -1,0 +1,113 @@
+#pragma once
+// Estimators of θ^δ (docs/learning.md, "Estimators"):
+//  - WindowEstimator: the exact receding-horizon least squares over the last N samples,
+//    van Keulen, Kleefstra, Beerens, eq. (15) (van Keulen et al., eq. (32) in vector form),
+//    kept as running compensated sums: O(k²) per sample, never recomputed over the window.
+//  - LowpassEstimator: the first-order low-pass approximation with constant gain C,
+//    van Keulen, Kleefstra, Beerens, eq. (16).
+// Both work on the k ≤ 4 learned parameters in packed order. rt_* functions allocate
+// nothing and never throw.
+
+#include <array>
+#include <cstddef>
+#include <vector>
+
+#include <Eigen/Dense>
+
+namespace stagectl {
+
+inline constexpr int kMaxLearned = 4;
+using PackedMatrix = Eigen::Matrix<double, kMaxLearned, kMaxLearned>;
+using PackedVector = Eigen::Matrix<double, kMaxLearned, 1>;
+
+// Neumaier's compensated summation: the residue after adding and later subtracting the same
+// terms is O(eps²·Σ|x|), so a 1 µm move after a 200 mm move (energy ratio ~1e-11) is not
+// swamped by the round-off of the large one.
+struct CompensatedSum {
+  double sum = 0.0;
+  double compensation = 0.0;
+  void add(double x) {
+    const double t = sum + x;
+    if ((sum >= 0 ? sum : -sum) >= (x >= 0 ? x : -x)) {
+      compensation += (sum - t) + x;
+    } else {
+      compensation += (x - t) + sum;
+    }
+    sum = t;
+  }
+  double value() const { return sum + compensation; }
+  void reset() { sum = compensation = 0.0; }
+};
+
+// Result of the gated least-squares solve.
+struct GatedSolve {
+  PackedVector delta = PackedVector::Zero();  // θ^δ; zero in gated directions
+  int rank = 0;                               // number of directions updated
+  bool finite = true;                         // false: non-finite sums or solve
+};
+
+// Solves R δ = g over the first k entries with scale-free excitation gating:
+// a parameter whose R_ii is not a positive normal number, or whose regressor energy is below
+// unexcited_ratio × the largest one, is unexcited (δ_i = 0); the rest is normalised by the
+// diagonal (a correlation matrix, independent of move size and of each φᵢ's units), eigen-
+// decomposed (cyclic Jacobi, fixed size, no allocation) and solved in the span of the
+// eigenvalues ≥ collinearity_tolerance × the largest.
+// Significance gate (when min_t > 0 and samples > rank): with the window's error energy Σe²,
+// the residual variance σ̂² = (Σe² − gᵀR⁺g)/(samples − rank) gives each eigen-direction's
+// standard error; a direction whose estimate is below min_t standard errors (|t| < min_t)
+// gets no update. The t-statistic is scale-free. Real-time safe.
+GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
+                       double collinearity_tolerance, double unexcited_ratio,
+                       double error_energy = 0.0, std::size_t samples = 0, double min_t = 0.0);
+
+// Eigen-decomposition of the leading k×k block of a symmetric matrix by cyclic Jacobi.
+// Returns false if it did not converge or met non-finite values. Real-time safe.
+bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
+                  PackedMatrix& eigenvectors);
+
+class WindowEstimator {
+ public:
+  WindowEstimator() = default;
+  WindowEstimator(int k, std::size_t window_samples);  // allocates the ring
+
+  // Adds sample (φ, e) and drops the one leaving the window. Real-time safe.
+  void rt_push(const PackedVector& phi, double error);
+  void reset();
+  PackedMatrix gram() const;       // R = Σ φ φᵀ over the window
+  PackedVector moment() const;     // g = Σ φ e over the window
+  double error_energy() const;     // Σ e² over the window
+  std::size_t size() const { return count_; }
+  std::size_t capacity() const { return window_; }
+  bool sums_finite() const;
+
+ private:
+  int k_ = 0;
+  std::size_t window_ = 0;
+  std::size_t head_ = 0;
+  std::size_t count_ = 0;
+  std::vector<double> ring_;  // window_ × (k + 1): φ₁..φ_k, e
+  std::array<CompensatedSum, kMaxLearned * kMaxLearned> r_{};
+  std::array<CompensatedSum, kMaxLearned> g_{};
+  CompensatedSum ee_{};
+};
+
+class LowpassEstimator {
+ public:
+  LowpassEstimator() = default;
+  // gain: k×k constant C; horizon T: ω_T = 1/T, discretised exactly: a = exp(−Ts/T).
+  LowpassEstimator(int k, const PackedMatrix& gain, double horizon, double sample_time);
+
+  // θ^δ ← a θ^δ + (1 − a) C φ e. Real-time safe.
+  void rt_push(const PackedVector& phi, double error);
+  void reset() { state_.setZero(); }
+  const PackedVector& state() const { return state_; }
+  const PackedMatrix& gain() const { return gain_; }
+
+ private:
+  int k_ = 0;
+  double a_ = 0.0;
+  PackedMatrix gain_ = PackedMatrix::Zero();
+  PackedVector state_ = PackedVector::Zero();
+};
+
+}  // namespace stagectl

@@ -1,0 +1,50 @@
+#pragma once
+// The stagectl frame protocol (docs/protocol.md): 11-bit identifiers, 8-byte little-endian
+// payloads, CAN FD with bit-rate switching or classic CAN. Pure encode/decode, no I/O.
+
+#include <cstdint>
+
+namespace stagectl {
+
+// A CAN or CAN FD frame independent of the Linux struct layout.
+struct CanFrame {
+  std::uint32_t id = 0;       // 11-bit identifier (no flags)
+  std::uint8_t length = 0;    // payload bytes
+  bool fd = false;            // CAN FD frame
+  bool bit_rate_switch = false;
+  bool extended = false;      // 29-bit identifier
+  bool remote = false;        // RTR (classic only)
+  bool error = false;         // error frame
+  std::uint8_t data[64] = {};
+};
+
+inline constexpr std::uint32_t kEncoderBaseId = 0x180;
+inline constexpr std::uint32_t kActuatorBaseId = 0x200;
+
+struct EncoderStatus {
+  static constexpr std::uint8_t kEncoderFault = 1u << 0;
+  static constexpr std::uint8_t kDriveFault = 1u << 1;
+  static constexpr std::uint8_t kDriveEnabled = 1u << 2;
+};
+
+struct EncoderMessage {
+  std::int64_t position_counts = 0;  // signed 48-bit
+  std::uint8_t sequence = 0;
+  std::uint8_t status = 0;
+};
+
+struct ActuatorMessage {
+  std::int32_t force_counts = 0;
+  std::uint8_t sequence = 0;  // the encoder frame this force was computed from
+  bool enable = false;
+};
+
+enum class DecodeStatus : std::uint8_t {
+  kOk = 0,
+  kWrongId,
+  kWrongLength,
+  kWrongFlags,  // extended, remote or error frame on our ID
+  kReservedBits,
+};
+
+}  // namespace stagectl

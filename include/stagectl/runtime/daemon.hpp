@@ -1,0 +1,134 @@
+#pragma once
+// stagectld's runtime: builds everything from the configuration once (allocation and
+// validation happen here, exceptions here mean exit 2), then runs the RT loop thread, the
+// learning thread, and for `can.interface: virtual` the embedded emulator thread, supervised
+// from the calling thread (systemd notify and watchdog, stop flag). See docs/daemon.md.
+//
+// Threads: run() is called from_non_rt (main). It starts
+//   - "stagectl-rt": SCHED_FIFO loop.priority on loop.cpu, RtLoop::rt_run;
+//   - "stagectl-learn": learning_thread.priority, LearningWorker::run;
+//   - "stagectl-emu" (virtual only): EmulatorRunner::run, lockstep when loop.clock is encoder.
+// All three are started with SIGTERM/SIGINT/SIGUSR1 blocked; the caller's stop flag (the
+// signal handlers' flag in stagectld) is polled by the RT loop once per cycle.
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "stagectl/config/config.hpp"
+#include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/runtime/emulator.hpp"
+#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/runtime/rt_loop.hpp"
+#include "stagectl/sim/metrics.hpp"
+#include "stagectl/sim/simulator.hpp"
+#include "stagectl/trajectory/profile.hpp"
+
+namespace stagectl {
+
+struct DaemonOptions {
+  ControllerConfig config;
+  std::optional<ProfileSpec> profile;  // none: hold the start position until stopped
+  std::optional<PlantParams> plant;    // required for can.interface: virtual
+  // Cycles after the profile's end before the daemon exits (the tail `stagectl sim` runs).
+  double tail_s = 0.05;
+  bool run_forever = false;  // ignore the profile's end; run until stopped
+  // Embedded emulator (virtual): fault injection.
+  std::int64_t emulator_fault_after_cycles = -1;
+  EmulatorFault emulator_fault = EmulatorFault::kNone;
+  double emulator_resend_timeout_s = 0.02;
+  // Test mode (virtual lockstep only): the embedded drive waits for the learning thread before
+  // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
+  // sim` publishes it. The RT loop never waits either way.
+  bool pace_emulator_by_learner = false;
+  // Real-time set-up (tests may switch it off to stay polite on shared machines).
+  bool apply_realtime = true;
+  bool systemd_notify = true;
+  int shutdown_frames = 3;
+  // Called from run() once the real-time set-up is known, before the loop starts (the daemon
+  // prints it: exactly what failed and how to fix it).
+  std::function<void(const RealtimeReport&)> on_realtime_report;
+};
+
+struct HistogramReport {
+  std::string name;
+  HistogramSummary summary;
+};
+
+struct DaemonSummary {
+  std::string stop_reason;  // "profile_done", "stopped", "error"
+  double wall_s = 0.0;
+  double simulated_s = 0.0;
+  std::uint64_t iterations = 0;
+  std::uint64_t closed_cycles = 0;
+  std::uint64_t safe_cycles = 0;
+  std::uint64_t missed_cycles = 0;
+  std::uint64_t overruns = 0;
+  std::uint64_t skipped_periods = 0;
+  std::uint64_t stale_frames = 0;
+  std::uint64_t ignored_frames = 0;
+  std::uint64_t retransmits = 0;
+  std::uint64_t tx_queue_full = 0;
+  std::uint64_t tx_errors = 0;
+  std::uint64_t shutdown_frames = 0;
+  std::int64_t last_cycle = -1;
+  std::vector<HistogramReport> histograms;
+  FrameCounters encoder_frames{};
+  TransportCounters transport{};
+  bool safe_state = false;
+  SafetyCause safety_cause = SafetyCause::kNone;  // the last trip's cause
+  std::uint64_t safety_trips = 0;
+  std::int64_t safety_trip_cycle = -1;
+  double safety_trip_value = 0.0;
+  bool learning_enabled = false;
+  Theta theta{};          // the last θ published (what the loop applied last)
+  Theta theta_learner{};  // the learner's current θ
+  Theta theta_initial{};
+  std::optional<ThetaOptimal> theta_optimal;  // virtual: from the plant model
+  LearnerStatus learner_status{};
+  std::uint64_t learning_samples = 0;
+  std::uint64_t publications = 0;
+  std::uint64_t ring_overflows = 0;
+  std::uint64_t ring_gaps = 0;
+  std::uint64_t lost_samples = 0;
+  std::int64_t learner_max_lag_cycles = 0;
+  double learner_mean_lag_cycles = 0.0;
+  std::vector<LearningEventRecord> learning_events;
+  MetricsSummary metrics{};  // from the measured error
+  std::optional<EmulatorCounters> emulator;
+  RealtimeReport realtime;
+};
+
+class Daemon {
+ public:
+  // Builds and preallocates everything. Throws std::invalid_argument / std::runtime_error
+  // (bad config, no plant for virtual, CAN interface unusable) with a clear message.
+  explicit Daemon(DaemonOptions options);
+  ~Daemon();
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  // Runs to the profile's end or until `stop`; returns the summary. Throws RealtimeError when
+  // loop.require_realtime is set and the set-up failed (nothing ran then).
+  DaemonSummary run(const std::atomic<bool>& stop);
+
+  // Live views for tests and the supervisor (any thread).
+  const RtStats& rt_stats() const;
+  // Virtual: the embedded emulator runner (request_fault, request_stop); null otherwise.
+  EmulatorRunner* emulator();
+  const DaemonOptions& options() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+std::string_view learner_event_name(LearnerEvent event);
+// The JSON summary stagectld prints at exit (docs/daemon.md lists the keys).
+std::string daemon_summary_json(const DaemonSummary& summary, const ControllerConfig& config);
+
+}  // namespace stagectl

@@ -1,0 +1,160 @@
+#pragma once
+// The plant emulator: a ChainPlant that answers on the frame protocol (docs/protocol.md).
+// EmulatorCore is the logic without I/O (given actuator frames, produce encoder frames);
+// EmulatorRunner drives it over a CanTransport, in lockstep or on its own real-time clock.
+// Used by `stagectl-emu` over SocketCAN and as a thread inside `stagectld` for
+// `can.interface: virtual`.
+//
+// Thread contract: a core and its runner belong to the emulator thread (rt_* calls allocate
+// nothing, lock nothing, throw nothing). request_fault(), request_stop() and counters() may be
+// called from any thread.
+
+#include <atomic>
+#include <cstdint>
+#include <optional>
+#include <random>
+#include <string_view>
+
+#include "stagectl/can/transport.hpp"
+#include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/protocol/codec.hpp"
+#include "stagectl/protocol/scaling.hpp"
+
+namespace stagectl {
+
+enum class EmulatorFault : std::uint8_t {
+  kNone = 0,
+  kStop,      // stop sending encoder frames (the drive goes silent, the process stays)
+  kCorrupt,   // one encoder frame with a reserved status bit set, then normal frames again
+  kFaultBit,  // the drive-fault status bit from then on
+  kJitter,    // random extra delay of up to jitter_us before every encoder frame
+};
+std::string_view emulator_fault_name(EmulatorFault fault);
+// "stop", "corrupt", "fault-bit", "jitter"; throws std::invalid_argument otherwise.
+EmulatorFault parse_emulator_fault(std::string_view name);
+
+struct EmulatorSettings {
+  int node_id = 1;
+  bool fd = true;
+  FrameScaling scaling{};
+  double sample_time = 1e-4;
+  bool lockstep = true;
+  std::int64_t fault_after_cycles = -1;  // < 0: only on request_fault()
+  EmulatorFault fault = EmulatorFault::kNone;
+  double jitter_us = 50.0;
+  std::uint64_t jitter_seed = 1;
+  std::int64_t max_cycles = 0;  // 0: until stopped
+  // Lockstep: resend the current encoder frame when no actuator frame echoed it within this
+  // time (a lost or ignored frame must not stall the loop forever). Wall time.
+  double resend_timeout_s = 0.02;
+  // Lockstep: at most this many samples per second of wall time (0: as fast as the bus
+  // allows). rate_hz gives real-time lockstep, in which the daemon's learning thread keeps up
+  // as it does on the real stage.
+  double lockstep_max_rate_hz = 0.0;
+  // Real-time mode: the tick phase on the CLOCK_MONOTONIC grid n·Ts + offset (the daemon's
+  // timer ticks at offset 0), and how long after its tick the drive waits for the force that
+  // answers the sample it just sent before stepping with the newest force it has.
+  double phase_offset_s = -0.25e-4;
+  double answer_window_fraction = 0.75;
+  // Test pacing (lockstep, in-process only): before sending sample k the drive waits until
+  // *pace_consumed ≥ *pace_produced, i.e. the learning thread has consumed every sample the loop
+  // produced. The loop itself never waits; this makes the daemon's θ-publication timing equal to
+  // `stagectl sim`'s, so the two must agree to rounding. Null: no pacing.
+  const std::atomic<std::uint64_t>* pace_consumed = nullptr;
+  const std::atomic<std::uint64_t>* pace_produced = nullptr;
+};
+
+struct EmulatorCounters {
+  std::uint64_t cycles = 0;             // plant steps
+  std::uint64_t encoder_frames = 0;     // sent
+  std::uint64_t actuator_frames = 0;    // valid, accepted
+  std::uint64_t actuator_stale = 0;     // valid, but not echoing the current sample (lockstep)
+  std::uint64_t actuator_rejected = 0;  // failed to decode (counted by kind in the classifier)
+  std::uint64_t resends = 0;            // lockstep timeouts
+  std::uint64_t tx_failures = 0;        // queue full or error
+  std::uint64_t disabled_cycles = 0;    // steps with enable = 0 (zero force)
+  std::uint64_t faults_injected = 0;
+  std::int32_t last_force_counts = 0;
+  bool last_enable = false;
+};
+
+class EmulatorCore {
+ public:
+  // Throws std::invalid_argument on a bad node ID or plant.
+  EmulatorCore(const PlantParams& plant, const EmulatorSettings& settings);
+
+  // The encoder frame for the current sample; false while the stop fault is active.
+  bool rt_encoder_frame(CanFrame& out) noexcept;
+  // Offers a received frame. True when it is a valid actuator frame that echoes the current
+  // sample (lockstep) or any valid actuator frame (real-time mode); its force becomes the one
+  // applied at the next rt_step.
+  bool rt_offer(const CanFrame& frame) noexcept;
+  // Whether the last accepted actuator frame echoed the current sample.
+  bool last_echo_current() const noexcept { return last_echo_current_; }
+  // Applies the accepted force (zero when enable = 0) for one period and advances the sample.
+  void rt_step() noexcept;
+  // Activates the configured fault (or `fault`) from the current sample on.
+  void rt_activate_fault(EmulatorFault fault) noexcept;
+  // Extra delay before the current frame under the jitter fault [ns] (0 otherwise).
+  std::int64_t rt_jitter_ns() noexcept;
+
+  std::int64_t cycle() const noexcept { return cycle_; }
+  std::uint8_t sequence() const noexcept { return static_cast<std::uint8_t>(cycle_ & 0xFF); }
+  EmulatorFault active_fault() const noexcept { return active_; }
+  const ChainPlant& plant() const noexcept { return plant_; }
+  const EmulatorSettings& settings() const noexcept { return settings_; }
+  EmulatorCounters counters() const noexcept;
+  FrameCounters actuator_frame_counters() const noexcept { return classifier_.counters(); }
+
+ private:
+  void rt_check_fault_schedule() noexcept;
+
+  EmulatorSettings settings_;
+  ChainPlant plant_;
+  ActuatorFrameClassifier classifier_;
+  std::uint32_t node_id_;
+  std::int64_t cycle_ = 0;
+  double force_ = 0.0;  // applied at the next step [N], already quantised by the frame
+  bool enable_ = false;
+  EmulatorFault active_ = EmulatorFault::kNone;
+  bool corrupt_pending_ = false;
+  bool last_echo_current_ = false;
+  std::mt19937_64 jitter_rng_;
+  EmulatorCounters counters_{};
+};
+
+class EmulatorRunner {
+ public:
+  EmulatorRunner(EmulatorCore& core, CanTransport& transport);
+
+  // Runs until request_stop(), `external_stop` (may be null) or settings.max_cycles.
+  void run(const std::atomic<bool>* external_stop = nullptr) noexcept;
+  void request_stop() noexcept { stop_.store(true, std::memory_order_relaxed); }
+  // Any thread: activate the configured fault at the next cycle (SIGUSR1 in stagectl-emu).
+  void request_fault() noexcept { fault_requests_.fetch_add(1, std::memory_order_relaxed); }
+  bool running() const noexcept { return running_.load(std::memory_order_relaxed); }
+  // Snapshot for other threads (written by the runner at every cycle).
+  std::uint64_t cycles() const noexcept { return cycles_.load(std::memory_order_relaxed); }
+  // The core's counters plus the runner's (resends, tx failures). Call after run() returned
+  // (or from the emulator thread).
+  EmulatorCounters counters() const noexcept;
+
+ private:
+  bool rt_stopping(const std::atomic<bool>* external_stop) const noexcept;
+  void rt_poll_fault_request() noexcept;
+  bool rt_send_encoder() noexcept;
+  void rt_run_lockstep(const std::atomic<bool>* external_stop) noexcept;
+  void rt_run_realtime(const std::atomic<bool>* external_stop) noexcept;
+
+  EmulatorCore& core_;
+  CanTransport& transport_;
+  std::atomic<bool> stop_{false};
+  std::atomic<bool> running_{false};
+  std::atomic<std::uint32_t> fault_requests_{0};
+  std::uint32_t fault_requests_seen_ = 0;
+  std::atomic<std::uint64_t> cycles_{0};
+  std::uint64_t resends_ = 0;
+  std::uint64_t tx_failures_ = 0;
+};
+
+}  // namespace stagectl

@@ -1,0 +1,78 @@
+#pragma once
+// Closed-loop simulation in simulated time: the daemon's ServoController and Learner against
+// the ChainPlant, with the same frame quantisation of position and force and the same
+// θ-publication schedule as the daemon's learning thread. Pure and deterministic.
+
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "stagectl/config/config.hpp"
+#include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/sim/metrics.hpp"
+
+namespace stagectl {
+
+struct TraceRow {
+  double t = 0.0;
+  double r = 0.0;
+  double y = 0.0;  // true position of the measured body
+  double e = 0.0;  // true error r − y
+  double u = 0.0;
+  double u_ff = 0.0;
+  Theta theta{};
+};
+
+struct ThetaEvent {
+  double t = 0.0;
+  Theta theta{};
+};
+
+struct LearningEventRecord {
+  double t = 0.0;
+  LearnerEvent event = LearnerEvent::kNone;
+};
+
+struct SimOptions {
+  // Simulated time [s]; 0: the profile's duration plus a settling tail.
+  double duration = 0.0;
+  double tail = 0.05;
+  // Quantise position and force exactly as the frames do (encoder/actuator config).
+  bool frame_quantization = true;
+  // Override of the learning's enable flag (e.g. fixed-feedforward baselines).
+  std::optional<bool> learning_enabled;
+  // Fixed θ for the loop (overrides feedforward.theta and disables learning when set).
+  std::optional<Theta> fixed_theta;
+  // Called for each sample when set (decimated by trace_decimation).
+  std::function<void(const TraceRow&)> trace;
+  int trace_decimation = 1;
+};
+
+struct SimResult {
+  double simulated_s = 0.0;
+  double samples = 0.0;
+  MetricsSummary metrics;
+  std::vector<MoveRecord> moves;
+  Theta theta_initial{};
+  Theta theta_final{};
+  ThetaOptimal theta_optimal{};
+  std::vector<ThetaEvent> theta_history;  // sampled every 10 ms of simulated time
+  std::vector<LearningEventRecord> learning_events;
+  LearnerStatus learner_status{};
+  bool learning_enabled = false;
+  std::array<bool, kBasisCount> learned{};
+  double converged_s = -1.0;  // learning.converged_s, see docs/learning.md
+  std::uint64_t saturated_samples = 0;
+};
+
+// Runs one closed-loop simulation. Throws std::invalid_argument on inconsistent inputs.
+SimResult simulate(const ControllerConfig& config, const PlantParams& plant,
+                   const ProfileSpec& profile, const SimOptions& options = {});
+
+// Time after which every learned parameter stays within `fraction` of its total travel
+// from its final value (−1 when nothing learned).
+double convergence_time(const std::vector<ThetaEvent>& history, const Theta& initial,
+                        const Theta& final_theta, const std::array<bool, kBasisCount>& learned,
+                        double fraction = 0.05);
+
+}  // namespace stagectl

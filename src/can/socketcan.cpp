@@ -1,0 +1,383 @@
+#include "stagectl/can/socketcan.hpp"
+
+#include <linux/can.h>
+#include <linux/can/error.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <poll.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+#include <string>
+
+#include "stagectl/protocol/codec.hpp"
+
+namespace stagectl {
+
+// The core restates the error-frame layout without Linux headers; keep both in step.
+static_assert(CanErrorClass::kTxTimeout == CAN_ERR_TX_TIMEOUT);
+static_assert(CanErrorClass::kLostArbitration == CAN_ERR_LOSTARB);
+static_assert(CanErrorClass::kController == CAN_ERR_CRTL);
+static_assert(CanErrorClass::kProtocol == CAN_ERR_PROT);
+static_assert(CanErrorClass::kTransceiver == CAN_ERR_TRX);
+static_assert(CanErrorClass::kNoAck == CAN_ERR_ACK);
+static_assert(CanErrorClass::kBusOff == CAN_ERR_BUSOFF);
+static_assert(CanErrorClass::kBusError == CAN_ERR_BUSERROR);
+static_assert(CanErrorClass::kRestarted == CAN_ERR_RESTARTED);
+static_assert(CanControllerStatus::kRxOverflow == CAN_ERR_CRTL_RX_OVERFLOW);
+static_assert(CanControllerStatus::kTxOverflow == CAN_ERR_CRTL_TX_OVERFLOW);
+static_assert(CanControllerStatus::kRxWarning == CAN_ERR_CRTL_RX_WARNING);
+static_assert(CanControllerStatus::kTxWarning == CAN_ERR_CRTL_TX_WARNING);
+static_assert(CanControllerStatus::kRxPassive == CAN_ERR_CRTL_RX_PASSIVE);
+static_assert(CanControllerStatus::kTxPassive == CAN_ERR_CRTL_TX_PASSIVE);
+static_assert(CanControllerStatus::kActive == CAN_ERR_CRTL_ACTIVE);
+static_assert(sizeof(canfd_frame) == CANFD_MTU && CANFD_MTU == 72);
+
+namespace {
+
+constexpr const char* kNoCanHint =
+    "this kernel has no CAN support; run under tools/uml-run (User-Mode Linux with vcan) or set "
+    "can.interface: virtual";
+
+std::string errno_text(int err) {
+  return std::strerror(err);
+}
+
+std::int64_t to_ns(const timespec& ts) noexcept {
+  return static_cast<std::int64_t>(ts.tv_sec) * 1000000000 + ts.tv_nsec;
+}
+
+std::int64_t now_ns(clockid_t clock) noexcept {
+  timespec ts{};
+  clock_gettime(clock, &ts);
+  return to_ns(ts);
+}
+
+void bump(std::atomic<std::uint64_t>& c) noexcept {
+  c.fetch_add(1, std::memory_order_relaxed);
+}
+
+std::string interface_hint(const std::string& name) {
+  return "create it with: ip link add dev " + name + " type vcan && ip link set " + name +
+         " mtu 72 up (for a virtual interface), or run under tools/uml-run, or set "
+         "can.interface: virtual";
+}
+
+// Opens and binds a raw socket; throws std::runtime_error. Shared by the constructor and the
+// availability probes.
+int open_bound_socket(const std::string& name, bool fd) {
+  if (name.empty() || name.size() >= IFNAMSIZ) {
+    throw std::runtime_error("CAN interface name '" + name + "' must have 1.." +
+                             std::to_string(IFNAMSIZ - 1) + " characters");
+  }
+  const int s = socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+  if (s < 0) {
+    const int err = errno;
+    throw std::runtime_error("socket(PF_CAN, SOCK_RAW, CAN_RAW) failed: " + errno_text(err) +
+                             " — " + kNoCanHint);
+  }
+  auto fail = [s](const std::string& message) {
+    close(s);
+    throw std::runtime_error(message);
+  };
+  ifreq ifr{};
+  std::memcpy(ifr.ifr_name, name.c_str(), name.size() + 1);
+  if (ioctl(s, SIOCGIFINDEX, &ifr) < 0) {
+    const int err = errno;
+    fail("CAN interface '" + name + "' not found (SIOCGIFINDEX: " + errno_text(err) + ") — " +
+         interface_hint(name));
+  }
+  const int ifindex = ifr.ifr_ifindex;
+  if (ioctl(s, SIOCGIFFLAGS, &ifr) == 0 && (ifr.ifr_flags & IFF_UP) == 0) {
+    fail("CAN interface '" + name + "' is down — bring it up with: ip link set " + name + " up");
+  }
+  if (fd) {
+    std::memcpy(ifr.ifr_name, name.c_str(), name.size() + 1);
+    if (ioctl(s, SIOCGIFMTU, &ifr) == 0 && ifr.ifr_mtu != CANFD_MTU) {
+      fail("CAN interface '" + name + "' has MTU " + std::to_string(ifr.ifr_mtu) +
+           ", CAN FD needs 72 — set it with: ip link set " + name + " down && ip link set " + name +
+           " mtu 72 up, or set can.fd: false");
+    }
+    const int on = 1;
+    if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
+      const int err = errno;
+      fail("setsockopt(CAN_RAW_FD_FRAMES) failed: " + errno_text(err) +
+           " — the kernel lacks CAN FD support; set can.fd: false");
+    }
+  }
+  sockaddr_can addr{};
+  addr.can_family = AF_CAN;
+  addr.can_ifindex = ifindex;
+  if (bind(s, reinterpret_cast<sockaddr*>(&addr), sizeof addr) < 0) {
+    const int err = errno;
+    fail("bind() to CAN interface '" + name + "' failed: " + errno_text(err));
+  }
+  return s;
+}
+
+}  // namespace
+
+SocketCanTransport::SocketCanTransport(const std::string& interface, bool fd,
+                                       std::vector<std::uint32_t> receive_ids)
+    : SocketCanTransport([&] {
+        SocketCanOptions o;
+        o.interface = interface;
+        o.fd = fd;
+        o.receive_ids = std::move(receive_ids);
+        return o;
+      }()) {}
+
+SocketCanTransport::SocketCanTransport(const SocketCanOptions& options) : options_(options) {
+  for (std::uint32_t id : options_.receive_ids) {
+    if (id > CAN_EFF_MASK) {
+      throw std::runtime_error("CAN receive id " + std::to_string(id) + " exceeds 29 bits");
+    }
+  }
+  fd_ = open_bound_socket(options_.interface, options_.fd);
+  auto fail = [this](const std::string& what) {
+    const int err = errno;
+    close(fd_);
+    fd_ = -1;
+    throw std::runtime_error("setsockopt(" + what + ") on CAN interface '" + options_.interface +
+                             "' failed: " + errno_text(err));
+  };
+
+  if (!options_.receive_ids.empty()) {
+    std::vector<can_filter> filters;
+    filters.reserve(options_.receive_ids.size());
+    for (std::uint32_t id : options_.receive_ids) {
+      // No EFF/RTR bits in the mask: extended/remote frames with our identifier pass and are
+      // counted as wrong flags by the classifier instead of vanishing silently.
+      filters.push_back(can_filter{id, CAN_EFF_MASK});
+    }
+    if (setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_FILTER, filters.data(),
+                   static_cast<socklen_t>(filters.size() * sizeof(can_filter))) < 0) {
+      fail("CAN_RAW_FILTER");
+    }
+  }
+  if (options_.error_frames) {
+    const can_err_mask_t mask = CAN_ERR_MASK;
+    if (setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &mask, sizeof mask) < 0) {
+      fail("CAN_RAW_ERR_FILTER");
+    }
+  }
+  const int on = 1;
+  if (setsockopt(fd_, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof on) < 0) fail("SO_RXQ_OVFL");
+  if (setsockopt(fd_, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0) fail("SO_TIMESTAMPNS");
+  // The kernel clamps SO_SNDBUF to its minimum (SOCK_MIN_SNDBUF, a few frames' worth of skbs);
+  // a small buffer makes a backed-up device show as EAGAIN on this socket rather than ENOBUFS
+  // from the shared device queue.
+  const int sndbuf = options_.send_buffer_bytes;
+  if (setsockopt(fd_, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf) < 0) fail("SO_SNDBUF");
+  if (options_.receive_buffer_bytes > 0) {
+    const int rcvbuf = options_.receive_buffer_bytes;
+    if (setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf) < 0) fail("SO_RCVBUF");
+  }
+  socklen_t len = sizeof send_buffer_bytes_;
+  getsockopt(fd_, SOL_SOCKET, SO_SNDBUF, &send_buffer_bytes_, &len);
+}
+
+SocketCanTransport::~SocketCanTransport() {
+  if (fd_ >= 0) close(fd_);
+}
+
+TxStatus SocketCanTransport::rt_send(const CanFrame& frame) {
+  canid_t id = frame.id;
+  if (frame.extended) {
+    id = (id & CAN_EFF_MASK) | CAN_EFF_FLAG;
+  } else {
+    id &= CAN_SFF_MASK;
+  }
+  ssize_t n = -1;
+  if (frame.fd && options_.fd) {
+    if (!valid_payload_length(frame.length, true) || frame.remote) {
+      bump(tx_errors_);
+      return TxStatus::kError;
+    }
+    canfd_frame out{};
+    out.can_id = id | (frame.error ? CAN_ERR_FLAG : 0u);
+    out.len = frame.length;
+    out.flags = frame.bit_rate_switch ? CANFD_BRS : 0;
+    std::memcpy(out.data, frame.data, frame.length);
+    n = write(fd_, &out, CANFD_MTU);
+  } else {
+    if (frame.length > CAN_MAX_DLEN) {
+      bump(tx_errors_);
+      return TxStatus::kError;
+    }
+    can_frame out{};
+    out.can_id = id | (frame.remote ? CAN_RTR_FLAG : 0u) | (frame.error ? CAN_ERR_FLAG : 0u);
+    out.len = frame.length;
+    std::memcpy(out.data, frame.data, frame.length);
+    n = write(fd_, &out, CAN_MTU);
+  }
+  if (n >= 0) {
+    bump(tx_frames_);
+    return TxStatus::kOk;
+  }
+  const int err = errno;
+  if (err == EAGAIN || err == EWOULDBLOCK || err == ENOBUFS) {
+    bump(tx_queue_full_);
+    return TxStatus::kQueueFull;
+  }
+  bump(tx_errors_);
+  return TxStatus::kError;
+}
+
+RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestamp_ns) noexcept {
+  iovec iov{frame_buffer_, sizeof frame_buffer_};
+  msghdr msg{};
+  msg.msg_iov = &iov;
+  msg.msg_iovlen = 1;
+  msg.msg_control = control_buffer_;
+  msg.msg_controllen = sizeof control_buffer_;
+  const ssize_t n = recvmsg(fd_, &msg, MSG_DONTWAIT);
+  if (n < 0) {
+    const int err = errno;
+    if (err == EAGAIN || err == EWOULDBLOCK || err == EINTR) return RxStatus::kTimeout;
+    bump(rx_errors_);
+    return RxStatus::kError;
+  }
+
+  std::int64_t stamp_realtime = 0;
+  for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+    if (c->cmsg_level != SOL_SOCKET) continue;
+    if (c->cmsg_type == SCM_TIMESTAMPNS) {
+      timespec ts{};
+      std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+      stamp_realtime = to_ns(ts);
+    } else if (c->cmsg_type == SO_RXQ_OVFL) {
+      std::uint32_t drops = 0;
+      std::memcpy(&drops, CMSG_DATA(c), sizeof drops);
+      // The kernel reports the socket's cumulative drop count (a wrapping u32).
+      const std::uint32_t delta = drops - last_kernel_drops_;
+      last_kernel_drops_ = drops;
+      if (delta != 0) rx_dropped_.fetch_add(delta, std::memory_order_relaxed);
+    }
+  }
+
+  if (n == static_cast<ssize_t>(CANFD_MTU)) {
+    canfd_frame in{};
+    std::memcpy(&in, frame_buffer_, sizeof in);
+    frame.fd = true;
+    frame.bit_rate_switch = (in.flags & CANFD_BRS) != 0;
+    frame.remote = false;
+    frame.length = in.len > CANFD_MAX_DLEN ? static_cast<std::uint8_t>(CANFD_MAX_DLEN) : in.len;
+    frame.error = (in.can_id & CAN_ERR_FLAG) != 0;
+    frame.extended = (in.can_id & CAN_EFF_FLAG) != 0;
+    frame.id = frame.error ? (in.can_id & CAN_ERR_MASK)
+                           : (in.can_id & (frame.extended ? CAN_EFF_MASK : CAN_SFF_MASK));
+    std::memcpy(frame.data, in.data, frame.length);
+  } else if (n == static_cast<ssize_t>(CAN_MTU)) {
+    can_frame in{};
+    std::memcpy(&in, frame_buffer_, sizeof in);
+    frame.fd = false;
+    frame.bit_rate_switch = false;
+    frame.length = in.len > CAN_MAX_DLEN ? static_cast<std::uint8_t>(CAN_MAX_DLEN) : in.len;
+    frame.error = (in.can_id & CAN_ERR_FLAG) != 0;
+    frame.remote = (in.can_id & CAN_RTR_FLAG) != 0;
+    frame.extended = (in.can_id & CAN_EFF_FLAG) != 0;
+    frame.id = frame.error ? (in.can_id & CAN_ERR_MASK)
+                           : (in.can_id & (frame.extended ? CAN_EFF_MASK : CAN_SFF_MASK));
+    std::memcpy(frame.data, in.data, frame.length);
+  } else {
+    bump(rx_errors_);
+    return RxStatus::kError;
+  }
+
+  if (rx_timestamp_ns != nullptr) {
+    if (stamp_realtime != 0) {
+      // SO_TIMESTAMPNS is CLOCK_REALTIME; shift it onto CLOCK_MONOTONIC by the current offset
+      // (read fresh each time, so a clock step does not linger).
+      const std::int64_t offset = now_ns(CLOCK_REALTIME) - now_ns(CLOCK_MONOTONIC);
+      *rx_timestamp_ns = stamp_realtime - offset;
+    } else {
+      *rx_timestamp_ns = 0;
+    }
+  }
+  return RxStatus::kFrame;
+}
+
+RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns,
+                                        std::int64_t* rx_timestamp_ns) {
+  std::int64_t deadline = 0;
+  for (;;) {
+    const RxStatus status = read_one(frame, rx_timestamp_ns);
+    if (status == RxStatus::kError) return status;
+    if (status == RxStatus::kFrame) {
+      if (!frame.error) {
+        bump(rx_frames_);
+        return RxStatus::kFrame;
+      }
+      const CanErrorInfo info = decode_error_frame(frame);
+      bump(error_frames_);
+      if (info.bus_off) bump(bus_off_);
+      if (info.error_passive) bump(error_passive_);
+      if (info.controller_problem) bump(controller_problems_);
+      continue;  // error frames are counted, never returned
+    }
+    // Nothing queued.
+    if (timeout_ns <= 0) return RxStatus::kTimeout;
+    const std::int64_t now = now_ns(CLOCK_MONOTONIC);
+    if (deadline == 0) deadline = now + timeout_ns;
+    const std::int64_t remaining = deadline - now;
+    if (remaining <= 0) return RxStatus::kTimeout;
+    timespec ts{};
+    ts.tv_sec = static_cast<time_t>(remaining / 1000000000);
+    ts.tv_nsec = static_cast<long>(remaining % 1000000000);
+    pollfd p{fd_, POLLIN, 0};
+    const int r = ppoll(&p, 1, &ts, nullptr);
+    if (r < 0 && errno != EINTR) {
+      bump(rx_errors_);
+      return RxStatus::kError;
+    }
+    if (r == 0) return RxStatus::kTimeout;
+  }
+}
+
+TransportCounters SocketCanTransport::counters() const {
+  auto r = [](const std::atomic<std::uint64_t>& c) { return c.load(std::memory_order_relaxed); };
+  TransportCounters c;
+  c.tx_frames = r(tx_frames_);
+  c.tx_queue_full = r(tx_queue_full_);
+  c.tx_errors = r(tx_errors_);
+  c.rx_frames = r(rx_frames_);
+  c.rx_errors = r(rx_errors_);
+  c.rx_dropped = r(rx_dropped_);
+  c.error_frames = r(error_frames_);
+  c.bus_off = r(bus_off_);
+  c.error_passive = r(error_passive_);
+  c.controller_problems = r(controller_problems_);
+  return c;
+}
+
+bool SocketCanTransport::kernel_supports_can(std::string* reason) {
+  const int s = socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW);
+  if (s < 0) {
+    const int err = errno;
+    if (reason != nullptr) {
+      *reason = "socket(PF_CAN, SOCK_RAW, CAN_RAW) failed: " + errno_text(err) + " — " + kNoCanHint;
+    }
+    return false;
+  }
+  close(s);
+  return true;
+}
+
+bool SocketCanTransport::interface_usable(const std::string& interface, bool fd,
+                                          std::string* reason) {
+  try {
+    close(open_bound_socket(interface, fd));
+    return true;
+  } catch (const std::runtime_error& e) {
+    if (reason != nullptr) *reason = e.what();
+    return false;
+  }
+}
+
+}  // namespace stagectl

@@ -1,0 +1,268 @@
+// Window and lowpass estimators with scale-free excitation gating: docs/learning.md,
+// "Estimators" and "Excitation gating".
+#include "stagectl/learning/estimator.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cfloat>
+#include <cmath>
+#include <stdexcept>
+
+namespace stagectl {
+
+bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
+                  PackedMatrix& eigenvectors) {
+  // Cyclic Jacobi: exact to working precision on small symmetric matrices, with relative
+  // accuracy for the small eigenvalues of a well-scaled (unit-diagonal) matrix, which is what
+  // the collinearity gate inspects. Fixed size: no allocation.
+  PackedMatrix a = A;
+  eigenvectors.setIdentity();
+  eigenvalues.setZero();
+  double scale = 0.0;
+  for (int i = 0; i < k; ++i) {
+    for (int j = 0; j < k; ++j) {
+      if (!std::isfinite(a(i, j))) return false;
+      scale += a(i, j) * a(i, j);
+    }
+  }
+  if (scale == 0.0) return true;  // zero matrix: all eigenvalues 0
+  const double tolerance = 1e-32 * scale;
+  bool converged = false;
+  for (int sweep = 0; sweep < 16; ++sweep) {
+    double off = 0.0;
+    for (int p = 0; p < k; ++p) {
+      for (int q = p + 1; q < k; ++q) off += a(p, q) * a(p, q);
+    }
+    if (off <= tolerance) {
+      converged = true;
+      break;
+    }
+    for (int p = 0; p < k; ++p) {
+      for (int q = p + 1; q < k; ++q) {
+        const double apq = a(p, q);
+        if (std::fabs(apq) < DBL_MIN) continue;
+        const double theta = (a(q, q) - a(p, p)) / (2.0 * apq);
+        const double t = (theta >= 0.0 ? 1.0 : -1.0) /
+                         (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        const double c = 1.0 / std::sqrt(t * t + 1.0);
+        const double s = t * c;
+        a(p, p) -= t * apq;
+        a(q, q) += t * apq;
+        a(p, q) = a(q, p) = 0.0;
+        for (int r = 0; r < k; ++r) {
+          if (r == p || r == q) continue;
+          const double arp = a(r, p);
+          const double arq = a(r, q);
+          a(r, p) = a(p, r) = c * arp - s * arq;
+          a(r, q) = a(q, r) = s * arp + c * arq;
+        }
+        for (int r = 0; r < k; ++r) {
+          const double vrp = eigenvectors(r, p);
+          const double vrq = eigenvectors(r, q);
+          eigenvectors(r, p) = c * vrp - s * vrq;
+          eigenvectors(r, q) = s * vrp + c * vrq;
+        }
+      }
+    }
+  }
+  for (int i = 0; i < k; ++i) {
+    eigenvalues(i) = a(i, i);
+    if (!std::isfinite(eigenvalues(i))) return false;
+  }
+  return converged;
+}
+
+GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
+                       double collinearity_tolerance, double unexcited_ratio,
+                       double error_energy, std::size_t samples, double min_t) {
+  GatedSolve out;
+  double max_diag = 0.0;
+  for (int i = 0; i < k; ++i) {
+    if (!std::isfinite(g(i))) out.finite = false;
+    for (int j = 0; j < k; ++j) {
+      if (!std::isfinite(R(i, j))) out.finite = false;
+    }
+    if (R(i, i) > max_diag) max_diag = R(i, i);
+  }
+  if (!out.finite || !(max_diag >= DBL_MIN)) return out;
+
+  // Excited parameters: positive, normal regressor energy, not negligible against the
+  // largest (all φᵢ are in metres, so the ratio is dimensionless and independent of the
+  // move size).
+  std::array<int, kMaxLearned> index{};
+  std::array<double, kMaxLearned> inv_sqrt{};
+  int m = 0;
+  for (int i = 0; i < k; ++i) {
+    const double d = R(i, i);
+    if (d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
+      index[static_cast<std::size_t>(m)] = i;
+      inv_sqrt[static_cast<std::size_t>(m)] = 1.0 / std::sqrt(d);
+      ++m;
+    }
+  }
+  if (m == 0) return out;
+
+  // Normalise by the diagonal: Rn = D R D, b = D g with D = diag(R)^(-1/2). Rn is a
+  // correlation matrix (unit diagonal), so the collinearity tolerance is scale-free.
+  PackedMatrix Rn = PackedMatrix::Zero();
+  PackedVector b = PackedVector::Zero();
+  for (int a = 0; a < m; ++a) {
+    const auto sa = static_cast<std::size_t>(a);
+    b(a) = g(index[sa]) * inv_sqrt[sa];
+    for (int c = 0; c < m; ++c) {
+      const auto sc = static_cast<std::size_t>(c);
+      Rn(a, c) = R(index[sa], index[sc]) * inv_sqrt[sa] * inv_sqrt[sc];
+    }
+    Rn(a, a) = 1.0;
+  }
+  PackedVector lambda;
+  PackedMatrix V;
+  if (!jacobi_eigen(Rn, m, lambda, V)) {
+    out.finite = false;
+    return out;
+  }
+  double lambda_max = 0.0;
+  for (int a = 0; a < m; ++a) lambda_max = std::fmax(lambda_max, lambda(a));
+  // Solve in the span of the well-determined eigen-directions; zero in the others.
+  std::array<double, kMaxLearned> projection{};
+  std::array<bool, kMaxLearned> keep{};
+  int kept = 0;
+  double explained = 0.0;  // gᵀ R⁺ g over the kept directions
+  for (int j = 0; j < m; ++j) {
+    const auto sj = static_cast<std::size_t>(j);
+    keep[sj] = lambda(j) >= collinearity_tolerance * lambda_max && lambda(j) > 0.0;
+    if (!keep[sj]) continue;
+    double pj = 0.0;
+    for (int a = 0; a < m; ++a) pj += V(a, j) * b(a);
+    projection[sj] = pj;
+    explained += pj * pj / lambda(j);
+    ++kept;
+  }
+  if (min_t > 0.0 && samples > static_cast<std::size_t>(kept)) {
+    // Residual variance of the fit and the t-statistic of each direction's coefficient:
+    // c_j = p_j/λ_j with variance σ̂²/λ_j, so t_j² = p_j²/(λ_j σ̂²).
+    const double rss = std::fmax(error_energy - explained, 0.0);
+    const double sigma2 = rss / static_cast<double>(samples - static_cast<std::size_t>(kept));
+    if (sigma2 > 0.0) {
+      for (int j = 0; j < m; ++j) {
+        const auto sj = static_cast<std::size_t>(j);
+        if (!keep[sj]) continue;
+        const double t2 = projection[sj] * projection[sj] / (lambda(j) * sigma2);
+        if (!(t2 >= min_t * min_t)) keep[sj] = false;
+      }
+    }
+  }
+  PackedVector y = PackedVector::Zero();
+  for (int j = 0; j < m; ++j) {
+    const auto sj = static_cast<std::size_t>(j);
+    if (!keep[sj]) continue;
+    const double coefficient = projection[sj] / lambda(j);
+    for (int a = 0; a < m; ++a) y(a) += V(a, j) * coefficient;
+    ++out.rank;
+  }
+  for (int a = 0; a < m; ++a) {
+    const auto sa = static_cast<std::size_t>(a);
+    out.delta(index[sa]) = y(a) * inv_sqrt[sa];
+    if (!std::isfinite(out.delta(index[sa]))) out.finite = false;
+  }
+  if (!out.finite) {
+    out.delta.setZero();
+    out.rank = 0;
+  }
+  return out;
+}
+
+WindowEstimator::WindowEstimator(int k, std::size_t window_samples)
+    : k_(k), window_(window_samples) {
+  if (k < 1 || k > kMaxLearned) throw std::invalid_argument("WindowEstimator: 1 <= k <= 4");
+  if (window_samples < 1) throw std::invalid_argument("WindowEstimator: window must be >= 1");
+  ring_.assign(window_ * static_cast<std::size_t>(k_ + 1), 0.0);
+}
+
+void WindowEstimator::rt_push(const PackedVector& phi, double error) {
+  const auto stride = static_cast<std::size_t>(k_ + 1);
+  double* slot = ring_.data() + head_ * stride;
+  if (count_ == window_) {
+    // Subtract exactly the products that were added for the leaving sample.
+    const double e_old = slot[k_];
+    for (int i = 0; i < k_; ++i) {
+      const double pi = slot[i];
+      for (int j = 0; j <= i; ++j) {
+        r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(-(pi * slot[j]));
+      }
+      g_[static_cast<std::size_t>(i)].add(-(pi * e_old));
+    }
+    ee_.add(-(e_old * e_old));
+  } else {
+    ++count_;
+  }
+  for (int i = 0; i < k_; ++i) {
+    const double pi = phi(i);
+    for (int j = 0; j <= i; ++j) r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(pi * phi(j));
+    g_[static_cast<std::size_t>(i)].add(pi * error);
+    slot[i] = pi;
+  }
+  ee_.add(error * error);
+  slot[k_] = error;
+  head_ = (head_ + 1 == window_) ? 0 : head_ + 1;
+}
+
+void WindowEstimator::reset() {
+  for (auto& s : r_) s.reset();
+  for (auto& s : g_) s.reset();
+  ee_.reset();
+  head_ = 0;
+  count_ = 0;
+  std::fill(ring_.begin(), ring_.end(), 0.0);
+}
+
+PackedMatrix WindowEstimator::gram() const {
+  PackedMatrix R = PackedMatrix::Zero();
+  for (int i = 0; i < k_; ++i) {
+    for (int j = 0; j <= i; ++j) {
+      R(i, j) = R(j, i) = r_[static_cast<std::size_t>(i * kMaxLearned + j)].value();
+    }
+  }
+  return R;
+}
+
+PackedVector WindowEstimator::moment() const {
+  PackedVector g = PackedVector::Zero();
+  for (int i = 0; i < k_; ++i) g(i) = g_[static_cast<std::size_t>(i)].value();
+  return g;
+}
+
+double WindowEstimator::error_energy() const { return ee_.value(); }
+
+bool WindowEstimator::sums_finite() const {
+  for (int i = 0; i < k_; ++i) {
+    if (!std::isfinite(g_[static_cast<std::size_t>(i)].value())) return false;
+    for (int j = 0; j <= i; ++j) {
+      if (!std::isfinite(r_[static_cast<std::size_t>(i * kMaxLearned + j)].value())) return false;
+    }
+  }
+  return std::isfinite(ee_.value());
+}
+
+LowpassEstimator::LowpassEstimator(int k, const PackedMatrix& gain, double horizon,
+                                   double sample_time)
+    : k_(k), gain_(gain) {
+  if (k < 1 || k > kMaxLearned) throw std::invalid_argument("LowpassEstimator: 1 <= k <= 4");
+  // ω_T/(s + ω_T) with ω_T = 1/T, exact ZOH discretisation: a = exp(−Ts/T).
+  a_ = std::exp(-sample_time / horizon);
+  for (int i = k; i < kMaxLearned; ++i) {
+    gain_.row(i).setZero();
+    gain_.col(i).setZero();
+  }
+}
+
+void LowpassEstimator::rt_push(const PackedVector& phi, double error) {
+  const double w = 1.0 - a_;
+  for (int i = 0; i < k_; ++i) {
+    double u = 0.0;
+    for (int j = 0; j < k_; ++j) u += gain_(i, j) * phi(j) * error;
+    state_(i) = a_ * state_(i) + w * u;
+  }
+}
+
+}  // namespace stagectl

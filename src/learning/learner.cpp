@@ -1,0 +1,630 @@
+// The learner: regressors → estimator → adaptation, with gating, trust region and the
+// divergence watchdog. Derivation and conventions: docs/learning.md.
+#include "stagectl/learning/learner.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/SVD>
+
+#include "stagectl/learning/adaptation.hpp"
+#include "stagectl/learning/estimator.hpp"
+#include "stagectl/learning/regressor.hpp"
+
+namespace stagectl {
+
+namespace {
+
+std::string field(const char* name, std::size_t basis) {
+  return std::string("learning.") + name + "." + std::string(kBasisNames[basis]);
+}
+
+std::string num(double x) {
+  std::ostringstream os;
+  os.precision(6);
+  os << x;
+  return os.str();
+}
+
+std::vector<std::size_t> learned_bases(const LearningParams& p) {
+  std::vector<std::size_t> out;
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (p.learn[i]) out.push_back(i);
+  }
+  return out;
+}
+
+AdaptationSystem integrator(double rate) {
+  AdaptationSystem s;
+  s.A = Eigen::MatrixXd::Zero(1, 1);
+  s.B = Eigen::MatrixXd::Constant(1, 1, rate);
+  s.C = Eigen::MatrixXd::Constant(1, 1, 1.0);
+  return s;
+}
+
+bool trust_bounded(const LearningParams& p, std::size_t i) {
+  return !(p.theta_min[i] == 0.0 && p.theta_max[i] == 0.0);
+}
+
+RegressorModel build_model(const LearningParams& params, const FeedbackParams& feedback,
+                           const FeedforwardParams& feedforward) {
+  FeedbackParams fb = feedback;
+  if (params.model.pid) fb.pid = *params.model.pid;
+  if (params.model.lowpass) fb.lowpass = *params.model.lowpass;
+  return resolve_regressor_model(params.model.mass.value_or(feedforward.mass),
+                                 params.model.damping.value_or(feedforward.damping), fb,
+                                 params.model.include_notches);
+}
+
+std::size_t window_samples(const LearningParams& params, double sample_time) {
+  if (!(std::isfinite(sample_time) && sample_time > 0.0)) {
+    throw std::invalid_argument("learning: the loop sample time must be finite and > 0");
+  }
+  const double n = std::round(params.horizon / sample_time);
+  if (n < 1.0) {
+    throw std::invalid_argument("learning.horizon = " + num(params.horizon) +
+                                " s is shorter than one sample (" + num(sample_time) + " s)");
+  }
+  if (n > 1e7) throw std::invalid_argument("learning.horizon: more than 1e7 samples");
+  return static_cast<std::size_t>(n);
+}
+
+std::uint64_t holdoff_samples(double spectral_radius, std::size_t window, double sample_time) {
+  // Samples for the slowest model-loop mode to decay by 1e-6, at least one horizon, at most
+  // 2 s.
+  double n = static_cast<double>(window);
+  if (spectral_radius > 0.0 && spectral_radius < 1.0) {
+    n = std::max(n, std::ceil(std::log(1e-6) / std::log(spectral_radius)));
+  }
+  n = std::min(n, std::round(2.0 / sample_time));
+  return static_cast<std::uint64_t>(std::max(n, 1.0));
+}
+
+// Mean φφᵀ over the excited samples of a nominal run → C = mean⁻¹ on the learned subspace.
+std::vector<double> gain_from_samples(const LearningParams& params, const FeedbackParams& feedback,
+                                      const FeedforwardParams& feedforward, double sample_time,
+                                      const std::vector<LearningSample>& nominal) {
+  const std::vector<std::size_t> learned = learned_bases(params);
+  const int k = static_cast<int>(learned.size());
+  if (k == 0) throw std::invalid_argument("learning.parameters: nothing to learn");
+  const std::size_t N = window_samples(params, sample_time);
+  RegressorBank bank(build_model(params, feedback, feedforward), params.learn, params.instruments,
+                     sample_time);
+  PackedMatrix sum = PackedMatrix::Zero();
+  std::uint64_t count = 0;
+  std::uint64_t since_moving = std::numeric_limits<std::uint64_t>::max() / 2;
+  for (const LearningSample& s : nominal) {
+    const auto& phi = bank.rt_step(s.reference);
+    since_moving = s.moving ? 0 : since_moving + 1;
+    if (since_moving >= N) continue;  // the same gate as the learner
+    PackedVector p = PackedVector::Zero();
+    for (int a = 0; a < k; ++a) p(a) = phi[learned[static_cast<std::size_t>(a)]];
+    sum += p * p.transpose();
+    ++count;
+  }
+  if (count == 0) {
+    throw std::invalid_argument(
+        "learning: the nominal profile never moves, so it cannot set the lowpass gain C; "
+        "give learning.lowpass_gain or a profile with moves");
+  }
+  const PackedMatrix mean = sum / static_cast<double>(count);
+  for (int a = 0; a < k; ++a) {
+    if (!(std::isfinite(mean(a, a)) && mean(a, a) > 0.0)) {
+      throw std::invalid_argument("learning: the nominal profile does not excite " +
+                                  std::string(kBasisNames[learned[static_cast<std::size_t>(a)]]) +
+                                  "; the default lowpass gain C is undefined");
+    }
+  }
+  // Invert in normalised coordinates (scale-free conditioning check).
+  PackedVector d = PackedVector::Zero();
+  for (int a = 0; a < k; ++a) d(a) = 1.0 / std::sqrt(mean(a, a));
+  PackedMatrix Rn = PackedMatrix::Zero();
+  for (int a = 0; a < k; ++a) {
+    for (int b = 0; b < k; ++b) Rn(a, b) = mean(a, b) * d(a) * d(b);
+  }
+  PackedVector lambda;
+  PackedMatrix V;
+  if (!jacobi_eigen(Rn, k, lambda, V)) {
+    throw std::invalid_argument("learning: the nominal excitation matrix is not finite");
+  }
+  const double lmax = lambda.head(k).maxCoeff();
+  const double lmin = lambda.head(k).minCoeff();
+  if (!(lmin >= params.collinearity_tolerance * lmax && lmin > 0.0)) {
+    throw std::invalid_argument(
+        "learning: the nominal profile excites the learned parameters collinearly (normalised "
+        "eigenvalue ratio " +
+        num(lmin / lmax) + " < collinearity_tolerance " + num(params.collinearity_tolerance) +
+        "): the default lowpass gain C = (mean φφᵀ)⁻¹ is singular; give learning.lowpass_gain "
+        "or learn fewer parameters");
+  }
+  std::vector<double> out(static_cast<std::size_t>(k * k), 0.0);
+  for (int a = 0; a < k; ++a) {
+    for (int b = 0; b < k; ++b) {
+      double c = 0.0;
+      for (int j = 0; j < k; ++j) c += V(a, j) * V(b, j) / lambda(j);
+      out[static_cast<std::size_t>(a * k + b)] = d(a) * c * d(b);
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::optional<Basis> basis_from_name(std::string_view name) {
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (kBasisNames[i] == name) return static_cast<Basis>(i);
+  }
+  return std::nullopt;
+}
+
+void validate_learning_params(const LearningParams& p) {
+  auto fail = [](const std::string& m) { throw std::invalid_argument(m); };
+  if (!(std::isfinite(p.horizon) && p.horizon > 0.0)) {
+    fail("learning.horizon must be finite and > 0, got " + num(p.horizon));
+  }
+  if (!(std::isfinite(p.time_scale_ratio) && p.time_scale_ratio > 0.0 &&
+        p.time_scale_ratio <= 1.0)) {
+    fail("learning.time_scale_ratio must be in (0, 1], got " + num(p.time_scale_ratio));
+  }
+  if (!(p.collinearity_tolerance > 0.0 && p.collinearity_tolerance < 1.0)) {
+    fail("learning.collinearity_tolerance must be in (0, 1), got " +
+         num(p.collinearity_tolerance));
+  }
+  if (!(std::isfinite(p.significance) && p.significance >= 0.0)) {
+    fail("learning.significance must be finite and >= 0, got " + num(p.significance));
+  }
+  if (!(p.unexcited_ratio >= 0.0 && p.unexcited_ratio < 1.0)) {
+    fail("learning.unexcited_ratio must be in [0, 1), got " + num(p.unexcited_ratio));
+  }
+  if (!(std::isfinite(p.divergence_factor) && p.divergence_factor > 1.0)) {
+    fail("learning.divergence_factor must be finite and > 1, got " + num(p.divergence_factor));
+  }
+  if (p.divergence_blocks < 1) fail("learning.divergence_blocks must be >= 1");
+  if (!(p.divergence_explained >= 0.0 && p.divergence_explained <= 1.0)) {
+    fail("learning.divergence_explained must be in [0, 1]");
+  }
+  if (!(std::isfinite(p.divergence_block_s) && p.divergence_block_s > 0.0)) {
+    fail("learning.divergence_block_s must be finite and > 0");
+  }
+  if (!(std::isfinite(p.publish_hz) && p.publish_hz > 0.0)) {
+    fail("learning.publish_hz must be finite and > 0, got " + num(p.publish_hz));
+  }
+  const std::vector<std::size_t> learned = learned_bases(p);
+  if (p.enabled && learned.empty()) {
+    fail("learning.parameters is empty while learning.enabled is true");
+  }
+  const double omega_t = 1.0 / p.horizon;
+  const double limit = p.time_scale_ratio * omega_t;
+  const std::string why = " (time-scale separation, van Keulen, Kleefstra, Beerens, sec. III-C: "
+                          "must be <= time_scale_ratio × ω_T = " +
+                          num(p.time_scale_ratio) + " × " + num(omega_t) + " rad/s = " +
+                          num(limit) + " rad/s, ω_T = 1/horizon)";
+  for (std::size_t i : learned) {
+    const double iv = p.instruments[i];
+    if (!(std::isfinite(iv) && iv != 0.0)) {
+      fail(field("instruments", i) + " must be finite and non-zero, got " + num(iv));
+    }
+    const double lo = p.theta_min[i];
+    const double hi = p.theta_max[i];
+    if (!(std::isfinite(lo) && std::isfinite(hi))) {
+      fail("learning trust region for " + std::string(kBasisNames[i]) + " must be finite");
+    }
+    if (trust_bounded(p, i) && !(lo < hi)) {
+      fail("learning trust region for " + std::string(kBasisNames[i]) + ": theta_min (" + num(lo) +
+           ") must be < theta_max (" + num(hi) + ")");
+    }
+    if (p.adaptation_system) {
+      const AdaptationSystem& s = (*p.adaptation_system)[i];
+      const Eigen::Index n = s.A.rows();
+      const std::string f = field("adaptation_system", i);
+      if (n < 1 || n > 8 || s.A.cols() != n || s.B.rows() != n || s.B.cols() != 1 ||
+          s.C.rows() != 1 || s.C.cols() != n) {
+        fail(f + ": A must be n×n (1 <= n <= 8), B n×1 and C 1×n; got A " +
+             std::to_string(s.A.rows()) + "×" + std::to_string(s.A.cols()) + ", B " +
+             std::to_string(s.B.rows()) + "×" + std::to_string(s.B.cols()) + ", C " +
+             std::to_string(s.C.rows()) + "×" + std::to_string(s.C.cols()));
+      }
+      if (!(s.A.allFinite() && s.B.allFinite() && s.C.allFinite())) fail(f + ": non-finite entry");
+      const double bw = adaptation_bandwidth(s, 1e3 * omega_t);
+      const double eig = adaptation_max_eigenvalue(s);
+      if (!(bw <= limit)) {
+        fail(f + ": the bandwidth of F(s) = −C(sI − A)⁻¹B (|F(jω)| = 1 at " + num(bw) +
+             " rad/s) is too fast" + why);
+      }
+      if (!(eig <= limit)) {
+        fail(f + ": the fastest pole of A (|λ| = " + num(eig) + " rad/s) is too fast" + why);
+      }
+      // Quasi-static learning loop (estimator ≈ θ − θ*): ẋ = (A − B C) x + ..., must be
+      // Hurwitz, or θ runs away from θ*.
+      Eigen::EigenSolver<Eigen::MatrixXd> es(s.A - s.B * s.C, false);
+      const double re = es.eigenvalues().real().maxCoeff();
+      if (!(re < 0.0)) {
+        fail(f + ": the learning loop A − B C has an eigenvalue with real part " + num(re) +
+             " >= 0, so θ would not converge to θ* (sign convention: ẋ = A x − B θ̃, θ = θ₀ + C x, "
+             "θ̃ = θ − θ*; see docs/learning.md)");
+      }
+    } else {
+      const double w = p.adaptation_rate[i];
+      if (!(std::isfinite(w) && w > 0.0)) {
+        fail(field("adaptation_rate", i) + " must be finite and > 0, got " + num(w));
+      }
+      if (!(w <= limit)) {
+        fail(field("adaptation_rate", i) + " = " + num(w) + " rad/s is too fast" + why);
+      }
+    }
+  }
+  if (!p.lowpass_gain.empty()) {
+    const auto k = static_cast<Eigen::Index>(learned.size());
+    if (static_cast<Eigen::Index>(p.lowpass_gain.size()) != k * k) {
+      fail("learning.lowpass_gain must have k×k = " + std::to_string(k * k) +
+           " entries for the k = " + std::to_string(k) + " learned parameters, got " +
+           std::to_string(p.lowpass_gain.size()));
+    }
+    Eigen::MatrixXd C(k, k);
+    for (Eigen::Index a = 0; a < k; ++a) {
+      for (Eigen::Index b = 0; b < k; ++b) {
+        C(a, b) = p.lowpass_gain[static_cast<std::size_t>(a * k + b)];
+      }
+    }
+    if (!C.allFinite()) fail("learning.lowpass_gain has a non-finite entry");
+    Eigen::JacobiSVD<Eigen::MatrixXd> svd(C);
+    const Eigen::VectorXd sv = svd.singularValues();
+    if (k > 0 && !(sv(k - 1) > 1e-12 * sv(0))) {
+      fail("learning.lowpass_gain is singular (singular values " + num(sv(0)) + " ... " +
+           num(sv(k - 1)) + "): it must be invertible so every learned direction is updated");
+    }
+  }
+}
+
+std::vector<double> nominal_lowpass_gain(const LearningParams& params,
+                                         const FeedbackParams& feedback,
+                                         const FeedforwardParams& feedforward, double sample_time,
+                                         const std::vector<LearningSample>& nominal) {
+  return gain_from_samples(params, feedback, feedforward, sample_time, nominal);
+}
+
+std::vector<double> nominal_lowpass_gain(const LearningParams& params,
+                                         const FeedbackParams& feedback,
+                                         const FeedforwardParams& feedforward, double sample_time,
+                                         const SetpointSchedule& nominal) {
+  const std::size_t N = window_samples(params, sample_time);
+  RegressorBank bank(build_model(params, feedback, feedforward), params.learn, params.instruments,
+                     sample_time);
+  const std::uint64_t tail = holdoff_samples(bank.spectral_radius(), N, sample_time);
+  const auto total =
+      static_cast<std::uint64_t>(std::ceil(nominal.duration() / sample_time)) + tail;
+  std::vector<LearningSample> samples;
+  samples.reserve(static_cast<std::size_t>(total));
+  const double advance = feedforward.time_advance_samples;
+  for (std::uint64_t k = 0; k < total; ++k) {
+    const double t = static_cast<double>(k) * sample_time;
+    LearningSample s;
+    s.reference = nominal.sample(t + advance * sample_time);
+    s.moving = nominal.moving_at(t) || nominal.moving_at(t + advance * sample_time);
+    samples.push_back(s);
+  }
+  return gain_from_samples(params, feedback, feedforward, sample_time, samples);
+}
+
+class LearnerImpl {
+ public:
+  LearnerImpl(const LearningParams& params, const FeedbackParams& feedback,
+              const FeedforwardParams& feedforward, double sample_time,
+              const SetpointSchedule* nominal)
+      : p_(params), ts_(sample_time) {
+    if (const char* sig = std::getenv("LEARN_SIG")) p_.significance = std::atof(sig);
+    validate_learning_params(params);
+    learned_ = learned_bases(params);
+    k_ = static_cast<int>(learned_.size());
+    N_ = window_samples(params, sample_time);
+    bank_ = RegressorBank(build_model(params, feedback, feedforward), params.learn,
+                          params.instruments, sample_time);
+    holdoff_ = holdoff_samples(bank_.spectral_radius(), N_, sample_time);
+    max_block_ = static_cast<std::uint64_t>(
+        std::max(1.0, std::round(params.divergence_block_s / sample_time)));
+    theta_ = feedforward.theta;
+    for (std::size_t i : learned_) {
+      if (!std::isfinite(theta_[i])) {
+        throw std::invalid_argument("feedforward.theta." + std::string(kBasisNames[i]) +
+                                    " must be finite");
+      }
+      if (trust_bounded(p_, i) && (theta_[i] < p_.theta_min[i] || theta_[i] > p_.theta_max[i])) {
+        throw std::invalid_argument("feedforward.theta." + std::string(kBasisNames[i]) + " = " +
+                                    num(theta_[i]) + " lies outside the learning trust region [" +
+                                    num(p_.theta_min[i]) + ", " + num(p_.theta_max[i]) + "]");
+      }
+      const AdaptationSystem sys =
+          p_.adaptation_system ? (*p_.adaptation_system)[i] : integrator(p_.adaptation_rate[i]);
+      adapt_[i] = Adaptation(sys, theta_[i], sample_time);
+    }
+    theta_good_ = theta_;
+    if (k_ == 0) return;
+    if (p_.estimator == EstimatorKind::kWindow) {
+      window_ = WindowEstimator(k_, N_);
+    } else {
+      std::vector<double> gain = p_.lowpass_gain;
+      if (gain.empty()) {
+        if (nominal == nullptr) {
+          throw std::invalid_argument(
+              "learning.estimator lowpass needs learning.lowpass_gain or a nominal profile to "
+              "derive the gain C from");
+        }
+        gain = nominal_lowpass_gain(p_, feedback, feedforward, sample_time, *nominal);
+      }
+      gain_ = gain;
+      PackedMatrix C = PackedMatrix::Zero();
+      for (int a = 0; a < k_; ++a) {
+        for (int b = 0; b < k_; ++b) C(a, b) = gain[static_cast<std::size_t>(a * k_ + b)];
+      }
+      lowpass_ = LowpassEstimator(k_, C, p_.horizon, sample_time);
+    }
+  }
+
+  void step(const LearningSample& s) {
+    ++status_.samples;
+    if (k_ == 0) return;
+    const SetpointSample& r = s.reference;
+    if (!(std::isfinite(r.velocity) && std::isfinite(r.acceleration) && std::isfinite(r.jerk) &&
+          std::isfinite(r.snap) && std::isfinite(s.error))) {
+      numeric_failure();
+      return;
+    }
+    const auto& phi_full = bank_.rt_step(r);
+    PackedVector phi = PackedVector::Zero();
+    for (int a = 0; a < k_; ++a) phi(a) = phi_full[learned_[static_cast<std::size_t>(a)]];
+    if (!phi.allFinite()) {
+      numeric_failure();
+      return;
+    }
+    since_moving_ = s.moving ? 0 : std::min<std::uint64_t>(since_moving_ + 1, kNever);
+    bool excited = since_moving_ < N_;
+    estimate_.fill(0.0);
+    if (status_.holdoff_remaining > 0) {
+      // After a gap the model loops are out of step with the real loop until their
+      // transient has decayed: learn nothing, keep the window empty.
+      --status_.holdoff_remaining;
+      ++status_.gated_samples;
+      return;
+    }
+    if (status_.frozen) return;  // the model loops keep running, in step with the loop
+
+    PackedVector delta = PackedVector::Zero();
+    bool updated = false;
+    if (p_.estimator == EstimatorKind::kWindow) {
+      window_.rt_push(phi, s.error);
+      if (!window_.sums_finite()) {
+        numeric_failure();
+        return;
+      }
+      if (excited) {
+        const GatedSolve sol =
+            gated_solve(window_.gram(), window_.moment(), k_, p_.collinearity_tolerance,
+                        p_.unexcited_ratio, window_.error_energy(), window_.size(),
+                        p_.significance);
+        if (!sol.finite) {
+          numeric_failure();
+          return;
+        }
+        delta = sol.delta;
+        updated = sol.rank > 0;
+      }
+    } else if (excited) {
+      lowpass_.rt_push(phi, s.error);
+      delta = lowpass_.state();
+      if (!delta.allFinite()) {
+        numeric_failure();
+        return;
+      }
+      updated = true;
+    }
+    if (updated) {
+      ++status_.updates;
+    } else {
+      ++status_.gated_samples;
+    }
+    for (int a = 0; a < k_; ++a) {
+      const std::size_t i = learned_[static_cast<std::size_t>(a)];
+      estimate_[i] = p_.instruments[i] * delta(a);  // θ̃ = θ^IV θ^δ
+    }
+
+    watchdog(phi, s.error, excited);
+    if (status_.frozen) return;
+
+    for (std::size_t i : learned_) {
+      Adaptation& ad = adapt_[i];
+      const double input = sign_ * estimate_[i];
+      if (trust_bounded(p_, i)) {
+        // Anti-windup: the state is reset onto the bound, so θ leaves the bound as soon as
+        // the estimate points back inside.
+        const double next = ad.rt_step(input);
+        theta_[i] = std::clamp(next, p_.theta_min[i], p_.theta_max[i]);
+        if (theta_[i] != next) ad.set_output(theta_[i]);
+      } else {
+        theta_[i] = ad.rt_step(input);
+      }
+    }
+  }
+
+  void watchdog(const PackedVector& phi, double error, bool excited) {
+    if (excited) {
+      if (block_len_ == 0) block_start_theta_ = theta_;
+      block_R_ += phi * phi.transpose();
+      block_g_ += phi * error;
+      block_E_ += error * error;
+      ++block_len_;
+    }
+    const bool end = block_len_ > 0 && (!excited || block_len_ >= max_block_);
+    if (!end) return;
+    const double tr = block_R_.trace();
+    if (std::isfinite(tr) && tr > 0.0 && std::isfinite(block_E_)) {
+      const double rho = block_E_ / tr;
+      ++status_.blocks;
+      status_.last_rho = rho;
+      if (!have_best_ || rho < status_.best_rho) {
+        status_.best_rho = rho;
+        theta_good_ = block_start_theta_;
+        have_best_ = true;
+        bad_blocks_ = 0;
+        last_block_distance_ = 0.0;
+      } else {
+        // Fraction of this block's error energy that θ having moved away from the last
+        // good θ added: e ≈ Σ φᵢ (θᵢ − θᵢ*)/θᵢ^IV, so had θ stayed at θ_good the error would
+        // have been e − Φ Δ′ with Δ′ᵢ = (θᵢ − θ_goodᵢ)/θᵢ^IV, and
+        //   w = (‖e‖² − ‖e − Φ Δ′‖²)/‖e‖² = (2 Δ′ᵀ g − Δ′ᵀ R Δ′)/‖e‖².
+        // w > 0 only when the movement made the error worse; convergence gives w < 0.
+        PackedVector d = PackedVector::Zero();
+        for (int a = 0; a < k_; ++a) {
+          const std::size_t i = learned_[static_cast<std::size_t>(a)];
+          d(a) = (theta_[i] - theta_good_[i]) / p_.instruments[i];
+        }
+        const double explained =
+            block_E_ > 0.0 ? (2.0 * d.dot(block_g_) - d.dot(block_R_ * d)) / block_E_ : 0.0;
+        // Divergence is sustained growth caused by θ: the error energy is far above the
+        // best, the movement since the last good θ added most of it, and both the error and
+        // the distance from the last good θ grew since the previous block. Bounded wander of
+        // θ around θ* (the per-move optimum varies) fails the last two.
+        const double distance = d.norm();
+        const bool divergent = rho > p_.divergence_factor * status_.best_rho &&
+                               explained > p_.divergence_explained && rho > last_block_rho_ &&
+                               distance > last_block_distance_;
+        bad_blocks_ = divergent ? bad_blocks_ + 1 : 0;
+        last_block_distance_ = distance;
+        if (std::getenv("LEARN_DEBUG")) std::fprintf(stderr, "t=%.4f rho=%.3e best=%.3e w=%.3e bad=%d len=%lu th=%.6g %.6g est=%.3g %.3g\n", static_cast<double>(status_.samples) * ts_, rho, status_.best_rho, explained, bad_blocks_, static_cast<unsigned long>(block_len_), theta_[1], theta_[3], estimate_[1], estimate_[3]);
+        if (bad_blocks_ >= p_.divergence_blocks) {
+          for (std::size_t i : learned_) {
+            theta_[i] = theta_good_[i];
+            adapt_[i].set_output(theta_good_[i]);
+          }
+          ++status_.divergence_events;
+          freeze(LearnerEvent::kFrozenDivergence);
+        }
+      }
+      last_block_rho_ = rho;
+    }
+    block_R_.setZero();
+    block_g_.setZero();
+    block_E_ = 0.0;
+    block_len_ = 0;
+  }
+
+  void numeric_failure() {
+    // Keep the last good θ (θ is only ever written from finite values), report, and clear
+    // every state a non-finite value may have reached.
+    ++status_.numeric_events;
+    freeze(LearnerEvent::kFrozenNumeric);
+    bank_.reset();
+    clear_estimators();
+    estimate_.fill(0.0);
+  }
+
+  void clear_estimators() {
+    if (k_ == 0) return;
+    if (p_.estimator == EstimatorKind::kWindow) {
+      window_.reset();
+    } else {
+      lowpass_.reset();
+    }
+    block_R_.setZero();
+    block_g_.setZero();
+    block_E_ = 0.0;
+    block_len_ = 0;
+    bad_blocks_ = 0;
+  }
+
+  void restart_window() {
+    clear_estimators();
+    status_.holdoff_remaining = holdoff_;
+    ++status_.window_restarts;
+    status_.last_event = LearnerEvent::kWindowRestarted;
+  }
+
+  void freeze(LearnerEvent reason) {
+    if (!status_.frozen) {
+      status_.frozen = true;
+      status_.frozen_at_s = static_cast<double>(status_.samples) * ts_;
+    }
+    status_.last_event = reason;
+  }
+
+  void unfreeze() {
+    if (!status_.frozen) return;
+    status_.frozen = false;
+    clear_estimators();
+    status_.holdoff_remaining = holdoff_;
+    have_best_ = false;
+    status_.best_rho = 0.0;
+    last_block_rho_ = 0.0;
+    last_block_distance_ = 0.0;
+  }
+
+  static constexpr std::uint64_t kNever = std::numeric_limits<std::uint64_t>::max() / 2;
+
+  LearningParams p_;
+  // significance override for experiments
+
+  double ts_;
+  std::vector<std::size_t> learned_;
+  int k_ = 0;
+  std::size_t N_ = 1;
+  RegressorBank bank_;
+  WindowEstimator window_;
+  LowpassEstimator lowpass_;
+  std::vector<double> gain_;
+  std::array<Adaptation, kBasisCount> adapt_{};
+  Theta theta_{};
+  Theta estimate_{};
+  Theta theta_good_{};
+  Theta block_start_theta_{};
+  LearnerStatus status_{};
+  std::uint64_t since_moving_ = kNever;
+  std::uint64_t holdoff_ = 1;
+  std::uint64_t max_block_ = 1;
+  PackedMatrix block_R_ = PackedMatrix::Zero();
+  PackedVector block_g_ = PackedVector::Zero();
+  double block_E_ = 0.0;
+  std::uint64_t block_len_ = 0;
+  bool have_best_ = false;
+  double last_block_rho_ = 0.0;
+  double last_block_distance_ = 0.0;
+  int bad_blocks_ = 0;
+  double sign_ = 1.0;
+};
+
+Learner::Learner(const LearningParams& params, const FeedbackParams& feedback,
+                 const FeedforwardParams& feedforward, double sample_time,
+                 const SetpointSchedule* nominal)
+    : impl_(new LearnerImpl(params, feedback, feedforward, sample_time, nominal)) {}
+
+Learner::~Learner() { delete impl_; }
+Learner::Learner(Learner&& other) noexcept : impl_(other.impl_) { other.impl_ = nullptr; }
+Learner& Learner::operator=(Learner&& other) noexcept {
+  if (this != &other) {
+    delete impl_;
+    impl_ = other.impl_;
+    other.impl_ = nullptr;
+  }
+  return *this;
+}
+
+void Learner::step(const LearningSample& sample) { impl_->step(sample); }
+const Theta& Learner::theta() const { return impl_->theta_; }
+const Theta& Learner::estimate() const { return impl_->estimate_; }
+const LearnerStatus& Learner::status() const { return impl_->status_; }
+void Learner::restart_window() { impl_->restart_window(); }
+void Learner::freeze(LearnerEvent reason) { impl_->freeze(reason); }
+void Learner::unfreeze() { impl_->unfreeze(); }
+std::array<double, kBasisCount> Learner::regressors() const { return impl_->bank_.regressors(); }
+std::vector<double> Learner::lowpass_gain() const { return impl_->gain_; }
+const std::vector<std::size_t>& Learner::learned() const { return impl_->learned_; }
+double Learner::sample_time() const { return impl_->ts_; }
+std::uint64_t Learner::restart_holdoff_samples() const { return impl_->holdoff_; }
+void Learner::inject_adaptation_sign_fault_for_test() { impl_->sign_ = -1.0; }
+
+}  // namespace stagectl

@@ -1,0 +1,248 @@
+#include "stagectl/runtime/emulator.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#include "stagectl/runtime/realtime.hpp"
+
+namespace stagectl {
+
+std::string_view emulator_fault_name(EmulatorFault fault) {
+  switch (fault) {
+    case EmulatorFault::kNone:
+      return "none";
+    case EmulatorFault::kStop:
+      return "stop";
+    case EmulatorFault::kCorrupt:
+      return "corrupt";
+    case EmulatorFault::kFaultBit:
+      return "fault-bit";
+    case EmulatorFault::kJitter:
+      return "jitter";
+  }
+  return "unknown";
+}
+
+EmulatorFault parse_emulator_fault(std::string_view name) {
+  for (EmulatorFault f : {EmulatorFault::kStop, EmulatorFault::kCorrupt, EmulatorFault::kFaultBit,
+                          EmulatorFault::kJitter}) {
+    if (name == emulator_fault_name(f)) return f;
+  }
+  throw std::invalid_argument("unknown fault '" + std::string(name) +
+                              "': use stop, corrupt, fault-bit or jitter");
+}
+
+EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& settings)
+    : settings_(settings),
+      plant_(plant, settings.sample_time),
+      classifier_(settings.node_id),
+      node_id_(checked_node_id(settings.node_id)),
+      jitter_rng_(settings.jitter_seed) {
+  check_counts_per_meter(settings.scaling.counts_per_meter);
+  check_newton_per_count(settings.scaling.newton_per_count);
+  if (!(settings.sample_time > 0.0)) {
+    throw std::invalid_argument("emulator: sample time must be > 0");
+  }
+  if (settings.jitter_us < 0.0) throw std::invalid_argument("emulator: jitter_us must be ≥ 0");
+}
+
+void EmulatorCore::rt_activate_fault(EmulatorFault fault) noexcept {
+  if (fault == EmulatorFault::kNone) return;
+  active_ = fault;
+  corrupt_pending_ = fault == EmulatorFault::kCorrupt;
+  ++counters_.faults_injected;
+}
+
+void EmulatorCore::rt_check_fault_schedule() noexcept {
+  if (settings_.fault_after_cycles >= 0 && cycle_ == settings_.fault_after_cycles &&
+      active_ == EmulatorFault::kNone) {
+    rt_activate_fault(settings_.fault);
+  }
+}
+
+bool EmulatorCore::rt_encoder_frame(CanFrame& out) noexcept {
+  rt_check_fault_schedule();
+  if (active_ == EmulatorFault::kStop) return false;
+  EncoderMessage message;
+  // The same quantisation as `stagectl sim` (stagectl/protocol/scaling.hpp).
+  message.position_counts = position_to_counts(plant_.measured_position(), settings_.scaling);
+  message.sequence = sequence();
+  message.status = enable_ ? EncoderStatus::kDriveEnabled : std::uint8_t{0};
+  if (active_ == EmulatorFault::kFaultBit) message.status |= EncoderStatus::kDriveFault;
+  out = encode_encoder(message, node_id_, settings_.fd);
+  if (corrupt_pending_) {
+    out.data[7] = static_cast<std::uint8_t>(out.data[7] | 0x80u);  // a reserved status bit
+    corrupt_pending_ = false;
+  }
+  ++counters_.encoder_frames;
+  return true;
+}
+
+bool EmulatorCore::rt_offer(const CanFrame& frame) noexcept {
+  ActuatorMessage message;
+  if (classifier_.rt_classify(frame, message) != FrameKind::kOk) {
+    ++counters_.actuator_rejected;
+    return false;
+  }
+  last_echo_current_ = message.sequence == sequence();
+  if (settings_.lockstep && !last_echo_current_) {
+    ++counters_.actuator_stale;
+    return false;
+  }
+  enable_ = message.enable;
+  force_ = message.enable ? counts_to_force(message.force_counts, settings_.scaling) : 0.0;
+  counters_.last_force_counts = message.force_counts;
+  counters_.last_enable = message.enable;
+  ++counters_.actuator_frames;
+  return true;
+}
+
+void EmulatorCore::rt_step() noexcept {
+  if (!enable_) ++counters_.disabled_cycles;
+  plant_.step(enable_ ? force_ : 0.0);
+  ++cycle_;
+  ++counters_.cycles;
+}
+
+std::int64_t EmulatorCore::rt_jitter_ns() noexcept {
+  if (active_ != EmulatorFault::kJitter || settings_.jitter_us <= 0.0) return 0;
+  std::uniform_real_distribution<double> delay(0.0, settings_.jitter_us * 1e3);
+  return static_cast<std::int64_t>(delay(jitter_rng_));
+}
+
+EmulatorCounters EmulatorCore::counters() const noexcept {
+  return counters_;
+}
+
+EmulatorRunner::EmulatorRunner(EmulatorCore& core, CanTransport& transport)
+    : core_(core), transport_(transport) {}
+
+bool EmulatorRunner::rt_stopping(const std::atomic<bool>* external_stop) const noexcept {
+  if (stop_.load(std::memory_order_relaxed)) return true;
+  if (external_stop && external_stop->load(std::memory_order_relaxed)) return true;
+  const std::int64_t max = core_.settings().max_cycles;
+  return max > 0 && core_.cycle() >= max;
+}
+
+void EmulatorRunner::rt_poll_fault_request() noexcept {
+  const std::uint32_t requests = fault_requests_.load(std::memory_order_relaxed);
+  if (requests != fault_requests_seen_) {
+    fault_requests_seen_ = requests;
+    const EmulatorFault fault = core_.settings().fault == EmulatorFault::kNone
+                                    ? EmulatorFault::kStop
+                                    : core_.settings().fault;
+    core_.rt_activate_fault(fault);
+  }
+}
+
+bool EmulatorRunner::rt_send_encoder() noexcept {
+  CanFrame frame;
+  if (!core_.rt_encoder_frame(frame)) return false;
+  const std::int64_t jitter = core_.rt_jitter_ns();
+  if (jitter > 0) rt_sleep_until(monotonic_ns() + jitter);
+  if (transport_.rt_send(frame) != TxStatus::kOk) return false;
+  return true;
+}
+
+EmulatorCounters EmulatorRunner::counters() const noexcept {
+  EmulatorCounters c = core_.counters();
+  c.resends = resends_;
+  c.tx_failures = tx_failures_;
+  return c;
+}
+
+void EmulatorRunner::run(const std::atomic<bool>* external_stop) noexcept {
+  running_.store(true, std::memory_order_relaxed);
+  if (core_.settings().lockstep) {
+    rt_run_lockstep(external_stop);
+  } else {
+    rt_run_realtime(external_stop);
+  }
+  running_.store(false, std::memory_order_relaxed);
+}
+
+// Lockstep: send encoder frame k, wait for the actuator frame echoing k, apply that force for
+// one period, step. Deterministic: the plant sees exactly the forces of the daemon's cycles.
+void EmulatorRunner::rt_run_lockstep(const std::atomic<bool>* external_stop) noexcept {
+  const auto resend_ns = static_cast<std::int64_t>(core_.settings().resend_timeout_s * 1e9);
+  constexpr std::int64_t kPollNs = 1'000'000;  // stop-flag latency while waiting
+  const auto* consumed = core_.settings().pace_consumed;
+  const auto* produced = core_.settings().pace_produced;
+  const double max_rate = core_.settings().lockstep_max_rate_hz;
+  const std::int64_t min_period_ns =
+      max_rate > 0.0 ? static_cast<std::int64_t>(std::llround(1e9 / max_rate)) : 0;
+  std::int64_t next_send_ns = monotonic_ns();
+  while (!rt_stopping(external_stop)) {
+    rt_poll_fault_request();
+    if (min_period_ns > 0) {
+      rt_sleep_until(next_send_ns);
+      // No catch-up bursts after a stall: the next slot is at least a period from now.
+      next_send_ns = std::max(next_send_ns + min_period_ns, monotonic_ns());
+    }
+    if (consumed && produced) {
+      while (consumed->load(std::memory_order_acquire) <
+                 produced->load(std::memory_order_acquire) &&
+             !rt_stopping(external_stop)) {
+        rt_sleep_until(monotonic_ns() + 5'000);
+      }
+    }
+    if (!rt_send_encoder()) {
+      if (core_.active_fault() == EmulatorFault::kStop) {
+        rt_sleep_until(monotonic_ns() + kPollNs);  // silent drive: idle until stopped
+        continue;
+      }
+      ++tx_failures_;
+    }
+    std::int64_t sent_at = monotonic_ns();
+    bool answered = false;
+    while (!answered && !rt_stopping(external_stop)) {
+      const std::int64_t now = monotonic_ns();
+      if (now - sent_at >= resend_ns) {
+        ++resends_;
+        rt_send_encoder();
+        sent_at = monotonic_ns();
+        continue;
+      }
+      CanFrame frame;
+      const std::int64_t wait = std::min(kPollNs, sent_at + resend_ns - now);
+      if (transport_.rt_receive(frame, wait) == RxStatus::kFrame) answered = core_.rt_offer(frame);
+    }
+    if (!answered) break;
+    core_.rt_step();
+    cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
+  }
+}
+
+// Real-time mode: on its own clock (phased to the daemon's grid), send the current sample,
+// wait a bounded time for the force answering it, step with the newest force received.
+void EmulatorRunner::rt_run_realtime(const std::atomic<bool>* external_stop) noexcept {
+  const auto period_ns =
+      static_cast<std::int64_t>(std::llround(core_.settings().sample_time * 1e9));
+  const auto offset_ns =
+      static_cast<std::int64_t>(std::llround(core_.settings().phase_offset_s * 1e9));
+  const auto window_ns = static_cast<std::int64_t>(core_.settings().answer_window_fraction *
+                                                   static_cast<double>(period_ns));
+  PeriodicTimer timer(period_ns);
+  timer.start(next_grid_deadline(monotonic_ns() + period_ns, period_ns, offset_ns));
+  while (!rt_stopping(external_stop)) {
+    const TimerTick tick = timer.rt_wait_next();
+    rt_poll_fault_request();
+    if (!rt_send_encoder() && core_.active_fault() != EmulatorFault::kStop) ++tx_failures_;
+    CanFrame frame;
+    bool answered = false;
+    const std::int64_t deadline = tick.deadline_ns + window_ns;
+    while (!answered) {
+      const std::int64_t remaining = deadline - monotonic_ns();
+      if (remaining <= 0) break;
+      if (transport_.rt_receive(frame, remaining) != RxStatus::kFrame) break;
+      if (core_.rt_offer(frame)) answered = core_.last_echo_current();
+    }
+    while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.rt_offer(frame);
+    core_.rt_step();
+    cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
+  }
+}
+
+}  // namespace stagectl

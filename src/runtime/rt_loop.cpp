@@ -1,0 +1,263 @@
+#include "stagectl/runtime/rt_loop.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace stagectl {
+
+namespace {
+// Histogram ranges: 100 ns .. 1 s for times, 1 .. 256 for sequence gaps; 20 bins per decade
+// (12 % resolution, stagectl/concurrency/histogram.hpp).
+constexpr double kTimeLo = 100.0;
+constexpr double kTimeHi = 1e9;
+}  // namespace
+
+RtStats::RtStats()
+    : wake_latency_ns(kTimeLo, kTimeHi),
+      compute_ns(kTimeLo, kTimeHi),
+      frame_age_ns(kTimeLo, kTimeHi),
+      sequence_gap(1.0, 257.0) {}
+
+RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_duration,
+                                double tail_s, bool run_forever) {
+  RtLoopSettings s;
+  s.clock = config.loop.clock;
+  s.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config.loop.rate_hz));
+  s.rx_window_ns = static_cast<std::int64_t>(std::llround(config.loop.rx_window_us * 1e3));
+  s.node_id = config.can.node_id;
+  s.fd = config.can.fd;
+  s.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+  // Exactly the sample count of `stagectl sim` (src/sim/simulator.cpp): ceil(duration / Ts).
+  s.end_cycle = run_forever ? 0
+                            : static_cast<std::int64_t>(std::ceil((schedule_duration + tail_s) /
+                                                                  config.loop.sample_time()));
+  s.max_frame_age_ns = s.period_ns * std::max(1, config.safety.encoder_timeout_cycles);
+  return s;
+}
+
+RtLoop::RtLoop(const RtLoopSettings& settings, ServoController& servo, SafetyMonitor& safety,
+               CanTransport& transport, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
+               RtStats& stats, const Theta& initial_theta)
+    : settings_(settings),
+      servo_(servo),
+      safety_(safety),
+      transport_(transport),
+      ring_(ring),
+      theta_buffer_(theta),
+      stats_(stats),
+      classifier_(settings.node_id),
+      node_id_(checked_node_id(settings.node_id)),
+      timer_(settings.period_ns),
+      theta_(initial_theta) {}
+
+void RtLoop::rt_start() noexcept {
+  // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
+  timer_.start(next_grid_deadline(monotonic_ns() + settings_.period_ns, settings_.period_ns, 0));
+  stats_.running.store(true, std::memory_order_relaxed);
+}
+
+void RtLoop::rt_send_actuator(std::int32_t force_counts, bool enable) noexcept {
+  ActuatorMessage message;
+  message.force_counts = enable ? force_counts : 0;
+  message.sequence = last_used_sequence_;
+  message.enable = enable;
+  last_sent_ = message;
+  answered_any_ = true;
+  last_answered_sequence_ = message.sequence;
+  const TxStatus status = transport_.rt_send(encode_actuator(message, node_id_, settings_.fd));
+  if (status == TxStatus::kQueueFull) {
+    stats_.tx_queue_full.fetch_add(1, std::memory_order_relaxed);
+  } else if (status == TxStatus::kError) {
+    stats_.tx_errors.fetch_add(1, std::memory_order_relaxed);
+  }
+}
+
+// Which received frames are acted on (issue 4: only in-order frames; jumps, duplicates and
+// malformed frames are counted by kind in the classifier and ignored), with two lockstep
+// recoveries that never act on anything twice:
+//   - a duplicate of the frame we last answered: resend that same actuator frame (our frame
+//     was lost, the drive repeats its sample);
+//   - a repeat of a frame that was ignored as a sequence jump (the drive resends the sample it
+//     is waiting on): it is the drive's current sample and is used once.
+RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
+                                 bool check_age) noexcept {
+  EncoderMessage message;
+  const FrameKind kind = classifier_.rt_classify(frame, message);
+  bool use = false;
+  if (kind == FrameKind::kOk) {
+    use = true;
+  } else if (kind == FrameKind::kDuplicate) {
+    if (answered_any_ && message.sequence == last_answered_sequence_) {
+      stats_.retransmits.fetch_add(1, std::memory_order_relaxed);
+      transport_.rt_send(encode_actuator(last_sent_, node_id_, settings_.fd));
+      return Accept::kRetransmit;
+    }
+    use = !have_first_ || message.sequence != last_used_sequence_;
+    if (!use) stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
+  } else if (kind == FrameKind::kSequenceJump) {
+    stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
+  }
+  if (!use) return Accept::kNone;
+  if (check_age && rx_ns > 0 && monotonic_ns() - rx_ns > settings_.max_frame_age_ns) {
+    stats_.stale_frames.fetch_add(1, std::memory_order_relaxed);
+    return Accept::kNone;
+  }
+  encoder_ = message;
+  encoder_rx_ns_ = rx_ns;
+  return Accept::kFresh;
+}
+
+bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
+  while (true) {
+    const std::int64_t remaining = std::max<std::int64_t>(0, deadline_ns - monotonic_ns());
+    CanFrame frame;
+    std::int64_t rx_ns = 0;
+    const RxStatus status = transport_.rt_receive(frame, remaining, &rx_ns);
+    if (status != RxStatus::kFrame) return false;  // timeout, or an error (counted inside)
+    if (rt_accept(frame, rx_ns, check_age) == Accept::kFresh) return true;
+    if (remaining == 0) return false;
+  }
+}
+
+// loop.clock encoder: the drive is the time master. Each fresh frame starts a cycle; a period
+// without one is a missed cycle (the safety monitor counts them).
+bool RtLoop::rt_cycle_encoder_clock() noexcept {
+  const bool fresh = rt_wait_frame(monotonic_ns() + settings_.period_ns, false);
+  const std::int64_t start = monotonic_ns();
+  if (fresh) {
+    if (have_first_) {
+      k_ += static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_);
+    } else {
+      k_ = 0;
+    }
+    if (encoder_rx_ns_ > 0) {
+      stats_.wake_latency_ns.record(static_cast<double>(start - encoder_rx_ns_));
+    }
+  }
+  return rt_control(fresh, start);
+}
+
+// loop.clock timer: our own absolute deadlines; then the newest encoder frame, waiting at most
+// loop.rx_window_us for a fresh one.
+bool RtLoop::rt_cycle_timer_clock() noexcept {
+  const TimerTick tick = timer_.rt_wait_next();
+  stats_.wake_latency_ns.record(static_cast<double>(tick.wake_ns - tick.deadline_ns));
+  stats_.overruns.store(timer_.overruns(), std::memory_order_relaxed);
+  stats_.skipped_periods.store(timer_.skipped_periods(), std::memory_order_relaxed);
+  bool fresh = false;
+  CanFrame frame;
+  std::int64_t rx_ns = 0;
+  while (transport_.rt_receive(frame, 0, &rx_ns) == RxStatus::kFrame) {
+    if (rt_accept(frame, rx_ns, true) == Accept::kFresh) fresh = true;  // keep the newest
+  }
+  if (!fresh) fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
+  if (!have_first_ && fresh) tick_origin_ = tick.index;
+  k_ = tick.index - tick_origin_;
+  return rt_control(fresh, tick.wake_ns);
+}
+
+bool RtLoop::rt_cycle() noexcept {
+  stats_.cycles.fetch_add(1, std::memory_order_relaxed);
+  return settings_.clock == LoopParams::Clock::kEncoder ? rt_cycle_encoder_clock()
+                                                        : rt_cycle_timer_clock();
+}
+
+bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
+  // θ applied in this cycle: the newest the learning thread has published (wait-free).
+  theta_buffer_.rt_read(theta_);
+  if (!have_first_) {
+    // Waiting for the drive: nothing to control, nothing to time out yet.
+    if (!fresh) return true;
+    have_first_ = true;
+  } else if (fresh) {
+    stats_.sequence_gap.record(
+        static_cast<double>(static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_)));
+  }
+  if (fresh) {
+    last_used_sequence_ = encoder_.sequence;
+    if (encoder_rx_ns_ > 0) {
+      stats_.frame_age_ns.record(static_cast<double>(monotonic_ns() - encoder_rx_ns_));
+    }
+  } else {
+    stats_.missed_cycles.fetch_add(1, std::memory_order_relaxed);
+  }
+
+  SafetyInput input;
+  input.encoder_fresh = fresh;
+  input.encoder_status = fresh ? encoder_.status : std::uint8_t{0};
+  ServoCycle cycle;
+  const bool compute = fresh && !safety_.safe_state();
+  if (compute) {
+    const double y = counts_to_position(encoder_.position_counts, settings_.scaling);
+    cycle = servo_.rt_cycle(k_, y, theta_);
+    input.following_error = cycle.error;
+    input.force_demand = cycle.u_ff + cycle.u_fb;
+  }
+  const SafetyDecision decision = safety_.rt_update(k_, input);
+  if (decision.cleared) servo_.reset();  // re-close the loop from a clean controller state
+
+  if (decision.safe_state || (fresh && !compute)) {
+    // Safe state (or the cycle that left it): every cycle a zero-force, enable = 0 frame, so
+    // that a drive that missed one still stops; every fresh frame is answered (lockstep).
+    rt_send_actuator(0, false);
+    if (decision.safe_state) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
+  } else if (compute) {
+    RtSample sample;
+    sample.learning = LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving};
+    sample.time = cycle.time;
+    sample.cycle = k_;
+    sample.push_sequence = push_sequence_++;
+    sample.move_index = cycle.move_index;
+    ring_.rt_push(sample);  // a full ring is counted there; the loop never waits
+    // Counted before the force goes out, so that whoever sees the force also sees the count.
+    stats_.closed_cycles.fetch_add(1, std::memory_order_release);
+    rt_send_actuator(force_to_counts(cycle.force, settings_.scaling), true);
+  }
+
+  stats_.last_cycle.store(k_, std::memory_order_relaxed);
+  stats_.safe_state.store(decision.safe_state, std::memory_order_relaxed);
+  if (decision.tripped) {
+    stats_.safety_trips.store(safety_.trips(), std::memory_order_relaxed);
+    stats_.safety_trip_cycle.store(safety_.latch().cycle, std::memory_order_relaxed);
+  }
+  stats_.safety_cause.store(static_cast<std::uint8_t>(safety_.last_trip().cause),
+                            std::memory_order_relaxed);
+  stats_.compute_ns.record(static_cast<double>(monotonic_ns() - start_ns));
+  k_next_ = k_ + 1;
+  return !(fresh && settings_.end_cycle > 0 && k_ + 1 >= settings_.end_cycle);
+}
+
+void RtLoop::rt_shutdown() noexcept {
+  // A lockstep drive waits for the echo of the sample it sent last: answer that one (if it is
+  // queued) so that the zero force is applied, not just seen.
+  // In the encoder clock the drive's next sample is usually in flight: wait up to two periods.
+  CanFrame frame;
+  std::int64_t rx_ns = 0;
+  std::int64_t wait_ns =
+      settings_.clock == LoopParams::Clock::kEncoder ? 2 * settings_.period_ns : 0;
+  while (transport_.rt_receive(frame, wait_ns, &rx_ns) == RxStatus::kFrame) {
+    EncoderMessage message;
+    const FrameKind kind = classifier_.rt_classify(frame, message);
+    if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump ||
+        kind == FrameKind::kDuplicate) {
+      last_used_sequence_ = message.sequence;
+      wait_ns = 0;  // then only what is already queued
+    }
+  }
+  for (int i = 0; i < settings_.shutdown_frames; ++i) {
+    rt_send_actuator(0, false);
+    stats_.shutdown_frames.fetch_add(1, std::memory_order_relaxed);
+  }
+  stats_.running.store(false, std::memory_order_relaxed);
+  stats_.finished.store(true, std::memory_order_relaxed);
+}
+
+void RtLoop::rt_run(const std::atomic<bool>& stop) noexcept {
+  rt_start();
+  while (!stop.load(std::memory_order_relaxed)) {
+    if (!rt_cycle()) break;
+  }
+  rt_shutdown();
+}
+
+}  // namespace stagectl

@@ -1,0 +1,28 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# One test program per file. tests/core/* link the pure core alone; tests/shell/* link the
+# Linux shell. Tests find the repository's config files through STAGECTL_SOURCE_DIR.
+function(stagectl_add_test_dir dir lib)
+  file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
+  foreach(src IN LISTS test_sources)
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE ${lib} GTest::gtest GTest::gtest_main stagectl_warnings)
+    target_compile_definitions(${name} PRIVATE STAGECTL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+                                               STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
+    # Tests of threaded code also carry the label "threaded", which the TSan build runs.
+    set(labels ${dir})
+    if(name MATCHES "concurrency|runtime|virtual_bus|no_alloc|threaded")
+      list(APPEND labels threaded)
+    endif()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}")
+  endforeach()
+endfunction()
+
+stagectl_add_test_dir(core stagectl_core)
+stagectl_add_test_dir(shell stagectl_shell)
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/vcan/CMakeLists.txt)
+  add_subdirectory(vcan)
+endif()

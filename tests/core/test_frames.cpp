@@ -1,0 +1,434 @@
+// Golden-byte and behaviour tests of the frame protocol (docs/protocol.md). The expected
+// bytes are written out by hand from the protocol definition (little-endian, two's
+// complement), not produced by the encoder.
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <initializer_list>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include "stagectl/protocol/codec.hpp"
+#include "stagectl/protocol/frames.hpp"
+
+namespace stagectl {
+namespace {
+
+std::vector<std::uint8_t> payload(const CanFrame& f) {
+  return std::vector<std::uint8_t>(f.data, f.data + f.length);
+}
+
+CanFrame frame_with(std::uint32_t id, std::initializer_list<std::uint8_t> bytes, bool fd = true) {
+  CanFrame f;
+  f.id = id;
+  f.fd = fd;
+  f.bit_rate_switch = fd;
+  f.length = static_cast<std::uint8_t>(bytes.size());
+  std::size_t i = 0;
+  for (auto b : bytes) f.data[i++] = b;
+  return f;
+}
+
+using Bytes = std::vector<std::uint8_t>;
+
+// ---- Encoder message: golden bytes -------------------------------------------------------
+
+TEST(EncoderFrame, MinusOneCountIsAllOnes) {
+  const CanFrame f = encode_encoder({-1, 0x00, 0x00}, 1, true);
+  EXPECT_EQ(f.id, 0x181u);
+  EXPECT_EQ(f.length, 8);
+  EXPECT_TRUE(f.fd);
+  EXPECT_TRUE(f.bit_rate_switch);
+  EXPECT_FALSE(f.extended || f.remote || f.error);
+  EXPECT_EQ(payload(f), (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00}));
+}
+
+TEST(EncoderFrame, GoldenBytes) {
+  struct Case {
+    std::int64_t position;
+    std::uint8_t sequence;
+    std::uint8_t status;
+    Bytes bytes;
+  };
+  const std::vector<Case> cases = {
+      {0x00123456789A, 0x00, 0x00, {0x9a, 0x78, 0x56, 0x34, 0x12, 0x00, 0x00, 0x00}},
+      {0, 0xab, 0x05, {0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xab, 0x05}},
+      {1, 0xff, 0x07, {0x01, 0x00, 0x00, 0x00, 0x00, 0x00, 0xff, 0x07}},
+      {-2, 0x01, 0x04, {0xfe, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01, 0x04}},
+      {-0x123456789A, 0x10, 0x02, {0x66, 0x87, 0xa9, 0xcb, 0xed, 0xff, 0x10, 0x02}},
+      {(std::int64_t{1} << 47) - 1, 0, 0, {0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0}},
+      {-(std::int64_t{1} << 47), 0, 0, {0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0, 0}},
+  };
+  for (const auto& c : cases) {
+    const CanFrame f = encode_encoder({c.position, c.sequence, c.status}, 5, false);
+    EXPECT_EQ(f.id, 0x185u);
+    EXPECT_FALSE(f.fd);
+    EXPECT_FALSE(f.bit_rate_switch);
+    EXPECT_EQ(payload(f), c.bytes) << "position " << c.position;
+
+    EncoderMessage m;
+    ASSERT_EQ(decode_encoder(frame_with(0x185, {c.bytes[0], c.bytes[1], c.bytes[2], c.bytes[3],
+                                                c.bytes[4], c.bytes[5], c.bytes[6], c.bytes[7]}),
+                             5, m),
+              DecodeStatus::kOk);
+    EXPECT_EQ(m.position_counts, c.position);
+    EXPECT_EQ(m.sequence, c.sequence);
+    EXPECT_EQ(m.status, c.status);
+  }
+}
+
+TEST(EncoderFrame, OutOfRangePositionSaturatesAndUndefinedStatusBitsAreCleared) {
+  const CanFrame hi = encode_encoder({std::int64_t{1} << 50, 0, 0xff}, 1, true);
+  EXPECT_EQ(payload(hi), (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0x00, 0x07}));
+  const CanFrame lo = encode_encoder({std::numeric_limits<std::int64_t>::min(), 0, 0}, 1, true);
+  EXPECT_EQ(payload(lo), (Bytes{0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x00, 0x00}));
+}
+
+TEST(EncoderFrame, DecodeSignExtendsBit47) {
+  EncoderMessage m;
+  ASSERT_EQ(decode_encoder(frame_with(0x181, {0, 0, 0, 0, 0, 0x80, 0, 0}), 1, m),
+            DecodeStatus::kOk);
+  EXPECT_EQ(m.position_counts, -(std::int64_t{1} << 47));
+  ASSERT_EQ(decode_encoder(frame_with(0x181, {0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0}), 1, m),
+            DecodeStatus::kOk);
+  EXPECT_EQ(m.position_counts, (std::int64_t{1} << 47) - 1);
+}
+
+// ---- Actuator message: golden bytes ------------------------------------------------------
+
+TEST(ActuatorFrame, GoldenBytes) {
+  struct Case {
+    std::int32_t force;
+    std::uint8_t sequence;
+    bool enable;
+    Bytes bytes;
+  };
+  const std::vector<Case> cases = {
+      {0x12345678, 0x9c, true, {0x78, 0x56, 0x34, 0x12, 0x9c, 0x01, 0x00, 0x00}},
+      {-1, 0x00, true, {0xff, 0xff, 0xff, 0xff, 0x00, 0x01, 0x00, 0x00}},
+      {-2, 0xff, false, {0xfe, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00}},
+      {0, 0x00, false, {0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00}},
+      {std::numeric_limits<std::int32_t>::max(), 1, true, {0xff, 0xff, 0xff, 0x7f, 1, 1, 0, 0}},
+      {std::numeric_limits<std::int32_t>::min(), 2, true, {0x00, 0x00, 0x00, 0x80, 2, 1, 0, 0}},
+  };
+  for (const auto& c : cases) {
+    const CanFrame f = encode_actuator({c.force, c.sequence, c.enable}, 127, true);
+    EXPECT_EQ(f.id, 0x27fu);
+    EXPECT_EQ(f.length, 8);
+    EXPECT_TRUE(f.fd && f.bit_rate_switch);
+    EXPECT_EQ(payload(f), c.bytes) << "force " << c.force;
+
+    CanFrame g;
+    g.id = 0x27f;
+    g.length = 8;
+    for (int i = 0; i < 8; ++i) g.data[i] = c.bytes[static_cast<std::size_t>(i)];
+    ActuatorMessage m;
+    ASSERT_EQ(decode_actuator(g, 127, m), DecodeStatus::kOk);
+    EXPECT_EQ(m.force_counts, c.force);
+    EXPECT_EQ(m.sequence, c.sequence);
+    EXPECT_EQ(m.enable, c.enable);
+  }
+}
+
+// ---- Every decode error kind, both messages ------------------------------------------------
+
+TEST(Decode, ErrorKinds) {
+  const CanFrame good_enc = encode_encoder({42, 7, EncoderStatus::kDriveEnabled}, 1, true);
+  const CanFrame good_act = encode_actuator({42, 7, true}, 1, true);
+  EncoderMessage em;
+  ActuatorMessage am;
+  ASSERT_EQ(decode_encoder(good_enc, 1, em), DecodeStatus::kOk);
+  ASSERT_EQ(decode_actuator(good_act, 1, am), DecodeStatus::kOk);
+
+  // Wrong id: another node, and the other message type.
+  EXPECT_EQ(decode_encoder(good_enc, 2, em), DecodeStatus::kWrongId);
+  EXPECT_EQ(decode_encoder(good_act, 1, em), DecodeStatus::kWrongId);
+  EXPECT_EQ(decode_actuator(good_enc, 1, am), DecodeStatus::kWrongId);
+
+  for (int len_i : {0, 1, 7, 12, 64}) {
+    const auto len = static_cast<std::uint8_t>(len_i);
+    CanFrame e = good_enc, a = good_act;
+    e.length = len;
+    a.length = len;
+    EXPECT_EQ(decode_encoder(e, 1, em), DecodeStatus::kWrongLength) << int{len};
+    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kWrongLength) << int{len};
+  }
+
+  for (int flag = 0; flag < 3; ++flag) {
+    CanFrame e = good_enc, a = good_act;
+    for (CanFrame* f : {&e, &a}) {
+      if (flag == 0) f->extended = true;
+      if (flag == 1) f->remote = true;
+      if (flag == 2) f->error = true;
+    }
+    EXPECT_EQ(decode_encoder(e, 1, em), DecodeStatus::kWrongFlags) << flag;
+    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kWrongFlags) << flag;
+  }
+
+  for (int bit = 3; bit < 8; ++bit) {
+    CanFrame e = good_enc;
+    e.data[7] = static_cast<std::uint8_t>(e.data[7] | (1u << bit));
+    EXPECT_EQ(decode_encoder(e, 1, em), DecodeStatus::kReservedBits) << bit;
+  }
+  for (int bit = 1; bit < 8; ++bit) {
+    CanFrame a = good_act;
+    a.data[5] = static_cast<std::uint8_t>(a.data[5] | (1u << bit));
+    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kReservedBits) << bit;
+  }
+  for (int byte = 6; byte < 8; ++byte) {
+    CanFrame a = good_act;
+    a.data[byte] = 0x01;
+    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kReservedBits) << byte;
+  }
+
+  // A failed decode leaves the output untouched.
+  EncoderMessage sentinel{-77, 3, 1};
+  CanFrame bad = good_enc;
+  bad.length = 7;
+  decode_encoder(bad, 1, sentinel);
+  EXPECT_EQ(sentinel.position_counts, -77);
+
+  // Classic and FD frames decode alike; bytes beyond 8 in an FD buffer are ignored only if the
+  // length says 8.
+  CanFrame classic = encode_encoder({42, 7, EncoderStatus::kDriveEnabled}, 1, false);
+  classic.data[20] = 0xee;
+  ASSERT_EQ(decode_encoder(classic, 1, em), DecodeStatus::kOk);
+  EXPECT_EQ(em.position_counts, 42);
+}
+
+TEST(Decode, RandomRoundTrip) {
+  std::mt19937_64 rng(12345);
+  std::uniform_int_distribution<std::int64_t> pos(std::int64_t{-1} << 47,
+                                                  (std::int64_t{1} << 47) - 1);
+  std::uniform_int_distribution<std::int32_t> force(std::numeric_limits<std::int32_t>::min(),
+                                                    std::numeric_limits<std::int32_t>::max());
+  std::uniform_int_distribution<int> byte(0, 255);
+  for (int i = 0; i < 20000; ++i) {
+    const EncoderMessage e{pos(rng), static_cast<std::uint8_t>(byte(rng)),
+                           static_cast<std::uint8_t>(byte(rng) & kEncoderStatusMask)};
+    EncoderMessage e2;
+    ASSERT_EQ(decode_encoder(encode_encoder(e, 3, (i & 1) != 0), 3, e2), DecodeStatus::kOk);
+    ASSERT_EQ(e2.position_counts, e.position_counts);
+    ASSERT_EQ(e2.sequence, e.sequence);
+    ASSERT_EQ(e2.status, e.status);
+    const ActuatorMessage a{force(rng), static_cast<std::uint8_t>(byte(rng)), (i & 2) != 0};
+    ActuatorMessage a2;
+    ASSERT_EQ(decode_actuator(encode_actuator(a, 3, (i & 1) != 0), 3, a2), DecodeStatus::kOk);
+    ASSERT_EQ(a2.force_counts, a.force_counts);
+    ASSERT_EQ(a2.sequence, a.sequence);
+    ASSERT_EQ(a2.enable, a.enable);
+  }
+}
+
+TEST(PayloadLength, DlcCodes) {
+  for (int n = 0; n <= 64; ++n) {
+    const auto len = static_cast<std::uint8_t>(n);
+    EXPECT_EQ(valid_payload_length(len, false), n <= 8) << n;
+    const bool fd_ok =
+        n <= 8 || n == 12 || n == 16 || n == 20 || n == 24 || n == 32 || n == 48 || n == 64;
+    EXPECT_EQ(valid_payload_length(len, true), fd_ok) << n;
+  }
+  EXPECT_FALSE(valid_payload_length(65, true));
+}
+
+TEST(NodeId, RangeIsChecked) {
+  EXPECT_EQ(checked_node_id(0), 0u);
+  EXPECT_EQ(checked_node_id(127), 127u);
+  EXPECT_THROW(checked_node_id(-1), std::invalid_argument);
+  EXPECT_THROW(checked_node_id(128), std::invalid_argument);
+  // The two ID blocks are disjoint for every valid node.
+  EXPECT_LT(encoder_id(kMaxNodeId), actuator_id(0));
+  EXPECT_LE(actuator_id(kMaxNodeId), 0x7ffu);
+}
+
+// ---- Conversions ---------------------------------------------------------------------------
+
+TEST(Conversion, MetersToCounts) {
+  // 1e10 counts/m: one count is 0.1 nm.
+  EXPECT_EQ(meters_to_counts(1e-9, 1e10).counts, 10);
+  EXPECT_EQ(meters_to_counts(0.1, 1e10).counts, 1000000000);
+  EXPECT_EQ(meters_to_counts(-0.123456789, 1e10).counts, -1234567890);
+  // Round half away from zero (0.5 and 2.5 counts are exact in binary: 2^-1 and 5·2^-1).
+  EXPECT_EQ(meters_to_counts(0.5, 1.0).counts, 1);
+  EXPECT_EQ(meters_to_counts(-0.5, 1.0).counts, -1);
+  EXPECT_EQ(meters_to_counts(2.5, 1.0).counts, 3);
+  EXPECT_EQ(meters_to_counts(0.49, 1.0).counts, 0);
+  EXPECT_FALSE(meters_to_counts(1.0, 1e10).saturated);
+
+  // 48-bit range at 1e10 counts/m is ±14073.7 m.
+  const double limit_m = std::ldexp(1.0, 47) / 1e10;
+  auto hi = meters_to_counts(limit_m * 1.01, 1e10);
+  EXPECT_TRUE(hi.saturated);
+  EXPECT_EQ(hi.counts, kPosition48Max);
+  auto lo = meters_to_counts(-limit_m * 1.01, 1e10);
+  EXPECT_TRUE(lo.saturated);
+  EXPECT_EQ(lo.counts, kPosition48Min);
+  // The exact ends are representable.
+  auto end_lo = meters_to_counts(-std::ldexp(1.0, 47), 1.0);
+  EXPECT_FALSE(end_lo.saturated);
+  EXPECT_EQ(end_lo.counts, kPosition48Min);
+  auto over = meters_to_counts(std::ldexp(1.0, 47), 1.0);
+  EXPECT_TRUE(over.saturated);
+  EXPECT_EQ(over.counts, kPosition48Max);
+  EXPECT_TRUE(meters_to_counts(std::nan(""), 1e10).saturated);
+  EXPECT_TRUE(meters_to_counts(INFINITY, 1e10).saturated);
+
+  EXPECT_DOUBLE_EQ(counts_to_meters(10, 1e10), 1e-9);
+  EXPECT_DOUBLE_EQ(counts_to_meters(-1234567890, 1e10), -0.123456789);
+  // Quantisation error of a round trip is at most half a count.
+  for (double x = -0.2; x < 0.2; x += 0.0123456789) {
+    EXPECT_LE(std::abs(counts_to_meters(meters_to_counts(x, 1e10).counts, 1e10) - x), 0.5e-10);
+  }
+}
+
+TEST(Conversion, NewtonsToCounts) {
+  EXPECT_EQ(newtons_to_counts(1.0, 1e-6).counts, 1000000);
+  EXPECT_EQ(newtons_to_counts(-2.5e-6, 1e-6).counts, -3);   // -2.5 → -3 (away from zero)
+  EXPECT_FALSE(newtons_to_counts(2000.0, 1e-6).saturated);  // 2e9 < 2^31
+  auto hi = newtons_to_counts(3000.0, 1e-6);
+  EXPECT_TRUE(hi.saturated);
+  EXPECT_EQ(hi.counts, std::numeric_limits<std::int32_t>::max());
+  auto lo = newtons_to_counts(-3000.0, 1e-6);
+  EXPECT_TRUE(lo.saturated);
+  EXPECT_EQ(lo.counts, std::numeric_limits<std::int32_t>::min());
+  auto edge = newtons_to_counts(-2147483648.0, 1.0);
+  EXPECT_FALSE(edge.saturated);
+  EXPECT_EQ(edge.counts, std::numeric_limits<std::int32_t>::min());
+  EXPECT_TRUE(newtons_to_counts(2147483648.0, 1.0).saturated);
+  EXPECT_TRUE(newtons_to_counts(std::nan(""), 1e-6).saturated);
+  EXPECT_EQ(newtons_to_counts(std::nan(""), 1e-6).counts, 0);
+  EXPECT_DOUBLE_EQ(counts_to_newtons(1000000, 1e-6), 1.0);
+  EXPECT_DOUBLE_EQ(counts_to_newtons(-3, 1e-6), -3e-6);
+}
+
+TEST(Conversion, ScaleValidation) {
+  EXPECT_NO_THROW(check_counts_per_meter(1e10));
+  EXPECT_THROW(check_counts_per_meter(0.0), std::invalid_argument);
+  EXPECT_THROW(check_counts_per_meter(-1.0), std::invalid_argument);
+  EXPECT_THROW(check_newton_per_count(std::nan("")), std::invalid_argument);
+  EXPECT_THROW(check_newton_per_count(INFINITY), std::invalid_argument);
+}
+
+// ---- Error frames (synthesised: vcan cannot carry them) ---------------------------------
+
+TEST(ErrorFrame, DecodesBusOffPassiveAndController) {
+  CanFrame f;
+  f.error = true;
+  f.length = 8;
+  f.id = CanErrorClass::kBusOff;
+  auto info = decode_error_frame(f);
+  EXPECT_TRUE(info.is_error_frame);
+  EXPECT_TRUE(info.bus_off);
+  EXPECT_FALSE(info.error_passive);
+  EXPECT_FALSE(info.controller_problem);
+
+  f.id = CanErrorClass::kController;
+  f.data[1] = CanControllerStatus::kTxPassive;
+  info = decode_error_frame(f);
+  EXPECT_FALSE(info.bus_off);
+  EXPECT_TRUE(info.controller_problem);
+  EXPECT_TRUE(info.error_passive);
+  EXPECT_EQ(info.controller_status, CanControllerStatus::kTxPassive);
+
+  f.data[1] = CanControllerStatus::kRxPassive;
+  EXPECT_TRUE(decode_error_frame(f).error_passive);
+  f.data[1] = CanControllerStatus::kRxWarning | CanControllerStatus::kRxOverflow;
+  info = decode_error_frame(f);
+  EXPECT_TRUE(info.controller_problem);
+  EXPECT_FALSE(info.error_passive);
+
+  f.id = CanErrorClass::kRestarted;
+  EXPECT_TRUE(decode_error_frame(f).restarted);
+
+  CanFrame data = encode_encoder({1, 1, 0}, 1, true);
+  EXPECT_FALSE(decode_error_frame(data).is_error_frame);
+}
+
+// ---- Sequence tracking and classification ----------------------------------------------
+
+TEST(Sequence, WrapGapDuplicate) {
+  SequenceTracker t;
+  EXPECT_EQ(t.rt_observe(254), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(255), SequenceResult::kInOrder);
+  EXPECT_EQ(t.rt_observe(0), SequenceResult::kInOrder);  // wraps
+  EXPECT_EQ(t.rt_observe(1), SequenceResult::kInOrder);
+  EXPECT_EQ(t.rt_observe(1), SequenceResult::kDuplicate);
+  EXPECT_EQ(t.rt_observe(4), SequenceResult::kGap);
+  EXPECT_EQ(t.last_gap(), 2);
+  EXPECT_EQ(t.rt_observe(5), SequenceResult::kInOrder);  // resynchronised
+  EXPECT_EQ(t.last_gap(), 0);
+  EXPECT_EQ(t.rt_observe(250), SequenceResult::kGap);
+  EXPECT_EQ(t.rt_observe(3), SequenceResult::kGap);  // 250 → 3 across the wrap: 8 lost
+  EXPECT_EQ(t.last_gap(), 8);
+  EXPECT_EQ(t.rt_observe(2), SequenceResult::kGap);  // one step back: 254 "lost"
+  EXPECT_EQ(t.last_gap(), 254);
+  t.reset();
+  EXPECT_EQ(t.rt_observe(77), SequenceResult::kFirst);
+}
+
+TEST(Classifier, CountsEachKindOnce) {
+  EncoderFrameClassifier c(1);
+  EncoderMessage m;
+  auto enc = [](std::uint8_t seq) { return encode_encoder({100 + seq, seq, 0}, 1, true); };
+  EXPECT_EQ(c.rt_classify(enc(10), m), FrameKind::kOk);
+  EXPECT_EQ(m.position_counts, 110);
+  EXPECT_EQ(c.rt_classify(enc(11), m), FrameKind::kOk);
+  EXPECT_EQ(c.rt_classify(enc(11), m), FrameKind::kDuplicate);
+  EXPECT_EQ(c.rt_classify(enc(14), m), FrameKind::kSequenceJump);
+  EXPECT_EQ(m.sequence, 14);  // content still delivered
+  EXPECT_EQ(c.rt_classify(enc(15), m), FrameKind::kOk);
+
+  CanFrame f = enc(16);
+  f.length = 6;
+  EXPECT_EQ(c.rt_classify(f, m), FrameKind::kWrongLength);
+  f = enc(16);
+  f.remote = true;
+  EXPECT_EQ(c.rt_classify(f, m), FrameKind::kWrongFlags);
+  f = enc(16);
+  f.data[7] = 0x80;
+  EXPECT_EQ(c.rt_classify(f, m), FrameKind::kReservedBits);
+  f = enc(16);
+  f.id = 0x123;
+  EXPECT_EQ(c.rt_classify(f, m), FrameKind::kOtherId);
+  // Rejected frames do not advance the sequence: 16 is still in order.
+  EXPECT_EQ(c.rt_classify(enc(16), m), FrameKind::kOk);
+
+  const FrameCounters n = c.counters();
+  EXPECT_EQ(n.ok, 4u);
+  EXPECT_EQ(n.duplicate, 1u);
+  EXPECT_EQ(n.sequence_jump, 1u);
+  EXPECT_EQ(n.wrong_length, 1u);
+  EXPECT_EQ(n.wrong_flags, 1u);
+  EXPECT_EQ(n.reserved_bits, 1u);
+  EXPECT_EQ(n.other_id, 1u);
+  EXPECT_EQ(n.total(), 10u);
+
+  c.rt_reset_sequence();
+  EXPECT_EQ(c.rt_classify(enc(200), m), FrameKind::kOk);
+
+  EXPECT_THROW(EncoderFrameClassifier(200), std::invalid_argument);
+}
+
+TEST(Classifier, Actuator) {
+  ActuatorFrameClassifier c(2);
+  ActuatorMessage m;
+  EXPECT_EQ(c.rt_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
+  EXPECT_EQ(m.force_counts, -5);
+  // Same sequence again is fine on the actuator side (timer mode may reuse a sample).
+  EXPECT_EQ(c.rt_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
+  CanFrame e = encode_actuator({1, 1, true}, 2, true);
+  e.error = true;
+  EXPECT_EQ(c.rt_classify(e, m), FrameKind::kWrongFlags);
+  EXPECT_EQ(c.rt_classify(encode_encoder({1, 1, 0}, 2, true), m), FrameKind::kOtherId);
+  const FrameCounters n = c.counters();
+  EXPECT_EQ(n.ok, 2u);
+  EXPECT_EQ(n.wrong_flags, 1u);
+  EXPECT_EQ(n.other_id, 1u);
+  EXPECT_EQ(n.total(), 4u);
+}
+
+}  // namespace
+}  // namespace stagectl

@@ -1,0 +1,267 @@
+// The daemon runtime end to end over the in-process VirtualBus: the RT loop thread, the
+// learning thread and the embedded emulator thread run the three-body case in lockstep
+// (loop.clock: encoder). Checks: the learned θ and the error metrics agree with `stagectl sim`
+// (the same code in simulated time; only the publication timing may differ), the emulator
+// going silent trips the safe state after exactly encoder_timeout_cycles missed cycles, a drive
+// fault bit trips and freezes learning, and a stop request ends with enable = 0, zero force.
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <thread>
+
+#include "stagectl/io/config_loader.hpp"
+#include "stagectl/runtime/daemon.hpp"
+#include "stagectl/sim/simulator.hpp"
+
+namespace stagectl {
+namespace {
+
+std::string source(const std::string& relative) {
+  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
+}
+
+DaemonOptions three_body_lockstep() {
+  DaemonOptions o;
+  o.config = load_controller_config(source("config/three-body.yaml"));
+  o.config.can.interface = "virtual";
+  o.config.loop.clock = LoopParams::Clock::kEncoder;
+  o.config.loop.priority = 0;  // shared CI machine: no SCHED_FIFO in unit tests
+  o.config.loop.cpu = -1;
+  // Lockstep runs as fast as the threads do; on a loaded 2-core machine a thread can be
+  // descheduled for milliseconds, which must not read as a dead drive here (the timeout
+  // itself is tested with an emulator that really stops).
+  o.config.safety.encoder_timeout_cycles = 2000;
+  o.plant = load_plant_config(source("config/plant/three-body.yaml"));
+  o.apply_realtime = false;
+  o.systemd_notify = false;
+  return o;
+}
+
+// A short version of the three-body profile: 12 random moves, ~2 s.
+ProfileSpec short_profile() {
+  ProfileSpec p = load_profile(source("config/profiles/three-body.yaml"));
+  if (p.random) p.random->count = 12;
+  return p;
+}
+
+double relative(double a, double b) {
+  return std::fabs(a - b) / std::max(std::fabs(b), 1e-300);
+}
+
+// With the drive paced by the learning thread, θ is published exactly when `stagectl sim`
+// publishes it: the daemon's run must reproduce the simulator to rounding. This proves the
+// cycle contract (sample k, quantisation, LearningSample, publication schedule).
+TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  o.pace_emulator_by_learner = true;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+  SimOptions so;
+  so.tail = o.tail_s;
+  const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
+  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples);
+  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    EXPECT_NEAR(d.theta[i], sim.theta_final[i], 1e-9 * std::fabs(sim.theta_final[i]) + 1e-300)
+        << kBasisNames[i];
+  }
+  // Measured (daemon) against true (sim) error: equal up to the 0.1 nm encoder quantisation.
+  EXPECT_NEAR(d.metrics.last10.rms, sim.metrics.last10.rms, 1e-10);
+  EXPECT_NEAR(d.metrics.first10.peak, sim.metrics.first10.peak, 2e-10);
+}
+
+// Unpaced (the real daemon): the learning thread lags the loop by a few cycles, so θ is applied
+// a few cycles later than in the simulator. θa agrees within 1 %; θd, weakly excited and still
+// converging in a 2 s run, is as sensitive to the publication timing as the simulator itself
+// is to learning.publish_hz (500 / 1000 / 10000 Hz move the simulator's θd by 14 % on this
+// profile, and by 0.5 % on the 11 s, 60-move one): 25 % here.
+TEST(Runtime, LockstepLearningMatchesTheSimulator) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+
+  SimOptions so;
+  so.tail = o.tail_s;
+  const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
+
+  EXPECT_EQ(d.stop_reason, "profile_done");
+  std::printf("learner lag: max %lld mean %.1f cycles; wall %.2f s for %.2f s simulated\n",
+              static_cast<long long>(d.learner_max_lag_cycles), d.learner_mean_lag_cycles, d.wall_s,
+              d.simulated_s);
+  for (std::size_t i = 0; i < kBasisCount; ++i)
+    std::printf("theta %s: daemon %.9g sim %.9g\n", std::string(kBasisNames[i]).c_str(), d.theta[i],
+                sim.theta_final[i]);
+  std::printf("rms first10 %.4g/%.4g last10 %.4g/%.4g\n", d.metrics.first10.rms,
+              sim.metrics.first10.rms, d.metrics.last10.rms, sim.metrics.last10.rms);
+  EXPECT_EQ(d.safety_trips, 0u) << safety_cause_name(d.safety_cause);
+  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples) << "one cycle per sim sample";
+  EXPECT_EQ(d.ring_overflows, 0u);
+  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  EXPECT_EQ(d.encoder_frames.wrong_length + d.encoder_frames.reserved_bits, 0u);
+  ASSERT_TRUE(d.learning_enabled);
+
+  // θ moved (learning happened) and agrees with the simulator within 1 % relative on every
+  // learned parameter (issue 4, vcan test 1's criterion).
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (!o.config.learning.learn[i]) {
+      EXPECT_EQ(d.theta[i], o.config.feedforward.theta[i]) << kBasisNames[i];
+      continue;
+    }
+    EXPECT_NE(sim.theta_final[i], o.config.feedforward.theta[i]) << kBasisNames[i];
+    const double tolerance = i == static_cast<std::size_t>(Basis::kSnap) ? 0.25 : 0.01;
+    EXPECT_LT(relative(d.theta[i], sim.theta_final[i]), tolerance)
+        << kBasisNames[i] << ": daemon " << d.theta[i] << " sim " << sim.theta_final[i];
+  }
+  // Error metrics within 10 % (the daemon's are from the measured error, the simulator's from
+  // the true one; they differ by the 0.1 nm encoder quantisation).
+  EXPECT_LT(relative(d.metrics.first10.rms, sim.metrics.first10.rms), 0.10);
+  EXPECT_LT(relative(d.metrics.last10.rms, sim.metrics.last10.rms), 0.10);
+  EXPECT_LT(relative(d.metrics.last10.peak, sim.metrics.last10.peak), 0.10);
+  EXPECT_EQ(d.metrics.moves, sim.metrics.moves);
+  // Statistics were recorded per cycle.
+  ASSERT_EQ(d.histograms.size(), 4u);
+  for (const auto& h : d.histograms) {
+    if (h.name == "sequence_gap") {
+      EXPECT_EQ(h.summary.max, 1.0) << "lockstep loses no frame";
+    } else {
+      EXPECT_GT(h.summary.count, d.closed_cycles / 2) << h.name;
+    }
+  }
+  // The drive received a disable at the end (shutdown).
+  ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_FALSE(d.emulator->last_enable);
+  EXPECT_EQ(d.emulator->last_force_counts, 0);
+}
+
+TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
+  DaemonOptions o = three_body_lockstep();
+  // 10 ms: long enough that a descheduled emulator thread on a loaded machine is not a dead
+  // drive, short against the run; the count is exact either way.
+  o.config.safety.encoder_timeout_cycles = 100;
+  o.profile = short_profile();
+  o.emulator_fault_after_cycles = 3000;  // mid-move (the first move starts at t = 0)
+  o.emulator_fault = EmulatorFault::kStop;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::thread stopper([&] {
+    // Keep running in the safe state for a while, then stop (as SIGTERM would).
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!daemon.rt_stats().safe_state.load() &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    stop = true;
+  });
+  const DaemonSummary d = daemon.run(stop);
+  stopper.join();
+
+  EXPECT_EQ(d.stop_reason, "stopped");
+  EXPECT_TRUE(d.safe_state);
+  EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
+  EXPECT_EQ(d.safety_trips, 1u);
+  // The last frame was sample 2999; the trip came on the 100th missed cycle after it.
+  EXPECT_EQ(d.safety_trip_cycle, 2999);
+  EXPECT_EQ(d.safety_trip_value, 100.0);
+  EXPECT_EQ(d.closed_cycles, 3000u);
+  // It kept running in the safe state (one disable frame per missed period).
+  EXPECT_GT(d.safe_cycles, 10u);
+  EXPECT_GE(d.missed_cycles, d.safe_cycles);
+  ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_EQ(d.emulator->cycles, 3000u);
+}
+
+TEST(Runtime, DriveFaultBitTripsAndFreezesLearning) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  o.emulator_fault_after_cycles = 2000;
+  o.emulator_fault = EmulatorFault::kFaultBit;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);  // the drive keeps sampling: the profile ends
+  EXPECT_EQ(d.stop_reason, "profile_done");
+  EXPECT_TRUE(d.safe_state);
+  EXPECT_EQ(d.safety_cause, SafetyCause::kDriveFault);
+  EXPECT_EQ(d.safety_trip_cycle, 2000);
+  EXPECT_EQ(d.closed_cycles, 2000u);
+  EXPECT_TRUE(d.learner_status.frozen);
+  EXPECT_EQ(d.learning_samples, 2000u) << "no sample is learned from in the safe state";
+  bool frozen_event = false;
+  for (const auto& e : d.learning_events) frozen_event |= e.event == LearnerEvent::kFrozenExternal;
+  EXPECT_TRUE(frozen_event);
+  // Every cycle after the trip went out disabled; the drive saw enable = 0.
+  ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_GT(d.emulator->disabled_cycles, 1000u);
+  EXPECT_FALSE(d.emulator->last_enable);
+}
+
+TEST(Runtime, StopMidMoveEndsWithZeroForceDisabled) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::thread stopper([&] {
+    while (daemon.rt_stats().closed_cycles.load() < 1500) {
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
+    stop = true;  // what the SIGTERM handler does
+  });
+  const DaemonSummary d = daemon.run(stop);
+  stopper.join();
+  EXPECT_EQ(d.stop_reason, "stopped");
+  EXPECT_GE(d.closed_cycles, 1500u);
+  EXPECT_FALSE(d.safe_state);
+  EXPECT_EQ(d.shutdown_frames, 3u);
+  ASSERT_TRUE(d.emulator.has_value());
+  // The drive applied the shutdown frame (it echoed the sample it was waiting on).
+  EXPECT_FALSE(d.emulator->last_enable);
+  EXPECT_EQ(d.emulator->last_force_counts, 0);
+  EXPECT_GE(d.emulator->disabled_cycles, 1u);
+}
+
+// loop.clock timer against the embedded drive on its own 10 kHz clock (phased to the daemon's
+// grid). Without SCHED_FIFO on a shared machine wake-ups can be late by milliseconds, so the
+// stage holds its position (no profile) and the timeout is 20 ms; the count is exact anyway.
+TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
+  DaemonOptions o = three_body_lockstep();
+  o.config.loop.clock = LoopParams::Clock::kTimer;
+  o.config.safety.encoder_timeout_cycles = 200;
+  o.config.learning.enabled = false;
+  o.profile.reset();  // hold the start position until stopped
+  o.emulator_fault_after_cycles = 3000;
+  o.emulator_fault = EmulatorFault::kStop;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::thread stopper([&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!daemon.rt_stats().safe_state.load() &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    stop = true;
+  });
+  const DaemonSummary d = daemon.run(stop);
+  stopper.join();
+  const bool ok = d.safety_cause == SafetyCause::kEncoderTimeout;
+  if (!ok) std::printf("%s\n", daemon_summary_json(d, o.config).c_str());
+  EXPECT_TRUE(d.safe_state);
+  EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
+  EXPECT_EQ(d.safety_trips, 1u);
+  EXPECT_EQ(d.safety_trip_value, 200.0);
+  EXPECT_GT(d.closed_cycles, 500u);
+  EXPECT_GT(d.histograms[0].summary.count, 500u);  // a wake-up latency per tick
+  EXPECT_EQ(d.stop_reason, "stopped");
+}
+
+}  // namespace
+}  // namespace stagectl

@@ -1,0 +1,259 @@
+// The runtime's parts on their own: deadline arithmetic and the periodic timer (overruns are
+// skipped, never caught up in a burst), the real-time set-up report, signal flags, the
+// emulator core's protocol behaviour and faults, and the learning worker's overflow handling.
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdint>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "stagectl/io/config_loader.hpp"
+#include "stagectl/runtime/emulator.hpp"
+#include "stagectl/runtime/learning_worker.hpp"
+#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/runtime/signals.hpp"
+
+namespace stagectl {
+namespace {
+
+std::string source(const std::string& relative) {
+  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
+}
+
+TEST(Deadlines, PeriodsToSkip) {
+  EXPECT_EQ(periods_to_skip(1000, 999, 100), 0);
+  EXPECT_EQ(periods_to_skip(1000, 1000, 100), 1);  // exactly on it: cannot be served
+  EXPECT_EQ(periods_to_skip(1000, 1099, 100), 1);
+  EXPECT_EQ(periods_to_skip(1000, 1100, 100), 2);
+  EXPECT_EQ(periods_to_skip(1000, 1350, 100), 4);
+}
+
+TEST(Deadlines, GridIsCommonToEveryCaller) {
+  const std::int64_t period = 100'000;
+  for (std::int64_t now : {0LL, 1LL, 99'999LL, 100'000LL, 123'456'789LL}) {
+    const std::int64_t d = next_grid_deadline(now, period, 0);
+    EXPECT_GT(d, now);
+    EXPECT_LE(d - now, period);
+    EXPECT_EQ(d % period, 0);
+    const std::int64_t e = next_grid_deadline(now, period, -25'000);
+    EXPECT_GT(e, now);
+    EXPECT_EQ((e + 25'000) % period, 0);
+  }
+}
+
+TEST(PeriodicTimer, KeepsTheRateAndSkipsOverrunsWithoutBurst) {
+  constexpr std::int64_t kPeriod = 2'000'000;  // 2 ms: coarse enough for a loaded machine
+  PeriodicTimer timer(kPeriod);
+  const std::int64_t start = monotonic_ns() + kPeriod;
+  timer.start(start);
+  TimerTick first = timer.rt_wait_next();
+  EXPECT_GE(first.wake_ns, first.deadline_ns);
+  EXPECT_EQ(first.deadline_ns, start);
+  // A cycle that overruns by 3.4 periods.
+  rt_sleep_until(first.deadline_ns + 34 * kPeriod / 10);
+  const TimerTick late = timer.rt_wait_next();
+  // The deadlines that passed are skipped; the next one is in the future, not "now".
+  EXPECT_GE(late.skipped, 3);
+  EXPECT_EQ(late.index, 1 + late.skipped);
+  EXPECT_EQ(late.deadline_ns, start + late.index * kPeriod);
+  EXPECT_GE(timer.overruns(), 1u);
+  EXPECT_EQ(timer.skipped_periods(), static_cast<std::uint64_t>(late.skipped));
+  // The following tick is one period later, not back-to-back.
+  const TimerTick next = timer.rt_wait_next();
+  EXPECT_EQ(next.deadline_ns, late.deadline_ns + kPeriod);
+  EXPECT_GE(next.wake_ns, next.deadline_ns);
+}
+
+TEST(Realtime, ReportSaysWhatFailedAndHowToFix) {
+  RealtimeReport report;
+  std::thread([&] {
+    // Priority 200 is outside SCHED_FIFO's 1..99; CPU 100000 beyond any machine.
+    report = apply_thread_realtime(ThreadRealtimeRequest{200, 100000, 4096, "rt-test"});
+  }).join();
+  ASSERT_EQ(report.steps.size(), 3u);
+  EXPECT_FALSE(report.all_ok());
+  const auto failures = report.failures();
+  ASSERT_EQ(failures.size(), 2u);
+  EXPECT_NE(failures[0].find("CPU affinity 100000"), std::string::npos);
+  EXPECT_NE(failures[0].find("fix:"), std::string::npos);
+  EXPECT_NE(failures[1].find("SCHED_FIFO priority 200"), std::string::npos);
+  EXPECT_NE(failures[1].find("1..99"), std::string::npos);
+  EXPECT_NE(report.describe().find("FAILED"), std::string::npos);
+  EXPECT_NO_THROW(enforce_realtime(report, false, "test"));
+  EXPECT_THROW(enforce_realtime(report, true, "test"), RealtimeError);
+  // Nothing requested: nothing fails, nothing throws.
+  RealtimeReport none;
+  std::thread([&] { none = apply_thread_realtime(ThreadRealtimeRequest{0, -1, 0, ""}); }).join();
+  EXPECT_TRUE(none.all_ok());
+  EXPECT_NO_THROW(enforce_realtime(none, true, "test"));
+}
+
+TEST(Signals, HandlersOnlySetFlags) {
+  install_signal_handlers();
+  reset_stop_flag();
+  EXPECT_FALSE(stop_requested());
+  const std::uint32_t usr1 = usr1_count();
+  std::raise(SIGUSR1);
+  EXPECT_EQ(usr1_count(), usr1 + 1);
+  EXPECT_FALSE(stop_requested());
+  std::raise(SIGTERM);
+  EXPECT_TRUE(stop_requested());
+  EXPECT_EQ(stop_signal(), SIGTERM);
+  reset_stop_flag();
+  std::raise(SIGINT);
+  EXPECT_TRUE(stop_requested());
+  EXPECT_EQ(stop_signal(), SIGINT);
+  reset_stop_flag();
+}
+
+struct Drive {
+  PlantParams plant = load_plant_config(source("config/plant/three-body.yaml"));
+  EmulatorSettings settings;
+  Drive() { settings.lockstep = true; }
+};
+
+TEST(EmulatorCore, LockstepAppliesOnlyTheEchoOfTheCurrentSample) {
+  Drive d;
+  d.plant.quantization = 0.0;
+  EmulatorCore core(d.plant, d.settings);
+  CanFrame enc;
+  ASSERT_TRUE(core.rt_encoder_frame(enc));
+  EXPECT_EQ(enc.id, encoder_id(1));
+  EncoderMessage m;
+  ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+  EXPECT_EQ(m.sequence, 0);
+  EXPECT_EQ(m.status & EncoderStatus::kDriveEnabled, 0);
+  // An echo of another sample is stale; the echo of sample 0 is accepted.
+  EXPECT_FALSE(core.rt_offer(encode_actuator({1000000, 7, true}, 1, true)));
+  EXPECT_EQ(core.counters().actuator_stale, 1u);
+  EXPECT_TRUE(core.rt_offer(encode_actuator({1000000, 0, true}, 1, true)));  // 1 N
+  core.rt_step();
+  // 1 N on the 4 kg chain for 100 µs from rest: x = F t² / (2 m) on the rigid body, and the
+  // force body (1 kg, springs 4e7) starts faster; bound it between the two.
+  const double t = 1e-4;
+  EXPECT_GT(core.plant().true_position(), 1.0 * t * t / (2 * 4.0));
+  EXPECT_LT(core.plant().true_position(), 1.0 * t * t / (2 * 1.0) * 1.0001);
+  ASSERT_TRUE(core.rt_encoder_frame(enc));
+  ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+  EXPECT_EQ(m.sequence, 1);
+  EXPECT_NE(m.status & EncoderStatus::kDriveEnabled, 0);
+  EXPECT_EQ(m.position_counts,
+            position_to_counts(core.plant().measured_position(), d.settings.scaling));
+  // enable = 0: zero force whatever the force field says.
+  EXPECT_TRUE(core.rt_offer(encode_actuator({1000000, 1, false}, 1, true)));
+  const double v_before = core.plant().velocity_of(0);
+  core.rt_step();
+  EXPECT_EQ(core.counters().disabled_cycles, 1u);
+  EXPECT_LE(core.plant().velocity_of(0), v_before + 1e-12);
+  // A malformed frame is rejected and counted.
+  CanFrame bad = encode_actuator({5, 2, true}, 1, true);
+  bad.length = 7;
+  EXPECT_FALSE(core.rt_offer(bad));
+  EXPECT_EQ(core.counters().actuator_rejected, 1u);
+}
+
+TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
+  Drive d;
+  d.settings.fault_after_cycles = 2;
+  d.settings.fault = EmulatorFault::kCorrupt;
+  {
+    EmulatorCore core(d.plant, d.settings);
+    CanFrame enc;
+    EncoderMessage m;
+    for (int k = 0; k < 2; ++k) {
+      ASSERT_TRUE(core.rt_encoder_frame(enc));
+      core.rt_step();
+    }
+    ASSERT_TRUE(core.rt_encoder_frame(enc));  // sample 2: corrupt
+    EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kReservedBits);
+    ASSERT_TRUE(core.rt_encoder_frame(enc));  // its resend: fine again
+    EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+    EXPECT_EQ(m.sequence, 2);
+  }
+  d.settings.fault = EmulatorFault::kStop;
+  {
+    EmulatorCore core(d.plant, d.settings);
+    CanFrame enc;
+    for (int k = 0; k < 2; ++k) {
+      ASSERT_TRUE(core.rt_encoder_frame(enc));
+      core.rt_step();
+    }
+    EXPECT_FALSE(core.rt_encoder_frame(enc));
+    EXPECT_EQ(core.active_fault(), EmulatorFault::kStop);
+  }
+  d.settings.fault = EmulatorFault::kFaultBit;
+  {
+    EmulatorCore core(d.plant, d.settings);
+    CanFrame enc;
+    EncoderMessage m;
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(core.rt_encoder_frame(enc));
+      ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+      EXPECT_EQ((m.status & EncoderStatus::kDriveFault) != 0, k >= 2) << k;
+      core.rt_step();
+    }
+  }
+  EXPECT_EQ(parse_emulator_fault("fault-bit"), EmulatorFault::kFaultBit);
+  EXPECT_THROW(parse_emulator_fault("smoke"), std::invalid_argument);
+}
+
+TEST(LearningWorker, RingOverflowRestartsTheWindowAndIsCounted) {
+  ControllerConfig config = load_controller_config(source("config/three-body.yaml"));
+  ProfileSpec profile;
+  profile.moves = {MoveCommand{0.01, 0.01, std::nullopt}};
+  const SetpointSchedule schedule(profile, config.trajectory);
+  const double ts = config.loop.sample_time();
+  auto learner = std::make_unique<Learner>(
+      config.learning, config.feedback,
+      FeedforwardParams{config.feedforward.mass, config.feedforward.damping,
+                        config.feedforward.theta, config.feedforward.time_advance_samples},
+      ts, &schedule);
+  SpscRing<RtSample> ring(16);
+  TripleBuffer<Theta> theta;
+  RtStats stats;
+  LearningWorker worker(std::move(learner), schedule, ring, theta, stats, 10);
+  // The producer side as RtLoop does it: a push_sequence per attempt, full ring refused.
+  std::uint64_t attempts = 0;
+  auto push = [&](int n) {
+    for (int i = 0; i < n; ++i) {
+      RtSample s;
+      s.cycle = static_cast<std::int64_t>(attempts);
+      s.time = static_cast<double>(attempts) * ts;
+      s.learning.reference = schedule.sample(s.time);
+      s.learning.moving = schedule.moving_at(s.time);
+      s.move_index = schedule.move_index_at(s.time);
+      s.push_sequence = attempts++;
+      ring.rt_push(s);
+    }
+  };
+  push(10);
+  EXPECT_EQ(worker.drain(), 10u);
+  EXPECT_EQ(worker.stats().gaps, 0u);
+  EXPECT_EQ(worker.stats().publications, 1u);
+  EXPECT_EQ(theta.publications(), 1u);
+  const std::uint64_t restarts_before = worker.learner()->status().window_restarts;
+  push(40);  // 16 fit, 24 overflow
+  EXPECT_EQ(ring.overflows(), 24u);
+  EXPECT_EQ(worker.drain(), 16u);
+  push(5);  // after the gap
+  EXPECT_EQ(worker.drain(), 5u);
+  EXPECT_EQ(worker.stats().gaps, 1u);
+  EXPECT_EQ(worker.stats().lost_samples, 24u);
+  EXPECT_EQ(worker.learner()->status().window_restarts, restarts_before + 1);
+  EXPECT_EQ(worker.consumed().load(), attempts);
+  // The safe state freezes the learner; leaving it unfreezes with a fresh window.
+  stats.safe_state = true;
+  worker.drain();
+  EXPECT_TRUE(worker.learner()->status().frozen);
+  EXPECT_EQ(worker.stats().freezes_external, 1u);
+  stats.safe_state = false;
+  worker.drain();
+  EXPECT_FALSE(worker.learner()->status().frozen);
+}
+
+}  // namespace
+}  // namespace stagectl

@@ -1,0 +1,19 @@
+# Tests that need a SocketCAN vcan0. They run through tools/uml-run, which uses the host's vcan0
+# when it has one and otherwise boots User-Mode Linux (docs/vcan-harness.md). Run them with
+#   ctest -L vcan
+# STAGECTL_REQUIRE_VCAN=1 turns the "no vcan0" skip of test_socketcan into a failure, so this
+# test cannot pass without having exercised a real CAN socket.
+set(STAGECTL_UML_RUN ${CMAKE_SOURCE_DIR}/tools/uml-run)
+
+# The harness itself: exit status, stdout/stderr, environment and working directory make it
+# through the guest.
+add_test(NAME vcan_uml_run_selftest
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/uml_run_selftest.sh ${STAGECTL_UML_RUN})
+set_tests_properties(vcan_uml_run_selftest PROPERTIES LABELS vcan TIMEOUT 600)
+
+if(TARGET test_socketcan)
+  add_test(NAME vcan_socketcan COMMAND ${STAGECTL_UML_RUN} --timeout 540 --
+                                       $<TARGET_FILE:test_socketcan>)
+  set_tests_properties(vcan_socketcan PROPERTIES LABELS vcan TIMEOUT 600
+                                                 ENVIRONMENT STAGECTL_REQUIRE_VCAN=1)
+endif()
