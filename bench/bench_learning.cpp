@@ -85,7 +85,9 @@ void run_learner(benchmark::State& state, EstimatorKind kind) {
       static_cast<double>(learner.status().updates) / static_cast<double>(learner.status().samples);
 }
 
-void BM_LearnerStepWindow4(benchmark::State& state) { run_learner(state, EstimatorKind::kWindow); }
+void BM_LearnerStepWindow4(benchmark::State& state) {
+  run_learner(state, EstimatorKind::kWindow);
+}
 void BM_LearnerStepLowpass4(benchmark::State& state) {
   run_learner(state, EstimatorKind::kLowpass);
 }

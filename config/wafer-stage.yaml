@@ -15,7 +15,7 @@ feedforward:
 learning:
   enabled: true
   parameters: [velocity, acceleration, jerk]
-  estimator: window
+  estimator: lowpass              # eq. (16) of the experimental paper, as implemented there
   horizon: 0.01
   adaptation_rate: 2.0
   instruments: {velocity: 50.0, acceleration: 22.3, jerk: 3.0e-3}

@@ -7,7 +7,7 @@ dampers: [2000.0]
 force_body: 0
 measured_body: 0
 viscous_friction: 30.0
-coulomb_friction: 3.0
+coulomb_friction: 1.0
 force_ripple: {amplitude: 0.01, period: 0.05}
 mass_drift_per_s: 0.0
 delay_samples: 1.0

@@ -85,7 +85,8 @@ SafetyDecision SafetyMonitor::rt_update(std::int64_t cycle, const SafetyInput& i
       cause = SafetyCause::kDriveFault;
       value = input.encoder_status;
     }
-  } else if (++missed_cycles_ >= limits_.encoder_timeout_cycles) {
+  } else if ((missed_cycles_ += std::max(1, input.missed_cycles)) >=
+             limits_.encoder_timeout_cycles) {
     cause = SafetyCause::kEncoderTimeout;
     value = missed_cycles_;
   }

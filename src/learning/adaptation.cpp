@@ -1,11 +1,10 @@
 // Adaptation systems: docs/learning.md, "Adaptation".
 #include "stagectl/learning/adaptation.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <complex>
 #include <stdexcept>
-
-#include <Eigen/Eigenvalues>
 
 #include "stagectl/learning/learner.hpp"
 
@@ -45,9 +44,8 @@ namespace {
 std::complex<double> adaptation_response(const AdaptationSystem& system, double omega) {
   // F(jω) = −C (jωI − A)⁻¹ B (van Keulen et al., eq. (35)).
   const Eigen::Index n = system.A.rows();
-  const Eigen::MatrixXcd M =
-      std::complex<double>(0.0, omega) * Eigen::MatrixXcd::Identity(n, n) -
-      system.A.cast<std::complex<double>>();
+  const Eigen::MatrixXcd M = std::complex<double>(0.0, omega) * Eigen::MatrixXcd::Identity(n, n) -
+                             system.A.cast<std::complex<double>>();
   const Eigen::VectorXcd x = M.partialPivLu().solve(system.B.cast<std::complex<double>>());
   return -(system.C.cast<std::complex<double>>() * x)(0, 0);
 }

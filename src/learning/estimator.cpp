@@ -42,8 +42,8 @@ bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
         const double apq = a(p, q);
         if (std::fabs(apq) < DBL_MIN) continue;
         const double theta = (a(q, q) - a(p, p)) / (2.0 * apq);
-        const double t = (theta >= 0.0 ? 1.0 : -1.0) /
-                         (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        const double t =
+            (theta >= 0.0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
         const double c = 1.0 / std::sqrt(t * t + 1.0);
         const double s = t * c;
         a(p, p) -= t * apq;
@@ -73,8 +73,8 @@ bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
 }
 
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
-                       double collinearity_tolerance, double unexcited_ratio,
-                       double error_energy, std::size_t samples, double min_t) {
+                       double collinearity_tolerance, double unexcited_ratio, double error_energy,
+                       std::size_t samples, double min_t) {
   GatedSolve out;
   double max_diag = 0.0;
   for (int i = 0; i < k; ++i) {
@@ -232,7 +232,9 @@ PackedVector WindowEstimator::moment() const {
   return g;
 }
 
-double WindowEstimator::error_energy() const { return ee_.value(); }
+double WindowEstimator::error_energy() const {
+  return ee_.value();
+}
 
 bool WindowEstimator::sums_finite() const {
   for (int i = 0; i < k_; ++i) {

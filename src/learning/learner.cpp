@@ -2,17 +2,14 @@
 // divergence watchdog. Derivation and conventions: docs/learning.md.
 #include "stagectl/learning/learner.hpp"
 
+#include <Eigen/Eigenvalues>
+#include <Eigen/SVD>
 #include <algorithm>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <string>
-
-#include <Eigen/Eigenvalues>
-#include <Eigen/SVD>
 
 #include "stagectl/learning/adaptation.hpp"
 #include "stagectl/learning/estimator.hpp"
@@ -174,11 +171,13 @@ void validate_learning_params(const LearningParams& p) {
     fail("learning.time_scale_ratio must be in (0, 1], got " + num(p.time_scale_ratio));
   }
   if (!(p.collinearity_tolerance > 0.0 && p.collinearity_tolerance < 1.0)) {
-    fail("learning.collinearity_tolerance must be in (0, 1), got " +
-         num(p.collinearity_tolerance));
+    fail("learning.collinearity_tolerance must be in (0, 1), got " + num(p.collinearity_tolerance));
   }
   if (!(std::isfinite(p.significance) && p.significance >= 0.0)) {
     fail("learning.significance must be finite and >= 0, got " + num(p.significance));
+  }
+  if (!(std::isfinite(p.estimate_limit) && p.estimate_limit >= 0.0)) {
+    fail("learning.estimate_limit must be finite and >= 0, got " + num(p.estimate_limit));
   }
   if (!(p.unexcited_ratio >= 0.0 && p.unexcited_ratio < 1.0)) {
     fail("learning.unexcited_ratio must be in [0, 1), got " + num(p.unexcited_ratio));
@@ -202,10 +201,11 @@ void validate_learning_params(const LearningParams& p) {
   }
   const double omega_t = 1.0 / p.horizon;
   const double limit = p.time_scale_ratio * omega_t;
-  const std::string why = " (time-scale separation, van Keulen, Kleefstra, Beerens, sec. III-C: "
-                          "must be <= time_scale_ratio × ω_T = " +
-                          num(p.time_scale_ratio) + " × " + num(omega_t) + " rad/s = " +
-                          num(limit) + " rad/s, ω_T = 1/horizon)";
+  const std::string why =
+      " (time-scale separation, van Keulen, Kleefstra, Beerens, sec. III-C: "
+      "must be <= time_scale_ratio × ω_T = " +
+      num(p.time_scale_ratio) + " × " + num(omega_t) + " rad/s = " + num(limit) +
+      " rad/s, ω_T = 1/horizon)";
   for (std::size_t i : learned) {
     const double iv = p.instruments[i];
     if (!(std::isfinite(iv) && iv != 0.0)) {
@@ -298,8 +298,7 @@ std::vector<double> nominal_lowpass_gain(const LearningParams& params,
   RegressorBank bank(build_model(params, feedback, feedforward), params.learn, params.instruments,
                      sample_time);
   const std::uint64_t tail = holdoff_samples(bank.spectral_radius(), N, sample_time);
-  const auto total =
-      static_cast<std::uint64_t>(std::ceil(nominal.duration() / sample_time)) + tail;
+  const auto total = static_cast<std::uint64_t>(std::ceil(nominal.duration() / sample_time)) + tail;
   std::vector<LearningSample> samples;
   samples.reserve(static_cast<std::size_t>(total));
   const double advance = feedforward.time_advance_samples;
@@ -319,7 +318,6 @@ class LearnerImpl {
               const FeedforwardParams& feedforward, double sample_time,
               const SetpointSchedule* nominal)
       : p_(params), ts_(sample_time) {
-    if (const char* sig = std::getenv("LEARN_SIG")) p_.significance = std::atof(sig);
     validate_learning_params(params);
     learned_ = learned_bases(params);
     k_ = static_cast<int>(learned_.size());
@@ -404,10 +402,9 @@ class LearnerImpl {
         return;
       }
       if (excited) {
-        const GatedSolve sol =
-            gated_solve(window_.gram(), window_.moment(), k_, p_.collinearity_tolerance,
-                        p_.unexcited_ratio, window_.error_energy(), window_.size(),
-                        p_.significance);
+        const GatedSolve sol = gated_solve(window_.gram(), window_.moment(), k_,
+                                           p_.collinearity_tolerance, p_.unexcited_ratio,
+                                           window_.error_energy(), window_.size(), p_.significance);
         if (!sol.finite) {
           numeric_failure();
           return;
@@ -431,7 +428,9 @@ class LearnerImpl {
     }
     for (int a = 0; a < k_; ++a) {
       const std::size_t i = learned_[static_cast<std::size_t>(a)];
-      estimate_[i] = p_.instruments[i] * delta(a);  // θ̃ = θ^IV θ^δ
+      double d = delta(a);
+      if (p_.estimate_limit > 0.0) d = std::clamp(d, -p_.estimate_limit, p_.estimate_limit);
+      estimate_[i] = p_.instruments[i] * d;  // θ̃ = θ^IV θ^δ
     }
 
     watchdog(phi, s.error, excited);
@@ -496,7 +495,6 @@ class LearnerImpl {
                                distance > last_block_distance_;
         bad_blocks_ = divergent ? bad_blocks_ + 1 : 0;
         last_block_distance_ = distance;
-        if (std::getenv("LEARN_DEBUG")) std::fprintf(stderr, "t=%.4f rho=%.3e best=%.3e w=%.3e bad=%d len=%lu th=%.6g %.6g est=%.3g %.3g\n", static_cast<double>(status_.samples) * ts_, rho, status_.best_rho, explained, bad_blocks_, static_cast<unsigned long>(block_len_), theta_[1], theta_[3], estimate_[1], estimate_[3]);
         if (bad_blocks_ >= p_.divergence_blocks) {
           for (std::size_t i : learned_) {
             theta_[i] = theta_good_[i];
@@ -567,8 +565,6 @@ class LearnerImpl {
   static constexpr std::uint64_t kNever = std::numeric_limits<std::uint64_t>::max() / 2;
 
   LearningParams p_;
-  // significance override for experiments
-
   double ts_;
   std::vector<std::size_t> learned_;
   int k_ = 0;
@@ -602,8 +598,12 @@ Learner::Learner(const LearningParams& params, const FeedbackParams& feedback,
                  const SetpointSchedule* nominal)
     : impl_(new LearnerImpl(params, feedback, feedforward, sample_time, nominal)) {}
 
-Learner::~Learner() { delete impl_; }
-Learner::Learner(Learner&& other) noexcept : impl_(other.impl_) { other.impl_ = nullptr; }
+Learner::~Learner() {
+  delete impl_;
+}
+Learner::Learner(Learner&& other) noexcept : impl_(other.impl_) {
+  other.impl_ = nullptr;
+}
 Learner& Learner::operator=(Learner&& other) noexcept {
   if (this != &other) {
     delete impl_;
@@ -613,18 +613,44 @@ Learner& Learner::operator=(Learner&& other) noexcept {
   return *this;
 }
 
-void Learner::step(const LearningSample& sample) { impl_->step(sample); }
-const Theta& Learner::theta() const { return impl_->theta_; }
-const Theta& Learner::estimate() const { return impl_->estimate_; }
-const LearnerStatus& Learner::status() const { return impl_->status_; }
-void Learner::restart_window() { impl_->restart_window(); }
-void Learner::freeze(LearnerEvent reason) { impl_->freeze(reason); }
-void Learner::unfreeze() { impl_->unfreeze(); }
-std::array<double, kBasisCount> Learner::regressors() const { return impl_->bank_.regressors(); }
-std::vector<double> Learner::lowpass_gain() const { return impl_->gain_; }
-const std::vector<std::size_t>& Learner::learned() const { return impl_->learned_; }
-double Learner::sample_time() const { return impl_->ts_; }
-std::uint64_t Learner::restart_holdoff_samples() const { return impl_->holdoff_; }
-void Learner::inject_adaptation_sign_fault_for_test() { impl_->sign_ = -1.0; }
+void Learner::step(const LearningSample& sample) {
+  impl_->step(sample);
+}
+const Theta& Learner::theta() const {
+  return impl_->theta_;
+}
+const Theta& Learner::estimate() const {
+  return impl_->estimate_;
+}
+const LearnerStatus& Learner::status() const {
+  return impl_->status_;
+}
+void Learner::restart_window() {
+  impl_->restart_window();
+}
+void Learner::freeze(LearnerEvent reason) {
+  impl_->freeze(reason);
+}
+void Learner::unfreeze() {
+  impl_->unfreeze();
+}
+std::array<double, kBasisCount> Learner::regressors() const {
+  return impl_->bank_.regressors();
+}
+std::vector<double> Learner::lowpass_gain() const {
+  return impl_->gain_;
+}
+const std::vector<std::size_t>& Learner::learned() const {
+  return impl_->learned_;
+}
+double Learner::sample_time() const {
+  return impl_->ts_;
+}
+std::uint64_t Learner::restart_holdoff_samples() const {
+  return impl_->holdoff_;
+}
+void Learner::inject_adaptation_sign_fault_for_test() {
+  impl_->sign_ = -1.0;
+}
 
 }  // namespace stagectl

@@ -1,11 +1,10 @@
 // Regressor model loops: docs/learning.md, "Regressors".
 #include "stagectl/learning/regressor.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <stdexcept>
 #include <string>
-
-#include <Eigen/Eigenvalues>
 
 namespace stagectl {
 
@@ -58,8 +57,9 @@ RegressorModel resolve_regressor_model(double mass, double damping, const Feedba
   return m;
 }
 
-RegressorBank::RegressorBank(const RegressorModel& model, const std::array<bool, kBasisCount>& learn,
-                             const Theta& instruments, double sample_time)
+RegressorBank::RegressorBank(const RegressorModel& model,
+                             const std::array<bool, kBasisCount>& learn, const Theta& instruments,
+                             double sample_time)
     : learn_(learn), instruments_(instruments) {
   if (!(std::isfinite(model.mass) && model.mass > 0.0)) {
     throw std::invalid_argument("learning.model.mass: the regressor model needs a mass > 0, got " +

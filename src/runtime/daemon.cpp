@@ -198,7 +198,11 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     });
     if (d.emulator_runner) {
       emu_thread = std::thread([&] {
-        apply_thread_realtime(ThreadRealtimeRequest{0, -1, 64 * 1024, "stagectl-emu"});
+        // The embedded drive stands for hardware: with a real-time loop it gets a real-time
+        // priority just below the loop's (no affinity: it should not share the loop's CPU).
+        const int priority =
+            d.options.apply_realtime && config.loop.priority > 1 ? config.loop.priority - 1 : 0;
+        apply_thread_realtime(ThreadRealtimeRequest{priority, -1, 64 * 1024, "stagectl-emu"});
         d.emulator_runner->run(&emulator_stop);
       });
     }
@@ -322,6 +326,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   json.value("simulated_s", s.simulated_s);
   json.value("realtime_factor", s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0);
   json.value("cycles", u(s.closed_cycles));
+  json.value("moves", s.metrics.moves);
   json.value("last_cycle", static_cast<long long>(s.last_cycle));
   json.begin_object("loop")
       .value("iterations", u(s.iterations))
@@ -396,7 +401,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   json.begin_object("error");  // the daemon's measured error r − y_measured [m]
   write_stats(json, "first10", s.metrics.first10);
   write_stats(json, "last10", s.metrics.last10);
-  write_stats(json, "all_moves", s.metrics.all_moves);
+  write_stats(json, "all", s.metrics.all_moves);  // the key `stagectl sim` uses
   json.value("moves", s.metrics.moves);
   json.end_object();
   json.begin_object("settle")

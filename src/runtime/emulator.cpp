@@ -167,7 +167,7 @@ void EmulatorRunner::run(const std::atomic<bool>* external_stop) noexcept {
 // one period, step. Deterministic: the plant sees exactly the forces of the daemon's cycles.
 void EmulatorRunner::rt_run_lockstep(const std::atomic<bool>* external_stop) noexcept {
   const auto resend_ns = static_cast<std::int64_t>(core_.settings().resend_timeout_s * 1e9);
-  constexpr std::int64_t kPollNs = 1'000'000;  // stop-flag latency while waiting
+  constexpr std::int64_t kPollNs = 10'000'000;  // stop-flag latency while waiting
   const auto* consumed = core_.settings().pace_consumed;
   const auto* produced = core_.settings().pace_produced;
   const double max_rate = core_.settings().lockstep_max_rate_hz;

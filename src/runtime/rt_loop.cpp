@@ -122,17 +122,37 @@ bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
 // loop.clock encoder: the drive is the time master. Each fresh frame starts a cycle; a period
 // without one is a missed cycle (the safety monitor counts them).
 bool RtLoop::rt_cycle_encoder_clock() noexcept {
-  const bool fresh = rt_wait_frame(monotonic_ns() + settings_.period_ns, false);
+  // One blocking wait per cycle, not one per period: a lockstep drive may be slower than real
+  // time (User-Mode Linux: milliseconds per frame), and waking every period to count would
+  // steal its CPU. The missed periods are accounted for when the wait ends without a frame.
+  const std::int64_t now = monotonic_ns();
+  const std::int64_t period = settings_.period_ns;
+  std::int64_t deadline = now + period;
+  if (!have_first_) {
+    deadline = now + 100'000'000;  // waiting for the drive: stop-flag latency 100 ms
+  } else if (!safety_.safe_state()) {
+    deadline = last_fresh_ns_ + safety_.limits().encoder_timeout_cycles * period;
+    deadline = std::max(deadline, now + period / 4);
+  }
+  const bool fresh = rt_wait_frame(deadline, false);
   const std::int64_t start = monotonic_ns();
+  pending_missed_ = 1;
   if (fresh) {
     if (have_first_) {
       k_ += static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_);
     } else {
       k_ = 0;
     }
+    last_fresh_ns_ = start;
+    missed_accounted_ = 0;
     if (encoder_rx_ns_ > 0) {
       stats_.wake_latency_ns.record(static_cast<double>(start - encoder_rx_ns_));
     }
+  } else if (have_first_) {
+    const std::int64_t elapsed = (start - last_fresh_ns_) / period;
+    const std::int64_t increment = std::max<std::int64_t>(1, elapsed - missed_accounted_);
+    missed_accounted_ += increment;
+    pending_missed_ = static_cast<int>(std::min<std::int64_t>(increment, 1 << 30));
   }
   return rt_control(fresh, start);
 }
@@ -179,11 +199,13 @@ bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
       stats_.frame_age_ns.record(static_cast<double>(monotonic_ns() - encoder_rx_ns_));
     }
   } else {
-    stats_.missed_cycles.fetch_add(1, std::memory_order_relaxed);
+    stats_.missed_cycles.fetch_add(static_cast<std::uint64_t>(pending_missed_),
+                                   std::memory_order_relaxed);
   }
 
   SafetyInput input;
   input.encoder_fresh = fresh;
+  input.missed_cycles = pending_missed_;
   input.encoder_status = fresh ? encoder_.status : std::uint8_t{0};
   ServoCycle cycle;
   const bool compute = fresh && !safety_.safe_state();

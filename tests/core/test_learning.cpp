@@ -330,6 +330,35 @@ TEST(LearningGating, CollinearDirectionGetsNoUpdate) {
   EXPECT_TRUE(s3.finite);
 }
 
+TEST(LearningGating, InsignificantDirectionGetsNoUpdate) {
+  // e is pure noise, uncorrelated with φ: with the significance gate nothing is updated;
+  // e = φ·δ exactly: everything is (σ̂ = 0).
+  PackedMatrix R = PackedMatrix::Zero();
+  PackedVector g = PackedVector::Zero(), g_exact = PackedVector::Zero();
+  double ee = 0.0, ee_exact = 0.0;
+  std::uint64_t seed = 3;
+  const std::size_t n = 100;
+  for (std::size_t i = 0; i < n; ++i) {
+    PackedVector v = PackedVector::Zero();
+    v(0) = std::sin(0.05 * static_cast<double>(i));
+    v(1) = std::cos(0.11 * static_cast<double>(i));
+    seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+    const double noise = (static_cast<double>(seed >> 11) / 9007199254740992.0 - 0.5);
+    R += v * v.transpose();
+    g += v * noise;
+    ee += noise * noise;
+    const double e = 0.2 * v(0) - 0.1 * v(1);
+    g_exact += v * e;
+    ee_exact += e * e;
+  }
+  EXPECT_EQ(gated_solve(R, g, 2, 1e-6, 1e-12, ee, n, 10.0).rank, 0);
+  EXPECT_EQ(gated_solve(R, g, 2, 1e-6, 1e-12, ee, n, 0.0).rank, 2);  // gate off
+  const GatedSolve exact = gated_solve(R, g_exact, 2, 1e-6, 1e-12, ee_exact, n, 10.0);
+  EXPECT_EQ(exact.rank, 2);
+  EXPECT_NEAR(exact.delta(0), 0.2, 1e-9);
+  EXPECT_NEAR(exact.delta(1), -0.1, 1e-9);
+}
+
 TEST(LearningGating, StandstillGivesNoUpdate) {
   LearningParams p = base_params({kA, kD});
   Learner learner(p, paper_feedback(), base_ff(), kTs);
@@ -364,7 +393,8 @@ TEST(LearningGating, MicrometreAndLongMovesBothLearn) {
       learner.step(loop.step(prof, k, learner.theta()));
       const double t = static_cast<double>(k) * kTs;
       if (prof.moving(t) && t > prof.moves[0].start_time + 0.5 * prof.moves[0].duration) {
-        max_rel = std::max(max_rel, std::fabs(learner.estimate()[kA] / (ff.theta[kA] - (m - ff.mass)) - 1.0));
+        max_rel = std::max(
+            max_rel, std::fabs(learner.estimate()[kA] / (ff.theta[kA] - (m - ff.mass)) - 1.0));
         ++checked;
       }
     }
@@ -616,8 +646,10 @@ TEST(LearningCorrelation, AccelerationSnapCorrelatedVectorFormExactScalarBiased)
                           std::fabs(learner.estimate()[kD] / dd - 1.0)});
     const PackedMatrix R = scalar.gram();
     const PackedVector g = scalar.moment();
-    worst_scalar_a = std::max(worst_scalar_a, std::fabs(p.instruments[kA] * g(0) / R(0, 0) / da - 1.0));
-    worst_scalar_d = std::max(worst_scalar_d, std::fabs(p.instruments[kD] * g(1) / R(1, 1) / dd - 1.0));
+    worst_scalar_a =
+        std::max(worst_scalar_a, std::fabs(p.instruments[kA] * g(0) / R(0, 0) / da - 1.0));
+    worst_scalar_d =
+        std::max(worst_scalar_d, std::fabs(p.instruments[kD] * g(1) / R(1, 1) / dd - 1.0));
   }
   EXPECT_LT(worst_vec, 0.02);
   EXPECT_GT(std::max(worst_scalar_a, worst_scalar_d), 0.2);  // the scalar form is biased

@@ -169,9 +169,12 @@ TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
-  // The last frame was sample 2999; the trip came on the 100th missed cycle after it.
+  // The last frame was sample 2999; the trip came when 100 periods had passed without one
+  // (the value is the periods counted at the trip: 100, more only if the loop thread itself
+  // woke late).
   EXPECT_EQ(d.safety_trip_cycle, 2999);
-  EXPECT_EQ(d.safety_trip_value, 100.0);
+  EXPECT_GE(d.safety_trip_value, 100.0);
+  EXPECT_LE(d.safety_trip_value, 110.0);
   EXPECT_EQ(d.closed_cycles, 3000u);
   // It kept running in the safe state (one disable frame per missed period).
   EXPECT_GT(d.safe_cycles, 10u);

@@ -56,8 +56,11 @@ TEST(PeriodicTimer, KeepsTheRateAndSkipsOverrunsWithoutBurst) {
   // A cycle that overruns by 3.4 periods.
   rt_sleep_until(first.deadline_ns + 34 * kPeriod / 10);
   const TimerTick late = timer.rt_wait_next();
-  // The deadlines that passed are skipped; the next one is in the future, not "now".
-  EXPECT_GE(late.skipped, 3);
+  // The deadlines that passed are skipped (D1, D2; D3 at 3 T is within half a period of the
+  // wake-up and served late, later ones only if this thread woke later still): the deadline
+  // served is never more than half a period behind the end of the overrun.
+  EXPECT_GE(late.skipped, 2);
+  EXPECT_GT(late.deadline_ns, first.deadline_ns + 34 * kPeriod / 10 - kPeriod / 2);
   EXPECT_EQ(late.index, 1 + late.skipped);
   EXPECT_EQ(late.deadline_ns, start + late.index * kPeriod);
   EXPECT_GE(timer.overruns(), 1u);

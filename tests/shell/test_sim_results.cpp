@@ -68,8 +68,8 @@ TEST_P(ThreeBody, LearningBeatsFixedFeedforwardAndReachesTheFloor) {
 
 INSTANTIATE_TEST_SUITE_P(Estimators, ThreeBody,
                          ::testing::Values(EstimatorKind::kWindow, EstimatorKind::kLowpass),
-                         [](const auto& info) {
-                           return info.param == EstimatorKind::kWindow ? "window" : "lowpass";
+                         [](const auto& param_info) {
+                           return param_info.param == EstimatorKind::kWindow ? "window" : "lowpass";
                          });
 
 TEST(ThreeBodyNoise, AccelerationEstimateIsUnbiasedUnderMeasurementNoise) {
@@ -112,6 +112,8 @@ TEST(ThreeBodyDrift, AccelerationTracksAMassDriftWithTheAdaptationLag) {
   EXPECT_LT(lag, 4.0 * drift_rate / omega_f) << "lag " << lag;
 }
 
+// The wafer stage learns with the low-pass estimator of eq. (16), as the experimental paper
+// implemented it (config/wafer-stage.yaml).
 TEST(WaferStage, LearningCutsTheSettlingPeakToPeakByAtLeast45Percent) {
   const ControllerConfig config = load_controller_config(repo("config/wafer-stage.yaml"));
   const PlantParams plant = load_plant_config(repo("config/plant/wafer-stage.yaml"));

@@ -45,7 +45,10 @@ struct SafetyLimits {
 SafetyLimits safety_limits_from_config(const ControllerConfig& config);
 
 struct SafetyInput {
-  bool encoder_fresh = false;       // a new (not stale) encoder frame was used this cycle
+  bool encoder_fresh = false;  // a new (not stale) encoder frame was used this cycle
+  // Without a fresh frame: how many cycles without one this update stands for (≥ 1). The
+  // encoder clock blocks for several periods at once and accounts for them in one update.
+  int missed_cycles = 1;
   std::uint8_t encoder_status = 0;  // status bits of that frame (EncoderStatus)
   double following_error = 0.0;     // r − y [m] (ignored while safe: the reference runs on)
   double force_demand = 0.0;        // u_ff + u_fb before saturation [N]

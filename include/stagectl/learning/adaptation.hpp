@@ -4,9 +4,8 @@
 // estimated. The integrator A = 0, B = ω_F, C = 1 gives d(θ − θ*)/dt = −ω_F (θ − θ*)
 // (van Keulen, Kleefstra, Beerens, eq. (17)). Discretised exactly (ZOH) at Ts.
 
-#include <vector>
-
 #include <Eigen/Dense>
+#include <vector>
 
 namespace stagectl {
 

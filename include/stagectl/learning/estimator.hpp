@@ -8,11 +8,10 @@
 // Both work on the k ≤ 4 learned parameters in packed order. rt_* functions allocate
 // nothing and never throw.
 
+#include <Eigen/Dense>
 #include <array>
 #include <cstddef>
 #include <vector>
-
-#include <Eigen/Dense>
 
 namespace stagectl {
 
@@ -73,9 +72,9 @@ class WindowEstimator {
   // Adds sample (φ, e) and drops the one leaving the window. Real-time safe.
   void rt_push(const PackedVector& phi, double error);
   void reset();
-  PackedMatrix gram() const;       // R = Σ φ φᵀ over the window
-  PackedVector moment() const;     // g = Σ φ e over the window
-  double error_energy() const;     // Σ e² over the window
+  PackedMatrix gram() const;    // R = Σ φ φᵀ over the window
+  PackedVector moment() const;  // g = Σ φ e over the window
+  double error_energy() const;  // Σ e² over the window
   std::size_t size() const { return count_; }
   std::size_t capacity() const { return window_; }
   bool sums_finite() const;

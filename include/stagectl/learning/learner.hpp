@@ -44,9 +44,9 @@ struct LearningParams {
   bool enabled = false;
   std::array<bool, kBasisCount> learn{};  // which parameters learn
   EstimatorKind estimator = EstimatorKind::kWindow;
-  double horizon = 0.01;                                 // T [s], ω_T = 1/T
-  std::array<double, kBasisCount> adaptation_rate{};     // ω_F per parameter [rad/s]
-  std::array<double, kBasisCount> instruments{};         // θ^IV per parameter
+  double horizon = 0.01;                              // T [s], ω_T = 1/T
+  std::array<double, kBasisCount> adaptation_rate{};  // ω_F per parameter [rad/s]
+  std::array<double, kBasisCount> instruments{};      // θ^IV per parameter
   std::optional<std::array<AdaptationSystem, kBasisCount>> adaptation_system;
   double time_scale_ratio = 1.0 / 20.0;  // every adaptation rate ≤ ratio · ω_T
   // Trust region: θᵢ is clamped to [min, max].
@@ -66,7 +66,12 @@ struct LearningParams {
   double unexcited_ratio = 1e-12;
   // Window estimator: an eigen-direction whose estimate is below this many standard errors
   // (from the window's own residual) gets no update; 0 disables (docs/learning.md, 4.2).
-  double significance = 3.0;
+  double significance = 10.0;
+  // Bound on each estimate |θᵢ^δ| = |θ̃ᵢ/θᵢ^IV| (0: none). The linear error model holds for
+  // small |θ − θ*| and θ^IV is chosen larger than the expected mismatch (van Keulen et al.,
+  // eq. (29)), so a window claiming |θ − θ*| ≫ |θ^IV| is outside the model; the bound also
+  // caps the adaptation speed at ω_F·limit·|θ^IV|, keeping the time-scale separation.
+  double estimate_limit = 1.0;
   // Watchdog: consecutive evaluation blocks that must all look divergent before freezing,
   // the fraction of the block's error energy that θ's movement since the last good θ must
   // have added, and the longest block [s] (a block is one excitation episode: a move plus
@@ -95,16 +100,16 @@ struct LearnerStatus {
   bool frozen = false;
   LearnerEvent last_event = LearnerEvent::kNone;
   std::uint64_t samples = 0;
-  std::uint64_t updates = 0;         // samples in which some direction was updated
-  std::uint64_t gated_samples = 0;   // samples in which every direction was gated
+  std::uint64_t updates = 0;        // samples in which some direction was updated
+  std::uint64_t gated_samples = 0;  // samples in which every direction was gated
   std::uint64_t window_restarts = 0;
   double frozen_at_s = -1.0;
   // --- Added by the learning layer. ---
   std::uint64_t divergence_events = 0;
   std::uint64_t numeric_events = 0;
-  std::uint64_t blocks = 0;        // watchdog evaluation blocks completed
-  double last_rho = 0.0;           // Σe²/Σ‖φ‖² of the last block (scale-free)
-  double best_rho = 0.0;           // best block so far (0: none yet)
+  std::uint64_t blocks = 0;             // watchdog evaluation blocks completed
+  double last_rho = 0.0;                // Σe²/Σ‖φ‖² of the last block (scale-free)
+  double best_rho = 0.0;                // best block so far (0: none yet)
   std::uint64_t holdoff_remaining = 0;  // samples still gated after a restart
 };
 

@@ -1,9 +1,11 @@
 #pragma once
-// Physical units ↔ frame counts. The codec and `stagectl sim` both use these, so that the
-// simulator quantises position and force exactly as the frames do.
+// Physical units ↔ frame counts with the scaling of a configuration, as the real-time loop,
+// the emulator and `stagectl sim` use them. Thin wrappers over the codec's conversions
+// (stagectl/protocol/codec.hpp), so that every user quantises identically.
 
-#include <cmath>
 #include <cstdint>
+
+#include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {
 
@@ -12,31 +14,18 @@ struct FrameScaling {
   double newton_per_count = 1.0e-6;  // actuator.newton_per_count
 };
 
-inline constexpr std::int64_t kPositionCountMax = (std::int64_t{1} << 47) - 1;  // signed 48-bit
-inline constexpr std::int64_t kPositionCountMin = -(std::int64_t{1} << 47);
-inline constexpr std::int64_t kForceCountMax = 2147483647;  // signed 32-bit
-inline constexpr std::int64_t kForceCountMin = -2147483647 - 1;
-
-// Rounds to the nearest count and saturates to the field's range (NaN → 0).
+// Round to the nearest count, saturating to the field's range (NaN → 0). Real-time safe.
 inline std::int64_t position_to_counts(double meters, const FrameScaling& s) {
-  const double c = std::round(meters * s.counts_per_meter);
-  if (!(c == c)) return 0;
-  if (c >= static_cast<double>(kPositionCountMax)) return kPositionCountMax;
-  if (c <= static_cast<double>(kPositionCountMin)) return kPositionCountMin;
-  return static_cast<std::int64_t>(c);
+  return meters_to_counts(meters, s.counts_per_meter).counts;
 }
 inline double counts_to_position(std::int64_t counts, const FrameScaling& s) {
-  return static_cast<double>(counts) / s.counts_per_meter;
+  return counts_to_meters(counts, s.counts_per_meter);
 }
 inline std::int32_t force_to_counts(double newton, const FrameScaling& s) {
-  const double c = std::round(newton / s.newton_per_count);
-  if (!(c == c)) return 0;
-  if (c >= static_cast<double>(kForceCountMax)) return static_cast<std::int32_t>(kForceCountMax);
-  if (c <= static_cast<double>(kForceCountMin)) return static_cast<std::int32_t>(kForceCountMin);
-  return static_cast<std::int32_t>(c);
+  return newtons_to_counts(newton, s.newton_per_count).counts;
 }
 inline double counts_to_force(std::int32_t counts, const FrameScaling& s) {
-  return static_cast<double>(counts) * s.newton_per_count;
+  return counts_to_newtons(counts, s.newton_per_count);
 }
 inline double quantize_position(double meters, const FrameScaling& s) {
   return counts_to_position(position_to_counts(meters, s), s);

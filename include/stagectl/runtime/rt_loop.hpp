@@ -146,6 +146,11 @@ class RtLoop {
   std::int64_t tick_origin_ = 0;  // timer clock: the tick index of k = 0
   std::int64_t k_ = 0;
   std::uint64_t push_sequence_ = 0;
+  // Encoder clock: arrival of the last fresh frame, periods without one accounted since, and
+  // the periods the current update stands for.
+  std::int64_t last_fresh_ns_ = 0;
+  std::int64_t missed_accounted_ = 0;
+  int pending_missed_ = 1;
 };
 
 }  // namespace stagectl

@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# vcan test 3 (issue 4): garbage from cansend and cangen — wrong lengths and flags on our IDs,
+# random IDs, a flood of 10 000 frames — is counted and ignored; the loop's results are
+# unchanged (θ and the errors agree with `stagectl sim` as in test 1, on a shorter profile).
+# Usage: test_daemon_garbage.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+source "$here/daemon_lib.sh"
+
+# Three short moves (0.33 s simulated): lockstep under User-Mode Linux runs at only ~200
+# cycles/s (frames are delivered on the 1 ms tick), and the garbage must overlap the moves.
+profile=$work/profile.yaml
+cat >"$profile" <<'YAML'
+moves:
+  - {to: 0.005, dwell: 0.02}
+  - {to: -0.002, dwell: 0.02}
+  - {to: 0.0, dwell: 0.02}
+YAML
+"$stagectl" sim --config "$config" --plant "$plant" --profile "$profile" --json \
+  >"$work/sim.json" 2>"$work/sim.log" || fail "stagectl sim failed"
+start_emu
+"$stagectld" --config "$config" --profile "$profile" >"$work/daemon.json" 2>"$work/daemon.log" &
+daemon_pid=$!
+pids+=("$daemon_pid")
+sleep 0.3
+# On our encoder ID: wrong lengths (classic and FD), an RTR frame, an extended-ID frame.
+for i in $(seq 1 20); do
+  cansend vcan0 181#0102 || true
+  cansend vcan0 181##10102030405060708090A0B0C || true
+  cansend vcan0 181#R || true
+  cansend vcan0 00000181#0000000000000000 || true
+done
+# A flood of 10 000 random frames: random IDs, lengths and data, no gap.
+cangen vcan0 -g 0 -n 10000 -I r -L r -D r -p 10 >/dev/null 2>&1 || true
+wait "$daemon_pid" || fail "stagectld exited $?"
+kill -TERM "$emu_pid" 2>/dev/null || true
+wait "$emu_pid" 2>/dev/null || true
+
+python3 - "$work/daemon.json" "$work/sim.json" <<'PY' || fail "garbage changed the results"
+import json, sys
+d = json.load(open(sys.argv[1]))
+s = json.load(open(sys.argv[2]))
+ok = True
+def check(what, cond, detail):
+    global ok
+    print(("ok   " if cond else "FAIL ") + what + ": " + detail)
+    ok = ok and cond
+e = d["frames"]["encoder"]
+check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
+check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
+check("wrong lengths counted", e["wrong_length"] >= 40, str(e["wrong_length"]))
+check("wrong flags counted", e["wrong_flags"] >= 20, str(e["wrong_flags"]))
+# θa as in test 1 (1 %); θd is far from converged after three moves and as sensitive to the
+# publication timing as the simulator is to learning.publish_hz (docs/daemon.md): not compared.
+a, b = d["theta"]["acceleration"], s["theta"]["acceleration"]
+rel = abs(a - b) / abs(b)
+check("theta.acceleration", rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
+for stat in ("rms", "peak"):
+    a, b = d["error"]["all"][stat], s["error"]["all"][stat]
+    rel = abs(a - b) / abs(b)
+    check("error.all." + stat, rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")
+sys.exit(0 if ok else 1)
+PY
+echo "test_daemon_garbage: ok"

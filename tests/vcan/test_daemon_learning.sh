@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# vcan test 1 (issue 4): stagectld and stagectl-emu as separate processes over vcan0 in
+# lockstep, ≥ 20 s of simulated three-body moves with learning. The learned θ agrees with
+# `stagectl sim` on the same config and profile within 1 % relative, the error metrics within
+# 10 %. (The only difference allowed is when the learning thread publishes θ.)
+# Usage: test_daemon_learning.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+source "$here/daemon_lib.sh"
+
+# The 60-move three-body profile (11.4 s) twice: ≈ 23 s simulated.
+profile=$work/profile.yaml
+sed -e 's/^repeat: 1/repeat: 2/' "$source_dir/config/profiles/three-body.yaml" >"$profile"
+grep -q "repeat: 2" "$profile" || fail "could not derive the profile"
+
+"$stagectl" sim --config "$config" --plant "$plant" --profile "$profile" --json \
+  >"$work/sim.json" 2>"$work/sim.log" || fail "stagectl sim failed"
+start_emu
+"$stagectld" --config "$config" --profile "$profile" >"$work/daemon.json" 2>"$work/daemon.log" ||
+  fail "stagectld exited $?"
+kill -TERM "$emu_pid" 2>/dev/null || true
+wait "$emu_pid" 2>/dev/null || true
+
+python3 - "$work/daemon.json" "$work/sim.json" <<'PY' || fail "daemon and sim disagree"
+import json, sys
+d = json.load(open(sys.argv[1]))
+s = json.load(open(sys.argv[2]))
+ok = True
+def check(what, cond, detail):
+    global ok
+    print(("ok   " if cond else "FAIL ") + what + ": " + detail)
+    ok = ok and cond
+check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
+check("simulated >= 20 s", d["simulated_s"] >= 20.0, str(d["simulated_s"]))
+check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
+check("no ring overflow", d["learning"]["ring_overflows"] == 0, str(d["learning"]["ring_overflows"]))
+for name in ("velocity", "acceleration", "jerk", "snap"):
+    a, b = d["theta"][name], s["theta"][name]
+    if b == 0.0:
+        check("theta." + name, a == 0.0, f"daemon {a} sim {b}")
+    else:
+        rel = abs(a - b) / abs(b)
+        check("theta." + name, rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
+for window in ("first10", "last10"):
+    for stat in ("rms", "peak"):
+        a, b = d["error"][window][stat], s["error"][window][stat]
+        rel = abs(a - b) / abs(b)
+        check(f"error.{window}.{stat}", rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")
+print("lockstep frames/s:", d["cycles"] / d["wall_s"])
+sys.exit(0 if ok else 1)
+PY
+echo "test_daemon_learning: ok"
