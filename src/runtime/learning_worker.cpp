@@ -25,6 +25,9 @@ void LearningWorker::follow_safety() {
   const bool safe = rt_stats_.safe_state.load(std::memory_order_relaxed);
   if (safe && !frozen_by_safety_) {
     learner_->freeze(LearnerEvent::kFrozenExternal);
+    // No sample follows in the safe state, so the event is recorded here, not after a step.
+    events_.push_back({last_time_, LearnerEvent::kFrozenExternal});
+    last_event_ = LearnerEvent::kFrozenExternal;
     frozen_by_safety_ = true;
     ++stats_.freezes_external;
   } else if (!safe && frozen_by_safety_) {

@@ -78,10 +78,9 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
 }
 
 // Unpaced (the real daemon): the learning thread lags the loop by a few cycles, so θ is applied
-// a few cycles later than in the simulator. θa agrees within 1 %; θd, weakly excited and still
-// converging in a 2 s run, is as sensitive to the publication timing as the simulator itself
-// is to learning.publish_hz (500 / 1000 / 10000 Hz move the simulator's θd by 14 % on this
-// profile, and by 0.5 % on the 11 s, 60-move one): 25 % here.
+// a few cycles later than in the simulator. Every learned parameter still agrees within 1 %
+// (vcan test 1's criterion; the simulator's own θ moves by 0.2 % between learning.publish_hz
+// 500 and 10000 on this profile), the errors within 10 %.
 TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   DaemonOptions o = three_body_lockstep();
   o.profile = short_profile();
@@ -117,8 +116,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
       continue;
     }
     EXPECT_NE(sim.theta_final[i], o.config.feedforward.theta[i]) << kBasisNames[i];
-    const double tolerance = i == static_cast<std::size_t>(Basis::kSnap) ? 0.25 : 0.01;
-    EXPECT_LT(relative(d.theta[i], sim.theta_final[i]), tolerance)
+    EXPECT_LT(relative(d.theta[i], sim.theta_final[i]), 0.01)
         << kBasisNames[i] << ": daemon " << d.theta[i] << " sim " << sim.theta_final[i];
   }
   // Error metrics within 10 % (the daemon's are from the measured error, the simulator's from
@@ -169,12 +167,13 @@ TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
-  // The last frame was sample 2999; the trip came when 100 periods had passed without one
-  // (the value is the periods counted at the trip: 100, more only if the loop thread itself
-  // woke late).
+  // The last frame was sample 2999; the trip came when 100 periods had passed without one.
+  // The value is the periods counted at the trip: 100, more only when the loop thread itself
+  // woke late — SCHED_OTHER on a loaded CI machine, up to milliseconds: allow 10 ms. (The exact
+  // count is asserted on the pure monitor in tests/core/test_safety.cpp.)
   EXPECT_EQ(d.safety_trip_cycle, 2999);
   EXPECT_GE(d.safety_trip_value, 100.0);
-  EXPECT_LE(d.safety_trip_value, 110.0);
+  EXPECT_LE(d.safety_trip_value, 200.0);
   EXPECT_EQ(d.closed_cycles, 3000u);
   // It kept running in the safe state (one disable frame per missed period).
   EXPECT_GT(d.safe_cycles, 10u);

@@ -6,14 +6,14 @@
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 source "$here/daemon_lib.sh"
 
-# Three short moves (0.33 s simulated): lockstep under User-Mode Linux runs at only ~200
-# cycles/s (frames are delivered on the 1 ms tick), and the garbage must overlap the moves.
+# Three short moves and a 2 s dwell (2.3 s simulated): lockstep under User-Mode Linux runs at
+# only ~600 cycles/s, and the garbage must arrive while the loop runs (checked by the counts).
 profile=$work/profile.yaml
 cat >"$profile" <<'YAML'
 moves:
   - {to: 0.005, dwell: 0.02}
   - {to: -0.002, dwell: 0.02}
-  - {to: 0.0, dwell: 0.02}
+  - {to: 0.0, dwell: 2.0}
 YAML
 "$stagectl" sim --config "$config" --plant "$plant" --profile "$profile" --json \
   >"$work/sim.json" 2>"$work/sim.log" || fail "stagectl sim failed"
@@ -23,7 +23,7 @@ daemon_pid=$!
 pids+=("$daemon_pid")
 sleep 0.3
 # On our encoder ID: wrong lengths (classic and FD), an RTR frame, an extended-ID frame.
-for i in $(seq 1 20); do
+for i in $(seq 1 5); do
   cansend vcan0 181#0102 || true
   cansend vcan0 181##10102030405060708090A0B0C || true
   cansend vcan0 181#R || true
@@ -47,8 +47,8 @@ def check(what, cond, detail):
 e = d["frames"]["encoder"]
 check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
 check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
-check("wrong lengths counted", e["wrong_length"] >= 40, str(e["wrong_length"]))
-check("wrong flags counted", e["wrong_flags"] >= 20, str(e["wrong_flags"]))
+check("wrong lengths counted", e["wrong_length"] >= 10, str(e["wrong_length"]))
+check("wrong flags counted", e["wrong_flags"] >= 10, str(e["wrong_flags"]))
 # θa as in test 1 (1 %); θd is far from converged after three moves and as sensitive to the
 # publication timing as the simulator is to learning.publish_hz (docs/daemon.md): not compared.
 a, b = d["theta"]["acceleration"], s["theta"]["acceleration"]
