@@ -521,9 +521,20 @@ ControllerConfig parse_controller_document(const std::string& text, const std::s
   const YAML::Node doc = config_yaml::parse_document(text, source);
   const Value root(&source, doc, "");
   const Map m = root.map({"loop", "trajectory", "feedback", "feedforward", "learning", "can",
-                          "encoder", "actuator", "safety"});
+                          "encoder", "actuator", "safety", "run"});
   ControllerConfig config;
   config.source = source;
+  if (const auto v = m.find("run")) {
+    // Files the daemon plays when the command line names none; relative to this file.
+    const Map rm = v->map({"plant", "profile"});
+    const auto resolve = [&source](const std::string& file) {
+      if (file.empty() || file.front() == '/') return file;
+      const auto slash = source.find_last_of('/');
+      return slash == std::string::npos ? file : source.substr(0, slash + 1) + file;
+    };
+    if (const auto f = rm.find("plant")) config.run_plant = resolve(f->string());
+    if (const auto f = rm.find("profile")) config.run_profile = resolve(f->string());
+  }
   // The loop first: the sample rate bounds filter frequencies, horizon and publish rate.
   if (const auto v = m.find("loop")) config.loop = parse_loop(*v);
   config.trajectory = parse_bounds(m.require("trajectory"));

@@ -14,15 +14,28 @@ namespace stagectl {
 double convergence_time(const std::vector<ThetaEvent>& history, const Theta& initial,
                         const Theta& final_theta, const std::array<bool, kBasisCount>& learned,
                         double fraction) {
+  // θ keeps moving a little after convergence where the plant is position dependent (the
+  // experimental paper's Fig. 4 insets). The band around the final value is therefore the
+  // larger of `fraction` of the total travel and four standard deviations of θ over the last
+  // quarter of the run, centred on the mean of that quarter, so that continuous learning does
+  // not read as "never converged".
   double last_outside = -1.0;
   bool any = false;
+  const std::size_t tail_begin = history.size() - history.size() / 4;
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!learned[i]) continue;
     any = true;
-    const double travel = std::abs(final_theta[i] - initial[i]);
-    const double band = fraction * travel;
+    double mean = 0.0, sq = 0.0;
+    const auto tail_n = static_cast<double>(history.size() - tail_begin);
+    for (std::size_t h = tail_begin; h < history.size(); ++h) mean += history[h].theta[i];
+    mean = tail_n > 0 ? mean / tail_n : final_theta[i];
+    for (std::size_t h = tail_begin; h < history.size(); ++h) {
+      sq += (history[h].theta[i] - mean) * (history[h].theta[i] - mean);
+    }
+    const double spread = tail_n > 1 ? std::sqrt(sq / (tail_n - 1)) : 0.0;
+    const double band = std::max(fraction * std::abs(final_theta[i] - initial[i]), 4.0 * spread);
     for (const auto& h : history) {
-      if (std::abs(h.theta[i] - final_theta[i]) > band) last_outside = std::max(last_outside, h.t);
+      if (std::abs(h.theta[i] - mean) > band) last_outside = std::max(last_outside, h.t);
     }
   }
   if (!any) return -1.0;

@@ -17,3 +17,18 @@ if(TARGET test_socketcan)
   set_tests_properties(vcan_socketcan PROPERTIES LABELS vcan TIMEOUT 600
                                                  ENVIRONMENT STAGECTL_REQUIRE_VCAN=1)
 endif()
+
+# Issue 4's tests: stagectld and stagectl-emu as separate processes over vcan0, in lockstep.
+# learning: ≥ 20 s of simulated moves, θ and errors against `stagectl sim`; emulator_killed:
+# safe state within encoder_timeout_cycles; garbage: cansend/cangen frames counted and
+# ignored; sigterm: candump's last actuator frame has enable = 0 and zero force.
+# The learning test is the long one (UML delivers frames on its 1 ms tick: ~10–15 min).
+if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
+  foreach(t learning emulator_killed garbage sigterm)
+    add_test(NAME vcan_daemon_${t}
+             COMMAND ${STAGECTL_UML_RUN} --timeout 2400 --
+                     ${CMAKE_CURRENT_SOURCE_DIR}/test_daemon_${t}.sh $<TARGET_FILE:stagectld>
+                     $<TARGET_FILE:stagectl-emu> $<TARGET_FILE:stagectl> ${CMAKE_SOURCE_DIR})
+    set_tests_properties(vcan_daemon_${t} PROPERTIES LABELS vcan TIMEOUT 2500)
+  endforeach()
+endif()

@@ -4,6 +4,9 @@
 # unchanged (θ and the errors agree with `stagectl sim` as in test 1, on a shorter profile).
 # Usage: test_daemon_garbage.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# No safety trip wanted here: under User-Mode Linux a process can stall for > 100 ms, so the
+# encoder timeout is 2 s of wall time (test_daemon_emulator_killed.sh tests the timeout).
+STAGECTL_VCAN_TIMEOUT_CYCLES=${STAGECTL_VCAN_TIMEOUT_CYCLES:-20000}
 source "$here/daemon_lib.sh"
 
 # Three short moves and a 2 s dwell (2.3 s simulated): lockstep under User-Mode Linux runs at

@@ -5,6 +5,9 @@
 # 10 %. (The only difference allowed is when the learning thread publishes θ.)
 # Usage: test_daemon_learning.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# No safety trip wanted here: under User-Mode Linux a process can stall for > 100 ms, so the
+# encoder timeout is 2 s of wall time (test_daemon_emulator_killed.sh tests the timeout).
+STAGECTL_VCAN_TIMEOUT_CYCLES=${STAGECTL_VCAN_TIMEOUT_CYCLES:-20000}
 source "$here/daemon_lib.sh"
 
 # The 60-move three-body profile (11.4 s) twice: ≈ 23 s simulated.

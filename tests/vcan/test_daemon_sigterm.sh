@@ -3,6 +3,9 @@
 # candump sees it, has enable = 0 and zero force.
 # Usage: test_daemon_sigterm.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# No safety trip wanted here: under User-Mode Linux a process can stall for > 100 ms, so the
+# encoder timeout is 2 s of wall time (test_daemon_emulator_killed.sh tests the timeout).
+STAGECTL_VCAN_TIMEOUT_CYCLES=${STAGECTL_VCAN_TIMEOUT_CYCLES:-20000}
 source "$here/daemon_lib.sh"
 
 candump -L vcan0,201:7FF >"$work/candump.log" 2>"$work/candump.err" &

@@ -58,6 +58,11 @@ struct ControllerConfig {
   // "<file>:<line>:<col>" of the feedback section, so that later checks against a plant
   // (check_loop_stable) can point at it.
   std::string feedback_location;
+  // run: {plant, profile} — the plant the embedded emulator runs (can.interface: virtual) and
+  // the profile the daemon plays when the command line names none. Resolved against the
+  // config file's folder; empty when not given.
+  std::string run_plant;
+  std::string run_profile;
   LoopParams loop;
   MotionBounds trajectory;
   FeedbackParams feedback;

@@ -69,8 +69,9 @@ struct SimResult {
 SimResult simulate(const ControllerConfig& config, const PlantParams& plant,
                    const ProfileSpec& profile, const SimOptions& options = {});
 
-// Time after which every learned parameter stays within `fraction` of its total travel
-// from its final value (−1 when nothing learned).
+// Time after which every learned parameter stays near its final level: within the larger of
+// `fraction` of its total travel and 4σ of its fluctuation over the last quarter of the run,
+// around that quarter's mean (−1 when nothing learned).
 double convergence_time(const std::vector<ThetaEvent>& history, const Theta& initial,
                         const Theta& final_theta, const std::array<bool, kBasisCount>& learned,
                         double fraction = 0.05);

@@ -70,14 +70,23 @@ int main(int argc, char** argv) {
   DaemonOptions options;
   std::unique_ptr<Daemon> daemon;
   try {
-    const auto values = parse(argc, argv, flags);
+    auto values = parse(argc, argv, flags);
     if (flags.count("--help")) {
       std::cout << kUsage;
       return 0;
     }
     if (!values.count("--config")) throw UsageError("--config is required");
     options.config = load_controller_config(values.at("--config"));
-    if (values.count("--profile")) options.profile = load_profile(values.at("--profile"));
+    // The command line wins over the config's run: section.
+    if (values.count("--profile")) {
+      options.profile = load_profile(values.at("--profile"));
+    } else if (!options.config.run_profile.empty()) {
+      options.profile = load_profile(options.config.run_profile);
+    }
+    if (!values.count("--plant") && !options.config.run_plant.empty() &&
+        options.config.can.interface == "virtual") {
+      values["--plant"] = options.config.run_plant;
+    }
     if (values.count("--plant")) {
       options.plant = load_plant_config(values.at("--plant"));
       check_loop_stable(options.config, *options.plant, values.at("--plant"));

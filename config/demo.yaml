@@ -1,0 +1,36 @@
+# The README's main job: `stagectld --config config/demo.yaml` runs the daemon with its plant
+# emulator as a thread on an in-process CAN bus (no CAN hardware or kernel support needed),
+# plays a three-body profile with online learning and prints a JSON summary.
+# clock: encoder makes the embedded emulator run in lockstep (encoder frame k → actuator frame
+# k → plant step), so the demo is deterministic and runs as fast as the machine allows on any
+# desktop. On the stage controller PC, `clock: timer` with `priority: 80` runs at 10 kHz in
+# real time against the drive.
+loop: {rate_hz: 10000, clock: encoder, priority: 0, require_realtime: false}
+trajectory: {velocity: 1.0, acceleration: 20.0, jerk: 2000.0, snap: 5.0e5}
+feedback:
+  pid: {kp: 5.9218e5, ki: 3.10e7, kd: 1.5708e3}
+  lowpass: {frequency_hz: 250, damping: 0.5}
+  notches:
+    - {frequency_hz: 1000, zero_damping: 0.005, pole_damping: 0.1}
+    - {frequency_hz: 1420, zero_damping: 0.005, pole_damping: 0.1}
+  force_limit: 500
+feedforward:
+  mass: 4.08
+  damping: 0.0
+learning:
+  enabled: true
+  parameters: [acceleration, snap]
+  estimator: window
+  horizon: 0.01
+  adaptation_rate: 2.0
+  instruments: {acceleration: 6.12, snap: -4.217e-7}
+can: {interface: virtual, fd: true, node_id: 1}
+encoder: {counts_per_meter: 1.0e10}
+actuator: {newton_per_count: 1.0e-6}
+# The encoder timeout counts periods of wall-clock time. A shared desktop without real-time
+# priority can stall for tens of milliseconds: 1000 cycles (0.1 s) keeps the demo from
+# tripping on such a hiccup. A stage controller PC with SCHED_FIFO uses the default of 3.
+safety: {encoder_timeout_cycles: 1000, following_error_limit: 1.0e-3}
+run:
+  plant: plant/three-body.yaml
+  profile: profiles/three-body.yaml
