@@ -26,3 +26,11 @@ stagectl_add_test_dir(shell stagectl_shell)
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/vcan/CMakeLists.txt)
   add_subdirectory(vcan)
 endif()
+
+# Bad command-line input to the three binaries: exit status 2 and a clear message.
+if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
+  add_test(NAME cli_bad_arguments
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_arguments.sh $<TARGET_FILE:stagectl>
+                   $<TARGET_FILE:stagectld> $<TARGET_FILE:stagectl-emu> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_bad_arguments PROPERTIES LABELS cli TIMEOUT 120)
+endif()

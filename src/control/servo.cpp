@@ -10,8 +10,7 @@ ServoController::ServoController(const FeedbackParams& feedback,
       schedule_(schedule),
       sample_time_(sample_time) {}
 
-ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
-                                     const Theta& theta) {
+ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position, const Theta& theta) {
   ServoCycle cycle;
   // Time from the integer cycle count, not an accumulated sum, so that t_k is exact for
   // arbitrarily long runs.
@@ -33,6 +32,8 @@ ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
   return cycle;
 }
 
-void ServoController::reset() { feedback_.reset(); }
+void ServoController::reset() {
+  feedback_.reset();
+}
 
 }  // namespace stagectl

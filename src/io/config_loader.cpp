@@ -213,12 +213,27 @@ void default_trust_region(LearningParams& p, const Theta& theta0) {
 }
 
 void parse_learning(const Value& v, ControllerConfig& config) {
-  const Map m =
-      v.map({"enabled", "parameters", "estimator", "horizon", "adaptation_rate", "instruments",
-             "time_scale_ratio", "trust_region", "lowpass_gain", "model", "adaptation_system",
-             "collinearity_tolerance", "divergence_factor", "significance", "estimate_limit",
-             "unexcited_ratio", "divergence_blocks", "divergence_explained",
-             "divergence_block_s", "publish_hz", "thread"});
+  const Map m = v.map({"enabled",
+                       "parameters",
+                       "estimator",
+                       "horizon",
+                       "adaptation_rate",
+                       "instruments",
+                       "time_scale_ratio",
+                       "trust_region",
+                       "lowpass_gain",
+                       "model",
+                       "adaptation_system",
+                       "collinearity_tolerance",
+                       "divergence_factor",
+                       "significance",
+                       "estimate_limit",
+                       "unexcited_ratio",
+                       "divergence_blocks",
+                       "divergence_explained",
+                       "divergence_block_s",
+                       "publish_hz",
+                       "thread"});
   LearningParams& p = config.learning;
   const double ts = config.loop.sample_time();
   p.enabled = m.boolean_or("enabled", p.enabled);
@@ -470,8 +485,8 @@ void parse_learning(const Value& v, ControllerConfig& config) {
       m.number_or("unexcited_ratio", config_yaml::above_below(0.0, 1.0), p.unexcited_ratio);
   p.divergence_blocks =
       to_int(m.integer_or("divergence_blocks", IntRange{1, 1000}, p.divergence_blocks));
-  p.divergence_explained = m.number_or("divergence_explained",
-                                       config_yaml::above_below(0.0, 1.0), p.divergence_explained);
+  p.divergence_explained = m.number_or("divergence_explained", config_yaml::above_below(0.0, 1.0),
+                                       p.divergence_explained);
   p.divergence_block_s = m.number_or("divergence_block_s", positive(), p.divergence_block_s);
   Range publish = positive();
   publish.hi = config.loop.rate_hz;

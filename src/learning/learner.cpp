@@ -653,4 +653,20 @@ void Learner::inject_adaptation_sign_fault_for_test() {
   impl_->sign_ = -1.0;
 }
 
+std::string_view learner_event_name(LearnerEvent event) {
+  switch (event) {
+    case LearnerEvent::kNone:
+      return "none";
+    case LearnerEvent::kFrozenDivergence:
+      return "frozen_divergence";
+    case LearnerEvent::kFrozenNumeric:
+      return "frozen_numeric";
+    case LearnerEvent::kFrozenExternal:
+      return "frozen_external";
+    case LearnerEvent::kWindowRestarted:
+      return "window_restarted";
+  }
+  return "unknown";
+}
+
 }  // namespace stagectl

@@ -16,22 +16,6 @@
 
 namespace stagectl {
 
-std::string_view learner_event_name(LearnerEvent event) {
-  switch (event) {
-    case LearnerEvent::kNone:
-      return "none";
-    case LearnerEvent::kFrozenDivergence:
-      return "frozen_divergence";
-    case LearnerEvent::kFrozenNumeric:
-      return "frozen_numeric";
-    case LearnerEvent::kFrozenExternal:
-      return "frozen_external";
-    case LearnerEvent::kWindowRestarted:
-      return "window_restarted";
-  }
-  return "unknown";
-}
-
 struct Daemon::Impl {
   DaemonOptions options;
   SetpointSchedule schedule;
@@ -92,6 +76,8 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
       std::max(1.0, std::round(config.loop.rate_hz / config.learning.publish_hz)));
   d.worker = std::make_unique<LearningWorker>(std::move(learner), d.schedule, *d.ring, *d.theta,
                                               *d.stats, publish_every);
+  d.worker->set_max_cycle_gap(
+      static_cast<std::int64_t>(std::round(config.learning.horizon * config.loop.rate_hz)));
 
   if (d.virtual_bus) {
     d.bus = std::make_unique<VirtualBus>();
@@ -280,6 +266,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.ring_overflows = d.ring->overflows();
   summary.ring_gaps = d.worker->stats().gaps;
   summary.lost_samples = d.worker->stats().lost_samples;
+  summary.cycle_gaps = d.worker->stats().cycle_gaps;
   summary.learner_max_lag_cycles = d.worker->stats().max_lag_cycles;
   summary.learner_mean_lag_cycles = d.worker->stats().mean_lag_cycles;
   summary.learning_events = d.worker->events();
@@ -415,6 +402,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
       .value("ring_overflows", u(s.ring_overflows))
       .value("ring_gaps", u(s.ring_gaps))
       .value("lost_samples", u(s.lost_samples))
+      .value("cycle_gaps", u(s.cycle_gaps))
       .value("max_lag_cycles", static_cast<long long>(s.learner_max_lag_cycles))
       .value("mean_lag_cycles", s.learner_mean_lag_cycles)
       .value("frozen", s.learner_status.frozen)

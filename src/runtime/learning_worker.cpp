@@ -44,7 +44,18 @@ void LearningWorker::process(const RtSample& sample) {
     stats_.lost_samples += sample.push_sequence - expected_sequence_;
     if (learner_) learner_->restart_window();
   }
+  const bool ring_gap = sample.push_sequence != expected_sequence_;
   expected_sequence_ = sample.push_sequence + 1;
+  if (!ring_gap && previous_cycle_ >= 0 && sample.cycle != previous_cycle_ + 1) {
+    // Not a ring overflow but cycles the loop did not close (missed encoder frames, a safe
+    // state that cleared between two drains): beyond max_cycle_gap_ the samples are too far
+    // from contiguous for the receding-horizon window to span them.
+    ++stats_.cycle_gaps;
+    if (learner_ && sample.cycle - previous_cycle_ - 1 > max_cycle_gap_) {
+      learner_->restart_window();
+    }
+  }
+  previous_cycle_ = sample.cycle;
   ++stats_.samples;
   last_time_ = sample.time;
   const std::int64_t lag = std::max<std::int64_t>(

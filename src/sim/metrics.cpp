@@ -53,7 +53,7 @@ void MetricsCollector::close_current() {
   record.during.rms = acc_.n ? std::sqrt(acc_.sum_sq / static_cast<double>(acc_.n)) : 0.0;
   record.during.peak = acc_.peak;
   if (acc_.settle_n > 0) {
-    record.settle_p2p = std::abs(acc_.settle_max - acc_.settle_min);  // eq. (24)
+    record.settle_p2p = std::abs(acc_.settle_max - acc_.settle_min);          // eq. (24)
     record.settle_ma = acc_.settle_sum / static_cast<double>(acc_.settle_n);  // eq. (25)
   }
 }

@@ -62,13 +62,11 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
   if (learning) {
     LearningParams lp = config.learning;
     // The learner starts from the θ the loop starts with.
-    learner = std::make_unique<Learner>(lp, config.feedback, FeedforwardParams{
-                                                                 config.feedforward.mass,
-                                                                 config.feedforward.damping,
-                                                                 theta,
-                                                                 config.feedforward
-                                                                     .time_advance_samples},
-                                        ts, &schedule);
+    learner = std::make_unique<Learner>(
+        lp, config.feedback,
+        FeedforwardParams{config.feedforward.mass, config.feedforward.damping, theta,
+                          config.feedforward.time_advance_samples},
+        ts, &schedule);
     result.learned = lp.learn;
   }
   // The daemon's learning thread publishes θ every publish period; the loop picks it up on its
@@ -103,8 +101,8 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
                   m.start_time + m.move.duration(), m.move.distance(), e_true);
     }
     if (options.trace && k % options.trace_decimation == 0) {
-      options.trace(TraceRow{cycle.time, cycle.reference.position, y_true, e_true, force,
-                             cycle.u_ff, theta});
+      options.trace(
+          TraceRow{cycle.time, cycle.reference.position, y_true, e_true, force, cycle.u_ff, theta});
     }
     if (k % history_every == 0) result.theta_history.push_back({cycle.time, theta});
 

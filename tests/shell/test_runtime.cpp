@@ -83,7 +83,10 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
 // 500 and 10000 on this profile), the errors within 10 %.
 TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   DaemonOptions o = three_body_lockstep();
-  o.profile = short_profile();
+  // The whole 60-move profile: θ converges, so the comparison measures the daemon's fidelity,
+  // not how far an unconverged θ moves with the learning thread's lag (which grows on a loaded
+  // machine; on the 12-move profile it moved θ by several percent).
+  o.profile = load_profile(source("config/profiles/three-body.yaml"));
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);

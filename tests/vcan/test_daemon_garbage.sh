@@ -24,7 +24,10 @@ start_emu
 "$stagectld" --config "$config" --profile "$profile" >"$work/daemon.json" 2>"$work/daemon.log" &
 daemon_pid=$!
 pids+=("$daemon_pid")
-sleep 0.3
+# The daemon must have its socket open before the garbage goes out, or the kernel has no one
+# to deliver it to. Start-up under UML takes up to a second or two; the profile runs for
+# about a minute there, so a 3 s wait costs nothing.
+sleep 3
 # On our encoder ID: wrong lengths (classic and FD), an RTR frame, an extended-ID frame.
 for i in $(seq 1 5); do
   cansend vcan0 181#0102 || true

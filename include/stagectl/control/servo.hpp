@@ -9,14 +9,14 @@
 namespace stagectl {
 
 struct ServoCycle {
-  double time = 0.0;          // t_k since the profile start [s]
-  SetpointSample reference;   // r(t_k)
+  double time = 0.0;            // t_k since the profile start [s]
+  SetpointSample reference;     // r(t_k)
   SetpointSample ff_reference;  // r(t_k + advance·Ts), what the feedforward used
-  double measured = 0.0;      // y_k as measured
-  double error = 0.0;         // r(t_k) − y_k
+  double measured = 0.0;        // y_k as measured
+  double error = 0.0;           // r(t_k) − y_k
   double u_ff = 0.0;
   double u_fb = 0.0;
-  double force = 0.0;         // saturated total
+  double force = 0.0;  // saturated total
   bool saturated = false;
   bool moving = false;
   int move_index = -1;

@@ -43,9 +43,7 @@ class JsonWriter {
     out_ += quote(v);
     return *this;
   }
-  JsonWriter& value(std::string_view key, const char* v) {
-    return value(key, std::string_view(v));
-  }
+  JsonWriter& value(std::string_view key, const char* v) { return value(key, std::string_view(v)); }
   JsonWriter& null(std::string_view key) {
     prefix(key);
     out_ += "null";
@@ -63,10 +61,18 @@ class JsonWriter {
     std::string q = "\"";
     for (char c : s) {
       switch (c) {
-        case '"': q += "\\\""; break;
-        case '\\': q += "\\\\"; break;
-        case '\n': q += "\\n"; break;
-        case '\t': q += "\\t"; break;
+        case '"':
+          q += "\\\"";
+          break;
+        case '\\':
+          q += "\\\\";
+          break;
+        case '\n':
+          q += "\\n";
+          break;
+        case '\t':
+          q += "\\t";
+          break;
         default:
           if (static_cast<unsigned char>(c) < 0x20) {
             char buf[8];

@@ -96,6 +96,9 @@ enum class LearnerEvent : std::uint8_t {
   kWindowRestarted,   // a gap in the samples: the window restarted cleanly
 };
 
+// Stable names of the events, as the JSON outputs of `stagectl sim` and `stagectld` report them.
+std::string_view learner_event_name(LearnerEvent event);
+
 struct LearnerStatus {
   bool frozen = false;
   LearnerEvent last_event = LearnerEvent::kNone;

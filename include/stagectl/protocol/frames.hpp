@@ -8,13 +8,13 @@ namespace stagectl {
 
 // A CAN or CAN FD frame independent of the Linux struct layout.
 struct CanFrame {
-  std::uint32_t id = 0;       // 11-bit identifier (no flags)
-  std::uint8_t length = 0;    // payload bytes
-  bool fd = false;            // CAN FD frame
+  std::uint32_t id = 0;     // 11-bit identifier (no flags)
+  std::uint8_t length = 0;  // payload bytes
+  bool fd = false;          // CAN FD frame
   bool bit_rate_switch = false;
-  bool extended = false;      // 29-bit identifier
-  bool remote = false;        // RTR (classic only)
-  bool error = false;         // error frame
+  bool extended = false;  // 29-bit identifier
+  bool remote = false;    // RTR (classic only)
+  bool error = false;     // error frame
   std::uint8_t data[64] = {};
 };
 

@@ -95,6 +95,7 @@ struct DaemonSummary {
   std::uint64_t ring_overflows = 0;
   std::uint64_t ring_gaps = 0;
   std::uint64_t lost_samples = 0;
+  std::uint64_t cycle_gaps = 0;  // cycles not closed between two learning samples
   std::int64_t learner_max_lag_cycles = 0;
   double learner_mean_lag_cycles = 0.0;
   std::vector<LearningEventRecord> learning_events;
@@ -127,7 +128,6 @@ class Daemon {
   std::unique_ptr<Impl> impl_;
 };
 
-std::string_view learner_event_name(LearnerEvent event);
 // The JSON summary stagectld prints at exit (docs/daemon.md lists the keys).
 std::string daemon_summary_json(const DaemonSummary& summary, const ControllerConfig& config);
 

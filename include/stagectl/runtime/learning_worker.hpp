@@ -30,6 +30,9 @@ struct LearningWorkerStats {
   std::uint64_t publications = 0;
   std::uint64_t gaps = 0;          // ring overflows seen (sequence jumps)
   std::uint64_t lost_samples = 0;  // samples lost in them
+  // Cycles the loop did not close between two samples (missed encoder frames, a safe state
+  // that cleared between two drains): the window restarts rather than spanning the gap.
+  std::uint64_t cycle_gaps = 0;
   std::uint64_t freezes_external = 0;
   // How far the learner ran behind the loop: cycles between a sample's cycle and the loop's
   // newest when the sample was processed (max and mean).
@@ -49,6 +52,11 @@ class LearningWorker {
   void run(const std::atomic<bool>& rt_done, std::int64_t idle_ns = 100'000);
   // Processes what is in the ring now (tests drive the worker synchronously with this).
   std::size_t drain();
+  // Cycle gaps up to this many cycles are tolerated (counted, window kept): a few missing
+  // samples in a window of horizon/Ts perturb the least squares negligibly, while a restart
+  // stops learning for the model loops' hold-off. Longer gaps restart the window. from_non_rt,
+  // before the thread starts.
+  void set_max_cycle_gap(std::int64_t cycles) { max_cycle_gap_ = cycles; }
 
   const Learner* learner() const { return learner_.get(); }
   // Push attempts consumed so far (the last processed push_sequence + 1); any thread.
@@ -69,6 +77,8 @@ class LearningWorker {
   const RtStats& rt_stats_;
   std::int64_t publish_every_;
   std::uint64_t expected_sequence_ = 0;
+  std::int64_t previous_cycle_ = -1;
+  std::int64_t max_cycle_gap_ = 1;
   std::atomic<std::uint64_t> consumed_{0};
   bool frozen_by_safety_ = false;
   LearnerEvent last_event_ = LearnerEvent::kNone;

@@ -19,9 +19,9 @@ struct MoveRecord {
   double start_time = 0.0;
   double end_time = 0.0;
   double distance = 0.0;
-  ErrorStats during;     // samples inside the move
-  double settle_p2p = 0.0;  // eq. (24) over [end + 5 ms, end + 15 ms]
-  double settle_ma = 0.0;   // eq. (25) at t = 5 ms with T = 10 ms
+  ErrorStats during;             // samples inside the move
+  double settle_p2p = 0.0;       // eq. (24) over [end + 5 ms, end + 15 ms]
+  double settle_ma = 0.0;        // eq. (25) at t = 5 ms with T = 10 ms
   bool settle_complete = false;  // the whole window was observed before the next move
 };
 
@@ -29,7 +29,7 @@ struct MetricsSummary {
   ErrorStats first10;
   ErrorStats last10;
   ErrorStats all_moves;
-  double settle_p2p_last100 = 0.0;  // median over the last (up to) 100 complete windows
+  double settle_p2p_last100 = 0.0;    // median over the last (up to) 100 complete windows
   double settle_ma5ms_last100 = 0.0;  // median of |MA| over the same moves
   int settle_windows = 0;
   int moves = 0;

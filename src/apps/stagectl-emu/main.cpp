@@ -20,6 +20,7 @@
 #include <thread>
 
 #include "stagectl/can/socketcan.hpp"
+#include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/json.hpp"
 #include "stagectl/runtime/emulator.hpp"
@@ -37,19 +38,12 @@ const char* kUsage =
     "                    [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter]\n"
     "                    [--jitter-us J]\n";
 
-struct UsageError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
+using UsageError = CliUsageError;
 
-double number(const std::map<std::string, std::string>& v, const std::string& key) {
-  const std::string& text = v.at(key);
-  try {
-    std::size_t used = 0;
-    const double x = std::stod(text, &used);
-    if (used == text.size()) return x;
-  } catch (const std::exception&) {
-  }
-  throw UsageError(key + ": not a number: '" + text + "'");
+// A finite number in [min, max] (whole where a count is expected), else exit 2 naming the option.
+double number(const std::map<std::string, std::string>& v, const std::string& key,
+              double min = -1e300, double max = 1e300, bool whole = false) {
+  return parse_cli_number(key, v.at(key), min, max, whole);
 }
 
 }  // namespace
@@ -104,33 +98,34 @@ int main(int argc, char** argv) {
       if (c.can.interface != "virtual") interface = c.can.interface;
     }
     if (values.count("--interface")) interface = values.at("--interface");
-    if (values.count("--node-id")) settings.node_id = static_cast<int>(number(values, "--node-id"));
+    if (values.count("--node-id"))
+      settings.node_id = static_cast<int>(number(values, "--node-id", 0, 127, true));
     if (flags.count("--classic")) settings.fd = false;
     if (values.count("--counts-per-meter")) {
-      settings.scaling.counts_per_meter = number(values, "--counts-per-meter");
+      settings.scaling.counts_per_meter = number(values, "--counts-per-meter", 1e-300);
     }
     if (values.count("--newton-per-count")) {
-      settings.scaling.newton_per_count = number(values, "--newton-per-count");
+      settings.scaling.newton_per_count = number(values, "--newton-per-count", 1e-300);
     }
-    if (values.count("--rate-hz")) rate_hz = number(values, "--rate-hz");
+    if (values.count("--rate-hz")) rate_hz = number(values, "--rate-hz", 1.0, 1e6);
     if (!(rate_hz > 0.0)) throw UsageError("--rate-hz must be > 0");
     settings.sample_time = 1.0 / rate_hz;
     settings.lockstep = flags.count("--lockstep") > 0;
     if (values.count("--cycles")) {
-      settings.max_cycles = static_cast<std::int64_t>(number(values, "--cycles"));
+      settings.max_cycles = static_cast<std::int64_t>(number(values, "--cycles", 1, 1e15, true));
     }
     if (values.count("--resend-timeout-ms")) {
-      settings.resend_timeout_s = number(values, "--resend-timeout-ms") * 1e-3;
+      settings.resend_timeout_s = number(values, "--resend-timeout-ms", 0.01, 60000) * 1e-3;
     }
     if (values.count("--fault-after-cycles")) {
       settings.fault_after_cycles =
-          static_cast<std::int64_t>(number(values, "--fault-after-cycles"));
+          static_cast<std::int64_t>(number(values, "--fault-after-cycles", 0, 1e15, true));
       settings.fault = EmulatorFault::kStop;
     }
     if (values.count("--fault")) settings.fault = parse_emulator_fault(values.at("--fault"));
-    if (values.count("--jitter-us")) settings.jitter_us = number(values, "--jitter-us");
+    if (values.count("--jitter-us")) settings.jitter_us = number(values, "--jitter-us", 0, 1e6);
     if (values.count("--max-rate-hz")) {
-      settings.lockstep_max_rate_hz = number(values, "--max-rate-hz");
+      settings.lockstep_max_rate_hz = number(values, "--max-rate-hz", 0, 1e7);
     }
 
     core = std::make_unique<EmulatorCore>(plant, settings);

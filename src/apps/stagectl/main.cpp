@@ -20,6 +20,7 @@
 
 #include "stagectl/control/feedback.hpp"
 #include "stagectl/control/loop_analysis.hpp"
+#include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/json.hpp"
 #include "stagectl/sim/simulator.hpp"
@@ -31,9 +32,7 @@ using namespace stagectl;
 
 constexpr int kExitBadInput = 2;
 
-struct UsageError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
+using UsageError = CliUsageError;
 
 const char* kUsage =
     "usage:\n"
@@ -80,14 +79,7 @@ class Args {
     return parse_number(key, *v);
   }
   static double parse_number(const std::string& key, const std::string& text) {
-    try {
-      std::size_t used = 0;
-      const double x = std::stod(text, &used);
-      if (used != text.size() || !std::isfinite(x)) throw std::invalid_argument(text);
-      return x;
-    } catch (const std::exception&) {
-      throw UsageError(key + ": '" + text + "' is not a finite number");
-    }
+    return parse_cli_number(key, text);
   }
 
  private:
@@ -184,22 +176,6 @@ int cmd_analyze(int argc, char** argv) {
   return 0;
 }
 
-const char* event_name(LearnerEvent e) {
-  switch (e) {
-    case LearnerEvent::kNone:
-      return "none";
-    case LearnerEvent::kFrozenDivergence:
-      return "frozen_divergence";
-    case LearnerEvent::kFrozenNumeric:
-      return "frozen_numeric";
-    case LearnerEvent::kFrozenExternal:
-      return "frozen_external";
-    case LearnerEvent::kWindowRestarted:
-      return "window_restarted";
-  }
-  return "unknown";
-}
-
 int cmd_sim(int argc, char** argv) {
   const Args args(argc, argv, 2,
                   {"--config", "--plant", "--profile", "--trace", "--trace-decimation",
@@ -221,8 +197,12 @@ int cmd_sim(int argc, char** argv) {
   }
 
   SimOptions options;
-  options.duration = args.number("--duration", 0.0);
-  if (options.duration < 0.0) throw UsageError("--duration must be >= 0");
+  if (auto d = args.optional("--duration")) {
+    options.duration = parse_cli_number("--duration", *d, 0.0, 1e7);
+  }
+  if (args.optional("--trace-decimation") && !args.optional("--trace")) {
+    throw UsageError("--trace-decimation needs --trace");
+  }
   if (args.flag("--no-learning")) options.learning_enabled = false;
   if (args.flag("--theta-optimal")) {
     options.fixed_theta = to_theta(theta_optimal(
@@ -234,10 +214,11 @@ int cmd_sim(int argc, char** argv) {
     if (!trace) throw UsageError("--trace: cannot write '" + *path + "'");
     trace.precision(12);
     trace << "t,r,y,e,u,u_ff,theta_velocity,theta_acceleration,theta_jerk,theta_snap\n";
-    const double decimation = args.number("--trace-decimation", 1.0);
-    if (decimation < 1.0 || decimation != std::floor(decimation)) {
-      throw UsageError("--trace-decimation must be a whole number >= 1");
-    }
+    const double decimation =
+        args.optional("--trace-decimation")
+            ? parse_cli_number("--trace-decimation", *args.optional("--trace-decimation"), 1.0, 1e9,
+                               true)
+            : 1.0;
     options.trace_decimation = static_cast<int>(decimation);
     options.trace = [&trace](const TraceRow& row) {
       trace << row.t << ',' << row.r << ',' << row.y << ',' << row.e << ',' << row.u << ','
@@ -293,7 +274,7 @@ int cmd_sim(int argc, char** argv) {
   json.begin_array("frozen");
   for (const auto& e : r.learning_events) {
     if (e.event == LearnerEvent::kWindowRestarted) continue;
-    json.begin_object().value("t", e.t).value("reason", event_name(e.event)).end_object();
+    json.begin_object().value("t", e.t).value("reason", learner_event_name(e.event)).end_object();
   }
   json.end_array();
   json.end_object();
@@ -329,7 +310,7 @@ int cmd_sim(int argc, char** argv) {
                   freezes);
       for (const auto& e : r.learning_events) {
         if (e.event == LearnerEvent::kWindowRestarted) continue;
-        std::printf("    t = %.4f s: %s\n", e.t, event_name(e.event));
+        std::printf("    t = %.4f s: %s\n", e.t, std::string(learner_event_name(e.event)).c_str());
       }
     }
   }

@@ -17,6 +17,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/runtime/signals.hpp"
@@ -30,9 +31,7 @@ const char* kUsage =
     "                 [--no-realtime] [--tail S]\n"
     "                 [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter]\n";
 
-struct UsageError : std::runtime_error {
-  using std::runtime_error::runtime_error;
-};
+using UsageError = CliUsageError;
 
 std::map<std::string, std::string> parse(int argc, char** argv, std::set<std::string>& flags) {
   const std::set<std::string> options = {
@@ -51,16 +50,6 @@ std::map<std::string, std::string> parse(int argc, char** argv, std::set<std::st
     }
   }
   return values;
-}
-
-double parse_double(const std::string& key, const std::string& text) {
-  try {
-    std::size_t used = 0;
-    const double v = std::stod(text, &used);
-    if (used == text.size()) return v;
-  } catch (const std::exception&) {
-  }
-  throw UsageError(key + ": not a number: '" + text + "'");
 }
 
 }  // namespace
@@ -94,10 +83,12 @@ int main(int argc, char** argv) {
     if (values.count("--plant") && options.config.can.interface != "virtual") {
       std::cerr << "stagectld: note: --plant is used only with can.interface: virtual\n";
     }
-    if (values.count("--tail")) options.tail_s = parse_double("--tail", values.at("--tail"));
+    if (values.count("--tail")) {
+      options.tail_s = parse_cli_number("--tail", values.at("--tail"), 0.0, 3600.0);
+    }
     if (values.count("--fault-after-cycles")) {
-      options.emulator_fault_after_cycles = static_cast<std::int64_t>(
-          parse_double("--fault-after-cycles", values.at("--fault-after-cycles")));
+      options.emulator_fault_after_cycles = static_cast<std::int64_t>(parse_cli_number(
+          "--fault-after-cycles", values.at("--fault-after-cycles"), 0.0, 1e12, true));
       options.emulator_fault = EmulatorFault::kStop;
     }
     if (values.count("--fault"))

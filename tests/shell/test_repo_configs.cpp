@@ -1,0 +1,75 @@
+// Every configuration file shipped in config/ loads, validates, and is stable against the
+// plant it is meant for; the run: section resolves relative to the config file.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "stagectl/io/config_loader.hpp"
+
+namespace stagectl {
+namespace {
+
+namespace fs = std::filesystem;
+const fs::path kConfig = fs::path(STAGECTL_SOURCE_DIR) / "config";
+
+TEST(RepoConfigs, EveryFileLoads) {
+  int controllers = 0, plants = 0, profiles = 0;
+  for (const auto& e : fs::directory_iterator(kConfig)) {
+    if (e.path().extension() != ".yaml") continue;
+    EXPECT_NO_THROW(load_controller_config(e.path().string())) << e.path();
+    ++controllers;
+  }
+  for (const auto& e : fs::directory_iterator(kConfig / "plant")) {
+    EXPECT_NO_THROW(load_plant_config(e.path().string())) << e.path();
+    ++plants;
+  }
+  for (const auto& e : fs::directory_iterator(kConfig / "profiles")) {
+    EXPECT_NO_THROW(load_profile(e.path().string())) << e.path();
+    ++profiles;
+  }
+  EXPECT_GE(controllers, 3);
+  EXPECT_GE(plants, 2);
+  EXPECT_GE(profiles, 2);
+}
+
+TEST(RepoConfigs, ControllersAreStableAgainstTheirPlants) {
+  for (const char* name : {"three-body", "wafer-stage"}) {
+    const ControllerConfig c =
+        load_controller_config((kConfig / (std::string(name) + ".yaml")).string());
+    const std::string plant = (kConfig / "plant" / (std::string(name) + ".yaml")).string();
+    EXPECT_NO_THROW(check_loop_stable(c, load_plant_config(plant), plant)) << name;
+  }
+}
+
+TEST(RepoConfigs, DemoRunSectionResolvesNextToTheConfig) {
+  const ControllerConfig c = load_controller_config((kConfig / "demo.yaml").string());
+  EXPECT_EQ(c.can.interface, "virtual");
+  ASSERT_FALSE(c.run_plant.empty());
+  ASSERT_FALSE(c.run_profile.empty());
+  EXPECT_TRUE(fs::exists(c.run_plant)) << c.run_plant;
+  EXPECT_TRUE(fs::exists(c.run_profile)) << c.run_profile;
+  EXPECT_EQ(fs::path(c.run_plant).filename(), "three-body.yaml");
+}
+
+TEST(RepoConfigs, RunSectionRejectsUnknownKeysWithTheirLocation) {
+  const std::string text =
+      "trajectory: {velocity: 1, acceleration: 20, jerk: 2000, snap: 5.0e5}\n"
+      "feedback:\n"
+      "  pid: {kp: 5.9218e5, ki: 3.10e7, kd: 1.5708e3}\n"
+      "  lowpass: {frequency_hz: 250, damping: 0.5}\n"
+      "  force_limit: 500\n"
+      "feedforward: {mass: 4.08}\n"
+      "run: {plant: p.yaml, profil: x.yaml}\n";
+  try {
+    parse_controller_config(text, "c.yaml");
+    FAIL() << "unknown key accepted";
+  } catch (const ConfigError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("c.yaml:7:"), std::string::npos) << what;
+    EXPECT_NE(what.find("run.profil"), std::string::npos) << what;
+    EXPECT_NE(what.find("profile"), std::string::npos) << what;
+  }
+}
+
+}  // namespace
+}  // namespace stagectl
