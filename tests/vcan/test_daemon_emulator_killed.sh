@@ -15,7 +15,7 @@ pids+=("$daemon_pid")
 # Linux lockstep runs at only ~200 cycles/s (frames are delivered on the 1 ms tick).
 sleep 3
 kill -KILL "$emu_pid"
-sleep 2 # ≥ 1000 cycles of 100 µs, then more in the safe state
+sleep 4 # the timeout (1000 periods = 0.1 s), then the loop keeps iterating in the safe state
 kill -0 "$daemon_pid" 2>/dev/null || fail "the daemon died with the emulator"
 kill -TERM "$daemon_pid"
 wait "$daemon_pid" || fail "stagectld exited $?"
@@ -39,7 +39,9 @@ check("within encoder_timeout_cycles", timeout <= d["safety"]["trip_value"] <= 1
       f'{d["safety"]["trip_value"]} missed cycles')
 check("tripped on the last sample", d["safety"]["trip_cycle"] == d["last_cycle"],
       f'{d["safety"]["trip_cycle"]} vs {d["last_cycle"]}')
-check("kept running", d["loop"]["safe_cycles"] > 1000, str(d["loop"]["safe_cycles"]))
+# Under UML the safe-state loop wakes on the 1 ms tick at best (~500/s seen): "kept running"
+# means it went on iterating for hundreds of periods after the trip, not a particular rate.
+check("kept running", d["loop"]["safe_cycles"] > 200, str(d["loop"]["safe_cycles"]))
 check("moved before", d["cycles"] >= 10, str(d["cycles"]))
 sys.exit(0 if ok else 1)
 PY
