@@ -11,12 +11,7 @@ function(stagectl_add_test_dir dir lib)
     target_link_libraries(${name} PRIVATE ${lib} GTest::gtest GTest::gtest_main stagectl_warnings)
     target_compile_definitions(${name} PRIVATE STAGECTL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
-    # Tests of threaded code also carry the label "threaded", which the TSan build runs.
-    set(labels ${dir})
-    if(name MATCHES "concurrency|runtime|virtual_bus|no_alloc|threaded")
-      list(APPEND labels threaded)
-    endif()
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${labels}")
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
   endforeach()
 endfunction()
 

@@ -1,7 +1,9 @@
 #pragma once
 // A seqlock for snapshots that a single writer updates often and readers copy rarely (status
-// from the real-time loop to the supervisor thread). The payload is held as relaxed atomic
-// 64-bit words, so a torn read is detected by the sequence check without a C++ data race.
+// from the real-time loop to the supervisor thread). The payload is held as atomic 64-bit
+// words, so a torn read is detected by the sequence check without a C++ data race. The
+// ordering is carried by release stores / acquire loads of the words themselves rather than by
+// std::atomic_thread_fence, which ThreadSanitizer does not model (GCC refuses it with -Wtsan).
 // Thread contract: one writer (any thread, wait-free: rt_write is real-time safe); any number
 // of readers. read() retries until it gets a consistent copy, so it belongs on a thread that
 // may wait (from_non_rt); try_read() gives up after a bounded number of attempts and is the
@@ -31,8 +33,8 @@ class Seqlock {
     std::memcpy(words.data(), &value, sizeof(T));
     const std::uint64_t seq = sequence_.load(std::memory_order_relaxed);
     sequence_.store(seq + 1, std::memory_order_relaxed);  // odd: write in progress
-    std::atomic_thread_fence(std::memory_order_release);
-    for (std::size_t i = 0; i < kWords; ++i) words_[i].store(words[i], std::memory_order_relaxed);
+    // Release stores: a reader that sees a new word also sees the odd sequence before it.
+    for (std::size_t i = 0; i < kWords; ++i) words_[i].store(words[i], std::memory_order_release);
     sequence_.store(seq + 2, std::memory_order_release);  // even: consistent
   }
 
@@ -42,9 +44,9 @@ class Seqlock {
       const std::uint64_t before = sequence_.load(std::memory_order_acquire);
       if (before & 1u) continue;
       std::array<std::uint64_t, kWords> words{};
-      for (std::size_t i = 0; i < kWords; ++i) words[i] = words_[i].load(std::memory_order_relaxed);
-      std::atomic_thread_fence(std::memory_order_acquire);
-      if (sequence_.load(std::memory_order_relaxed) == before) {
+      // Acquire loads: the second sequence load cannot move before them.
+      for (std::size_t i = 0; i < kWords; ++i) words[i] = words_[i].load(std::memory_order_acquire);
+      if (sequence_.load(std::memory_order_acquire) == before) {
         std::memcpy(&out, words.data(), sizeof(T));
         return true;
       }
