@@ -22,7 +22,7 @@ endif()
 # learning: ≥ 20 s of simulated moves, θ and errors against `stagectl sim`; emulator_killed:
 # safe state within encoder_timeout_cycles; garbage: cansend/cangen frames counted and
 # ignored; sigterm: candump's last actuator frame has enable = 0 and zero force.
-# The learning test is the long one (UML delivers frames on its 1 ms tick: ~10–15 min).
+# The learning test is the long one (UML delivers frames on its 1 ms tick: ~8 min here).
 if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
   foreach(t learning emulator_killed garbage sigterm)
     add_test(NAME vcan_daemon_${t}
