@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <utility>
+#include <vector>
 
 #include "stagectl/io/config_loader.hpp"
 
@@ -68,6 +70,40 @@ TEST(RepoConfigs, RunSectionRejectsUnknownKeysWithTheirLocation) {
     EXPECT_NE(what.find("c.yaml:7:"), std::string::npos) << what;
     EXPECT_NE(what.find("run.profil"), std::string::npos) << what;
     EXPECT_NE(what.find("profile"), std::string::npos) << what;
+  }
+}
+
+}  // namespace
+}  // namespace stagectl
+
+namespace stagectl {
+namespace {
+
+// The learner's gate and watchdog keys added to learning: reject garbage with their location.
+TEST(RepoConfigs, LearnerGateKeysRejectOutOfRangeValues) {
+  const std::string head =
+      "trajectory: {velocity: 1, acceleration: 20, jerk: 2000, snap: 5.0e5}\n"
+      "feedback:\n"
+      "  pid: {kp: 5.9218e5, ki: 3.10e7, kd: 1.5708e3}\n"
+      "  lowpass: {frequency_hz: 250, damping: 0.5}\n"
+      "  force_limit: 500\n"
+      "feedforward: {mass: 4.08}\n"
+      "learning:\n";
+  for (const auto& [line, key] : std::vector<std::pair<std::string, std::string>>{
+           {"  significance: -1\n", "learning.significance"},
+           {"  estimate_limit: 0\n", "learning.estimate_limit"},
+           {"  unexcited_ratio: .nan\n", "learning.unexcited_ratio"},
+           {"  divergence_blocks: 2.5\n", "learning.divergence_blocks"},
+           {"  divergence_explained: 1.5\n", "learning.divergence_explained"},
+           {"  divergence_block_s: abc\n", "learning.divergence_block_s"}}) {
+    try {
+      parse_controller_config(head + line, "c.yaml");
+      ADD_FAILURE() << "accepted: " << line;
+    } catch (const ConfigError& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("c.yaml:8:"), std::string::npos) << what;
+      EXPECT_NE(what.find(key), std::string::npos) << what;
+    }
   }
 }
 

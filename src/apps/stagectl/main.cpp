@@ -73,11 +73,6 @@ class Args {
     return it->second;
   }
   bool flag(const std::string& f) const { return flags_.count(f) > 0; }
-  double number(const std::string& key, double fallback) const {
-    auto v = optional(key);
-    if (!v) return fallback;
-    return parse_number(key, *v);
-  }
   static double parse_number(const std::string& key, const std::string& text) {
     return parse_cli_number(key, text);
   }
