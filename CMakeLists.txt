@@ -35,7 +35,9 @@ if(STAGECTL_SANITIZE)
 endif()
 
 # --- The pure core: no I/O, no clocks, no threads. Links Eigen only. ---------------------
-set(STAGECTL_CORE_LAYERS trajectory control plant learning protocol sim concurrency config)
+# Layers, lowest first; tests/layers_test.py holds the include edges each layer may use.
+set(STAGECTL_CORE_LAYERS dynamics trajectory concurrency can protocol control plant learning config
+                         session sim)
 set(STAGECTL_CORE_SOURCES "")
 foreach(layer IN LISTS STAGECTL_CORE_LAYERS)
   file(GLOB layer_sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/${layer}/*.cpp)
@@ -47,7 +49,7 @@ target_include_directories(stagectl_core PUBLIC ${CMAKE_SOURCE_DIR}/include)
 target_link_libraries(stagectl_core PUBLIC Eigen3::Eigen PRIVATE stagectl_warnings)
 
 # --- The Linux shell: YAML files, CAN sockets, threads, timers, signals, logging. --------
-set(STAGECTL_SHELL_LAYERS io can runtime)
+set(STAGECTL_SHELL_LAYERS os can/linux io emulator runtime)
 set(STAGECTL_SHELL_SOURCES "")
 foreach(layer IN LISTS STAGECTL_SHELL_LAYERS)
   file(GLOB layer_sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/${layer}/*.cpp)

@@ -29,3 +29,16 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
                    $<TARGET_FILE:stagectld> $<TARGET_FILE:stagectl-emu> ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_bad_arguments PROPERTIES LABELS cli TIMEOUT 120)
 endif()
+
+# Layers: no include from a lower layer to a higher one (tests/layers/check_layers.py), and a
+# tree with two violations that the check must refuse.
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME layers_include_edges
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/layers/check_layers.py
+                 ${CMAKE_SOURCE_DIR})
+add_test(NAME layers_check_refuses_violations
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/layers/check_layers.py
+                 ${CMAKE_CURRENT_SOURCE_DIR}/layers/bad)
+set_tests_properties(layers_include_edges layers_check_refuses_violations PROPERTIES LABELS layers)
+set_tests_properties(layers_check_refuses_violations PROPERTIES PASS_REGULAR_EXPRESSION
+                     "layers: 2 files checked, 2 problems")

@@ -5,7 +5,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "stagectl/protocol/frames.hpp"
+#include "stagectl/protocol/messages.hpp"
 
 namespace stagectl {
 
@@ -27,18 +27,6 @@ std::string_view safety_cause_name(SafetyCause cause) {
       return "external";
   }
   return "unknown";
-}
-
-SafetyLimits safety_limits_from_config(const ControllerConfig& config) {
-  SafetyLimits limits;
-  limits.encoder_timeout_cycles = config.safety.encoder_timeout_cycles;
-  limits.following_error_limit = config.safety.following_error_limit;
-  limits.force_limit = config.feedback.force_limit;
-  if (config.safety.auto_clear_s > 0.0) {
-    limits.auto_clear_cycles =
-        std::max<std::int64_t>(1, std::llround(config.safety.auto_clear_s * config.loop.rate_hz));
-  }
-  return limits;
 }
 
 SafetyMonitor::SafetyMonitor(const SafetyLimits& limits) : limits_(limits) {

@@ -176,22 +176,6 @@ void check_newton_per_count(double newton_per_count) {
   check_scale(newton_per_count, "actuator.newton_per_count");
 }
 
-CanErrorInfo decode_error_frame(const CanFrame& frame) noexcept {
-  CanErrorInfo info;
-  if (!frame.error) return info;
-  info.is_error_frame = true;
-  info.error_class = frame.id;
-  info.bus_off = (frame.id & CanErrorClass::kBusOff) != 0;
-  info.restarted = (frame.id & CanErrorClass::kRestarted) != 0;
-  if ((frame.id & CanErrorClass::kController) != 0) {
-    info.controller_problem = true;
-    info.controller_status = frame.length > 1 ? frame.data[1] : std::uint8_t{0};
-    info.error_passive = (info.controller_status &
-                          (CanControllerStatus::kRxPassive | CanControllerStatus::kTxPassive)) != 0;
-  }
-  return info;
-}
-
 SequenceResult SequenceTracker::rt_observe(std::uint8_t sequence) noexcept {
   if (!has_last_) {
     has_last_ = true;

@@ -8,11 +8,12 @@
 #include <stdexcept>
 #include <thread>
 
-#include "stagectl/can/socketcan.hpp"
-#include "stagectl/can/virtual_bus.hpp"
+#include "stagectl/can/linux/socketcan.hpp"
+#include "stagectl/config/derived.hpp"
+#include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/io/json.hpp"
 #include "stagectl/runtime/learning_worker.hpp"
-#include "stagectl/runtime/signals.hpp"
+#include "stagectl/os/signals.hpp"
 
 namespace stagectl {
 

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <stdexcept>
 
-#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/os/realtime.hpp"
 
 namespace stagectl {
 

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "stagectl/control/filters.hpp"
-#include "stagectl/control/state_space.hpp"
+#include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
 namespace {

@@ -12,7 +12,8 @@
 #include <vector>
 
 #include "stagectl/protocol/codec.hpp"
-#include "stagectl/protocol/frames.hpp"
+#include "stagectl/can/frame.hpp"
+#include "stagectl/protocol/messages.hpp"
 
 namespace stagectl {
 namespace {

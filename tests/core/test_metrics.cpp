@@ -4,7 +4,7 @@
 
 #include <cmath>
 
-#include "stagectl/sim/metrics.hpp"
+#include "stagectl/session/metrics.hpp"
 
 namespace stagectl {
 namespace {

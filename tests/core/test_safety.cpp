@@ -5,8 +5,9 @@
 
 #include <cmath>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/safety.hpp"
-#include "stagectl/protocol/frames.hpp"
+#include "stagectl/protocol/messages.hpp"
 
 namespace stagectl {
 namespace {

@@ -15,10 +15,11 @@
 #include <string>
 #include <vector>
 
-#include "stagectl/can/virtual_bus.hpp"
+#include "stagectl/config/derived.hpp"
+#include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/learning/learner.hpp"
-#include "stagectl/runtime/emulator.hpp"
+#include "stagectl/emulator/emulator.hpp"
 #include "stagectl/runtime/learning_worker.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
 

@@ -12,10 +12,10 @@
 #include <vector>
 
 #include "stagectl/io/config_loader.hpp"
-#include "stagectl/runtime/emulator.hpp"
+#include "stagectl/emulator/emulator.hpp"
 #include "stagectl/runtime/learning_worker.hpp"
-#include "stagectl/runtime/realtime.hpp"
-#include "stagectl/runtime/signals.hpp"
+#include "stagectl/os/realtime.hpp"
+#include "stagectl/os/signals.hpp"
 
 namespace stagectl {
 namespace {

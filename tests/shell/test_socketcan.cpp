@@ -15,7 +15,7 @@
 #include <string>
 #include <thread>
 
-#include "stagectl/can/socketcan.hpp"
+#include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {

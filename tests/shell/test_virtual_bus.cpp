@@ -1,4 +1,4 @@
-// The in-process virtual CAN bus (stagectl/can/virtual_bus.hpp): delivery rules, filtering,
+// The in-process virtual CAN bus (stagectl/can/linux/virtual_bus.hpp): delivery rules, filtering,
 // overflow counting, timeouts, and a two-thread ping-pong like the daemon loop and the
 // embedded emulator. Run under -DSTAGECTL_SANITIZE=thread to check the lock-free design.
 
@@ -11,7 +11,7 @@
 #include <thread>
 #include <vector>
 
-#include "stagectl/can/virtual_bus.hpp"
+#include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {

@@ -1,12 +1,12 @@
 #pragma once
 // The CAN transport the real-time loop and the emulator talk through: a SocketCAN raw socket
-// (stagectl/can/socketcan.hpp) or the in-process virtual bus (stagectl/can/virtual_bus.hpp).
+// (stagectl/can/linux/socketcan.hpp) or the in-process virtual bus (stagectl/can/linux/virtual_bus.hpp).
 // Thread contract: one thread sends and receives on a given endpoint; rt_* calls never
 // allocate, never lock, never throw, never log.
 
 #include <cstdint>
 
-#include "stagectl/protocol/frames.hpp"
+#include "stagectl/can/frame.hpp"
 
 namespace stagectl {
 

@@ -6,7 +6,7 @@
 #include <complex>
 #include <vector>
 
-#include "stagectl/control/state_space.hpp"
+#include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
 

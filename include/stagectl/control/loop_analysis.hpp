@@ -8,7 +8,7 @@
 #include <vector>
 
 #include "stagectl/control/feedback.hpp"
-#include "stagectl/control/state_space.hpp"
+#include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
 

@@ -13,7 +13,6 @@
 #include <cstdint>
 #include <string_view>
 
-#include "stagectl/config/config.hpp"
 
 namespace stagectl {
 
@@ -39,10 +38,6 @@ struct SafetyLimits {
   int force_limit_cycles = 10;
   std::int64_t auto_clear_cycles = 0;  // 0: latched until clear()
 };
-
-// The limits from the configuration (safety.*, feedback.force_limit, loop.rate_hz).
-// Throws std::invalid_argument on a non-positive timeout.
-SafetyLimits safety_limits_from_config(const ControllerConfig& config);
 
 struct SafetyInput {
   bool encoder_fresh = false;  // a new (not stale) encoder frame was used this cycle

@@ -10,7 +10,7 @@
 #include <random>
 #include <vector>
 
-#include "stagectl/control/state_space.hpp"
+#include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
 

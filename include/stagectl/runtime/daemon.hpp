@@ -21,10 +21,10 @@
 
 #include "stagectl/config/config.hpp"
 #include "stagectl/plant/chain_plant.hpp"
-#include "stagectl/runtime/emulator.hpp"
-#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/emulator/emulator.hpp"
+#include "stagectl/os/realtime.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
-#include "stagectl/sim/metrics.hpp"
+#include "stagectl/session/metrics.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "stagectl/trajectory/profile.hpp"
 

@@ -19,7 +19,7 @@
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/learning/learner.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
-#include "stagectl/sim/metrics.hpp"
+#include "stagectl/session/metrics.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "stagectl/trajectory/profile.hpp"
 

@@ -29,7 +29,7 @@
 #include "stagectl/control/servo.hpp"
 #include "stagectl/protocol/codec.hpp"
 #include "stagectl/protocol/scaling.hpp"
-#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/os/realtime.hpp"
 
 namespace stagectl {
 

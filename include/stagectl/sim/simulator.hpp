@@ -9,7 +9,7 @@
 
 #include "stagectl/config/config.hpp"
 #include "stagectl/plant/chain_plant.hpp"
-#include "stagectl/sim/metrics.hpp"
+#include "stagectl/session/metrics.hpp"
 
 namespace stagectl {
 

@@ -19,13 +19,13 @@
 #include <string>
 #include <thread>
 
-#include "stagectl/can/socketcan.hpp"
+#include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/json.hpp"
-#include "stagectl/runtime/emulator.hpp"
-#include "stagectl/runtime/realtime.hpp"
-#include "stagectl/runtime/signals.hpp"
+#include "stagectl/emulator/emulator.hpp"
+#include "stagectl/os/realtime.hpp"
+#include "stagectl/os/signals.hpp"
 
 namespace {
 

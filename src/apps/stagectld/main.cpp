@@ -20,7 +20,7 @@
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
-#include "stagectl/runtime/signals.hpp"
+#include "stagectl/os/signals.hpp"
 
 namespace {
 

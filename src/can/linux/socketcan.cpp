@@ -1,4 +1,4 @@
-#include "stagectl/can/socketcan.hpp"
+#include "stagectl/can/linux/socketcan.hpp"
 
 #include <linux/can.h>
 #include <linux/can/error.h>

@@ -1,4 +1,4 @@
-#include "stagectl/runtime/signals.hpp"
+#include "stagectl/os/signals.hpp"
 
 #include <pthread.h>
 

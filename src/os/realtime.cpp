@@ -1,4 +1,4 @@
-#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/os/realtime.hpp"
 
 #include <pthread.h>
 #include <sched.h>

@@ -1,11 +1,11 @@
-#include "stagectl/runtime/emulator.hpp"
+#include "stagectl/emulator/emulator.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 
-#include "stagectl/runtime/realtime.hpp"
+#include "stagectl/os/realtime.hpp"
 
 namespace stagectl {
 

@@ -1,4 +1,4 @@
-#include "stagectl/sim/metrics.hpp"
+#include "stagectl/session/metrics.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -1,7 +1,7 @@
 // Linear SISO state-space models: frequency response and interconnections.
 // Pure: no I/O. Not real-time (allocates); used for analysis and tests.
 
-#include "stagectl/control/state_space.hpp"
+#include "stagectl/dynamics/state_space.hpp"
 
 #include <stdexcept>
 #include <string>

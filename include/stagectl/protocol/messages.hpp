@@ -1,22 +1,10 @@
 #pragma once
 // The stagectl frame protocol (docs/protocol.md): 11-bit identifiers, 8-byte little-endian
-// payloads, CAN FD with bit-rate switching or classic CAN. Pure encode/decode, no I/O.
+// payloads, CAN FD with bit-rate switching or classic CAN. The messages the frames carry.
 
 #include <cstdint>
 
 namespace stagectl {
-
-// A CAN or CAN FD frame independent of the Linux struct layout.
-struct CanFrame {
-  std::uint32_t id = 0;     // 11-bit identifier (no flags)
-  std::uint8_t length = 0;  // payload bytes
-  bool fd = false;          // CAN FD frame
-  bool bit_rate_switch = false;
-  bool extended = false;  // 29-bit identifier
-  bool remote = false;    // RTR (classic only)
-  bool error = false;     // error frame
-  std::uint8_t data[64] = {};
-};
 
 inline constexpr std::uint32_t kEncoderBaseId = 0x180;
 inline constexpr std::uint32_t kActuatorBaseId = 0x200;

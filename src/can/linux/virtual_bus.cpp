@@ -1,4 +1,4 @@
-#include "stagectl/can/virtual_bus.hpp"
+#include "stagectl/can/linux/virtual_bus.hpp"
 
 #include <linux/futex.h>
 #include <sys/syscall.h>
