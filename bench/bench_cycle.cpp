@@ -1,5 +1,5 @@
 // One controller cycle (set-point sample + feedback + feedforward), the daemon's hot path.
-// Target (issue 2): < 1 µs per cycle, i.e. < 1 % of the 100 µs period at 10 kHz.
+// Target: < 1 µs per cycle, i.e. < 1 % of the 100 µs period at 10 kHz.
 // Each run also measures a baseline in the same process — one biquad step, the smallest unit of
 // the feedback path — and reports the cycle as a ratio of it, so the figure is comparable
 // across machines. Per-cycle median and p99 come from timing each cycle individually; the

@@ -1,5 +1,5 @@
 // Learning step per sample (regressors, estimator, adaptation) for 4 parameters, next to one
-// FeedbackController::rt_step as the baseline measured in the same run. Target (issue 3):
+// FeedbackController::rt_step as the baseline measured in the same run. Target:
 // < 2 µs median, i.e. < 2 % of a core at 10 kHz. Run with
 //   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>

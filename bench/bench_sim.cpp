@@ -1,4 +1,4 @@
-// `stagectl sim` speed (issue 2: the three-body case at ≥ 100× real time). The counter
+// `stagectl sim` speed (target: the three-body case at ≥ 100× real time). The counter
 // realtime_factor is simulated time over wall time — a ratio against real time itself; the
 // controller-only cycle of bench_cycle is the in-run baseline for what the plant and learner add.
 #include <benchmark/benchmark.h>

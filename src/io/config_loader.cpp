@@ -536,7 +536,7 @@ ControllerConfig parse_controller_document(const std::string& text, const std::s
   const YAML::Node doc = config_yaml::parse_document(text, source);
   const Value root(&source, doc, "");
   const Map m = root.map({"loop", "trajectory", "feedback", "feedforward", "learning", "can",
-                          "encoder", "actuator", "safety", "run"});
+                          "encoder", "actuator", "safety", "limits", "run"});
   ControllerConfig config;
   config.source = source;
   if (const auto v = m.find("run")) {
@@ -578,6 +578,17 @@ ControllerConfig parse_controller_document(const std::string& text, const std::s
     }
   }
   if (const auto v = m.find("safety")) config.safety = parse_safety(*v);
+  if (const auto v = m.find("limits")) {
+    const Map lm = v->map({"position"});
+    if (const auto pos = lm.find("position")) {
+      const std::vector<double> bounds = pos->numbers(any());
+      if (bounds.size() != 2 || !(bounds[0] < bounds[1])) {
+        pos->fail("must be [min, max], two finite numbers in metres with min < max");
+      }
+      config.limits.position_min = bounds[0];
+      config.limits.position_max = bounds[1];
+    }
+  }
 
   const auto learning = m.find("learning");
   if (learning) parse_learning(*learning, config);

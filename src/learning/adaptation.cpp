@@ -108,18 +108,7 @@ double Adaptation::output() const {
   return y;
 }
 
-double Adaptation::rt_peek(double theta_error) const {
-  double y = theta0_;
-  const auto n = static_cast<std::size_t>(n_);
-  for (std::size_t i = 0; i < n; ++i) {
-    double xi = -bd_[i] * theta_error;
-    for (std::size_t j = 0; j < n; ++j) xi += ad_[i * n + j] * x_[j];
-    y += c_[i] * xi;
-  }
-  return y;
-}
-
-double Adaptation::rt_step(double theta_error) {
+double Adaptation::noalloc_step(double theta_error) {
   const auto n = static_cast<std::size_t>(n_);
   for (std::size_t i = 0; i < n; ++i) {
     double xi = -bd_[i] * theta_error;

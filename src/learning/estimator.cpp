@@ -179,7 +179,7 @@ WindowEstimator::WindowEstimator(int k, std::size_t window_samples)
   ring_.assign(window_ * static_cast<std::size_t>(k_ + 1), 0.0);
 }
 
-void WindowEstimator::rt_push(const PackedVector& phi, double error) {
+void WindowEstimator::noalloc_push(const PackedVector& phi, double error) {
   const auto stride = static_cast<std::size_t>(k_ + 1);
   double* slot = ring_.data() + head_ * stride;
   if (count_ == window_) {
@@ -258,7 +258,7 @@ LowpassEstimator::LowpassEstimator(int k, const PackedMatrix& gain, double horiz
   }
 }
 
-void LowpassEstimator::rt_push(const PackedVector& phi, double error) {
+void LowpassEstimator::noalloc_push(const PackedVector& phi, double error) {
   const double w = 1.0 - a_;
   for (int i = 0; i < k_; ++i) {
     double u = 0.0;

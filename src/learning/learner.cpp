@@ -98,7 +98,7 @@ std::vector<double> gain_from_samples(const LearningParams& params, const Feedba
   std::uint64_t count = 0;
   std::uint64_t since_moving = std::numeric_limits<std::uint64_t>::max() / 2;
   for (const LearningSample& s : nominal) {
-    const auto& phi = bank.rt_step(s.reference);
+    const auto& phi = bank.noalloc_step(s.reference);
     since_moving = s.moving ? 0 : since_moving + 1;
     if (since_moving >= N) continue;  // the same gate as the learner
     PackedVector p = PackedVector::Zero();
@@ -374,7 +374,7 @@ class LearnerImpl {
       numeric_failure();
       return;
     }
-    const auto& phi_full = bank_.rt_step(r);
+    const auto& phi_full = bank_.noalloc_step(r);
     PackedVector phi = PackedVector::Zero();
     for (int a = 0; a < k_; ++a) phi(a) = phi_full[learned_[static_cast<std::size_t>(a)]];
     if (!phi.allFinite()) {
@@ -396,7 +396,7 @@ class LearnerImpl {
     PackedVector delta = PackedVector::Zero();
     bool updated = false;
     if (p_.estimator == EstimatorKind::kWindow) {
-      window_.rt_push(phi, s.error);
+      window_.noalloc_push(phi, s.error);
       if (!window_.sums_finite()) {
         numeric_failure();
         return;
@@ -413,7 +413,7 @@ class LearnerImpl {
         updated = sol.rank > 0;
       }
     } else if (excited) {
-      lowpass_.rt_push(phi, s.error);
+      lowpass_.noalloc_push(phi, s.error);
       delta = lowpass_.state();
       if (!delta.allFinite()) {
         numeric_failure();
@@ -442,11 +442,11 @@ class LearnerImpl {
       if (trust_bounded(p_, i)) {
         // Anti-windup: the state is reset onto the bound, so θ leaves the bound as soon as
         // the estimate points back inside.
-        const double next = ad.rt_step(input);
+        const double next = ad.noalloc_step(input);
         theta_[i] = std::clamp(next, p_.theta_min[i], p_.theta_max[i]);
         if (theta_[i] != next) ad.set_output(theta_[i]);
       } else {
-        theta_[i] = ad.rt_step(input);
+        theta_[i] = ad.noalloc_step(input);
       }
     }
   }
@@ -636,9 +636,6 @@ void Learner::unfreeze() {
 }
 std::array<double, kBasisCount> Learner::regressors() const {
   return impl_->bank_.regressors();
-}
-std::vector<double> Learner::lowpass_gain() const {
-  return impl_->gain_;
 }
 const std::vector<std::size_t>& Learner::learned() const {
   return impl_->learned_;

@@ -106,7 +106,7 @@ RegressorBank::RegressorBank(const RegressorModel& model,
   }
 }
 
-const std::array<double, kBasisCount>& RegressorBank::rt_step(const SetpointSample& r) {
+const std::array<double, kBasisCount>& RegressorBank::noalloc_step(const SetpointSample& r) {
   const std::array<double, kBasisCount> psi = basis_signals(r);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!learn_[i]) continue;

@@ -72,7 +72,7 @@ void RtLoop::rt_send_actuator(std::int32_t force_counts, bool enable) noexcept {
   }
 }
 
-// Which received frames are acted on (issue 4: only in-order frames; jumps, duplicates and
+// Which received frames are acted on (only in-order frames; jumps, duplicates and
 // malformed frames are counted by kind in the classifier and ignored), with two lockstep
 // recoveries that never act on anything twice:
 //   - a duplicate of the frame we last answered: resend that same actuator frame (our frame

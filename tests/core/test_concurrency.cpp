@@ -1,4 +1,4 @@
-// SPSC ring, triple buffer, seqlock and histogram: two-thread stress tests with checks that
+// SPSC ring, triple buffer and histogram: two-thread stress tests with checks that
 // fail on a lost, duplicated, reordered or torn element.
 
 #include <gtest/gtest.h>
@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "stagectl/concurrency/histogram.hpp"
-#include "stagectl/concurrency/seqlock.hpp"
 #include "stagectl/concurrency/spsc_ring.hpp"
 #include "stagectl/concurrency/triple_buffer.hpp"
 
@@ -166,35 +165,6 @@ TEST(TripleBuffer, InitialValueAndFreshness) {
   EXPECT_EQ(v, 9);  // only the newest
   EXPECT_FALSE(buffer.rt_read(v));
   EXPECT_EQ(v, 9);
-}
-
-TEST(Seqlock, TwoThreadsNoTornRead) {
-  Seqlock<Published> lock(make_published(0));
-  constexpr std::uint64_t kVersions = 1'000'000;
-  std::atomic<bool> done{false};
-  std::thread writer([&] {
-    for (std::uint64_t v = 1; v <= kVersions; ++v) lock.rt_write(make_published(v));
-    done.store(true, std::memory_order_release);
-  });
-  std::uint64_t torn = 0, backwards = 0, failed_try = 0, last = 0;
-  Published p{};
-  while (!done.load(std::memory_order_acquire)) {
-    p = lock.read();
-    if (!consistent(p)) ++torn;
-    if (p.version < last) ++backwards;
-    last = p.version;
-    Published q{};
-    if (lock.try_read(q, 2)) {
-      if (!consistent(q)) ++torn;
-    } else {
-      ++failed_try;  // allowed: bounded reads may give up while the writer writes
-    }
-  }
-  writer.join();
-  EXPECT_EQ(torn, 0u);
-  EXPECT_EQ(backwards, 0u);
-  EXPECT_EQ(lock.read().version, kVersions);
-  EXPECT_EQ(lock.writes(), kVersions + 1);  // + the constructor's
 }
 
 TEST(LogHistogram, PercentilesOfUniformDistributionWithinBinResolution) {

@@ -226,13 +226,13 @@ TEST(LearningWindow, RunningSumsEqualBatchLeastSquares) {
   int compared = 0;
   for (std::int64_t k = 0; k < n; ++k) {
     const double t = static_cast<double>(k) * kTs;
-    const auto& phi = bank.rt_step(prof.at(t + 0.5 * kTs));
+    const auto& phi = bank.noalloc_step(prof.at(t + 0.5 * kTs));
     PackedVector v = PackedVector::Zero();
     v(0) = phi[kA];
     v(1) = phi[kD];
     // A synthetic error with known θ^δ = (0.3, −0.7) plus a small unexplained part.
     const double e = 0.3 * v(0) - 0.7 * v(1) + 1e-3 * v(0) * std::sin(1e3 * t);
-    w.rt_push(v, e);
+    w.noalloc_push(v, e);
     hist_phi.push_back(v);
     hist_e.push_back(e);
     if (k % 97 != 0 || hist_phi.size() < N) continue;
@@ -282,13 +282,13 @@ TEST(LearningWindow, SubtractionResidueAfterLargeMove) {
   PackedVector v = PackedVector::Zero();
   for (int i = 0; i < 1000; ++i) {
     v(0) = 0.2 * (1.0 + 0.37 * std::sin(i));
-    w.rt_push(v, v(0));
+    w.noalloc_push(v, v(0));
   }
   double exact = 0.0;
   for (int i = 0; i < 50; ++i) {
     v(0) = 1e-6 * (1.0 + 0.5 * std::cos(i));
     exact += v(0) * v(0);
-    w.rt_push(v, v(0));
+    w.noalloc_push(v, v(0));
   }
   EXPECT_NEAR(w.gram()(0, 0), exact, 1e-9 * exact);
 }
@@ -637,7 +637,7 @@ TEST(LearningCorrelation, AccelerationSnapCorrelatedVectorFormExactScalarBiased)
     PackedVector v = PackedVector::Zero();
     v(0) = learner.regressors()[kA];
     v(1) = learner.regressors()[kD];
-    scalar.rt_push(v, s.error);
+    scalar.noalloc_push(v, s.error);
     const double t = static_cast<double>(k) * kTs;
     if (!(t > 0.03 && t < 0.1)) continue;  // inside the move, window full
     const double da = ff.theta[kA] - (m - ff.mass);

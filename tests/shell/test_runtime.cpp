@@ -112,7 +112,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   ASSERT_TRUE(d.learning_enabled);
 
   // θ moved (learning happened) and agrees with the simulator within 1 % relative on every
-  // learned parameter (issue 4, vcan test 1's criterion).
+  // learned parameter (the vcan learning test's criterion).
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!o.config.learning.learn[i]) {
       EXPECT_EQ(d.theta[i], o.config.feedforward.theta[i]) << kBasisNames[i];

@@ -1,4 +1,4 @@
-// The results of issue 3, asserted on the repository's own configuration files:
+// The learning results of the README, asserted on the repository's own configuration files:
 // learning reduces the three-body error by ≥ 100×, converges to θ*, is unbiased under
 // measurement noise, tracks mass drift, and cuts the wafer stage's settling error.
 #include <gtest/gtest.h>

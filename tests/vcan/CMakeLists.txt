@@ -18,7 +18,7 @@ if(TARGET test_socketcan)
                                                  ENVIRONMENT STAGECTL_REQUIRE_VCAN=1)
 endif()
 
-# Issue 4's tests: stagectld and stagectl-emu as separate processes over vcan0, in lockstep.
+# stagectld and stagectl-emu as separate processes over vcan0, in lockstep.
 # learning: ≥ 20 s of simulated moves, θ and errors against `stagectl sim`; emulator_killed:
 # safe state within encoder_timeout_cycles; garbage: cansend/cangen frames counted and
 # ignored; sigterm: candump's last actuator frame has enable = 0 and zero force.

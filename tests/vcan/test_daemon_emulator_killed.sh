@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# vcan test 2 (issue 4): the emulator is killed (SIGKILL) mid-move; the daemon enters the safe
+# vcan test: the emulator is killed (SIGKILL) mid-move; the daemon enters the safe
 # state after exactly encoder_timeout_cycles missed cycles, keeps running (disable frames every
 # period) and reports the cause.
 # Usage: test_daemon_emulator_killed.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR

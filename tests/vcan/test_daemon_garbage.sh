@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# vcan test 3 (issue 4): garbage from cansend and cangen — wrong lengths and flags on our IDs,
+# vcan test: garbage from cansend and cangen — wrong lengths and flags on our IDs,
 # random IDs, a flood of 10 000 frames — is counted and ignored; the loop's results are
 # unchanged (θ and the errors agree with `stagectl sim` as in test 1, on a shorter profile).
 # Usage: test_daemon_garbage.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# vcan test 1 (issue 4): stagectld and stagectl-emu as separate processes over vcan0 in
+# vcan test: stagectld and stagectl-emu as separate processes over vcan0 in
 # lockstep, ≥ 20 s of simulated three-body moves with learning. The learned θ agrees with
 # `stagectl sim` on the same config and profile within 1 % relative, the error metrics within
 # 10 %. (The only difference allowed is when the learning thread publishes θ.)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# vcan test 4 (issue 4): SIGTERM to stagectld mid-move; the last actuator frame on the bus, as
+# vcan test: SIGTERM to stagectld mid-move; the last actuator frame on the bus, as
 # candump sees it, has enable = 0 and zero force.
 # Usage: test_daemon_sigterm.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)

@@ -48,6 +48,12 @@ struct SafetyParams {
   double auto_clear_s = 0.0;  // 0: a latched fault stays until cleared or restart
 };
 
+// The stage's travel: every target and every stopping distance must lie inside it.
+struct LimitsParams {
+  double position_min = -0.5;  // limits.position[0] [m]
+  double position_max = 0.5;   // limits.position[1] [m]
+};
+
 struct LearningThreadParams {
   int priority = 0;  // 0: SCHED_OTHER; else a low SCHED_FIFO priority
   int ring_capacity = 16384;
@@ -73,6 +79,7 @@ struct ControllerConfig {
   EncoderParams encoder;
   ActuatorParams actuator;
   SafetyParams safety;
+  LimitsParams limits;
 };
 
 }  // namespace stagectl

@@ -23,17 +23,15 @@ void zoh_discretise(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double s
 double adaptation_bandwidth(const AdaptationSystem& system, double max_frequency);
 double adaptation_max_eigenvalue(const AdaptationSystem& system);
 
-// One parameter's discretised adaptation system. rt_step allocates nothing.
+// One parameter's discretised adaptation system. noalloc_step allocates nothing.
 class Adaptation {
  public:
   Adaptation() = default;
   Adaptation(const AdaptationSystem& system, double theta0, double sample_time);
 
-  // x ← Ad x − Bd θ̃; returns θ₀ + C x. Real-time safe.
-  double rt_step(double theta_error);
+  // x ← Ad x − Bd θ̃; returns θ₀ + C x. Allocates nothing (learning thread).
+  double noalloc_step(double theta_error);
   double output() const;
-  // Trial value of the next output without committing (for the trust region).
-  double rt_peek(double theta_error) const;
   // Sets the state to the least-norm x with θ₀ + C x = theta.
   void set_output(double theta);
 

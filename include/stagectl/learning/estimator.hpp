@@ -5,8 +5,8 @@
 //    kept as running compensated sums: O(k²) per sample, never recomputed over the window.
 //  - LowpassEstimator: the first-order low-pass approximation with constant gain C,
 //    van Keulen, Kleefstra, Beerens, eq. (16).
-// Both work on the k ≤ 4 learned parameters in packed order. rt_* functions allocate
-// nothing and never throw.
+// Both work on the k ≤ 4 learned parameters in packed order. noalloc_* functions run on
+// the learning thread, allocate nothing and never throw.
 
 #include <Eigen/Dense>
 #include <array>
@@ -70,7 +70,7 @@ class WindowEstimator {
   WindowEstimator(int k, std::size_t window_samples);  // allocates the ring
 
   // Adds sample (φ, e) and drops the one leaving the window. Real-time safe.
-  void rt_push(const PackedVector& phi, double error);
+  void noalloc_push(const PackedVector& phi, double error);
   void reset();
   PackedMatrix gram() const;    // R = Σ φ φᵀ over the window
   PackedVector moment() const;  // g = Σ φ e over the window
@@ -97,7 +97,7 @@ class LowpassEstimator {
   LowpassEstimator(int k, const PackedMatrix& gain, double horizon, double sample_time);
 
   // θ^δ ← a θ^δ + (1 − a) C φ e. Real-time safe.
-  void rt_push(const PackedVector& phi, double error);
+  void noalloc_push(const PackedVector& phi, double error);
   void reset() { state_.setZero(); }
   const PackedVector& state() const { return state_; }
   const PackedMatrix& gain() const { return gain_; }

@@ -140,9 +140,6 @@ class Learner {
   std::array<double, kBasisCount> regressors() const;
 
   // --- Added by the learning layer. ---
-  // The constant gain C of the lowpass estimator (row-major k×k over the learned parameters
-  // in basis order); empty for the window estimator.
-  std::vector<double> lowpass_gain() const;
   // Learned bases in packed order (index into Theta).
   const std::vector<std::size_t>& learned() const;
   double sample_time() const;

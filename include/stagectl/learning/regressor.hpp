@@ -9,7 +9,7 @@
 // extra force fᵢ,k = ψᵢ r_k, with ψ r taken from the time-advanced set-point sample the
 // feedforward used; its error e_model = −y_model is the error response of the loop to that
 // force, so φᵢ = θᵢ^IV e_model,ᵢ.
-// Construction allocates; rt_step() allocates nothing and never throws.
+// Construction allocates; noalloc_step() allocates nothing and never throws.
 
 #include <array>
 #include <cstddef>
@@ -50,7 +50,7 @@ class RegressorBank {
 
   // One sample with the time-advanced set-point r: returns φ (0 for unlearned bases).
   // Real-time safe.
-  const std::array<double, kBasisCount>& rt_step(const SetpointSample& r);
+  const std::array<double, kBasisCount>& noalloc_step(const SetpointSample& r);
   void reset();
   const std::array<double, kBasisCount>& regressors() const { return phi_; }
   // Spectral radius of the discrete model loop (its slowest pole), for the restart hold-off.

@@ -138,7 +138,7 @@ class FrameCounterSet {
 // Receive side of the controller: classifies each frame seen on the encoder ID. Every frame is
 // counted in exactly one FrameCounters field. `out` is written for kOk, kSequenceJump and
 // kDuplicate (the frame's content is valid); whether to act on a jump or a duplicate is the
-// caller's policy (issue 4: only kOk frames are acted on).
+// caller's policy (only kOk frames are acted on).
 class EncoderFrameClassifier {
  public:
   explicit EncoderFrameClassifier(int node_id);  // throws std::invalid_argument
