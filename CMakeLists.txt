@@ -19,6 +19,8 @@ endif()
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
 find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
@@ -57,15 +59,18 @@ foreach(layer IN LISTS STAGECTL_SHELL_LAYERS)
 endforeach()
 add_library(stagectl_shell STATIC ${STAGECTL_SHELL_SOURCES})
 add_library(stagectl::shell ALIAS stagectl_shell)
-target_link_libraries(stagectl_shell PUBLIC stagectl_core yaml-cpp spdlog::spdlog Threads::Threads
+target_link_libraries(stagectl_shell PUBLIC stagectl_core yaml-cpp spdlog::spdlog
+                                            nlohmann_json::nlohmann_json Threads::Threads
                                             PkgConfig::SYSTEMD PRIVATE stagectl_warnings)
 
 # --- Executables: thin shells around the core. ---------------------------------------------
+# Command lines on CLI11 (include/stagectl/io/cli.hpp); `--version` prints the project version.
 foreach(app stagectl stagectld stagectl-emu)
   file(GLOB app_sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/apps/${app}/*.cpp)
   if(app_sources)
     add_executable(${app} ${app_sources})
-    target_link_libraries(${app} PRIVATE stagectl_shell stagectl_warnings)
+    target_link_libraries(${app} PRIVATE stagectl_shell CLI11::CLI11 stagectl_warnings)
+    target_compile_definitions(${app} PRIVATE STAGECTL_VERSION="${PROJECT_VERSION}")
   endif()
 endforeach()
 

@@ -302,6 +302,51 @@ TEST(Planner, RandomizedPropertiesOverTenThousandDistances) {
   for (int c = 0; c < 8; ++c) EXPECT_GT(seen[static_cast<std::size_t>(c)], 50) << "case " << c;
 }
 
+TEST(Planner, PeaksMatchDenseSamplingOfTheMove) {
+  // Move::peaks() comes from the segment timing alone (docs/planner.md, §1); `stagectl plan`
+  // prints it instead of sampling. Here it is compared with the maxima of |v|, |a|, |j| over a
+  // uniform grid that does not contain the switch times (offset by half a step), at the loop
+  // period 1e-4 s or finer. Tolerance: sampling never exceeds a peak beyond rounding (1e-9
+  // relative, as in check_move); and the grid point nearest to where a peak is attained lies
+  // within h/2 of it, where every lower derivative vanishes (jerk 0 at the edges of the
+  // acceleration plateau, acceleration and jerk 0 at the velocity peak) and |snap| <= d̄, so
+  // by Taylor the sampled maximum is at most d̄ (h/2)^m / m! below the peak, m = 1 for jerk,
+  // 2 for acceleration, 3 for velocity.
+  std::mt19937_64 rng(31u);
+  const MotionBounds sets[] = {kThreeBody, kWafer, kSlow, kJerkFree, kCreep};
+  std::array<int, 8> seen{};
+  for (const MotionBounds& b : sets) {
+    for (int i = 0; i < 200; ++i) {
+      const double x = 1e-6 * std::pow(1e6, unit(rng)) * ((rng() >> 63) != 0 ? -1.0 : 1.0);
+      const Move m = Move::plan(0.0, x, b);
+      const MoveTiming& tm = m.timing();
+      const MotionBounds pk = m.peaks();
+      seen[static_cast<std::size_t>(case_code(tm))]++;
+      // Fine enough to resolve the shortest phase, coarse enough for long creeping moves.
+      const double h = std::max(std::min(1e-4, tm.t_d / 50.0), m.duration() / 2e5);
+      const auto n = static_cast<std::int64_t>(m.duration() / h);
+      double v = 0.0, a = 0.0, j = 0.0;
+      for (std::int64_t k = 0; k < n; ++k) {
+        const SetpointSample s = m.sample((static_cast<double>(k) + 0.5) * h);
+        v = std::max(v, std::abs(s.velocity));
+        a = std::max(a, std::abs(s.acceleration));
+        j = std::max(j, std::abs(s.jerk));
+      }
+      const double r = h / 2.0;
+      const double rounding = 1e-9;
+      EXPECT_LE(v, pk.velocity * (1.0 + rounding)) << "x " << x;
+      EXPECT_LE(a, pk.acceleration * (1.0 + rounding)) << "x " << x;
+      EXPECT_LE(j, pk.jerk * (1.0 + rounding)) << "x " << x;
+      EXPECT_GE(v, pk.velocity * (1.0 - rounding) - b.snap * r * r * r / 6.0) << "x " << x;
+      EXPECT_GE(a, pk.acceleration * (1.0 - rounding) - b.snap * r * r / 2.0) << "x " << x;
+      EXPECT_GE(j, pk.jerk * (1.0 - rounding) - b.snap * r) << "x " << x;
+      if (::testing::Test::HasFailure()) return;
+    }
+  }
+  // The comparison covers every case of the planner (docs/planner.md, §6).
+  for (int c = 0; c < 8; ++c) EXPECT_GT(seen[static_cast<std::size_t>(c)], 0) << "case " << c;
+}
+
 TEST(Planner, NoShorterMoveInTheFamilySatisfiesTheBounds) {
   // Optimality: perturb (t_d, t_j, t_a) locally and sample them globally; every profile of the
   // 16-segment family that respects the bounds and reaches x must last at least as long. The

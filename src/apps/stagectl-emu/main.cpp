@@ -5,25 +5,28 @@
 //                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
 // --config takes node ID, FD mode, scaling and rate from a controller configuration; explicit
 // options override it. SIGUSR1 injects the configured fault (stop by default) at once;
-// SIGTERM/SIGINT stop. At exit a JSON summary goes to stdout.
+// SIGTERM/SIGINT stop. At exit a JSON summary goes to stdout; diagnostics go to the log.
+//   stagectl-emu --help, stagectl-emu --version
 // Exit status: 0 done, 2 bad arguments, files or CAN interface.
 
+#include <spdlog/spdlog.h>
+
 #include <atomic>
-#include <cstdio>
+#include <chrono>
+#include <cstdint>
 #include <exception>
 #include <iostream>
-#include <map>
+#include <limits>
 #include <memory>
-#include <set>
-#include <stdexcept>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 
 #include "stagectl/can/linux/socketcan.hpp"
+#include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
-#include "stagectl/io/json.hpp"
-#include "stagectl/emulator/emulator.hpp"
+#include "stagectl/os/logging.hpp"
 #include "stagectl/os/realtime.hpp"
 #include "stagectl/os/signals.hpp"
 
@@ -31,102 +34,107 @@ namespace {
 
 using namespace stagectl;
 
-const char* kUsage =
-    "usage: stagectl-emu --plant P.yaml [--interface vcan0] [--lockstep] [--config C.yaml]\n"
-    "                    [--node-id N] [--classic] [--counts-per-meter X] [--newton-per-count X]\n"
-    "                    [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]\n"
-    "                    [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter]\n"
-    "                    [--jitter-us J]\n";
-
-using UsageError = CliUsageError;
-
-// A finite number in [min, max] (whole where a count is expected), else exit 2 naming the option.
-double number(const std::map<std::string, std::string>& v, const std::string& key,
-              double min = -1e300, double max = 1e300, bool whole = false) {
-  return parse_cli_number(key, v.at(key), min, max, whole);
+// A fault name the emulator knows (its parser holds the list), as a CLI11 check.
+std::string check_fault_name(const std::string& name) {
+  try {
+    parse_emulator_fault(name);
+    return {};
+  } catch (const std::exception& e) {
+    return e.what();
+  }
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  const std::set<std::string> options = {"--plant",
-                                         "--interface",
-                                         "--config",
-                                         "--node-id",
-                                         "--counts-per-meter",
-                                         "--newton-per-count",
-                                         "--rate-hz",
-                                         "--cycles",
-                                         "--resend-timeout-ms",
-                                         "--fault-after-cycles",
-                                         "--fault",
-                                         "--jitter-us",
-                                         "--max-rate-hz"};
-  const std::set<std::string> known_flags = {"--lockstep", "--classic", "--help"};
-  std::map<std::string, std::string> values;
-  std::set<std::string> flags;
+  set_up_logging("stagectl-emu");
+  CLI::App app{"stagectl-emu: the plant emulator on the frame protocol over SocketCAN",
+               "stagectl-emu"};
+  app.set_version_flag("--version", STAGECTL_VERSION);
+  std::string plant_path;
+  std::string interface = "vcan0";
+  std::string config_path;
+  int node_id = 0;
+  double counts_per_meter = 0.0;
+  double newton_per_count = 0.0;
+  double rate_hz = 10000.0;
+  std::int64_t cycles = 0;
+  double resend_timeout_ms = 0.0;
+  std::int64_t fault_after_cycles = 0;
+  std::string fault;
+  double jitter_us = 0.0;
+  double max_rate_hz = 0.0;
+  bool lockstep = false;
+  bool classic = false;
+  app.add_option("--plant", plant_path, "Plant model (YAML)")->required();
+  CLI::Option* interface_opt =
+      app.add_option("--interface", interface, "SocketCAN interface (default vcan0)");
+  app.add_option("--config", config_path,
+                 "Controller configuration: node ID, FD mode, scaling, rate and interface "
+                 "(explicit options override it)");
+  CLI::Option* node_id_opt =
+      app.add_option("--node-id", node_id, "CAN node ID")->transform(cli_number(0.0, 127.0, true));
+  app.add_flag("--classic", classic, "Classic CAN frames (no FD)");
+  CLI::Option* cpm = app.add_option("--counts-per-meter", counts_per_meter, "Encoder scaling")
+                         ->transform(cli_number(1e-300));
+  CLI::Option* npc = app.add_option("--newton-per-count", newton_per_count, "Actuator scaling")
+                         ->transform(cli_number(1e-300));
+  CLI::Option* rate = app.add_option("--rate-hz", rate_hz, "Sample rate [Hz] (default 10000)")
+                          ->transform(cli_number(1.0, 1e6));
+  app.add_flag("--lockstep", lockstep, "Step the plant once per actuator frame");
+  CLI::Option* cycles_opt = app.add_option("--cycles", cycles, "Stop after N plant steps")
+                                ->transform(cli_number(1.0, 1e15, true));
+  CLI::Option* resend =
+      app.add_option("--resend-timeout-ms", resend_timeout_ms,
+                     "Lockstep: resend the encoder frame after T ms without an answer")
+          ->transform(cli_number(0.01, 60000.0));
+  CLI::Option* fault_after = app.add_option("--fault-after-cycles", fault_after_cycles,
+                                            "Inject the fault (default stop) after K cycles")
+                                 ->transform(cli_number(0.0, 1e15, true));
+  CLI::Option* fault_kind =
+      app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit or jitter")
+          ->check(CLI::Validator(check_fault_name, "FAULT"));
+  CLI::Option* jitter = app.add_option("--jitter-us", jitter_us, "Jitter fault amplitude [µs]")
+                            ->transform(cli_number(0.0, 1e6));
+  CLI::Option* max_rate =
+      app.add_option("--max-rate-hz", max_rate_hz,
+                     "Lockstep: at most R samples per second of wall time (0: unpaced)")
+          ->transform(cli_number(0.0, 1e7));
+  if (auto status = cli_parse(app, argc, argv)) return *status;
+
   PlantParams plant;
   EmulatorSettings settings;
-  std::string interface = "vcan0";
   std::unique_ptr<SocketCanTransport> transport;
   std::unique_ptr<EmulatorCore> core;
   try {
-    for (int i = 1; i < argc; ++i) {
-      const std::string arg = argv[i];
-      if (known_flags.count(arg)) {
-        flags.insert(arg);
-      } else if (options.count(arg)) {
-        if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-        values[arg] = argv[++i];
-      } else {
-        throw UsageError("unknown argument '" + arg + "'");
-      }
-    }
-    if (flags.count("--help")) {
-      std::cout << kUsage;
-      return 0;
-    }
-    if (!values.count("--plant")) throw UsageError("--plant is required");
-    plant = load_plant_config(values.at("--plant"));
-    double rate_hz = 10000.0;
-    if (values.count("--config")) {
-      const ControllerConfig c = load_controller_config(values.at("--config"));
+    plant = load_plant_config(plant_path);
+    double sample_rate_hz = 10000.0;
+    std::string config_interface;
+    if (!config_path.empty()) {
+      const ControllerConfig c = load_controller_config(config_path);
       settings.node_id = c.can.node_id;
       settings.fd = c.can.fd;
       settings.scaling = FrameScaling{c.encoder.counts_per_meter, c.actuator.newton_per_count};
-      rate_hz = c.loop.rate_hz;
-      if (c.can.interface != "virtual") interface = c.can.interface;
+      sample_rate_hz = c.loop.rate_hz;
+      if (c.can.interface != "virtual") config_interface = c.can.interface;
     }
-    if (values.count("--interface")) interface = values.at("--interface");
-    if (values.count("--node-id"))
-      settings.node_id = static_cast<int>(number(values, "--node-id", 0, 127, true));
-    if (flags.count("--classic")) settings.fd = false;
-    if (values.count("--counts-per-meter")) {
-      settings.scaling.counts_per_meter = number(values, "--counts-per-meter", 1e-300);
-    }
-    if (values.count("--newton-per-count")) {
-      settings.scaling.newton_per_count = number(values, "--newton-per-count", 1e-300);
-    }
-    if (values.count("--rate-hz")) rate_hz = number(values, "--rate-hz", 1.0, 1e6);
-    if (!(rate_hz > 0.0)) throw UsageError("--rate-hz must be > 0");
-    settings.sample_time = 1.0 / rate_hz;
-    settings.lockstep = flags.count("--lockstep") > 0;
-    if (values.count("--cycles")) {
-      settings.max_cycles = static_cast<std::int64_t>(number(values, "--cycles", 1, 1e15, true));
-    }
-    if (values.count("--resend-timeout-ms")) {
-      settings.resend_timeout_s = number(values, "--resend-timeout-ms", 0.01, 60000) * 1e-3;
-    }
-    if (values.count("--fault-after-cycles")) {
-      settings.fault_after_cycles =
-          static_cast<std::int64_t>(number(values, "--fault-after-cycles", 0, 1e15, true));
+    if (interface_opt->count() == 0 && !config_interface.empty()) interface = config_interface;
+    if (node_id_opt->count() > 0) settings.node_id = node_id;
+    if (classic) settings.fd = false;
+    if (cpm->count() > 0) settings.scaling.counts_per_meter = counts_per_meter;
+    if (npc->count() > 0) settings.scaling.newton_per_count = newton_per_count;
+    if (rate->count() > 0) sample_rate_hz = rate_hz;
+    settings.sample_time = 1.0 / sample_rate_hz;
+    settings.lockstep = lockstep;
+    if (cycles_opt->count() > 0) settings.max_cycles = cycles;
+    if (resend->count() > 0) settings.resend_timeout_s = resend_timeout_ms * 1e-3;
+    if (fault_after->count() > 0) {
+      settings.fault_after_cycles = fault_after_cycles;
       settings.fault = EmulatorFault::kStop;
     }
-    if (values.count("--fault")) settings.fault = parse_emulator_fault(values.at("--fault"));
-    if (values.count("--jitter-us")) settings.jitter_us = number(values, "--jitter-us", 0, 1e6);
-    if (values.count("--max-rate-hz")) {
-      settings.lockstep_max_rate_hz = number(values, "--max-rate-hz", 0, 1e7);
-    }
+    if (fault_kind->count() > 0) settings.fault = parse_emulator_fault(fault);
+    if (jitter->count() > 0) settings.jitter_us = jitter_us;
+    if (max_rate->count() > 0) settings.lockstep_max_rate_hz = max_rate_hz;
 
     core = std::make_unique<EmulatorCore>(plant, settings);
     SocketCanOptions so;
@@ -134,13 +142,12 @@ int main(int argc, char** argv) {
     so.fd = settings.fd;
     so.receive_ids = {actuator_id(checked_node_id(settings.node_id))};
     transport = std::make_unique<SocketCanTransport>(so);
-  } catch (const UsageError& e) {
-    std::cerr << "stagectl-emu: " << e.what() << "\n" << kUsage;
-    return 2;
   } catch (const std::exception& e) {
-    std::cerr << "stagectl-emu: " << e.what() << "\n";
-    return 2;
+    spdlog::error("{}", e.what());
+    return kExitBadInput;
   }
+  spdlog::info("version {}: plant {} on {}, node {}, {}", STAGECTL_VERSION, plant_path, interface,
+               settings.node_id, settings.lockstep ? "lockstep" : "real time");
 
   install_signal_handlers();
   EmulatorRunner runner(*core, *transport);
@@ -166,32 +173,28 @@ int main(int argc, char** argv) {
 
   const EmulatorCounters c = runner.counters();
   const TransportCounters t = transport->counters();
-  JsonWriter json;
-  auto u = [](std::uint64_t v) { return static_cast<unsigned long long>(v); };
-  json.begin_object()
-      .value("interface", interface)
-      .value("lockstep", settings.lockstep)
-      .value("cycles", u(c.cycles))
-      .value("simulated_s", static_cast<double>(c.cycles) * settings.sample_time)
-      .value("position", core->plant().true_position())
-      .value("encoder_frames", u(c.encoder_frames))
-      .value("actuator_frames", u(c.actuator_frames))
-      .value("actuator_stale", u(c.actuator_stale))
-      .value("actuator_rejected", u(c.actuator_rejected))
-      .value("resends", u(c.resends))
-      .value("tx_failures", u(c.tx_failures))
-      .value("disabled_cycles", u(c.disabled_cycles))
-      .value("faults_injected", u(c.faults_injected))
-      .value("active_fault", emulator_fault_name(core->active_fault()))
-      .value("last_force_counts", static_cast<long long>(c.last_force_counts))
-      .value("last_enable", c.last_enable)
-      .begin_object("transport")
-      .value("tx_frames", u(t.tx_frames))
-      .value("rx_frames", u(t.rx_frames))
-      .value("rx_dropped", u(t.rx_dropped))
-      .value("tx_queue_full", u(t.tx_queue_full))
-      .end_object()
-      .end_object();
-  std::cout << json.str() << std::endl;
+  const nlohmann::ordered_json json = {
+      {"interface", interface},
+      {"lockstep", settings.lockstep},
+      {"cycles", c.cycles},
+      {"simulated_s", static_cast<double>(c.cycles) * settings.sample_time},
+      {"position", core->plant().true_position()},
+      {"encoder_frames", c.encoder_frames},
+      {"actuator_frames", c.actuator_frames},
+      {"actuator_stale", c.actuator_stale},
+      {"actuator_rejected", c.actuator_rejected},
+      {"resends", c.resends},
+      {"tx_failures", c.tx_failures},
+      {"disabled_cycles", c.disabled_cycles},
+      {"faults_injected", c.faults_injected},
+      {"active_fault", emulator_fault_name(core->active_fault())},
+      {"last_force_counts", c.last_force_counts},
+      {"last_enable", c.last_enable},
+      {"transport",
+       {{"tx_frames", t.tx_frames},
+        {"rx_frames", t.rx_frames},
+        {"rx_dropped", t.rx_dropped},
+        {"tx_queue_full", t.tx_queue_full}}}};
+  std::cout << json.dump(2) << std::endl;
   return 0;
 }

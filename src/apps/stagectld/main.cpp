@@ -2,130 +2,142 @@
 //   stagectld --config C.yaml [--profile P.yaml] [--plant P.yaml] [--run-forever]
 //             [--no-realtime] [--tail S] [--fault-after-cycles K --fault
 //             stop|corrupt|fault-bit|jitter]
+//   stagectld --help, stagectld --version
 // Plays the profile once the loop runs, then exits and prints a JSON summary on stdout
 // (also on SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile it holds
 // the start position until stopped. `--plant` (and the fault options) are for
 // `can.interface: virtual`, where the emulator runs as a thread on an in-process bus.
+// Diagnostics go to the log: the journal under systemd, else stderr (os/logging.hpp).
 // Exit status: 0 the run ended (profile done or signal; the JSON tells the safety state),
-// 2 bad arguments, configuration or start-up failure (message on stderr), 1 internal error.
+// 2 bad arguments, configuration or start-up failure (message in the log), 1 internal error.
 
-#include <cstdio>
+#include <spdlog/spdlog.h>
+
+#include <cstdint>
 #include <exception>
 #include <iostream>
-#include <map>
-#include <set>
-#include <stdexcept>
+#include <memory>
 #include <string>
 
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
-#include "stagectl/runtime/daemon.hpp"
+#include "stagectl/os/logging.hpp"
 #include "stagectl/os/signals.hpp"
+#include "stagectl/runtime/daemon.hpp"
 
 namespace {
 
 using namespace stagectl;
 
-const char* kUsage =
-    "usage: stagectld --config C.yaml [--profile P.yaml] [--plant P.yaml] [--run-forever]\n"
-    "                 [--no-realtime] [--tail S]\n"
-    "                 [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter]\n";
+// A fault name the emulator knows (its parser holds the list), as a CLI11 check.
+std::string check_fault_name(const std::string& name) {
+  try {
+    parse_emulator_fault(name);
+    return {};
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+}
 
-using UsageError = CliUsageError;
-
-std::map<std::string, std::string> parse(int argc, char** argv, std::set<std::string>& flags) {
-  const std::set<std::string> options = {
-      "--config", "--profile", "--plant", "--tail", "--fault-after-cycles", "--fault"};
-  const std::set<std::string> known_flags = {"--run-forever", "--no-realtime", "--help"};
-  std::map<std::string, std::string> values;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (known_flags.count(arg)) {
-      flags.insert(arg);
-    } else if (options.count(arg)) {
-      if (i + 1 >= argc) throw UsageError(arg + " needs a value");
-      values[arg] = argv[++i];
+// The real-time set-up report, from the supervisor thread before the loop starts: every step
+// that worked at info, every failure at error with its fix.
+void log_realtime_report(const RealtimeReport& report) {
+  for (const auto& step : report.steps) {
+    if (step.ok) {
+      spdlog::info("real-time set-up: {}: ok", step.what);
     } else {
-      throw UsageError("unknown argument '" + arg + "'");
+      spdlog::error("real-time set-up FAILED: {} ({}); fix: {}", step.what, step.message, step.fix);
     }
   }
-  return values;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::set<std::string> flags;
+  set_up_logging("stagectld");
+  CLI::App app{"stagectld: the stage-controller daemon (10 kHz servo loop over SocketCAN)",
+               "stagectld"};
+  app.set_version_flag("--version", STAGECTL_VERSION);
+  std::string config_path;
+  std::string profile_path;
+  std::string plant_path;
+  double tail_s = 0.0;
+  std::int64_t fault_after_cycles = 0;
+  std::string fault;
+  bool run_forever = false;
+  bool no_realtime = false;
+  app.add_option("--config", config_path, "Controller configuration (YAML)")->required();
+  app.add_option("--profile", profile_path,
+                 "Move profile to play (default: the config's run.profile; none: hold)");
+  app.add_option("--plant", plant_path,
+                 "Plant model for the embedded emulator (can.interface: virtual; default: the "
+                 "config's run.plant)");
+  app.add_flag("--run-forever", run_forever, "Keep holding after the profile until stopped");
+  app.add_flag("--no-realtime", no_realtime, "Skip SCHED_FIFO, CPU affinity and mlockall");
+  CLI::Option* tail = app.add_option("--tail", tail_s, "Seconds to run on after the profile")
+                          ->transform(cli_number(0.0, 3600.0));
+  CLI::Option* fault_after =
+      app.add_option("--fault-after-cycles", fault_after_cycles,
+                     "Embedded emulator: inject the fault (default stop) after K cycles")
+          ->transform(cli_number(0.0, 1e12, true));
+  CLI::Option* fault_kind =
+      app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit or jitter")
+          ->check(CLI::Validator(check_fault_name, "FAULT"));
+  if (auto status = cli_parse(app, argc, argv)) return *status;
+
   DaemonOptions options;
   std::unique_ptr<Daemon> daemon;
   try {
-    auto values = parse(argc, argv, flags);
-    if (flags.count("--help")) {
-      std::cout << kUsage;
-      return 0;
-    }
-    if (!values.count("--config")) throw UsageError("--config is required");
-    options.config = load_controller_config(values.at("--config"));
+    options.config = load_controller_config(config_path);
     // The command line wins over the config's run: section.
-    if (values.count("--profile")) {
-      options.profile = load_profile(values.at("--profile"));
+    if (!profile_path.empty()) {
+      options.profile = load_profile(profile_path);
     } else if (!options.config.run_profile.empty()) {
       options.profile = load_profile(options.config.run_profile);
     }
-    if (!values.count("--plant") && !options.config.run_plant.empty() &&
+    if (plant_path.empty() && !options.config.run_plant.empty() &&
         options.config.can.interface == "virtual") {
-      values["--plant"] = options.config.run_plant;
+      plant_path = options.config.run_plant;
     }
-    if (values.count("--plant")) {
-      options.plant = load_plant_config(values.at("--plant"));
-      check_loop_stable(options.config, *options.plant, values.at("--plant"));
+    if (!plant_path.empty()) {
+      options.plant = load_plant_config(plant_path);
+      check_loop_stable(options.config, *options.plant, plant_path);
+      if (options.config.can.interface != "virtual") {
+        spdlog::warn("--plant is used only with can.interface: virtual");
+      }
     }
-    if (values.count("--plant") && options.config.can.interface != "virtual") {
-      std::cerr << "stagectld: note: --plant is used only with can.interface: virtual\n";
-    }
-    if (values.count("--tail")) {
-      options.tail_s = parse_cli_number("--tail", values.at("--tail"), 0.0, 3600.0);
-    }
-    if (values.count("--fault-after-cycles")) {
-      options.emulator_fault_after_cycles = static_cast<std::int64_t>(parse_cli_number(
-          "--fault-after-cycles", values.at("--fault-after-cycles"), 0.0, 1e12, true));
+    if (tail->count() > 0) options.tail_s = tail_s;
+    if (fault_after->count() > 0) {
+      options.emulator_fault_after_cycles = fault_after_cycles;
       options.emulator_fault = EmulatorFault::kStop;
     }
-    if (values.count("--fault"))
-      options.emulator_fault = parse_emulator_fault(values.at("--fault"));
-    options.run_forever = flags.count("--run-forever") > 0;
-    options.apply_realtime = flags.count("--no-realtime") == 0;
-    options.on_realtime_report = [](const RealtimeReport& report) {
-      for (const auto& step : report.steps) {
-        if (!step.ok) {
-          std::cerr << "stagectld: real-time set-up FAILED: " << step.what << " (" << step.message
-                    << ")\n  fix: " << step.fix << "\n";
-        }
-      }
-    };
+    if (fault_kind->count() > 0) options.emulator_fault = parse_emulator_fault(fault);
+    options.run_forever = run_forever;
+    options.apply_realtime = !no_realtime;
+    options.on_realtime_report = log_realtime_report;
     install_signal_handlers();
+    spdlog::info("version {}: config {}, interface {}, {}", STAGECTL_VERSION, options.config.source,
+                 options.config.can.interface,
+                 options.profile ? "playing a profile" : "holding the start position");
     daemon = std::make_unique<Daemon>(options);
-  } catch (const UsageError& e) {
-    std::cerr << "stagectld: " << e.what() << "\n" << kUsage;
-    return 2;
   } catch (const std::exception& e) {
-    std::cerr << "stagectld: " << e.what() << "\n";
-    return 2;
+    spdlog::error("{}", e.what());
+    return kExitBadInput;
   }
 
   try {
     const DaemonSummary summary = daemon->run(stop_flag());
     std::cout << daemon_summary_json(summary, options.config) << std::endl;
     if (summary.safety_trips > 0) {
-      std::cerr << "stagectld: safe state entered at cycle " << summary.safety_trip_cycle
-                << ", cause " << safety_cause_name(summary.safety_cause) << "\n";
+      spdlog::error("safe state entered at cycle {}, cause {}", summary.safety_trip_cycle,
+                    safety_cause_name(summary.safety_cause));
     }
     return 0;
   } catch (const RealtimeError& e) {
-    std::cerr << "stagectld: " << e.what() << "\n";
-    return 2;
+    spdlog::error("{}", e.what());
+    return kExitBadInput;
   } catch (const std::exception& e) {
-    std::cerr << "stagectld: internal error: " << e.what() << "\n";
+    spdlog::error("internal error: {}", e.what());
     return 1;
   }
 }
