@@ -22,12 +22,16 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/vcan/CMakeLists.txt)
   add_subdirectory(vcan)
 endif()
 
-# Bad command-line input to the three binaries: exit status 2 and a clear message.
+# The command lines of the three binaries (help, version, --opt=value, bad input exits 2),
+# and what stagectl's commands do (check-config, closed-form plan, log destination).
 if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
   add_test(NAME cli_bad_arguments
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/bad_arguments.sh $<TARGET_FILE:stagectl>
-                   $<TARGET_FILE:stagectld> $<TARGET_FILE:stagectl-emu> ${CMAKE_SOURCE_DIR})
-  set_tests_properties(cli_bad_arguments PROPERTIES LABELS cli TIMEOUT 120)
+                   $<TARGET_FILE:stagectld> $<TARGET_FILE:stagectl-emu> ${CMAKE_SOURCE_DIR}
+                   ${PROJECT_VERSION})
+  add_test(NAME cli_commands COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/commands.sh
+                                     $<TARGET_FILE:stagectl> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_bad_arguments cli_commands PROPERTIES LABELS cli TIMEOUT 120)
 endif()
 
 # Layers: no include from a lower layer to a higher one (tests/layers/check_layers.py), and a
@@ -42,3 +46,12 @@ add_test(NAME layers_check_refuses_violations
 set_tests_properties(layers_include_edges layers_check_refuses_violations PROPERTIES LABELS layers)
 set_tests_properties(layers_check_refuses_violations PROPERTIES PASS_REGULAR_EXPRESSION
                      "layers: 2 files checked, 2 problems")
+
+# docs/results.md against a fresh tools/results run into the build tree (the committed table
+# must be what the code produces; tests/cli/results_match_docs.py states the tolerance).
+if(TARGET stagectl)
+  add_test(NAME results_match_docs
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/results_match_docs.py
+                   $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/results-test)
+  set_tests_properties(results_match_docs PROPERTIES LABELS results TIMEOUT 1200)
+endif()

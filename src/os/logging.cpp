@@ -16,8 +16,9 @@
 namespace stagectl {
 namespace {
 
-// spdlog's systemd sink, with stderr for the records sd_journal_send refuses (no journald, as
-// in a container that sets the variables): an error message must never be lost.
+// spdlog's systemd sink, with stderr for the records sd_journal_send refuses, so that an error
+// message is not lost. (With no journald listening at all, sd_journal_send drops records
+// silently and reports success; JOURNAL_STREAM naming stderr means journald opened it.)
 class JournalSink final : public spdlog::sinks::systemd_sink<std::mutex> {
  public:
   explicit JournalSink(std::string ident)

@@ -4,11 +4,13 @@
 Usage: results_match_docs.py BUILD_DIR SOURCE_DIR SCRATCH_DIR
 
 The simulator is deterministic (the baseline comparison holds its numbers to 1e-9 relative),
-so a fresh run must print the committed figures. They are printed with 4 significant digits:
-a number agrees when it is within one unit of its last printed digit (relative 1e-3, the
-worst case of a mantissa 1.000), which allows a value that sits on a rounding boundary to
-print either way. The real-time factor is wall-clock time and is not compared; every other
-cell is, and a case, row or column missing on either side fails.
+so a fresh run must print the committed figures. Numbers agree within 1e-3 relative: far above
+the 1e-9 to which the simulation reproduces, far below any change a reader of the table would
+notice, and one unit of the last digit of the 4-significant-digit columns (%.3e, %.4g) in the
+worst case (mantissa 1.000), so that a value on a rounding boundary may print either way.
+The real-time factor is wall-clock time and is not compared; every other cell is, and a case,
+row or column missing on either side fails, as does a figure of docs/results.md that the
+fresh run did not draw.
 """
 import os
 import re
@@ -17,6 +19,7 @@ import subprocess
 import sys
 
 NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+FIGURE = re.compile(r"!\[[^]]*\]\(([^)]+)\)")
 RELATIVE = 1e-3
 NOT_COMPARED = {"real-time factor"}
 
@@ -50,13 +53,22 @@ def agree(committed, fresh):
 def main():
     build, source, scratch = sys.argv[1:4]
     shutil.rmtree(scratch, ignore_errors=True)
-    subprocess.run([sys.executable, os.path.join(source, "tools", "results"), "--build", build,
-                    "--out", scratch], check=True, stdout=subprocess.DEVNULL)
+    # tools/results runs under its own interpreter (the system one, where tools/setup installs
+    # matplotlib), not necessarily this one.
+    subprocess.run([os.path.join(source, "tools", "results"), "--build", build, "--out", scratch],
+                   check=True, stdout=subprocess.DEVNULL)
     with open(os.path.join(source, "docs", "results.md")) as f:
-        committed, committed_opt = tables(f.read())
+        committed_text = f.read()
     with open(os.path.join(scratch, "results.md")) as f:
-        fresh, fresh_opt = tables(f.read())
+        fresh_text = f.read()
+    committed, committed_opt = tables(committed_text)
+    fresh, fresh_opt = tables(fresh_text)
     problems, compared = [], 0
+    # The figures docs/results.md shows must have been drawn by the fresh run too.
+    for figure in FIGURE.findall(committed_text):
+        if figure not in FIGURE.findall(fresh_text) or not os.path.isfile(
+                os.path.join(scratch, figure)):
+            problems.append(f"figure {figure} not drawn by tools/results")
     if set(committed) != set(fresh):
         problems.append(f"cases differ: docs {sorted(committed)}, fresh {sorted(fresh)}")
     for case in sorted(set(committed) & set(fresh)):

@@ -22,9 +22,9 @@ LogDestination log_destination(const char* journal_stream, const char* invocatio
 // Makes spdlog's default logger for program `name`, at level info: under systemd (see
 // log_destination, from this process's environment and stderr) spdlog's systemd sink, so each
 // record reaches the journal with its priority and SYSLOG_IDENTIFIER=name (a record the
-// journal refuses is written to stderr instead, marked "[journal unavailable]"); otherwise
-// stderr, one line per record, "name: level: message". Call first in main, before any thread
-// starts. Returns the destination chosen.
+// journal refuses with an error is written to stderr instead, marked "[journal unavailable]");
+// otherwise stderr, one line per record, "name: level: message". Call first in main, before
+// any thread starts. Returns the destination chosen.
 LogDestination set_up_logging(const std::string& name);
 
 }  // namespace stagectl

@@ -290,7 +290,7 @@ int main(int argc, char** argv) {
   std::string check_path;
   CLI::App* check = app.add_subcommand(
       "check-config", "Check a controller configuration (and the plant and profile it names)");
-  check->add_option("file", check_path, "Controller configuration (YAML)")->required();
+  check->add_option("FILE", check_path, "Controller configuration (YAML)")->required();
 
   // A first word that is neither an option nor a command: say so, with the commands.
   if (argc >= 2 && argv[1][0] != '-') {

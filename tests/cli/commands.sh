@@ -1,0 +1,105 @@
+#!/usr/bin/env bash
+# What the commands do, beyond argument checking: `stagectl check-config` on a good and a broken
+# configuration, `stagectl plan` answering from the closed form (quickly, for any distance
+# within the travel range, and refusing one beyond it), and where the log goes (stderr, or the
+# journal when stderr is the journal stream systemd names).
+# Usage: commands.sh STAGECTL SOURCE_DIR
+set -u
+stagectl=$1 src=$2
+unset JOURNAL_STREAM INVOCATION_ID
+cfg=$src/config/three-body.yaml
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+failures=0 passed=0
+check() {  # description condition...
+  local what=$1; shift
+  if "$@"; then passed=$((passed + 1)); else echo "FAIL: $what"; failures=$((failures + 1)); fi
+}
+pycheck() {  # description args...: the Python program on stdin must exit 0
+  local what=$1; shift
+  if python3 - "$@"; then passed=$((passed + 1)); else echo "FAIL: $what"; failures=$((failures + 1)); fi
+}
+json() {  # file key.path: prints the value
+  python3 -c "import json,sys; v=json.load(open(sys.argv[1]))
+for k in sys.argv[2].split('.'): v=v[k]
+print(v)" "$1" "$2"
+}
+
+# --- check-config: a good file exits 0; a broken one exits 2 naming file:line:col.
+for good in three-body wafer-stage demo; do
+  out=$("$stagectl" check-config "$src/config/$good.yaml" 2>&1); status=$?
+  check "check-config $good.yaml: status $status, output: $out" [ "$status" -eq 0 ]
+done
+sed 's/jerk: 2000.0/jerk: -2000.0/' "$cfg" >"$work/bad.yaml"
+line=$(grep -n 'jerk: -2000.0' "$work/bad.yaml" | head -n 1 | cut -d: -f1)
+check "the broken config differs from the good one" [ -n "$line" ]
+out=$("$stagectl" check-config "$work/bad.yaml" 2>&1); status=$?
+check "check-config bad.yaml: status $status (want 2)" [ "$status" -eq 2 ]
+check "check-config bad.yaml names $work/bad.yaml:$line:<col> and trajectory.jerk: $out" \
+  grep -Eq "$work/bad.yaml:$line:[0-9]+: trajectory.jerk" <<<"$out"
+out=$("$stagectl" check-config "$work/missing.yaml" 2>&1); status=$?
+check "check-config of a missing file: status $status (want 2), output: $out" \
+  [ "$status" -eq 2 -a -n "$out" ]
+
+# --- plan: closed form, within the travel range (limits.position, 1 m by default).
+start=$(date +%s%N)
+timeout 10 "$stagectl" plan --config "$cfg" --distance 1e9 >/dev/null 2>"$work/err"; status=$?
+ms=$((($(date +%s%N) - start) / 1000000))
+check "plan --distance 1e9: status $status (want 2) after $ms ms" [ "$status" -eq 2 ]
+check "plan --distance 1e9 names limits.position: $(cat "$work/err")" \
+  grep -q "limits.position" "$work/err"
+# The largest allowed distance, the whole travel range: all four bounds are reached.
+start=$(date +%s%N)
+timeout 10 "$stagectl" plan --config "$cfg" --distance -1 >"$work/plan.json"; status=$?
+ms=$((($(date +%s%N) - start) / 1000000))
+check "plan --distance -1: status $status after $ms ms" [ "$status" -eq 0 ]
+check "plan --distance -1 within 2 s (took $ms ms)" [ "$ms" -lt 2000 ]
+check "plan JSON schema_version 1" [ "$(json "$work/plan.json" schema_version)" = 1 ]
+# config/three-body.yaml: trajectory {velocity: 1.0, acceleration: 20.0, jerk: 2000.0, snap: 5e5}.
+pycheck "plan peaks and timing identities" "$work/plan.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+p = j["peak"]
+bounds = {"velocity_m_per_s": 1.0, "acceleration_m_per_s2": 20.0, "jerk_m_per_s3": 2000.0,
+          "snap_m_per_s4": 5e5}
+for k, b in bounds.items():
+    assert abs(p[k] - b) <= 1e-9 * b, (k, p[k], b)
+# The distance identity of the family, x = v_p (4 t_d + 2 t_j + t_a + t_v) (docs/planner.md).
+x = p["velocity_m_per_s"] * (4 * j["t_d_s"] + 2 * j["t_j_s"] + j["t_a_s"] + j["t_v_s"])
+assert abs(x - abs(j["distance_m"])) <= 1e-12, x
+assert abs(j["duration_s"] - (8 * j["t_d_s"] + 4 * j["t_j_s"] + 2 * j["t_a_s"] + j["t_v_s"])) <= 1e-12
+PY
+# --csv still samples at the loop rate (10 kHz): one row per sample over [0, T], never above
+# the closed-form peaks.
+"$stagectl" plan --config "$cfg" --distance 0.1 --csv "$work/move.csv" >"$work/short.json"
+pycheck "plan --csv rows and peaks" "$work/short.json" "$work/move.csv" <<'PY'
+import csv, json, math, sys
+j = json.load(open(sys.argv[1]))
+rows = list(csv.DictReader(open(sys.argv[2])))
+assert len(rows) == math.ceil(j["duration_s"] / 1e-4 - 1e-9) + 1, len(rows)
+for name, key in (("velocity", "velocity_m_per_s"), ("acceleration", "acceleration_m_per_s2")):
+    top = max(abs(float(r[name])) for r in rows)
+    assert top <= j["peak"][key] * (1 + 1e-9), (name, top)
+assert abs(float(rows[-1]["position"]) - 0.1) <= 1e-12
+PY
+
+# --- Logging: stderr normally; the journal when JOURNAL_STREAM names stderr's file. There is
+# no journald here, so the journal sink's records come back on stderr marked as such.
+"$stagectl" frobnicate 2>"$work/plain.log"
+check "plain stderr log line: $(cat "$work/plain.log")" \
+  grep -q "^stagectl: error: unknown command 'frobnicate'" "$work/plain.log"
+INVOCATION_ID=0123 "$stagectl" frobnicate 2>"$work/unit.log"
+check "INVOCATION_ID alone with stderr to a file keeps stderr: $(cat "$work/unit.log")" \
+  grep -q "^stagectl: error: unknown command" "$work/unit.log"
+JOURNAL_STREAM=1:1 "$stagectl" frobnicate 2>"$work/other.log"
+check "JOURNAL_STREAM of another file keeps stderr: $(cat "$work/other.log")" \
+  grep -q "^stagectl: error: unknown command" "$work/other.log"
+: >"$work/journal.log"
+JOURNAL_STREAM=$(stat -c %d:%i "$work/journal.log") "$stagectl" frobnicate 2>>"$work/journal.log"
+status=$?
+check "JOURNAL_STREAM naming stderr: journal sink (status $status): $(cat "$work/journal.log")" \
+  test "$status" -eq 2 -a \( ! -s "$work/journal.log" -o \
+  "$(grep -c 'unknown command.*\[journal unavailable\]$' "$work/journal.log")" -eq 1 \)
+
+echo "$passed passed, $failures failed"
+[ "$failures" -eq 0 ]
