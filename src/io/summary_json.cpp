@@ -1,74 +1,82 @@
 #include "stagectl/io/summary_json.hpp"
 
-#include "stagectl/io/json.hpp"
+#include <nlohmann/json.hpp>
 
 namespace stagectl {
 
 namespace {
 
-void write_theta(JsonWriter& json, std::string_view key, const Theta& theta) {
-  json.begin_object(key);
-  for (std::size_t i = 0; i < kBasisCount; ++i) json.value(kBasisNames[i], theta[i]);
-  json.end_object();
+nlohmann::ordered_json error_stats_json(const ErrorStats& stats) {
+  return {{"rms_m", stats.rms}, {"peak_m", stats.peak}, {"samples", stats.samples}};
 }
 
-Theta to_theta(const ThetaOptimal& t) {
-  return {t.velocity, t.acceleration, t.jerk, t.snap};
-}
+// θᵢ multiplies the i-th set-point derivative (m/s … m/s⁴) to give a force [N].
+constexpr std::array<std::string_view, kBasisCount> kThetaUnits = {"N s/m", "N s^2/m", "N s^3/m",
+                                                                   "N s^4/m"};
 
 }  // namespace
 
-std::string sim_summary_json(const SimResult& r, const ControllerConfig& config, double wall_s) {
-  JsonWriter json;
-  json.begin_object()
-      .value("simulated_s", r.simulated_s)
-      .value("wall_s", wall_s)
-      .value("realtime_factor", wall_s > 0 ? r.simulated_s / wall_s : 0.0)
-      .value("moves", r.metrics.moves);
-  json.begin_object("error");
-  json.begin_object("first10")
-      .value("rms", r.metrics.first10.rms)
-      .value("peak", r.metrics.first10.peak)
-      .end_object();
-  json.begin_object("last10")
-      .value("rms", r.metrics.last10.rms)
-      .value("peak", r.metrics.last10.peak)
-      .end_object();
-  json.begin_object("all")
-      .value("rms", r.metrics.all_moves.rms)
-      .value("peak", r.metrics.all_moves.peak)
-      .end_object();
-  json.end_object();
-  json.begin_object("settle")
-      .value("p2p_last100", r.metrics.settle_p2p_last100)
-      .value("ma5ms_last100", r.metrics.settle_ma5ms_last100)
-      .value("windows", r.metrics.settle_windows)
-      .end_object();
-  write_theta(json, "theta", r.theta_final);
-  write_theta(json, "theta_initial", r.theta_initial);
-  write_theta(json, "theta_optimal", to_theta(r.theta_optimal));
-  json.begin_object("learning")
-      .value("enabled", r.learning_enabled)
-      .value("estimator",
-             config.learning.estimator == EstimatorKind::kWindow ? "window" : "lowpass");
-  if (r.converged_s >= 0) {
-    json.value("converged_s", r.converged_s);
-  } else {
-    json.null("converged_s");
-  }
-  json.value("updates", static_cast<unsigned long long>(r.learner_status.updates))
-      .value("gated_samples", static_cast<unsigned long long>(r.learner_status.gated_samples));
-  json.begin_array("frozen");
-  for (const auto& e : r.learning_events) {
-    if (e.event == LearnerEvent::kWindowRestarted) continue;
-    json.begin_object().value("t", e.t).value("reason", learner_event_name(e.event)).end_object();
-  }
-  json.end_array();
-  json.end_object();
-  json.value("saturated_samples", static_cast<unsigned long long>(r.saturated_samples));
-  json.end_object();
+nlohmann::ordered_json summary_header_json(const ControllerConfig& config, double simulated_s,
+                                           double wall_s) {
+  return {{"schema_version", kSummarySchemaVersion},
+          {"config", config.source},
+          {"rate_hz", config.loop.rate_hz},
+          {"simulated_s", simulated_s},
+          {"wall_s", wall_s},
+          {"realtime_factor", wall_s > 0.0 ? simulated_s / wall_s : 0.0}};
+}
 
-  return json.str();
+void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& m) {
+  doc["moves"] = m.moves;
+  doc["error"] = {{"first10", error_stats_json(m.first10)},
+                  {"last10", error_stats_json(m.last10)},
+                  {"all", error_stats_json(m.all_moves)}};
+  doc["settle"] = {{"p2p_last100_m", m.settle_p2p_last100},
+                   {"ma5ms_last100_m", m.settle_ma5ms_last100},
+                   {"windows", m.settle_windows}};
+}
+
+void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta) {
+  nlohmann::ordered_json values = nlohmann::ordered_json::object();
+  nlohmann::ordered_json units = nlohmann::ordered_json::object();
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    values[std::string(kBasisNames[i])] = theta[i];
+    units[std::string(kBasisNames[i])] = kThetaUnits[i];
+  }
+  doc[std::string(key)] = std::move(values);
+  doc["theta_units"] = std::move(units);
+}
+
+nlohmann::ordered_json learning_json(bool enabled, EstimatorKind estimator,
+                                     const LearnerStatus& status, const SessionLearningStats& stats,
+                                     const std::vector<LearningEventRecord>& events) {
+  nlohmann::ordered_json j = {
+      {"enabled", enabled},
+      {"estimator", estimator == EstimatorKind::kWindow ? "window" : "lowpass"},
+      {"frozen", status.frozen},
+      {"updates", status.updates},
+      {"gated_samples", status.gated_samples},
+      {"window_restarts", status.window_restarts}};
+  stats.visit([&](const char* key, std::uint64_t value) { j[key] = value; });
+  nlohmann::ordered_json list = nlohmann::ordered_json::array();
+  for (const auto& e : events)
+    list.push_back({{"t_s", e.t}, {"event", learner_event_name(e.event)}});
+  j["events"] = std::move(list);
+  return j;
+}
+
+std::string sim_summary_json(const SimResult& r, const ControllerConfig& config, double wall_s) {
+  nlohmann::ordered_json j = summary_header_json(config, r.simulated_s, wall_s);
+  put_metrics_json(j, r.metrics);
+  put_theta_json(j, "theta", r.theta_final);
+  put_theta_json(j, "theta_initial", r.theta_initial);
+  put_theta_json(j, "theta_optimal", r.theta_optimal);
+  nlohmann::ordered_json& learning = j["learning"] =
+      learning_json(r.learning_enabled, config.learning.estimator, r.learner_status,
+                    r.learning_stats, r.learning_events);
+  learning["converged_s"] = r.converged_s >= 0 ? nlohmann::ordered_json(r.converged_s) : nullptr;
+  j["saturated_samples"] = r.saturated_samples;
+  return j.dump(2);
 }
 
 }  // namespace stagectl

@@ -185,15 +185,13 @@ int choose_substeps(const PlantParams& p, double sample_time) {
 
 // The feedforward that inverts the plant to order s⁴, minus the nominal part ζ̂ s + m̂ s²:
 // e^{sτ}(ζ s + m s² − m² G0 s⁴) truncated at s⁴ (docs/plant.md, "Theoretical optimum").
-ThetaOptimal theta_from(double mass, double damping, double compliance, double delay,
-                        double mass_hat, double damping_hat) {
-  ThetaOptimal t;
-  t.velocity = damping - damping_hat;
-  t.acceleration = mass + damping * delay - mass_hat;
-  t.jerk = mass * delay + damping * delay * delay / 2.0;
-  t.snap = -mass * mass * compliance + mass * delay * delay / 2.0 +
-           damping * delay * delay * delay / 6.0;
-  return t;
+std::array<double, 4> theta_from(double mass, double damping, double compliance, double delay,
+                                 double mass_hat, double damping_hat) {
+  return {damping - damping_hat,                         // velocity
+          mass + damping * delay - mass_hat,             // acceleration
+          mass * delay + damping * delay * delay / 2.0,  // jerk
+          -mass * mass * compliance + mass * delay * delay / 2.0 +
+              damping * delay * delay * delay / 6.0};  // snap
 }
 
 }  // namespace
@@ -265,8 +263,8 @@ double flexible_compliance(const PlantParams& p) {
   return solution(p.measured_body);
 }
 
-ThetaOptimal theta_optimal(const PlantParams& plant, double mass_hat, double damping_hat,
-                           double sample_time) {
+std::array<double, 4> theta_optimal(const PlantParams& plant, double mass_hat, double damping_hat,
+                                    double sample_time) {
   require(finite(sample_time) && sample_time > 0.0, "sample_time must be finite and > 0");
   const double compliance = flexible_compliance(plant);  // validates
   double total = 0.0;
@@ -424,7 +422,7 @@ double ChainPlant::total_mass() const {
   return mass_scale_ * total;
 }
 
-ThetaOptimal ChainPlant::theta_optimal_now(double mass_hat, double damping_hat) const {
+std::array<double, 4> ChainPlant::theta_optimal_now(double mass_hat, double damping_hat) const {
   return theta_from(total_mass(), params_.viscous_friction, flexible_compliance_,
                     params_.delay_samples * sample_time_, mass_hat, damping_hat);
 }

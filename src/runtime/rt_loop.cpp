@@ -5,18 +5,21 @@
 
 namespace stagectl {
 
-namespace {
-// Histogram ranges: 100 ns .. 1 s for times, 1 .. 256 for sequence gaps; 20 bins per decade
-// (12 % resolution, stagectl/concurrency/histogram.hpp).
-constexpr double kTimeLo = 100.0;
-constexpr double kTimeHi = 1e9;
-}  // namespace
+RtCounters RtStats::counters() const noexcept {
+  RtCounters c;
+#define STAGECTL_X(name) c.name = name.load(std::memory_order_relaxed);
+  STAGECTL_RT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  return c;
+}
 
-RtStats::RtStats()
-    : wake_latency_ns(kTimeLo, kTimeHi),
-      compute_ns(kTimeLo, kTimeHi),
-      frame_age_ns(kTimeLo, kTimeHi),
-      sequence_gap(1.0, 257.0) {}
+std::vector<HistogramReport> RtStats::histograms() const {
+  std::vector<HistogramReport> reports;
+#define STAGECTL_X(name, lo, hi) reports.push_back({#name, name.summary()});
+  STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
+#undef STAGECTL_X
+  return reports;
+}
 
 RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_duration,
                                 double tail_s, bool run_forever) {
@@ -35,11 +38,11 @@ RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_
   return s;
 }
 
-RtLoop::RtLoop(const RtLoopSettings& settings, ServoController& servo, SafetyMonitor& safety,
+RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, SafetyMonitor& safety,
                CanTransport& transport, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
-               RtStats& stats, const Theta& initial_theta)
+               RtStats& stats)
     : settings_(settings),
-      servo_(servo),
+      session_(session),
       safety_(safety),
       transport_(transport),
       ring_(ring),
@@ -47,8 +50,7 @@ RtLoop::RtLoop(const RtLoopSettings& settings, ServoController& servo, SafetyMon
       stats_(stats),
       classifier_(settings.node_id),
       node_id_(checked_node_id(settings.node_id)),
-      timer_(settings.period_ns),
-      theta_(initial_theta) {}
+      timer_(settings.period_ns) {}
 
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
@@ -177,14 +179,14 @@ bool RtLoop::rt_cycle_timer_clock() noexcept {
 }
 
 bool RtLoop::rt_cycle() noexcept {
-  stats_.cycles.fetch_add(1, std::memory_order_relaxed);
+  stats_.iterations.fetch_add(1, std::memory_order_relaxed);
   return settings_.clock == LoopParams::Clock::kEncoder ? rt_cycle_encoder_clock()
                                                         : rt_cycle_timer_clock();
 }
 
 bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
   // θ applied in this cycle: the newest the learning thread has published (wait-free).
-  theta_buffer_.rt_read(theta_);
+  theta_buffer_.rt_read(session_.rt_theta_slot());
   if (!have_first_) {
     // Waiting for the drive: nothing to control, nothing to time out yet.
     if (!fresh) return true;
@@ -211,12 +213,12 @@ bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
   const bool compute = fresh && !safety_.safe_state();
   if (compute) {
     const double y = counts_to_position(encoder_.position_counts, settings_.scaling);
-    cycle = servo_.rt_cycle(k_, y, theta_);
+    cycle = session_.rt_cycle(k_, y);
     input.following_error = cycle.error;
     input.force_demand = cycle.u_ff + cycle.u_fb;
   }
   const SafetyDecision decision = safety_.rt_update(k_, input);
-  if (decision.cleared) servo_.reset();  // re-close the loop from a clean controller state
+  if (decision.cleared) session_.rt_reset();  // re-close the loop from a clean controller state
 
   if (decision.safe_state || (fresh && !compute)) {
     // Safe state (or the cycle that left it): every cycle a zero-force, enable = 0 frame, so
@@ -224,13 +226,8 @@ bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
     rt_send_actuator(0, false);
     if (decision.safe_state) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
   } else if (compute) {
-    RtSample sample;
-    sample.learning = LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving};
-    sample.time = cycle.time;
-    sample.cycle = k_;
-    sample.push_sequence = push_sequence_++;
-    sample.move_index = cycle.move_index;
-    ring_.rt_push(sample);  // a full ring is counted there; the loop never waits
+    ring_.rt_push(
+        session_.rt_sample(k_, cycle));  // a full ring is counted there; the loop never waits
     // Counted before the force goes out, so that whoever sees the force also sees the count.
     stats_.closed_cycles.fetch_add(1, std::memory_order_release);
     rt_send_actuator(force_to_counts(cycle.force, settings_.scaling), true);
@@ -239,11 +236,12 @@ bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
   stats_.last_cycle.store(k_, std::memory_order_relaxed);
   stats_.safe_state.store(decision.safe_state, std::memory_order_relaxed);
   if (decision.tripped) {
-    stats_.safety_trips.store(safety_.trips(), std::memory_order_relaxed);
-    stats_.safety_trip_cycle.store(safety_.latch().cycle, std::memory_order_relaxed);
+    const SafetyLatch& trip = safety_.last_trip();
+    stats_.safety_cause.store(static_cast<std::uint8_t>(trip.cause), std::memory_order_relaxed);
+    stats_.safety_trip_cycle.store(trip.cycle, std::memory_order_relaxed);
+    stats_.safety_trip_value.store(trip.value, std::memory_order_relaxed);
+    stats_.safety_trips.store(safety_.trips(), std::memory_order_release);
   }
-  stats_.safety_cause.store(static_cast<std::uint8_t>(safety_.last_trip().cause),
-                            std::memory_order_relaxed);
   stats_.compute_ns.record(static_cast<double>(monotonic_ns() - start_ns));
   k_next_ = k_ + 1;
   return !(fresh && settings_.end_cycle > 0 && k_ + 1 >= settings_.end_cycle);

@@ -14,6 +14,7 @@
 #include <unsupported/Eigen/MatrixFunctions>
 #include <vector>
 
+#include "stagectl/control/feedforward.hpp"  // Theta: velocity, acceleration, jerk, snap
 #include "stagectl/plant/chain_plant.hpp"
 
 // --- Allocation counter: malloc interposition (glibc), so Eigen's std::malloc calls count too.
@@ -308,11 +309,11 @@ TEST(ChainPlant, DiscreteFrequencyResponseMatchesContinuousAtLowFrequency) {
 TEST(ThetaOptimal, ThreeBodyCompliance) {
   const PlantParams p = three_body();
   EXPECT_NEAR(flexible_compliance(p), 5.0 / (8.0 * kK), 1e-12 * 5.0 / (8.0 * kK));
-  const ThetaOptimal t = theta_optimal(p, 1.02 * 4.0, 0.0, kTs);
-  EXPECT_NEAR(t.acceleration, -0.08, 1e-12);
-  EXPECT_NEAR(t.snap, -10.0 / kK, 1e-12 * 10.0 / kK);  // −m² 5/(8k) = −2.5e-7
-  EXPECT_EQ(t.velocity, 0.0);
-  EXPECT_EQ(t.jerk, 0.0);
+  const Theta t = theta_optimal(p, 1.02 * 4.0, 0.0, kTs);
+  EXPECT_NEAR(t[1], -0.08, 1e-12);
+  EXPECT_NEAR(t[3], -10.0 / kK, 1e-12 * 10.0 / kK);  // −m² 5/(8k) = −2.5e-7
+  EXPECT_EQ(t[0], 0.0);
+  EXPECT_EQ(t[2], 0.0);
   // Measured on the far end (non-collocated): y2 = y0 − 1/k = −3/(8k).
   PlantParams far = p;
   far.measured_body = 2;
@@ -373,8 +374,8 @@ TEST(ThetaOptimal, MinimisesTheOpenLoopTrackingErrorWithDelayAndViscousFriction)
   p.viscous_friction = 30.0;
   p.delay_samples = 1.5;
   const double m_hat = 4.08, zeta_hat = 10.0;
-  const ThetaOptimal star = theta_optimal(p, m_hat, zeta_hat, kTs);
-  EXPECT_NEAR(star.jerk, 4.0 * 1.5e-4 + 30.0 * 1.5e-4 * 1.5e-4 / 2, 1e-15);
+  const Theta star = theta_optimal(p, m_hat, zeta_hat, kTs);
+  EXPECT_NEAR(star[2], 4.0 * 1.5e-4 + 30.0 * 1.5e-4 * 1.5e-4 / 2, 1e-15);
 
   // Degree-9 rest-to-rest polynomial: derivatives 1..4 vanish at both ends.
   const double duration = 0.02, amplitude = 1e-3;
@@ -391,14 +392,14 @@ TEST(ThetaOptimal, MinimisesTheOpenLoopTrackingErrorWithDelayAndViscousFriction)
     }
     return amplitude * sum / std::pow(duration, order);
   };
-  auto cost = [&](const ThetaOptimal& th) {
+  auto cost = [&](const Theta& th) {
     ChainPlant plant(p, kTs);
     double sum = 0.0;
     for (int k = 0; k < 300; ++k) {
       const double tm = (k + 0.5) * kTs;
-      const double force = (zeta_hat + th.velocity) * derivative(tm, 1) +
-                           (m_hat + th.acceleration) * derivative(tm, 2) +
-                           th.jerk * derivative(tm, 3) + th.snap * derivative(tm, 4);
+      const double force = (zeta_hat + th[0]) * derivative(tm, 1) +
+                           (m_hat + th[1]) * derivative(tm, 2) + th[2] * derivative(tm, 3) +
+                           th[3] * derivative(tm, 4);
       plant.step(force);
       const double e = derivative(plant.time(), 0) - plant.true_position();
       sum += e * e;
@@ -407,26 +408,26 @@ TEST(ThetaOptimal, MinimisesTheOpenLoopTrackingErrorWithDelayAndViscousFriction)
   };
   const double best = cost(star);
   for (double factor : {0.9, 1.1}) {
-    ThetaOptimal t = star;
-    t.snap *= factor;
+    Theta t = star;
+    t[3] *= factor;
     EXPECT_GT(cost(t), best) << "snap " << factor;
     t = star;
-    t.jerk *= factor;
+    t[2] *= factor;
     EXPECT_GT(cost(t), best) << "jerk " << factor;
     t = star;
-    t.velocity = star.velocity + (factor - 1.0) * 30.0;
+    t[0] = star[0] + (factor - 1.0) * 30.0;
     EXPECT_GT(cost(t), best) << "velocity " << factor;
     t = star;
-    t.acceleration = star.acceleration + (factor - 1.0) * 0.001;
+    t[1] = star[1] + (factor - 1.0) * 0.001;
     EXPECT_GT(cost(t), best) << "acceleration " << factor;
   }
   // Without the delay terms the error is much larger.
-  ThetaOptimal no_delay = star;
-  no_delay.jerk = 0.0;
+  Theta no_delay = star;
+  no_delay[2] = 0.0;
   EXPECT_GT(cost(no_delay), 20.0 * best);
   // The second-order delay term m τ²/2 of θd* (22 % of it here) matters too.
-  ThetaOptimal first_order = star;
-  first_order.snap = -16.0 * flexible_compliance(p);
+  Theta first_order = star;
+  first_order[3] = -16.0 * flexible_compliance(p);
   EXPECT_GT(cost(first_order), 1.2 * best);
   std::printf("open-loop rms error: theta* %.3e, without jerk %.3e, first-order snap %.3e\n", best,
               cost(no_delay), cost(first_order));
@@ -646,9 +647,9 @@ TEST(ChainPlant, MassDriftScalesTheAccelerationResponse) {
   EXPECT_NEAR(plant.mass_scale(), 1.0 + 0.1 * 1.005, 1e-12);
   const double a = (centre_of_mass_velocity(plant) - v0) / (100 * kTs);
   EXPECT_NEAR(a / (force / 4.0), 1.0 / (1.0 + 0.1 * 1.005), 1e-7);
-  const ThetaOptimal now = plant.theta_optimal_now(4.08, 0.0);
-  EXPECT_NEAR(now.acceleration, 4.0 * plant.mass_scale() - 4.08, 1e-12);
-  EXPECT_NEAR(now.snap, -std::pow(4.0 * plant.mass_scale(), 2) * 5.0 / (8.0 * kK), 1e-18);
+  const Theta now = plant.theta_optimal_now(4.08, 0.0);
+  EXPECT_NEAR(now[1], 4.0 * plant.mass_scale() - 4.08, 1e-12);
+  EXPECT_NEAR(now[3], -std::pow(4.0 * plant.mass_scale(), 2) * 5.0 / (8.0 * kK), 1e-18);
 }
 
 TEST(ChainPlant, StepAllocatesNothingWithEveryEffectOn) {

@@ -112,7 +112,7 @@ struct Rig {
   PlantParams plant = load_plant_config(source("config/plant/three-body.yaml"));
   ProfileSpec profile;
   SetpointSchedule schedule;
-  std::unique_ptr<ServoController> servo;
+  std::unique_ptr<ServoSession> session;
   std::unique_ptr<SafetyMonitor> safety;
   SpscRing<RtSample> ring{1 << 16};
   TripleBuffer<Theta> theta;
@@ -131,7 +131,7 @@ struct Rig {
                      MoveCommand{0.0, 0.02, std::nullopt}};
     schedule = SetpointSchedule(profile, config.trajectory);
     const double ts = config.loop.sample_time();
-    servo = std::make_unique<ServoController>(config.feedback, config.feedforward, schedule, ts);
+    session = std::make_unique<ServoSession>(config, profile);
     safety = std::make_unique<SafetyMonitor>(safety_limits_from_config(config));
     const auto node = static_cast<std::uint32_t>(config.can.node_id);
     loop_end = bus.open_endpoint({encoder_id(node)}, 64);
@@ -144,8 +144,7 @@ struct Rig {
     es.lockstep = true;
     drive = std::make_unique<EmulatorCore>(plant, es);
     RtLoopSettings ls = rt_loop_settings(config, schedule.duration(), 0.05, true);
-    loop = std::make_unique<RtLoop>(ls, *servo, *safety, *loop_end, ring, theta, stats,
-                                    config.feedforward.theta);
+    loop = std::make_unique<RtLoop>(ls, session->loop(), *safety, *loop_end, ring, theta, stats);
     loop->rt_start();
   }
 

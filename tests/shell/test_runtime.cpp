@@ -66,8 +66,8 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   SimOptions so;
   so.tail = o.tail_s;
   const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
-  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples);
-  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples);
+  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     EXPECT_NEAR(d.theta[i], sim.theta_final[i], 1e-9 * std::fabs(sim.theta_final[i]) + 1e-300)
         << kBasisNames[i];
@@ -97,7 +97,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
 
   EXPECT_EQ(d.stop_reason, "profile_done");
   std::printf("learner lag: max %lld mean %.1f cycles; wall %.2f s for %.2f s simulated\n",
-              static_cast<long long>(d.learner_max_lag_cycles), d.learner_mean_lag_cycles, d.wall_s,
+              static_cast<long long>(d.learner_lag.max_cycles), d.learner_lag.mean_cycles, d.wall_s,
               d.simulated_s);
   for (std::size_t i = 0; i < kBasisCount; ++i)
     std::printf("theta %s: daemon %.9g sim %.9g\n", std::string(kBasisNames[i]).c_str(), d.theta[i],
@@ -105,9 +105,9 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   std::printf("rms first10 %.4g/%.4g last10 %.4g/%.4g\n", d.metrics.first10.rms,
               sim.metrics.first10.rms, d.metrics.last10.rms, sim.metrics.last10.rms);
   EXPECT_EQ(d.safety_trips, 0u) << safety_cause_name(d.safety_cause);
-  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples) << "one cycle per sim sample";
+  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples) << "one cycle per sim sample";
   EXPECT_EQ(d.ring_overflows, 0u);
-  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
   EXPECT_EQ(d.encoder_frames.wrong_length + d.encoder_frames.reserved_bits, 0u);
   ASSERT_TRUE(d.learning_enabled);
 
@@ -134,7 +134,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
     if (h.name == "sequence_gap") {
       EXPECT_EQ(h.summary.max, 1.0) << "lockstep loses no frame";
     } else {
-      EXPECT_GT(h.summary.count, d.closed_cycles / 2) << h.name;
+      EXPECT_GT(h.summary.count, d.loop.closed_cycles / 2) << h.name;
     }
   }
   // The drive received a disable at the end (shutdown).
@@ -177,10 +177,10 @@ TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
   EXPECT_EQ(d.safety_trip_cycle, 2999);
   EXPECT_GE(d.safety_trip_value, 100.0);
   EXPECT_LE(d.safety_trip_value, 200.0);
-  EXPECT_EQ(d.closed_cycles, 3000u);
+  EXPECT_EQ(d.loop.closed_cycles, 3000u);
   // It kept running in the safe state (one disable frame per missed period).
-  EXPECT_GT(d.safe_cycles, 10u);
-  EXPECT_GE(d.missed_cycles, d.safe_cycles);
+  EXPECT_GT(d.loop.safe_cycles, 10u);
+  EXPECT_GE(d.loop.missed_cycles, d.loop.safe_cycles);
   ASSERT_TRUE(d.emulator.has_value());
   EXPECT_EQ(d.emulator->cycles, 3000u);
 }
@@ -197,9 +197,9 @@ TEST(Runtime, DriveFaultBitTripsAndFreezesLearning) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kDriveFault);
   EXPECT_EQ(d.safety_trip_cycle, 2000);
-  EXPECT_EQ(d.closed_cycles, 2000u);
+  EXPECT_EQ(d.loop.closed_cycles, 2000u);
   EXPECT_TRUE(d.learner_status.frozen);
-  EXPECT_EQ(d.learning_samples, 2000u) << "no sample is learned from in the safe state";
+  EXPECT_EQ(d.learning.samples, 2000u) << "no sample is learned from in the safe state";
   bool frozen_event = false;
   for (const auto& e : d.learning_events) frozen_event |= e.event == LearnerEvent::kFrozenExternal;
   EXPECT_TRUE(frozen_event);
@@ -223,9 +223,9 @@ TEST(Runtime, StopMidMoveEndsWithZeroForceDisabled) {
   const DaemonSummary d = daemon.run(stop);
   stopper.join();
   EXPECT_EQ(d.stop_reason, "stopped");
-  EXPECT_GE(d.closed_cycles, 1500u);
+  EXPECT_GE(d.loop.closed_cycles, 1500u);
   EXPECT_FALSE(d.safe_state);
-  EXPECT_EQ(d.shutdown_frames, 3u);
+  EXPECT_EQ(d.loop.shutdown_frames, 3u);
   ASSERT_TRUE(d.emulator.has_value());
   // The drive applied the shutdown frame (it echoed the sample it was waiting on).
   EXPECT_FALSE(d.emulator->last_enable);
@@ -263,7 +263,7 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
   EXPECT_EQ(d.safety_trip_value, 200.0);
-  EXPECT_GT(d.closed_cycles, 500u);
+  EXPECT_GT(d.loop.closed_cycles, 500u);
   EXPECT_GT(d.histograms[0].summary.count, 500u);  // a wake-up latency per tick
   EXPECT_EQ(d.stop_reason, "stopped");
 }

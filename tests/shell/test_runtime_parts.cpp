@@ -11,11 +11,12 @@
 #include <thread>
 #include <vector>
 
-#include "stagectl/io/config_loader.hpp"
 #include "stagectl/emulator/emulator.hpp"
-#include "stagectl/runtime/learning_worker.hpp"
+#include "stagectl/io/config_loader.hpp"
 #include "stagectl/os/realtime.hpp"
 #include "stagectl/os/signals.hpp"
+#include "stagectl/runtime/learning_worker.hpp"
+#include "stagectl/session/servo_session.hpp"
 
 namespace stagectl {
 namespace {
@@ -206,19 +207,20 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
 
 TEST(LearningWorker, RingOverflowRestartsTheWindowAndIsCounted) {
   ControllerConfig config = load_controller_config(source("config/three-body.yaml"));
+  config.loop.rate_hz = 10000.0;
+  config.learning.publish_hz = 1000.0;  // a publication every 10 samples
   ProfileSpec profile;
   profile.moves = {MoveCommand{0.01, 0.01, std::nullopt}};
-  const SetpointSchedule schedule(profile, config.trajectory);
+  ServoSession session(config, profile);
+  ASSERT_TRUE(session.plan().learning);
+  ASSERT_EQ(session.plan().publish_every, 10);
+  const SetpointSchedule& schedule = session.schedule();
   const double ts = config.loop.sample_time();
-  auto learner = std::make_unique<Learner>(
-      config.learning, config.feedback,
-      FeedforwardParams{config.feedforward.mass, config.feedforward.damping,
-                        config.feedforward.theta, config.feedforward.time_advance_samples},
-      ts, &schedule);
   SpscRing<RtSample> ring(16);
   TripleBuffer<Theta> theta;
   RtStats stats;
-  LearningWorker worker(std::move(learner), schedule, ring, theta, stats, 10);
+  SessionLearning& learning = session.learning();
+  LearningWorker worker(learning, ring, theta, stats);
   // The producer side as RtLoop does it: a push_sequence per attempt, full ring refused.
   std::uint64_t attempts = 0;
   auto push = [&](int n) {
@@ -235,27 +237,29 @@ TEST(LearningWorker, RingOverflowRestartsTheWindowAndIsCounted) {
   };
   push(10);
   EXPECT_EQ(worker.drain(), 10u);
-  EXPECT_EQ(worker.stats().gaps, 0u);
-  EXPECT_EQ(worker.stats().publications, 1u);
+  EXPECT_EQ(learning.stats().gaps, 0u);
+  EXPECT_EQ(learning.stats().publications, 1u);
   EXPECT_EQ(theta.publications(), 1u);
-  const std::uint64_t restarts_before = worker.learner()->status().window_restarts;
+  const std::uint64_t restarts_before = learning.learner()->status().window_restarts;
   push(40);  // 16 fit, 24 overflow
   EXPECT_EQ(ring.overflows(), 24u);
   EXPECT_EQ(worker.drain(), 16u);
   push(5);  // after the gap
   EXPECT_EQ(worker.drain(), 5u);
-  EXPECT_EQ(worker.stats().gaps, 1u);
-  EXPECT_EQ(worker.stats().lost_samples, 24u);
-  EXPECT_EQ(worker.learner()->status().window_restarts, restarts_before + 1);
+  EXPECT_EQ(learning.stats().gaps, 1u);
+  EXPECT_EQ(learning.stats().lost_samples, 24u);
+  EXPECT_EQ(learning.learner()->status().window_restarts, restarts_before + 1);
   EXPECT_EQ(worker.consumed().load(), attempts);
   // The safe state freezes the learner; leaving it unfreezes with a fresh window.
   stats.safe_state = true;
   worker.drain();
-  EXPECT_TRUE(worker.learner()->status().frozen);
-  EXPECT_EQ(worker.stats().freezes_external, 1u);
+  EXPECT_TRUE(learning.learner()->status().frozen);
+  EXPECT_EQ(learning.stats().freezes_external, 1u);
+  ASSERT_FALSE(learning.events().empty());
+  EXPECT_EQ(learning.events().back().event, LearnerEvent::kFrozenExternal);
   stats.safe_state = false;
   worker.drain();
-  EXPECT_FALSE(worker.learner()->status().frozen);
+  EXPECT_FALSE(learning.learner()->status().frozen);
 }
 
 }  // namespace

@@ -28,11 +28,6 @@ Case three_body() {
           load_profile(repo("config/profiles/three-body.yaml"))};
 }
 
-Theta optimal_of(const SimResult& r) {
-  return {r.theta_optimal.velocity, r.theta_optimal.acceleration, r.theta_optimal.jerk,
-          r.theta_optimal.snap};
-}
-
 double relative(double value, double reference) {
   return std::abs(value - reference) / std::abs(reference);
 }
@@ -47,7 +42,7 @@ TEST_P(ThreeBody, LearningBeatsFixedFeedforwardAndReachesTheFloor) {
   const SimResult baseline = simulate(c.config, c.plant, c.profile, fixed);
   const SimResult learned = simulate(c.config, c.plant, c.profile);
   SimOptions at_optimum;
-  at_optimum.fixed_theta = optimal_of(baseline);
+  at_optimum.fixed_theta = baseline.theta_optimal;
   const SimResult floor = simulate(c.config, c.plant, c.profile, at_optimum);
 
   ASSERT_GE(learned.metrics.moves, 60);
@@ -55,7 +50,7 @@ TEST_P(ThreeBody, LearningBeatsFixedFeedforwardAndReachesTheFloor) {
   RecordProperty("reduction", std::to_string(reduction));
   EXPECT_GE(reduction, 100.0) << "fixed " << baseline.metrics.last10.rms << " learned "
                               << learned.metrics.last10.rms;
-  const Theta opt = optimal_of(learned);
+  const Theta opt = learned.theta_optimal;
   EXPECT_LT(relative(learned.theta_final[1], opt[1]), 0.01)
       << "θa " << learned.theta_final[1] << " vs θa* " << opt[1];
   EXPECT_LT(relative(learned.theta_final[3], opt[3]), 0.05)
@@ -92,14 +87,14 @@ TEST(ThreeBodyDrift, AccelerationTracksAMassDriftWithTheAdaptationLag) {
   Case c = three_body();
   // Start at θ* so that only the drift moves θa.
   const SimResult reference = simulate(c.config, c.plant, c.profile);
-  c.config.feedforward.theta = optimal_of(reference);
+  c.config.feedforward.theta = reference.theta_optimal;
   const double duration = reference.simulated_s;
   PlantParams drifting = c.plant;
   drifting.mass_drift_per_s = 0.02 / duration;  // +2 % over the run
   const SimResult r = simulate(c.config, drifting, c.profile);
   const double mass = 4.0;
   const double drift_rate = mass * drifting.mass_drift_per_s;  // dθa*/dt [kg/s]
-  const double theta_star_end = reference.theta_optimal.acceleration + mass * 0.02;
+  const double theta_star_end = reference.theta_optimal[1] + mass * 0.02;
   const double change = r.theta_final[1] - c.config.feedforward.theta[1];
   // It moved in the right direction by most of the drift ...
   EXPECT_GT(change, 0.5 * mass * 0.02);

@@ -42,7 +42,7 @@ check("tripped on the last sample", d["safety"]["trip_cycle"] == d["last_cycle"]
 # Under UML the safe-state loop wakes on the 1 ms tick at best (~500/s seen): "kept running"
 # means it went on iterating for hundreds of periods after the trip, not a particular rate.
 check("kept running", d["loop"]["safe_cycles"] > 200, str(d["loop"]["safe_cycles"]))
-check("moved before", d["cycles"] >= 10, str(d["cycles"]))
+check("moved before", d["loop"]["closed_cycles"] >= 10, str(d["loop"]["closed_cycles"]))
 sys.exit(0 if ok else 1)
 PY
 echo "test_daemon_emulator_killed: ok"

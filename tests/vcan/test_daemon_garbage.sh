@@ -60,7 +60,7 @@ check("wrong flags counted", e["wrong_flags"] >= 10, str(e["wrong_flags"]))
 a, b = d["theta"]["acceleration"], s["theta"]["acceleration"]
 rel = abs(a - b) / abs(b)
 check("theta.acceleration", rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
-for stat in ("rms", "peak"):
+for stat in ("rms_m", "peak_m"):
     a, b = d["error"]["all"][stat], s["error"]["all"][stat]
     rel = abs(a - b) / abs(b)
     check("error.all." + stat, rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")

@@ -44,11 +44,11 @@ for name in ("velocity", "acceleration", "jerk", "snap"):
         rel = abs(a - b) / abs(b)
         check("theta." + name, rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
 for window in ("first10", "last10"):
-    for stat in ("rms", "peak"):
+    for stat in ("rms_m", "peak_m"):
         a, b = d["error"][window][stat], s["error"][window][stat]
         rel = abs(a - b) / abs(b)
         check(f"error.{window}.{stat}", rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")
-print("lockstep frames/s:", d["cycles"] / d["wall_s"])
+print("lockstep frames/s:", d["loop"]["closed_cycles"] / d["wall_s"])
 sys.exit(0 if ok else 1)
 PY
 echo "test_daemon_learning: ok"

@@ -64,18 +64,32 @@ struct EmulatorSettings {
   const std::atomic<std::uint64_t>* pace_produced = nullptr;
 };
 
+// The emulator's counters, one line each (type, name): EmulatorCounters holds them and the
+// JSON outputs (stagectld's "emulator" object, stagectl-emu's summary) use the names as keys.
+#define STAGECTL_EMULATOR_COUNTERS(X)                                                            \
+  X(std::uint64_t, cycles)            /* plant steps */                                          \
+  X(std::uint64_t, encoder_frames)    /* sent */                                                 \
+  X(std::uint64_t, actuator_frames)   /* valid, accepted */                                      \
+  X(std::uint64_t, actuator_stale)    /* valid, but not echoing the current sample (lockstep) */ \
+  X(std::uint64_t, actuator_rejected) /* failed to decode (counted by kind in the classifier) */ \
+  X(std::uint64_t, resends)           /* lockstep timeouts */                                    \
+  X(std::uint64_t, tx_failures)       /* queue full or error */                                  \
+  X(std::uint64_t, disabled_cycles)   /* steps with enable = 0 (zero force) */                   \
+  X(std::uint64_t, faults_injected)                                                              \
+  X(std::int32_t, last_force_counts)                                                             \
+  X(bool, last_enable)
+
 struct EmulatorCounters {
-  std::uint64_t cycles = 0;             // plant steps
-  std::uint64_t encoder_frames = 0;     // sent
-  std::uint64_t actuator_frames = 0;    // valid, accepted
-  std::uint64_t actuator_stale = 0;     // valid, but not echoing the current sample (lockstep)
-  std::uint64_t actuator_rejected = 0;  // failed to decode (counted by kind in the classifier)
-  std::uint64_t resends = 0;            // lockstep timeouts
-  std::uint64_t tx_failures = 0;        // queue full or error
-  std::uint64_t disabled_cycles = 0;    // steps with enable = 0 (zero force)
-  std::uint64_t faults_injected = 0;
-  std::int32_t last_force_counts = 0;
-  bool last_enable = false;
+#define STAGECTL_X(type, name) type name{};
+  STAGECTL_EMULATOR_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  // f(name, value) for every counter, in the order above.
+  template <typename F>
+  void visit(F&& f) const {
+#define STAGECTL_X(type, name) f(#name, name);
+    STAGECTL_EMULATOR_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  }
 };
 
 class EmulatorCore {

@@ -1,16 +1,43 @@
 #pragma once
-// The JSON documents the programs print: the `stagectl sim` summary (the daemon's is
-// daemon_summary_json in stagectl/runtime/daemon.hpp). Not real-time code.
+// The JSON summaries the programs print: `stagectl sim --json` (sim_summary_json) and
+// stagectld's (daemon_summary_json in stagectl/runtime/daemon.hpp), and the parts they share,
+// written once here so that both documents spell every shared key the same way, with the same
+// type. Conventions (docs/simulation.md, docs/daemon.md): "schema_version" first; a physical
+// quantity carries its unit in its key (rms_m, wall_s, rate_hz, *_ns); θ objects are keyed by
+// basis and their units are in "theta_units"; counters are plain integers. Doubles are written
+// so that they read back exactly. Not real-time code.
 
+#include <nlohmann/json_fwd.hpp>
 #include <string>
+#include <string_view>
+#include <vector>
 
 #include "stagectl/config/config.hpp"
+#include "stagectl/session/metrics.hpp"
+#include "stagectl/session/servo_session.hpp"
 #include "stagectl/sim/simulator.hpp"
 
 namespace stagectl {
 
-// `stagectl sim --json`: errors, settling, θ (final, initial, optimal), learning; wall_s is
-// the wall-clock time the simulation took.
+// Raised when a key or type of either document changes.
+inline constexpr int kSummarySchemaVersion = 1;
+
+// schema_version, config, rate_hz, simulated_s, wall_s, realtime_factor.
+nlohmann::ordered_json summary_header_json(const ControllerConfig& config, double simulated_s,
+                                           double wall_s);
+// moves; error {first10, last10, all: rms_m, peak_m, samples}; settle {p2p_last100_m,
+// ma5ms_last100_m, windows}.
+void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& metrics);
+// doc[key] = {velocity, acceleration, jerk, snap}, and doc["theta_units"].
+void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta);
+// enabled, estimator, frozen, the learner's counters, the session's learning-side counters
+// (STAGECTL_LEARNING_COUNTERS) and events [{t_s, event}].
+nlohmann::ordered_json learning_json(bool enabled, EstimatorKind estimator,
+                                     const LearnerStatus& status, const SessionLearningStats& stats,
+                                     const std::vector<LearningEventRecord>& events);
+
+// `stagectl sim --json`: the shared parts plus learning.converged_s and saturated_samples;
+// wall_s is the wall-clock time the simulation took.
 std::string sim_summary_json(const SimResult& r, const ControllerConfig& config, double wall_s);
 
 }  // namespace stagectl

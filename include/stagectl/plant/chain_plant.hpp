@@ -38,16 +38,11 @@ struct PlantParams {
 };
 
 // Theoretical optimum of the feedforward parameters for this plant (docs/plant.md):
-// θv* = ζ − ζ̂, θa* = m − m̂, θj* from the actuator delay, θd* = −m² G_flex(0).
-struct ThetaOptimal {
-  double velocity = 0.0;
-  double acceleration = 0.0;
-  double jerk = 0.0;
-  double snap = 0.0;
-};
-
-ThetaOptimal theta_optimal(const PlantParams& plant, double mass_hat, double damping_hat,
-                           double sample_time);
+// θv* = ζ − ζ̂, θa* = m − m̂, θj* from the actuator delay, θd* = −m² G_flex(0), in the order
+// velocity, acceleration, jerk, snap. The type is Theta (control/feedforward.hpp, a layer this
+// one may not include), spelled out here; src/session checks that the two are the same type.
+std::array<double, 4> theta_optimal(const PlantParams& plant, double mass_hat, double damping_hat,
+                                    double sample_time);
 
 // G_flex(0): the static compliance of the flexible modes from the force body to the measured
 // body, G(s) = 1/(m s² + ζ s) + G_flex(s) (van Keulen, Kleefstra, Beerens, eq. (1)), at the
@@ -89,7 +84,7 @@ class ChainPlant {
   double sample_time() const { return sample_time_; }
   // θ* at the current (drifted) masses s·mᵢ, s = mass_scale(). G_flex(0) does not depend on
   // a common mass scale (docs/plant.md), so θa* = s·m − m̂ and θd* = −(s·m)² G_flex(0).
-  ThetaOptimal theta_optimal_now(double mass_hat, double damping_hat) const;
+  std::array<double, 4> theta_optimal_now(double mass_hat, double damping_hat) const;
 
   // Sets positions and velocities (each of size n) and re-reads the encoder. Not real-time.
   // Throws std::invalid_argument on a size mismatch.

@@ -7,6 +7,9 @@
 // Threads: run() is called from_non_rt (main). It starts
 //   - "stagectl-rt": SCHED_FIFO loop.priority on loop.cpu, RtLoop::rt_run;
 //   - "stagectl-learn": learning_thread.priority, LearningWorker::run;
+// The loop and learning threads drive the two halves of one ServoSession (stagectl/session/
+// servo_session.hpp), the session `stagectl sim` drives from one thread.
+// The calling thread supervises: it logs a safety trip once (spdlog), when it sees it.
 //   - "stagectl-emu" (virtual only): EmulatorRunner::run, lockstep when loop.clock is encoder.
 // All three are started with SIGTERM/SIGINT/SIGUSR1 blocked; the caller's stop flag (the
 // signal handlers' flag in stagectld) is polled by the RT loop once per cycle.
@@ -20,12 +23,13 @@
 #include <vector>
 
 #include "stagectl/config/config.hpp"
-#include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/os/realtime.hpp"
+#include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/runtime/learning_worker.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
 #include "stagectl/session/metrics.hpp"
-#include "stagectl/sim/simulator.hpp"
+#include "stagectl/session/servo_session.hpp"
 #include "stagectl/trajectory/profile.hpp"
 
 namespace stagectl {
@@ -54,27 +58,11 @@ struct DaemonOptions {
   std::function<void(const RealtimeReport&)> on_realtime_report;
 };
 
-struct HistogramReport {
-  std::string name;
-  HistogramSummary summary;
-};
-
 struct DaemonSummary {
   std::string stop_reason;  // "profile_done", "stopped", "error"
   double wall_s = 0.0;
   double simulated_s = 0.0;
-  std::uint64_t iterations = 0;
-  std::uint64_t closed_cycles = 0;
-  std::uint64_t safe_cycles = 0;
-  std::uint64_t missed_cycles = 0;
-  std::uint64_t overruns = 0;
-  std::uint64_t skipped_periods = 0;
-  std::uint64_t stale_frames = 0;
-  std::uint64_t ignored_frames = 0;
-  std::uint64_t retransmits = 0;
-  std::uint64_t tx_queue_full = 0;
-  std::uint64_t tx_errors = 0;
-  std::uint64_t shutdown_frames = 0;
+  RtCounters loop{};  // the RT loop's counters (STAGECTL_RT_COUNTERS)
   std::int64_t last_cycle = -1;
   std::vector<HistogramReport> histograms;
   FrameCounters encoder_frames{};
@@ -88,16 +76,11 @@ struct DaemonSummary {
   Theta theta{};          // the last θ published (what the loop applied last)
   Theta theta_learner{};  // the learner's current θ
   Theta theta_initial{};
-  std::optional<ThetaOptimal> theta_optimal;  // virtual: from the plant model
+  std::optional<Theta> theta_optimal;  // virtual: from the plant model
   LearnerStatus learner_status{};
-  std::uint64_t learning_samples = 0;
-  std::uint64_t publications = 0;
+  SessionLearningStats learning{};  // the session's learning side
   std::uint64_t ring_overflows = 0;
-  std::uint64_t ring_gaps = 0;
-  std::uint64_t lost_samples = 0;
-  std::uint64_t cycle_gaps = 0;  // cycles not closed between two learning samples
-  std::int64_t learner_max_lag_cycles = 0;
-  double learner_mean_lag_cycles = 0.0;
+  LearningLag learner_lag{};
   std::vector<LearningEventRecord> learning_events;
   MetricsSummary metrics{};  // from the measured error
   std::optional<EmulatorCounters> emulator;

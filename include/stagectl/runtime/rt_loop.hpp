@@ -3,22 +3,24 @@
 //
 // What runs where:
 //   - from_rt (the loop thread, SCHED_FIFO): RtLoop::rt_* — receive the encoder frame, classify
-//     it, ServoController::rt_cycle, SafetyMonitor::rt_update, encode and send the actuator
-//     frame, push an RtSample into the SPSC ring, read θ from the triple buffer, record the
-//     statistics. No allocation, lock, log, exception or system call other than the CAN socket
-//     (or the virtual bus's futex) and the clock.
-//   - from_non_rt (the learning thread, LearningWorker): pops RtSamples, steps the Learner,
-//     publishes θ into the triple buffer, feeds the error metrics.
+//     it, SessionLoop::rt_cycle (the servo step), SafetyMonitor::rt_update, encode and send the
+//     actuator frame, push the session's RtSample into the SPSC ring, read θ from the triple
+//     buffer, record the statistics. No allocation, lock, log, exception or system call other than
+//     the CAN socket (or the virtual bus's futex) and the clock.
+//   - from_non_rt (the learning thread, LearningWorker): pops RtSamples into the session's
+//     learning side (SessionLearning), publishes θ into the triple buffer when it says so.
 //   - any thread: RtStats (relaxed atomics, lock-free histograms), RtLoop::status().
 //
-// Cycle contract, identical to `stagectl sim` (src/sim/simulator.cpp) so that the daemon in
-// lockstep reproduces it: cycle k uses encoder sample k (quantised in the frame),
-// ServoController::rt_cycle(k, y_k, θ_applied), sends force_to_counts(cycle.force), and pushes
-// LearningSample{cycle.ff_reference, cycle.error, θ_applied, cycle.moving}; θ_applied is the
+// Cycle contract, the session's (stagectl/session/servo_session.hpp), which `stagectl sim`
+// drives too, so that the daemon in lockstep reproduces it: cycle k uses encoder sample k
+// (quantised in the frame), SessionLoop::rt_cycle(k, y_k) with θ_applied, sends
+// force_to_counts(cycle.force), and pushes SessionLoop::rt_sample(k, cycle); θ_applied is the
 // newest θ the learning thread published before the cycle started.
 
 #include <atomic>
 #include <cstdint>
+#include <string>
+#include <vector>
 
 #include "stagectl/can/transport.hpp"
 #include "stagectl/concurrency/histogram.hpp"
@@ -26,48 +28,76 @@
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/config/config.hpp"
 #include "stagectl/control/safety.hpp"
-#include "stagectl/control/servo.hpp"
+#include "stagectl/os/realtime.hpp"
 #include "stagectl/protocol/codec.hpp"
 #include "stagectl/protocol/scaling.hpp"
-#include "stagectl/os/realtime.hpp"
+#include "stagectl/session/servo_session.hpp"
 
 namespace stagectl {
 
-// One closed-loop cycle, RT → learning thread.
-struct RtSample {
-  LearningSample learning;
-  double time = 0.0;                // t_k [s]
-  std::int64_t cycle = 0;           // k
-  std::uint64_t push_sequence = 0;  // attempts so far (a jump: the ring overflowed)
-  int move_index = -1;
+// The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
+// daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
+#define STAGECTL_RT_COUNTERS(X)                                                   \
+  X(iterations)      /* loop iterations (ticks, or frames and timeouts) */        \
+  X(closed_cycles)   /* servo cycles with a force sent, enabled */                \
+  X(safe_cycles)     /* cycles in the safe state */                               \
+  X(missed_cycles)   /* cycles without a fresh encoder frame */                   \
+  X(stale_frames)    /* valid encoder frames too old to use (timer clock) */      \
+  X(ignored_frames)  /* encoder sequence jumps and duplicates not acted on */     \
+  X(retransmits)     /* actuator frames resent for a duplicate encoder frame */   \
+  X(tx_queue_full)   /* actuator frames refused by a full transmit queue */       \
+  X(tx_errors)       /* actuator frames that failed to send */                    \
+  X(overruns)        /* timer clock: cycles that ended after the next deadline */ \
+  X(skipped_periods) /* timer clock: deadlines skipped after overruns */          \
+  X(shutdown_frames) /* zero-force, enable = 0 frames sent at shutdown */         \
+  X(safety_trips)    /* safe-state latches (the monitor's count) */
+
+// The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 256 for
+// sequence gaps (frames); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
+#define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
+  X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
+  X(compute_ns, 100.0, 1e9)      /* cycle start → actuator frame sent */                        \
+  X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
+  X(sequence_gap, 1.0, 257.0)    /* consecutive used sequence numbers' difference (1: none) */
+
+struct RtCounters {
+#define STAGECTL_X(name) std::uint64_t name = 0;
+  STAGECTL_RT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  // f(name, value) for every counter, in the order above.
+  template <typename F>
+  void visit(F&& f) const {
+#define STAGECTL_X(name) f(#name, name);
+    STAGECTL_RT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  }
 };
 
-// Per-cycle statistics. Histograms in nanoseconds except the sequence gap (frames).
+struct HistogramReport {
+  std::string name;
+  HistogramSummary summary;
+};
+
+// Per-cycle statistics, written by the loop thread, read by any thread.
 struct RtStats {
-  RtStats();
-  LogHistogram wake_latency_ns;  // timer: wake − deadline; encoder: start − frame RX time
-  LogHistogram compute_ns;       // cycle start → actuator frame sent
-  LogHistogram frame_age_ns;     // frame RX time → used
-  LogHistogram sequence_gap;     // difference of consecutive used sequence numbers (1: none)
-  std::atomic<std::uint64_t> cycles{0};          // loop iterations (ticks or frames/timeouts)
-  std::atomic<std::uint64_t> closed_cycles{0};   // servo cycles with a force sent, enabled
-  std::atomic<std::uint64_t> safe_cycles{0};     // cycles in the safe state
-  std::atomic<std::uint64_t> missed_cycles{0};   // cycles without a fresh encoder frame
-  std::atomic<std::uint64_t> stale_frames{0};    // valid frames too old to use (timer clock)
-  std::atomic<std::uint64_t> ignored_frames{0};  // jumps / duplicates not acted on
-  std::atomic<std::uint64_t> retransmits{0};     // actuator resent for a duplicate encoder frame
-  std::atomic<std::uint64_t> tx_queue_full{0};
-  std::atomic<std::uint64_t> tx_errors{0};
-  std::atomic<std::uint64_t> overruns{0};
-  std::atomic<std::uint64_t> skipped_periods{0};
-  std::atomic<std::uint64_t> shutdown_frames{0};
+#define STAGECTL_X(name) std::atomic<std::uint64_t> name{0};
+  STAGECTL_RT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+#define STAGECTL_X(name, lo, hi) LogHistogram name{lo, hi};
+  STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
+#undef STAGECTL_X
   std::atomic<std::int64_t> last_cycle{-1};  // k of the last servo cycle
   std::atomic<bool> safe_state{false};
-  std::atomic<std::uint8_t> safety_cause{0};  // SafetyCause of the latch
-  std::atomic<std::uint64_t> safety_trips{0};
+  // The last trip (SafetyMonitor::last_trip), stored before safety_trips is incremented
+  // (release): a reader that acquires safety_trips sees the trip it counts.
+  std::atomic<std::uint8_t> safety_cause{0};
   std::atomic<std::int64_t> safety_trip_cycle{-1};
+  std::atomic<double> safety_trip_value{0.0};
   std::atomic<bool> running{false};
   std::atomic<bool> finished{false};
+
+  RtCounters counters() const noexcept;             // relaxed snapshot
+  std::vector<HistogramReport> histograms() const;  // allocates: not for the loop thread
 };
 
 struct RtLoopSettings {
@@ -93,9 +123,10 @@ RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_
 class RtLoop {
  public:
   // All references must outlive the loop. Construction allocates nothing further.
-  RtLoop(const RtLoopSettings& settings, ServoController& servo, SafetyMonitor& safety,
+  // The loop starts with the θ the session's loop side holds.
+  RtLoop(const RtLoopSettings& settings, SessionLoop& session, SafetyMonitor& safety,
          CanTransport& transport, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
-         RtStats& stats, const Theta& initial_theta);
+         RtStats& stats);
 
   // Arms the clock. Call on the loop thread right before the first rt_cycle.
   void rt_start() noexcept;
@@ -106,7 +137,7 @@ class RtLoop {
   // Sends shutdown_frames zero-force, enable = 0 frames echoing the last sequence.
   void rt_shutdown() noexcept;
 
-  const Theta& theta_applied() const noexcept { return theta_; }
+  const Theta& theta_applied() const noexcept { return session_.theta(); }
   std::int64_t next_cycle() const noexcept { return k_next_; }
   bool started() const noexcept { return have_first_; }
   const EncoderFrameClassifier& classifier() const noexcept { return classifier_; }
@@ -124,7 +155,7 @@ class RtLoop {
   void rt_send_actuator(std::int32_t force_counts, bool enable) noexcept;
 
   RtLoopSettings settings_;
-  ServoController& servo_;
+  SessionLoop& session_;
   SafetyMonitor& safety_;
   CanTransport& transport_;
   SpscRing<RtSample>& ring_;
@@ -134,7 +165,6 @@ class RtLoop {
   std::uint32_t node_id_;
   PeriodicTimer timer_;
 
-  Theta theta_{};
   EncoderMessage encoder_{};  // the frame this cycle uses
   std::int64_t encoder_rx_ns_ = 0;
   bool have_first_ = false;
@@ -145,7 +175,6 @@ class RtLoop {
   std::int64_t k_next_ = 0;       // encoder clock: k of the next fresh frame
   std::int64_t tick_origin_ = 0;  // timer clock: the tick index of k = 0
   std::int64_t k_ = 0;
-  std::uint64_t push_sequence_ = 0;
   // Encoder clock: arrival of the last fresh frame, periods without one accounted since, and
   // the periods the current update stands for.
   std::int64_t last_fresh_ns_ = 0;

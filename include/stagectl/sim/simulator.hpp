@@ -1,7 +1,8 @@
 #pragma once
-// Closed-loop simulation in simulated time: the daemon's ServoController and Learner against
-// the ChainPlant, with the same frame quantisation of position and force and the same
-// θ-publication schedule as the daemon's learning thread. Pure and deterministic.
+// Closed-loop simulation in simulated time: the daemon's servo session (stagectl/session/
+// servo_session.hpp: servo controller, learner, θ publication, metrics, learning events)
+// against the ChainPlant, with the frames' quantisation of position and force, both halves of
+// the session driven from one thread. Pure and deterministic.
 
 #include <functional>
 #include <string>
@@ -10,6 +11,7 @@
 #include "stagectl/config/config.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/session/metrics.hpp"
+#include "stagectl/session/servo_session.hpp"
 
 namespace stagectl {
 
@@ -26,11 +28,6 @@ struct TraceRow {
 struct ThetaEvent {
   double t = 0.0;
   Theta theta{};
-};
-
-struct LearningEventRecord {
-  double t = 0.0;
-  LearnerEvent event = LearnerEvent::kNone;
 };
 
 struct SimOptions {
@@ -55,10 +52,11 @@ struct SimResult {
   std::vector<MoveRecord> moves;
   Theta theta_initial{};
   Theta theta_final{};
-  ThetaOptimal theta_optimal{};
+  Theta theta_optimal{};
   std::vector<ThetaEvent> theta_history;  // sampled every 10 ms of simulated time
   std::vector<LearningEventRecord> learning_events;
   LearnerStatus learner_status{};
+  SessionLearningStats learning_stats{};
   bool learning_enabled = false;
   std::array<bool, kBasisCount> learned{};
   double converged_s = -1.0;  // learning.converged_s, see docs/learning.md

@@ -83,10 +83,6 @@ class Args {
   std::set<std::string> flags_;
 };
 
-Theta to_theta(const ThetaOptimal& t) {
-  return {t.velocity, t.acceleration, t.jerk, t.snap};
-}
-
 int cmd_plan(int argc, char** argv) {
   const Args args(argc, argv, 2, {"--config", "--distance", "--csv"}, {});
   const ControllerConfig config = load_controller_config(args.required("--config"));
@@ -195,8 +191,8 @@ int cmd_sim(int argc, char** argv) {
   }
   if (args.flag("--no-learning")) options.learning_enabled = false;
   if (args.flag("--theta-optimal")) {
-    options.fixed_theta = to_theta(theta_optimal(
-        plant, config.feedforward.mass, config.feedforward.damping, config.loop.sample_time()));
+    options.fixed_theta = theta_optimal(plant, config.feedforward.mass, config.feedforward.damping,
+                                        config.loop.sample_time());
   }
   std::ofstream trace;
   if (auto path = args.optional("--trace")) {
@@ -236,7 +232,7 @@ int cmd_sim(int argc, char** argv) {
     std::printf("  settling [5,15] ms, median of last %d moves: p2p %.4e m, |MA(5ms)| %.4e m\n",
                 r.metrics.settle_windows, r.metrics.settle_p2p_last100,
                 r.metrics.settle_ma5ms_last100);
-    const Theta opt = to_theta(r.theta_optimal);
+    const Theta& opt = r.theta_optimal;
     std::printf("  %-14s %14s %14s %14s\n", "parameter", "initial", "final", "optimal");
     for (std::size_t i = 0; i < kBasisCount; ++i) {
       std::printf("  %-14s %14.6e %14.6e %14.6e\n", std::string(kBasisNames[i]).c_str(),

@@ -1,0 +1,185 @@
+#pragma once
+// The servo session: what `stagectl sim` and `stagectld` both run, built from a
+// ControllerConfig in one place (the set-point schedule, the servo controller, the learner, the
+// θ publication schedule, the metrics and the learning-event log). It has two halves that share
+// nothing mutable, so that each can run on its own thread:
+//   - SessionLoop, the loop side (from_rt): the per-cycle servo step with the θ it applies, and
+//     the numbered sample it hands to the learning side. rt_* only: no allocation, no lock, no
+//     exception.
+//   - SessionLearning, the learning side (from_non_rt): consumes the loop's samples in order,
+//     steps the learner, decides when θ is published, records the error metrics and the
+//     learning events. It allocates (one record per move, one per event).
+// Handover: RtSample loop → learning side, θ learning side → loop. The daemon carries them
+// through its SPSC ring and triple buffer (src/runtime), `stagectl sim` by direct calls in one
+// thread (src/sim); a θ published after sample k is applied from the loop's next cycle on.
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "stagectl/config/config.hpp"
+#include "stagectl/control/servo.hpp"
+#include "stagectl/learning/learner.hpp"
+#include "stagectl/session/metrics.hpp"
+#include "stagectl/trajectory/profile.hpp"
+
+namespace stagectl {
+
+// One closed-loop cycle, loop side → learning side.
+struct RtSample {
+  LearningSample learning;
+  double time = 0.0;                // t_k [s]
+  std::int64_t cycle = 0;           // k
+  std::uint64_t push_sequence = 0;  // samples produced before this one (a jump: some were lost)
+  int move_index = -1;
+};
+
+struct LearningEventRecord {
+  double t = 0.0;  // [s]
+  LearnerEvent event = LearnerEvent::kNone;
+};
+
+// Overrides of the configuration (`stagectl sim` options; the daemon uses none).
+struct SessionOptions {
+  std::optional<bool> learning_enabled;  // default: learning.enabled
+  std::optional<Theta> fixed_theta;  // θ for the loop instead of feedforward.theta; no learning
+};
+
+// What the configuration makes of a session.
+struct SessionPlan {
+  Theta theta_initial{};  // the loop's θ at k = 0, and the learner's starting point
+  bool learning = false;
+  // θ is published every round(loop.rate_hz / learning.publish_hz) samples (at least 1), after
+  // the sample whose count is a multiple of it (docs/daemon.md, "publication").
+  std::int64_t publish_every = 1;
+  // Cycle gaps up to this many cycles (one horizon) are tolerated, longer ones restart the
+  // learner's window: a few missing samples in a window of horizon/Ts perturb the least squares
+  // negligibly, while a restart stops learning for the model loops' hold-off.
+  std::int64_t max_cycle_gap = 1;
+};
+SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& options = {});
+
+// The learning side's counters, one line each: SessionLearningStats holds them and the JSON
+// summaries use the names as keys ("learning" object).
+#define STAGECTL_LEARNING_COUNTERS(X)                                                     \
+  X(samples)          /* loop samples consumed */                                         \
+  X(publications)     /* θ publications */                                               \
+  X(gaps)             /* jumps in push_sequence: samples lost between the sides */        \
+  X(lost_samples)     /* samples lost in them */                                          \
+  X(cycle_gaps)       /* cycles the loop did not close between two consecutive samples */ \
+  X(freezes_external) /* freezes because the loop entered the safe state */
+
+struct SessionLearningStats {
+#define STAGECTL_X(name) std::uint64_t name = 0;
+  STAGECTL_LEARNING_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  // f(name, value) for every counter, in the order above.
+  template <typename F>
+  void visit(F&& f) const {
+#define STAGECTL_X(name) f(#name, name);
+    STAGECTL_LEARNING_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  }
+};
+
+class SessionLoop {
+ public:
+  SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
+              const Theta& theta_initial);
+
+  // Servo cycle k on the measured position y_k, with the θ applied now. Never throws.
+  ServoCycle rt_cycle(std::int64_t k, double measured_position) noexcept;
+  // The learning side's input from cycle k, numbered in the order the samples are produced.
+  // Call once per cycle whose sample goes to the learning side.
+  RtSample rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept;
+  // θ from the learning side: used from the next rt_cycle on.
+  void rt_apply(const Theta& theta) noexcept { theta_ = theta; }
+  // The slot a wait-free reader copies the newest θ into (TripleBuffer::rt_read).
+  Theta& rt_theta_slot() noexcept { return theta_; }
+  // Re-close the loop from a clean controller state (after the safe state cleared).
+  void rt_reset() noexcept;
+  const Theta& theta() const noexcept { return theta_; }
+
+ private:
+  ServoController servo_;
+  Theta theta_{};
+  std::uint64_t produced_ = 0;
+};
+
+class SessionLearning {
+ public:
+  // Builds the learner when plan.learning (starting from plan.theta_initial). Throws
+  // std::invalid_argument on bad learning parameters.
+  SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
+                  const SessionPlan& plan);
+  ~SessionLearning();
+  SessionLearning(const SessionLearning&) = delete;
+  SessionLearning& operator=(const SessionLearning&) = delete;
+
+  // One loop sample, in production order. metric_error is the error the metrics record (the
+  // simulator's true error, the daemon's measured one). True when θ is to be published now:
+  // published() is then the new value.
+  bool consume(const RtSample& sample, double metric_error);
+  // The loop entered the safe state: freeze the learner (no sample follows, so the event is
+  // recorded here at the last sample's time). resume(): learning continues on a fresh window.
+  void freeze_external();
+  void resume();
+  bool frozen_external() const { return frozen_external_; }
+
+  const Learner* learner() const { return learner_.get(); }
+  bool learning() const { return learner_ != nullptr; }
+  // The last θ published (plan.theta_initial before the first publication).
+  const Theta& published() const { return published_; }
+  // The learner's current θ (published() without a learner).
+  const Theta& learner_theta() const;
+  LearnerStatus learner_status() const;
+  const SessionLearningStats& stats() const { return stats_; }
+  MetricsSummary metrics() const { return metrics_.summary(); }
+  const std::vector<MoveRecord>& moves() const { return metrics_.moves(); }
+  // Edges of LearnerStatus::last_event (a new event other than kNone) and external freezes.
+  const std::vector<LearningEventRecord>& events() const { return events_; }
+  // push_sequence + 1 of the last consumed sample.
+  std::uint64_t consumed() const { return expected_sequence_; }
+
+ private:
+  void record_event(double t, LearnerEvent event);
+
+  const SetpointSchedule& schedule_;
+  std::unique_ptr<Learner> learner_;
+  std::int64_t publish_every_;
+  std::int64_t max_cycle_gap_;
+  Theta published_{};
+  MetricsCollector metrics_;
+  std::vector<LearningEventRecord> events_;
+  SessionLearningStats stats_;
+  LearnerEvent last_event_ = LearnerEvent::kNone;
+  std::uint64_t expected_sequence_ = 0;
+  std::int64_t previous_cycle_ = -1;
+  double last_time_ = 0.0;
+  bool frozen_external_ = false;
+};
+
+// Both halves over one schedule. Neither copyable nor movable (the halves refer to the
+// schedule). loop() belongs to the loop thread, learning() to the learning thread.
+class ServoSession {
+ public:
+  ServoSession(const ControllerConfig& config, const ProfileSpec& profile,
+               const SessionOptions& options = {});
+  ServoSession(const ServoSession&) = delete;
+  ServoSession& operator=(const ServoSession&) = delete;
+
+  const SetpointSchedule& schedule() const { return schedule_; }
+  const SessionPlan& plan() const { return plan_; }
+  SessionLoop& loop() { return loop_; }
+  SessionLearning& learning() { return learning_; }
+  const SessionLearning& learning() const { return learning_; }
+
+ private:
+  SetpointSchedule schedule_;
+  SessionPlan plan_;
+  SessionLoop loop_;
+  SessionLearning learning_;
+};
+
+}  // namespace stagectl

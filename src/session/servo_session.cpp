@@ -1,0 +1,143 @@
+#include "stagectl/session/servo_session.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <type_traits>
+#include <utility>
+
+#include "stagectl/plant/chain_plant.hpp"
+
+namespace stagectl {
+
+// The plant layer returns θ* without seeing Theta; it must be the same type, in basis order.
+static_assert(std::is_same_v<
+              decltype(theta_optimal(std::declval<const PlantParams&>(), 0.0, 0.0, 0.0)), Theta>);
+
+SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& options) {
+  SessionPlan plan;
+  plan.theta_initial = options.fixed_theta.value_or(config.feedforward.theta);
+  plan.learning = options.learning_enabled.value_or(config.learning.enabled);
+  if (options.fixed_theta) plan.learning = false;
+  plan.publish_every = static_cast<std::int64_t>(
+      std::max(1.0, std::round(config.loop.rate_hz / config.learning.publish_hz)));
+  plan.max_cycle_gap =
+      static_cast<std::int64_t>(std::round(config.learning.horizon * config.loop.rate_hz));
+  return plan;
+}
+
+SessionLoop::SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
+                         const Theta& theta_initial)
+    : servo_(config.feedback, config.feedforward, schedule, config.loop.sample_time()),
+      theta_(theta_initial) {}
+
+ServoCycle SessionLoop::rt_cycle(std::int64_t k, double measured_position) noexcept {
+  return servo_.rt_cycle(k, measured_position, theta_);
+}
+
+RtSample SessionLoop::rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept {
+  RtSample sample;
+  sample.learning = LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving};
+  sample.time = cycle.time;
+  sample.cycle = k;
+  sample.push_sequence = produced_++;
+  sample.move_index = cycle.move_index;
+  return sample;
+}
+
+void SessionLoop::rt_reset() noexcept {
+  servo_.reset();
+}
+
+SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
+                                 const SessionPlan& plan)
+    : schedule_(schedule),
+      publish_every_(plan.publish_every),
+      max_cycle_gap_(plan.max_cycle_gap),
+      published_(plan.theta_initial) {
+  if (plan.learning) {
+    // The learner starts from the θ the loop starts with.
+    learner_ = std::make_unique<Learner>(
+        config.learning, config.feedback,
+        FeedforwardParams{config.feedforward.mass, config.feedforward.damping, plan.theta_initial,
+                          config.feedforward.time_advance_samples},
+        config.loop.sample_time(), &schedule_);
+  }
+}
+
+SessionLearning::~SessionLearning() = default;
+
+const Theta& SessionLearning::learner_theta() const {
+  return learner_ ? learner_->theta() : published_;
+}
+
+LearnerStatus SessionLearning::learner_status() const {
+  return learner_ ? learner_->status() : LearnerStatus{};
+}
+
+void SessionLearning::record_event(double t, LearnerEvent event) {
+  if (event != last_event_ && event != LearnerEvent::kNone) events_.push_back({t, event});
+  last_event_ = event;
+}
+
+void SessionLearning::freeze_external() {
+  if (!learner_ || frozen_external_) return;
+  learner_->freeze(LearnerEvent::kFrozenExternal);
+  // Recorded whatever the previous event was: every external freeze is an edge.
+  events_.push_back({last_time_, LearnerEvent::kFrozenExternal});
+  last_event_ = LearnerEvent::kFrozenExternal;
+  frozen_external_ = true;
+  ++stats_.freezes_external;
+}
+
+void SessionLearning::resume() {
+  if (!learner_ || !frozen_external_) return;
+  learner_->unfreeze();
+  learner_->restart_window();
+  frozen_external_ = false;
+}
+
+bool SessionLearning::consume(const RtSample& sample, double metric_error) {
+  const bool lost = sample.push_sequence != expected_sequence_;
+  if (lost) {
+    // Samples expected_sequence_ .. push_sequence − 1 never arrived: restart the window
+    // cleanly instead of learning across the gap.
+    ++stats_.gaps;
+    stats_.lost_samples += sample.push_sequence - expected_sequence_;
+    if (learner_) learner_->restart_window();
+  }
+  expected_sequence_ = sample.push_sequence + 1;
+  if (!lost && previous_cycle_ >= 0 && sample.cycle != previous_cycle_ + 1) {
+    // Nothing lost, but cycles the loop did not close (missed encoder frames, a safe state that
+    // cleared in between): beyond max_cycle_gap_ the samples are too far from contiguous for
+    // the receding-horizon window to span them.
+    ++stats_.cycle_gaps;
+    if (learner_ && sample.cycle - previous_cycle_ - 1 > max_cycle_gap_) {
+      learner_->restart_window();
+    }
+  }
+  previous_cycle_ = sample.cycle;
+  ++stats_.samples;
+  last_time_ = sample.time;
+
+  if (sample.move_index >= 0) {
+    const auto& m = schedule_.moves()[static_cast<std::size_t>(sample.move_index)];
+    metrics_.add(sample.time, sample.move_index, sample.learning.moving, m.start_time,
+                 m.start_time + m.move.duration(), m.move.distance(), metric_error);
+  }
+  if (!learner_) return false;
+  learner_->step(sample.learning);
+  record_event(sample.time, learner_->status().last_event);
+  if (static_cast<std::int64_t>(stats_.samples) % publish_every_ != 0) return false;
+  published_ = learner_->theta();
+  ++stats_.publications;
+  return true;
+}
+
+ServoSession::ServoSession(const ControllerConfig& config, const ProfileSpec& profile,
+                           const SessionOptions& options)
+    : schedule_(profile, config.trajectory),
+      plan_(session_plan(config, options)),
+      loop_(config, schedule_, plan_.theta_initial),
+      learning_(config, schedule_, plan_) {}
+
+}  // namespace stagectl
