@@ -2,6 +2,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "stagectl/sim/simulator.hpp"
+
 namespace stagectl {
 
 namespace {

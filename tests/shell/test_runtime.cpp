@@ -11,10 +11,13 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/summary_json.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/sim/simulator.hpp"
 
@@ -75,6 +78,50 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   // Measured (daemon) against true (sim) error: equal up to the 0.1 nm encoder quantisation.
   EXPECT_NEAR(d.metrics.last10.rms, sim.metrics.last10.rms, 1e-10);
   EXPECT_NEAR(d.metrics.first10.peak, sim.metrics.first10.peak, 2e-10);
+
+  // The two JSON summaries: schema 1, every key both have with the same type, numbers that
+  // read back exactly, every counter of the tables under its own name.
+  const auto dj = nlohmann::json::parse(daemon_summary_json(d, o.config));
+  const auto sj = nlohmann::json::parse(sim_summary_json(sim, o.config, 1.0));
+  EXPECT_EQ(dj.at("schema_version"), 1);
+  EXPECT_EQ(sj.at("schema_version"), 1);
+  int shared = 0;
+  std::function<void(const nlohmann::json&, const nlohmann::json&, const std::string&)> walk =
+      [&](const nlohmann::json& a, const nlohmann::json& b, const std::string& path) {
+        ASSERT_EQ(a.type_name(), std::string(b.type_name())) << path;
+        if (!a.is_object()) {
+          ++shared;
+          return;
+        }
+        for (const auto& [key, value] : a.items()) {
+          if (b.contains(key)) walk(value, b.at(key), path + "." + key);
+        }
+      };
+  walk(dj, sj, "");
+  EXPECT_GE(shared, 40);
+  EXPECT_TRUE(dj.at("learning").at("frozen").is_boolean());
+  EXPECT_TRUE(dj.at("learning").at("events").is_array());
+  EXPECT_EQ(dj.at("error").at("last10").at("rms_m").get<double>(), d.metrics.last10.rms);
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    const std::string name(kBasisNames[i]);
+    EXPECT_EQ(dj.at("theta").at(name).get<double>(), d.theta[i]) << name;
+    EXPECT_EQ(sj.at("theta").at(name).get<double>(), sim.theta_final[i]) << name;
+    EXPECT_EQ(dj.at("theta_units").at(name), sj.at("theta_units").at(name));
+  }
+  d.loop.visit([&](const char* key, std::uint64_t value) {
+    EXPECT_EQ(dj.at("loop").at(key).get<std::uint64_t>(), value) << key;
+  });
+  d.learning.visit([&](const char* key, std::uint64_t value) {
+    EXPECT_EQ(dj.at("learning").at(key).get<std::uint64_t>(), value) << key;
+  });
+  ASSERT_TRUE(d.emulator.has_value());
+  int emulator_keys = 0;
+  d.emulator->visit([&](const char* key, const auto& value) {
+    EXPECT_EQ(dj.at("emulator").at(key), nlohmann::json(value)) << key;
+    ++emulator_keys;
+  });
+  EXPECT_EQ(dj.at("emulator").size(), static_cast<std::size_t>(emulator_keys));
+  EXPECT_TRUE(dj.at("emulator").contains("tx_failures"));
 }
 
 // Unpaced (the real daemon): the learning thread lags the loop by a few cycles, so θ is applied

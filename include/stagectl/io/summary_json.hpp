@@ -15,9 +15,10 @@
 #include "stagectl/config/config.hpp"
 #include "stagectl/session/metrics.hpp"
 #include "stagectl/session/servo_session.hpp"
-#include "stagectl/sim/simulator.hpp"
 
 namespace stagectl {
+
+struct SimResult;  // stagectl/sim/simulator.hpp: not included, so that the daemon sees no sim/
 
 // Raised when a key or type of either document changes.
 inline constexpr int kSummarySchemaVersion = 1;
