@@ -49,8 +49,7 @@ namespace stagectl {
   X(tx_errors)       /* actuator frames that failed to send */                    \
   X(overruns)        /* timer clock: cycles that ended after the next deadline */ \
   X(skipped_periods) /* timer clock: deadlines skipped after overruns */          \
-  X(shutdown_frames) /* zero-force, enable = 0 frames sent at shutdown */         \
-  X(safety_trips)    /* safe-state latches (the monitor's count) */
+  X(shutdown_frames) /* zero-force, enable = 0 frames sent at shutdown */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 256 for
 // sequence gaps (frames); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
@@ -93,6 +92,7 @@ struct RtStats {
   std::atomic<std::uint8_t> safety_cause{0};
   std::atomic<std::int64_t> safety_trip_cycle{-1};
   std::atomic<double> safety_trip_value{0.0};
+  std::atomic<std::uint64_t> safety_trips{0};  // the monitor's count (the summary's "safety")
   std::atomic<bool> running{false};
   std::atomic<bool> finished{false};
 
