@@ -11,10 +11,13 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/summary_json.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/sim/simulator.hpp"
 
@@ -66,8 +69,8 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   SimOptions so;
   so.tail = o.tail_s;
   const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
-  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples);
-  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples);
+  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     EXPECT_NEAR(d.theta[i], sim.theta_final[i], 1e-9 * std::fabs(sim.theta_final[i]) + 1e-300)
         << kBasisNames[i];
@@ -75,6 +78,50 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   // Measured (daemon) against true (sim) error: equal up to the 0.1 nm encoder quantisation.
   EXPECT_NEAR(d.metrics.last10.rms, sim.metrics.last10.rms, 1e-10);
   EXPECT_NEAR(d.metrics.first10.peak, sim.metrics.first10.peak, 2e-10);
+
+  // The two JSON summaries: schema 1, every key both have with the same type, numbers that
+  // read back exactly, every counter of the tables under its own name.
+  const auto dj = nlohmann::json::parse(daemon_summary_json(d, o.config));
+  const auto sj = nlohmann::json::parse(sim_summary_json(sim, o.config, 1.0));
+  EXPECT_EQ(dj.at("schema_version"), 1);
+  EXPECT_EQ(sj.at("schema_version"), 1);
+  int shared = 0;
+  std::function<void(const nlohmann::json&, const nlohmann::json&, const std::string&)> walk =
+      [&](const nlohmann::json& a, const nlohmann::json& b, const std::string& path) {
+        ASSERT_EQ(a.type_name(), std::string(b.type_name())) << path;
+        if (!a.is_object()) {
+          ++shared;
+          return;
+        }
+        for (const auto& [key, value] : a.items()) {
+          if (b.contains(key)) walk(value, b.at(key), path + "." + key);
+        }
+      };
+  walk(dj, sj, "");
+  EXPECT_GE(shared, 40);
+  EXPECT_TRUE(dj.at("learning").at("frozen").is_boolean());
+  EXPECT_TRUE(dj.at("learning").at("events").is_array());
+  EXPECT_EQ(dj.at("error").at("last10").at("rms_m").get<double>(), d.metrics.last10.rms);
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    const std::string name(kBasisNames[i]);
+    EXPECT_EQ(dj.at("theta").at(name).get<double>(), d.theta[i]) << name;
+    EXPECT_EQ(sj.at("theta").at(name).get<double>(), sim.theta_final[i]) << name;
+    EXPECT_EQ(dj.at("theta_units").at(name), sj.at("theta_units").at(name));
+  }
+  d.loop.visit([&](const char* key, std::uint64_t value) {
+    EXPECT_EQ(dj.at("loop").at(key).get<std::uint64_t>(), value) << key;
+  });
+  d.learning.visit([&](const char* key, std::uint64_t value) {
+    EXPECT_EQ(dj.at("learning").at(key).get<std::uint64_t>(), value) << key;
+  });
+  ASSERT_TRUE(d.emulator.has_value());
+  int emulator_keys = 0;
+  d.emulator->visit([&](const char* key, const auto& value) {
+    EXPECT_EQ(dj.at("emulator").at(key), nlohmann::json(value)) << key;
+    ++emulator_keys;
+  });
+  EXPECT_EQ(dj.at("emulator").size(), static_cast<std::size_t>(emulator_keys));
+  EXPECT_TRUE(dj.at("emulator").contains("tx_failures"));
 }
 
 // Unpaced (the real daemon): the learning thread lags the loop by a few cycles, so θ is applied
@@ -97,7 +144,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
 
   EXPECT_EQ(d.stop_reason, "profile_done");
   std::printf("learner lag: max %lld mean %.1f cycles; wall %.2f s for %.2f s simulated\n",
-              static_cast<long long>(d.learner_max_lag_cycles), d.learner_mean_lag_cycles, d.wall_s,
+              static_cast<long long>(d.learner_lag.max_cycles), d.learner_lag.mean_cycles, d.wall_s,
               d.simulated_s);
   for (std::size_t i = 0; i < kBasisCount; ++i)
     std::printf("theta %s: daemon %.9g sim %.9g\n", std::string(kBasisNames[i]).c_str(), d.theta[i],
@@ -105,9 +152,9 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   std::printf("rms first10 %.4g/%.4g last10 %.4g/%.4g\n", d.metrics.first10.rms,
               sim.metrics.first10.rms, d.metrics.last10.rms, sim.metrics.last10.rms);
   EXPECT_EQ(d.safety_trips, 0u) << safety_cause_name(d.safety_cause);
-  EXPECT_EQ(static_cast<double>(d.closed_cycles), sim.samples) << "one cycle per sim sample";
+  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples) << "one cycle per sim sample";
   EXPECT_EQ(d.ring_overflows, 0u);
-  EXPECT_EQ(d.learning_samples, d.closed_cycles);
+  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
   EXPECT_EQ(d.encoder_frames.wrong_length + d.encoder_frames.reserved_bits, 0u);
   ASSERT_TRUE(d.learning_enabled);
 
@@ -134,7 +181,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
     if (h.name == "sequence_gap") {
       EXPECT_EQ(h.summary.max, 1.0) << "lockstep loses no frame";
     } else {
-      EXPECT_GT(h.summary.count, d.closed_cycles / 2) << h.name;
+      EXPECT_GT(h.summary.count, d.loop.closed_cycles / 2) << h.name;
     }
   }
   // The drive received a disable at the end (shutdown).
@@ -177,10 +224,10 @@ TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
   EXPECT_EQ(d.safety_trip_cycle, 2999);
   EXPECT_GE(d.safety_trip_value, 100.0);
   EXPECT_LE(d.safety_trip_value, 200.0);
-  EXPECT_EQ(d.closed_cycles, 3000u);
+  EXPECT_EQ(d.loop.closed_cycles, 3000u);
   // It kept running in the safe state (one disable frame per missed period).
-  EXPECT_GT(d.safe_cycles, 10u);
-  EXPECT_GE(d.missed_cycles, d.safe_cycles);
+  EXPECT_GT(d.loop.safe_cycles, 10u);
+  EXPECT_GE(d.loop.missed_cycles, d.loop.safe_cycles);
   ASSERT_TRUE(d.emulator.has_value());
   EXPECT_EQ(d.emulator->cycles, 3000u);
 }
@@ -197,9 +244,9 @@ TEST(Runtime, DriveFaultBitTripsAndFreezesLearning) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kDriveFault);
   EXPECT_EQ(d.safety_trip_cycle, 2000);
-  EXPECT_EQ(d.closed_cycles, 2000u);
+  EXPECT_EQ(d.loop.closed_cycles, 2000u);
   EXPECT_TRUE(d.learner_status.frozen);
-  EXPECT_EQ(d.learning_samples, 2000u) << "no sample is learned from in the safe state";
+  EXPECT_EQ(d.learning.samples, 2000u) << "no sample is learned from in the safe state";
   bool frozen_event = false;
   for (const auto& e : d.learning_events) frozen_event |= e.event == LearnerEvent::kFrozenExternal;
   EXPECT_TRUE(frozen_event);
@@ -223,9 +270,9 @@ TEST(Runtime, StopMidMoveEndsWithZeroForceDisabled) {
   const DaemonSummary d = daemon.run(stop);
   stopper.join();
   EXPECT_EQ(d.stop_reason, "stopped");
-  EXPECT_GE(d.closed_cycles, 1500u);
+  EXPECT_GE(d.loop.closed_cycles, 1500u);
   EXPECT_FALSE(d.safe_state);
-  EXPECT_EQ(d.shutdown_frames, 3u);
+  EXPECT_EQ(d.loop.shutdown_frames, 3u);
   ASSERT_TRUE(d.emulator.has_value());
   // The drive applied the shutdown frame (it echoed the sample it was waiting on).
   EXPECT_FALSE(d.emulator->last_enable);
@@ -263,7 +310,7 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
   EXPECT_EQ(d.safety_trip_value, 200.0);
-  EXPECT_GT(d.closed_cycles, 500u);
+  EXPECT_GT(d.loop.closed_cycles, 500u);
   EXPECT_GT(d.histograms[0].summary.count, 500u);  // a wake-up latency per tick
   EXPECT_EQ(d.stop_reason, "stopped");
 }

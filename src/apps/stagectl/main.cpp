@@ -42,10 +42,6 @@ using Json = nlohmann::ordered_json;
 // Version of the JSON that plan and analyze print; raised when a key changes meaning or goes.
 constexpr int kJsonSchemaVersion = 1;
 
-Theta to_theta(const ThetaOptimal& t) {
-  return {t.velocity, t.acceleration, t.jerk, t.snap};
-}
-
 struct PlanArgs {
   std::string config;
   double distance = 0.0;
@@ -157,7 +153,7 @@ void print_sim_text(const SimResult& r, const ControllerConfig& config, double w
   std::printf("  settling [5,15] ms, median of last %d moves: p2p %.4e m, |MA(5ms)| %.4e m\n",
               r.metrics.settle_windows, r.metrics.settle_p2p_last100,
               r.metrics.settle_ma5ms_last100);
-  const Theta opt = to_theta(r.theta_optimal);
+  const Theta& opt = r.theta_optimal;
   std::printf("  %-14s %14s %14s %14s\n", "parameter", "initial", "final", "optimal");
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     std::printf("  %-14s %14.6e %14.6e %14.6e\n", std::string(kBasisNames[i]).c_str(),
@@ -191,8 +187,8 @@ int cmd_sim(const SimArgs& args) {
   options.duration = args.duration;
   if (args.no_learning) options.learning_enabled = false;
   if (args.theta_optimal) {
-    options.fixed_theta = to_theta(theta_optimal(
-        plant, config.feedforward.mass, config.feedforward.damping, config.loop.sample_time()));
+    options.fixed_theta = theta_optimal(plant, config.feedforward.mass, config.feedforward.damping,
+                                        config.loop.sample_time());
   }
   std::ofstream trace;
   if (!args.trace.empty()) {
