@@ -19,31 +19,6 @@ std::string location(const std::string& file, const YAML::Mark& mark) {
   return file + ":" + std::to_string(mark.line + 1) + ":" + std::to_string(mark.column + 1);
 }
 
-std::string num(double x) {
-  char buffer[64];
-  // The shortest of 6, 10 or 17 significant digits that reads back as x.
-  for (const char* format : {"%.6g", "%.10g", "%.17g"}) {
-    std::snprintf(buffer, sizeof buffer, format, x);
-    if (!std::isfinite(x) || std::strtod(buffer, nullptr) == x) break;
-  }
-  return buffer;
-}
-
-std::string approx(double x) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof buffer, "%.6g", x);
-  return buffer;
-}
-
-std::string join(const std::vector<std::string>& items, std::string_view sep) {
-  std::string out;
-  for (std::size_t i = 0; i < items.size(); ++i) {
-    if (i != 0) out += sep;
-    out += items[i];
-  }
-  return out;
-}
-
 void fail_at(const std::string& file, const YAML::Mark& mark, const std::string& path,
              const std::string& message) {
   throw ConfigError(location(file, mark) + ": " + (path.empty() ? "(document)" : path) + ": " +
@@ -69,72 +44,6 @@ std::string read_file(const std::string& path) {
   text << in.rdbuf();
   if (in.bad()) throw ConfigError(path + ": read error");
   return text.str();
-}
-
-// --- Range -----------------------------------------------------------------------------------
-
-bool Range::contains(double x) const {
-  if (!std::isfinite(x)) return false;
-  if (nonzero && x == 0.0) return false;
-  if (lo_open ? !(x > lo) : !(x >= lo)) return false;
-  if (hi_open ? !(x < hi) : !(x <= hi)) return false;
-  return true;
-}
-
-std::string Range::describe() const {
-  const bool has_lo = std::isfinite(lo);
-  const bool has_hi = std::isfinite(hi);
-  std::string text = "a finite number";
-  if (nonzero) text = "a finite, non-zero number";
-  if (has_lo && has_hi) {
-    text += std::string(" in ") + (lo_open ? "(" : "[") + num(lo) + ", " + num(hi) +
-            (hi_open ? ")" : "]");
-  } else if (has_lo) {
-    text += std::string(lo_open ? " > " : " >= ") + num(lo);
-  } else if (has_hi) {
-    text += std::string(hi_open ? " < " : " <= ") + num(hi);
-  }
-  return text;
-}
-
-Range any() {
-  return Range{};
-}
-Range positive() {
-  Range r;
-  r.lo = 0.0;
-  r.lo_open = true;
-  return r;
-}
-Range nonnegative() {
-  Range r;
-  r.lo = 0.0;
-  return r;
-}
-Range closed(double lo, double hi) {
-  Range r;
-  r.lo = lo;
-  r.hi = hi;
-  return r;
-}
-Range above_below(double lo, double hi) {
-  Range r;
-  r.lo = lo;
-  r.hi = hi;
-  r.lo_open = true;
-  r.hi_open = true;
-  return r;
-}
-
-std::string IntRange::describe() const {
-  const bool has_lo = lo != std::numeric_limits<std::int64_t>::min();
-  const bool has_hi = hi != std::numeric_limits<std::int64_t>::max();
-  if (has_lo && has_hi) {
-    return "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
-  }
-  if (has_lo) return "an integer >= " + std::to_string(lo);
-  if (has_hi) return "an integer <= " + std::to_string(hi);
-  return "an integer";
 }
 
 // --- Value -----------------------------------------------------------------------------------
@@ -240,7 +149,10 @@ std::string Value::string() const {
 }
 
 std::size_t Value::choice(std::initializer_list<std::string_view> words) const {
-  std::vector<std::string> list(words.begin(), words.end());
+  return choice(std::vector<std::string>(words.begin(), words.end()));
+}
+
+std::size_t Value::choice(const std::vector<std::string>& list) const {
   const std::string allowed = "must be one of: " + join(list);
   if (node_.Type() != YAML::NodeType::Scalar) fail(allowed + " (got " + kind() + ")");
   for (std::size_t i = 0; i < list.size(); ++i) {

@@ -17,16 +17,15 @@
 #include <vector>
 
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/schema/field.hpp"
 
 namespace stagectl::config_yaml {
 
 // "file:line:col" (1-based), or just "file" when the mark is unknown.
 std::string location(const std::string& file, const YAML::Mark& mark);
-// A number for messages: shortest round-trip-ish form (%.6g, more digits when needed).
-std::string num(double x);
-// A computed number for messages, to 6 significant digits.
-std::string approx(double x);
-std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
+using schema::approx;
+using schema::join;
+using schema::num;
 
 [[noreturn]] void fail_at(const std::string& file, const YAML::Mark& mark, const std::string& path,
                           const std::string& message);
@@ -36,27 +35,13 @@ YAML::Node parse_document(const std::string& text, const std::string& file);
 // Reads a file; a missing or unreadable file is a ConfigError naming it.
 std::string read_file(const std::string& path);
 
-// A numeric interval with open or closed ends; describe() gives the allowed-values text.
-struct Range {
-  double lo = -std::numeric_limits<double>::infinity();
-  double hi = std::numeric_limits<double>::infinity();
-  bool lo_open = false;
-  bool hi_open = false;
-  bool nonzero = false;
-  bool contains(double x) const;
-  std::string describe() const;  // e.g. "a finite number > 0", "a finite number in (0, 1]"
-};
-Range any();
-Range positive();     // > 0
-Range nonnegative();  // ≥ 0
-Range closed(double lo, double hi);
-Range above_below(double lo, double hi);  // (lo, hi)
-
-struct IntRange {
-  std::int64_t lo = std::numeric_limits<std::int64_t>::min();
-  std::int64_t hi = std::numeric_limits<std::int64_t>::max();
-  std::string describe() const;
-};
+using schema::above_below;
+using schema::any;
+using schema::closed;
+using schema::IntRange;
+using schema::nonnegative;
+using schema::positive;
+using schema::Range;
 
 class Map;
 
@@ -80,6 +65,7 @@ class Value {
   std::string string() const;
   // One of the given words; returns its index.
   std::size_t choice(std::initializer_list<std::string_view> words) const;
+  std::size_t choice(const std::vector<std::string>& words) const;
 
   // A sequence; each element's path is path[i].
   std::vector<Value> sequence(const std::string& what) const;

@@ -13,7 +13,9 @@
 
 #include "stagectl/learning/adaptation.hpp"
 #include "stagectl/learning/estimator.hpp"
+#include "stagectl/learning/learning_schema.hpp"
 #include "stagectl/learning/regressor.hpp"
+#include "stagectl/schema/check.hpp"
 
 namespace stagectl {
 
@@ -161,51 +163,106 @@ std::optional<Basis> basis_from_name(std::string_view name) {
   return std::nullopt;
 }
 
+double adaptation_rate_limit(const LearningParams& p) {
+  return p.time_scale_ratio / p.horizon;
+}
+
+std::string time_scale_text(const LearningParams& p) {
+  const double omega_t = 1.0 / p.horizon;
+  return "omega_T = 1/horizon = " + schema::approx(omega_t) +
+         " rad/s and time_scale_ratio = " + schema::num(p.time_scale_ratio) +
+         " allow at most ratio * omega_T = " + schema::approx(adaptation_rate_limit(p)) + " rad/s";
+}
+
+std::optional<std::string> adaptation_rate_problem(double rate, const LearningParams& p) {
+  if (!(std::isfinite(rate) && rate > 0.0)) {
+    return "must be a finite number > 0 (got " + schema::num(rate) + ")";
+  }
+  if (rate <= adaptation_rate_limit(p)) return std::nullopt;
+  return "violates time-scale separation: omega_F = " + schema::num(rate) + " rad/s, but " +
+         time_scale_text(p) +
+         "; adaptation must be slower than estimation (lower adaptation_rate, shorten horizon "
+         "or raise time_scale_ratio)";
+}
+
+std::optional<AdaptationSystemProblem> adaptation_system_problem(const AdaptationSystem& s,
+                                                                 const LearningParams& p) {
+  using Kind = AdaptationSystemProblem::Kind;
+  const Eigen::Index n = s.A.rows();
+  if (n < 1 || n > 8 || s.A.cols() != n || s.B.rows() != n || s.B.cols() != 1 || s.C.rows() != 1 ||
+      s.C.cols() != n) {
+    return AdaptationSystemProblem{
+        Kind::kShape, "A must be n×n (1 <= n <= 8), B n×1 and C 1×n; got A " +
+                          std::to_string(s.A.rows()) + "×" + std::to_string(s.A.cols()) + ", B " +
+                          std::to_string(s.B.rows()) + "×" + std::to_string(s.B.cols()) + ", C " +
+                          std::to_string(s.C.rows()) + "×" + std::to_string(s.C.cols())};
+  }
+  if (!(s.A.allFinite() && s.B.allFinite() && s.C.allFinite())) {
+    return AdaptationSystemProblem{Kind::kNonFinite, "non-finite entry"};
+  }
+  const double limit = adaptation_rate_limit(p);
+  const double fastest = adaptation_max_eigenvalue(s);
+  if (!(fastest <= limit)) {
+    return AdaptationSystemProblem{
+        Kind::kFastPole, "violates time-scale separation: its fastest pole has |lambda| = " +
+                             schema::approx(fastest) + " rad/s, but " + time_scale_text(p) +
+                             "; adaptation must be slower than estimation"};
+  }
+  // Quasi-static learning loop (estimator ≈ θ − θ*): ẋ = (A − B C) x + ..., must be Hurwitz,
+  // or θ runs away from θ*.
+  Eigen::EigenSolver<Eigen::MatrixXd> es(s.A - s.B * s.C, false);
+  const double re = es.eigenvalues().real().maxCoeff();
+  if (!(re < 0.0)) {
+    return AdaptationSystemProblem{
+        Kind::kNotHurwitz,
+        "the learning loop A - B C must be Hurwitz (every eigenvalue with real part < 0) or "
+        "theta would not converge to theta*, but it has an eigenvalue with real part " +
+            schema::approx(re) +
+            " (sign convention: x' = A x - B theta~, theta = theta0 + C x; docs/learning.md)"};
+  }
+  const double bw = adaptation_bandwidth(s, 1e3 / p.horizon);
+  if (!(bw <= limit)) {
+    return AdaptationSystemProblem{
+        Kind::kBandwidth, "the bandwidth of F(s) = -C (sI - A)^-1 B (|F(jw)| = 1 at " +
+                              schema::approx(bw) +
+                              " rad/s) violates time-scale separation: " + time_scale_text(p)};
+  }
+  return std::nullopt;
+}
+
+std::optional<std::string> lowpass_gain_problem(const std::vector<double>& gain, std::size_t k) {
+  const auto n = static_cast<Eigen::Index>(k);
+  if (gain.size() != k * k) {
+    return "must have k×k = " + std::to_string(k * k) +
+           " entries for the k = " + std::to_string(k) + " learned parameters, got " +
+           std::to_string(gain.size());
+  }
+  if (k == 0) return std::nullopt;
+  Eigen::MatrixXd C(n, n);
+  for (Eigen::Index a = 0; a < n; ++a) {
+    for (Eigen::Index b = 0; b < n; ++b) C(a, b) = gain[static_cast<std::size_t>(a * n + b)];
+  }
+  if (!C.allFinite()) return "has a non-finite entry";
+  const Eigen::VectorXd sv = Eigen::JacobiSVD<Eigen::MatrixXd>(C).singularValues();
+  // Inverting C with a condition number beyond 1e12 loses all but ~4 significant digits of the
+  // estimate in double precision; treat that as singular.
+  if (!(sv(n - 1) > 1e-12 * sv(0))) {
+    return "is singular (singular values from " + schema::approx(sv(0)) + " down to " +
+           schema::approx(sv(n - 1)) +
+           "): it must be invertible so every learned direction is updated; the lowpass "
+           "estimator inverts C";
+  }
+  return std::nullopt;
+}
+
 void validate_learning_params(const LearningParams& p) {
   auto fail = [](const std::string& m) { throw std::invalid_argument(m); };
-  if (!(std::isfinite(p.horizon) && p.horizon > 0.0)) {
-    fail("learning.horizon must be finite and > 0, got " + num(p.horizon));
-  }
-  if (!(std::isfinite(p.time_scale_ratio) && p.time_scale_ratio > 0.0 &&
-        p.time_scale_ratio <= 1.0)) {
-    fail("learning.time_scale_ratio must be in (0, 1], got " + num(p.time_scale_ratio));
-  }
-  if (!(p.collinearity_tolerance > 0.0 && p.collinearity_tolerance < 1.0)) {
-    fail("learning.collinearity_tolerance must be in (0, 1), got " + num(p.collinearity_tolerance));
-  }
-  if (!(std::isfinite(p.significance) && p.significance >= 0.0)) {
-    fail("learning.significance must be finite and >= 0, got " + num(p.significance));
-  }
-  if (!(std::isfinite(p.estimate_limit) && p.estimate_limit >= 0.0)) {
-    fail("learning.estimate_limit must be finite and >= 0, got " + num(p.estimate_limit));
-  }
-  if (!(p.unexcited_ratio >= 0.0 && p.unexcited_ratio < 1.0)) {
-    fail("learning.unexcited_ratio must be in [0, 1), got " + num(p.unexcited_ratio));
-  }
-  if (!(std::isfinite(p.divergence_factor) && p.divergence_factor > 1.0)) {
-    fail("learning.divergence_factor must be finite and > 1, got " + num(p.divergence_factor));
-  }
-  if (p.divergence_blocks < 1) fail("learning.divergence_blocks must be >= 1");
-  if (!(p.divergence_explained >= 0.0 && p.divergence_explained <= 1.0)) {
-    fail("learning.divergence_explained must be in [0, 1]");
-  }
-  if (!(std::isfinite(p.divergence_block_s) && p.divergence_block_s > 0.0)) {
-    fail("learning.divergence_block_s must be finite and > 0");
-  }
-  if (!(std::isfinite(p.publish_hz) && p.publish_hz > 0.0)) {
-    fail("learning.publish_hz must be finite and > 0, got " + num(p.publish_hz));
-  }
+  // Every field against its documented range (learning_schema.hpp), as the loader checks it.
+  schema::check_fields(p, "", "learning");
   const std::vector<std::size_t> learned = learned_bases(p);
   if (p.enabled && learned.empty()) {
     fail("learning.parameters is empty while learning.enabled is true");
   }
-  const double omega_t = 1.0 / p.horizon;
-  const double limit = p.time_scale_ratio * omega_t;
-  const std::string why =
-      " (time-scale separation, van Keulen, Kleefstra, Beerens, sec. III-C: "
-      "must be <= time_scale_ratio × ω_T = " +
-      num(p.time_scale_ratio) + " × " + num(omega_t) + " rad/s = " + num(limit) +
-      " rad/s, ω_T = 1/horizon)";
   for (std::size_t i : learned) {
     const double iv = p.instruments[i];
     if (!(std::isfinite(iv) && iv != 0.0)) {
@@ -221,64 +278,16 @@ void validate_learning_params(const LearningParams& p) {
            ") must be < theta_max (" + num(hi) + ")");
     }
     if (p.adaptation_system) {
-      const AdaptationSystem& s = (*p.adaptation_system)[i];
-      const Eigen::Index n = s.A.rows();
-      const std::string f = field("adaptation_system", i);
-      if (n < 1 || n > 8 || s.A.cols() != n || s.B.rows() != n || s.B.cols() != 1 ||
-          s.C.rows() != 1 || s.C.cols() != n) {
-        fail(f + ": A must be n×n (1 <= n <= 8), B n×1 and C 1×n; got A " +
-             std::to_string(s.A.rows()) + "×" + std::to_string(s.A.cols()) + ", B " +
-             std::to_string(s.B.rows()) + "×" + std::to_string(s.B.cols()) + ", C " +
-             std::to_string(s.C.rows()) + "×" + std::to_string(s.C.cols()));
+      if (const auto problem = adaptation_system_problem((*p.adaptation_system)[i], p)) {
+        fail(field("adaptation_system", i) + ": " + problem->message);
       }
-      if (!(s.A.allFinite() && s.B.allFinite() && s.C.allFinite())) fail(f + ": non-finite entry");
-      const double bw = adaptation_bandwidth(s, 1e3 * omega_t);
-      const double eig = adaptation_max_eigenvalue(s);
-      if (!(bw <= limit)) {
-        fail(f + ": the bandwidth of F(s) = −C(sI − A)⁻¹B (|F(jω)| = 1 at " + num(bw) +
-             " rad/s) is too fast" + why);
-      }
-      if (!(eig <= limit)) {
-        fail(f + ": the fastest pole of A (|λ| = " + num(eig) + " rad/s) is too fast" + why);
-      }
-      // Quasi-static learning loop (estimator ≈ θ − θ*): ẋ = (A − B C) x + ..., must be
-      // Hurwitz, or θ runs away from θ*.
-      Eigen::EigenSolver<Eigen::MatrixXd> es(s.A - s.B * s.C, false);
-      const double re = es.eigenvalues().real().maxCoeff();
-      if (!(re < 0.0)) {
-        fail(f + ": the learning loop A − B C has an eigenvalue with real part " + num(re) +
-             " >= 0, so θ would not converge to θ* (sign convention: ẋ = A x − B θ̃, θ = θ₀ + C x, "
-             "θ̃ = θ − θ*; see docs/learning.md)");
-      }
-    } else {
-      const double w = p.adaptation_rate[i];
-      if (!(std::isfinite(w) && w > 0.0)) {
-        fail(field("adaptation_rate", i) + " must be finite and > 0, got " + num(w));
-      }
-      if (!(w <= limit)) {
-        fail(field("adaptation_rate", i) + " = " + num(w) + " rad/s is too fast" + why);
-      }
+    } else if (const auto problem = adaptation_rate_problem(p.adaptation_rate[i], p)) {
+      fail(field("adaptation_rate", i) + ": " + *problem);
     }
   }
   if (!p.lowpass_gain.empty()) {
-    const auto k = static_cast<Eigen::Index>(learned.size());
-    if (static_cast<Eigen::Index>(p.lowpass_gain.size()) != k * k) {
-      fail("learning.lowpass_gain must have k×k = " + std::to_string(k * k) +
-           " entries for the k = " + std::to_string(k) + " learned parameters, got " +
-           std::to_string(p.lowpass_gain.size()));
-    }
-    Eigen::MatrixXd C(k, k);
-    for (Eigen::Index a = 0; a < k; ++a) {
-      for (Eigen::Index b = 0; b < k; ++b) {
-        C(a, b) = p.lowpass_gain[static_cast<std::size_t>(a * k + b)];
-      }
-    }
-    if (!C.allFinite()) fail("learning.lowpass_gain has a non-finite entry");
-    Eigen::JacobiSVD<Eigen::MatrixXd> svd(C);
-    const Eigen::VectorXd sv = svd.singularValues();
-    if (k > 0 && !(sv(k - 1) > 1e-12 * sv(0))) {
-      fail("learning.lowpass_gain is singular (singular values " + num(sv(0)) + " ... " +
-           num(sv(k - 1)) + "): it must be invertible so every learned direction is updated");
+    if (const auto problem = lowpass_gain_problem(p.lowpass_gain, learned.size())) {
+      fail("learning.lowpass_gain " + *problem);
     }
   }
 }

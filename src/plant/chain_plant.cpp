@@ -11,11 +11,13 @@
 #include <stdexcept>
 #include <string>
 
+#include "stagectl/plant/plant_schema.hpp"
+#include "stagectl/schema/check.hpp"
+
 namespace stagectl {
 namespace {
 
-constexpr int kMaxSubsteps = 1000;
-constexpr double kMaxDelaySamples = 1000.0;
+using plant_schema::kMaxSubsteps;
 // Mass drift cannot make a mass vanish: the scale is held at or above this value.
 constexpr double kMinMassScale = 0.05;
 // Taylor degree of the matrix exponential after scaling to ‖X‖₁ ≤ 1/2: the truncation error
@@ -199,44 +201,20 @@ ThetaOptimal theta_from(double mass, double damping, double compliance, double d
 }  // namespace
 
 void validate_plant_params(const PlantParams& p) {
+  // Every field against its documented range (plant_schema.hpp), as the plant file is checked.
+  schema::check_fields(p, "plant: ", "");
   const std::size_t n = body_count(p);
   require(n >= 1, "masses: at least one body is required");
-  for (std::size_t i = 0; i < n; ++i)
-    require(finite(p.masses[i]) && p.masses[i] > 0.0,
-            "masses[" + std::to_string(i) + "] must be finite and > 0");
   require(p.springs.size() == n - 1, "springs: expected " + std::to_string(n - 1) +
                                          " values (one per neighbour pair), got " +
                                          std::to_string(p.springs.size()));
   require(p.dampers.size() == n - 1, "dampers: expected " + std::to_string(n - 1) +
                                          " values (one per neighbour pair), got " +
                                          std::to_string(p.dampers.size()));
-  for (std::size_t i = 0; i + 1 < n; ++i) {
-    require(finite(p.springs[i]) && p.springs[i] > 0.0,
-            "springs[" + std::to_string(i) + "] must be finite and > 0");
-    require(finite(p.dampers[i]) && p.dampers[i] >= 0.0,
-            "dampers[" + std::to_string(i) + "] must be finite and >= 0");
-  }
   const int count = static_cast<int>(n);
-  require(p.force_body >= 0 && p.force_body < count,
-          "force_body must be in [0, " + std::to_string(count - 1) + "]");
-  require(p.measured_body >= 0 && p.measured_body < count,
+  require(p.force_body < count, "force_body must be in [0, " + std::to_string(count - 1) + "]");
+  require(p.measured_body < count,
           "measured_body must be in [0, " + std::to_string(count - 1) + "]");
-  require(finite(p.viscous_friction) && p.viscous_friction >= 0.0,
-          "viscous_friction must be finite and >= 0");
-  require(finite(p.coulomb_friction) && p.coulomb_friction >= 0.0,
-          "coulomb_friction must be finite and >= 0");
-  require(finite(p.coulomb_velocity) && p.coulomb_velocity > 0.0,
-          "coulomb_velocity must be finite and > 0");
-  require(finite(p.force_ripple.amplitude) && std::abs(p.force_ripple.amplitude) < 1.0,
-          "force_ripple.amplitude must be finite with |a| < 1");
-  require(finite(p.force_ripple.period) && p.force_ripple.period > 0.0,
-          "force_ripple.period must be finite and > 0");
-  require(finite(p.mass_drift_per_s), "mass_drift_per_s must be finite");
-  require(finite(p.delay_samples) && p.delay_samples >= 0.0 && p.delay_samples <= kMaxDelaySamples,
-          "delay_samples must be in [0, 1000]");
-  require(finite(p.noise_rms) && p.noise_rms >= 0.0, "noise_rms must be finite and >= 0");
-  require(finite(p.quantization) && p.quantization >= 0.0, "quantization must be finite and >= 0");
-  require(p.substeps >= 0 && p.substeps <= kMaxSubsteps, "substeps must be in [0, 1000]");
 }
 
 double flexible_compliance(const PlantParams& p) {

@@ -10,26 +10,27 @@ import pathlib
 import re
 import sys
 
-CORE = ["dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
+CORE = ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
         "learning", "config", "session", "sim"]
 SHELL = ["os", "can/linux", "io", "emulator", "runtime"]
 
 ALLOWED = {
-    "dynamics": [],
-    "trajectory": [],
-    "concurrency": [],
-    "can": [],
-    "protocol": ["can"],
-    "control": ["dynamics", "trajectory", "can", "protocol"],
-    "plant": ["dynamics"],
-    "learning": ["dynamics", "trajectory", "can", "protocol", "control"],
-    "config": ["dynamics", "trajectory", "can", "protocol", "control", "plant", "learning"],
-    "session": ["dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
+    "schema": [],
+    "dynamics": ["schema"],
+    "trajectory": ["schema"],
+    "concurrency": ["schema"],
+    "can": ["schema"],
+    "protocol": ["schema", "can"],
+    "control": ["schema", "dynamics", "trajectory", "can", "protocol"],
+    "plant": ["schema", "dynamics"],
+    "learning": ["schema", "dynamics", "trajectory", "can", "protocol", "control"],
+    "config": ["schema", "dynamics", "trajectory", "can", "protocol", "control", "plant", "learning"],
+    "session": ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
                 "learning", "config"],
-    "sim": ["dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
+    "sim": ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
             "learning", "config", "session"],
-    "os": [],
-    "can/linux": ["can", "protocol", "concurrency", "os"],
+    "os": ["schema"],
+    "can/linux": ["schema", "can", "protocol", "concurrency", "os"],
     "io": CORE,
     "emulator": CORE + ["os", "can/linux"],
     "runtime": CORE + ["os", "can/linux", "io", "emulator"],

@@ -667,13 +667,13 @@ TEST(ConfigBad, AdaptationRateViolatesTimeScaleSeparation) {
   expect_error(controller_error(t4), at("c.yaml", t4, "{A: [[-1.0"),
                "learning.adaptation_system.snap", "the learning loop A - B C must be Hurwitz");
   // An integrator with a fast gain has slow poles (0) and a stable loop A − B C = −1000, but
-  // |F(jω)| = 1000/ω crosses 1 at 1000 rad/s: validate_learning_params() (the learning
-  // layer) refuses it, and the loader reports that at the learning section.
+  // |F(jω)| = 1000/ω crosses 1 at 1000 rad/s: the adaptation-system check the loader shares
+  // with validate_learning_params() refuses it at the system's own key.
   const std::string t5 =
       replace(kController, "{A: [[-1.0, 0.0], [1.0, 0.0]], B: [[1.5], [0.0]], C: [[0.0, 1.0]]}",
               "{A: [[0.0]], B: [[1000]], C: [[1.0]]}");
-  expect_error(controller_error(t5), at("c.yaml", t5, "enabled: true"), "learning",
-               "time-scale separation");
+  expect_error(controller_error(t5), at("c.yaml", t5, "{A: [[0.0]]"),
+               "learning.adaptation_system.snap", "time-scale separation");
   // The rate of a parameter with its own system is not needed.
   EXPECT_NO_THROW(parse_controller_config(replace(kController, ", snap: 1.5}", "}")));
 }

@@ -154,9 +154,29 @@ class Learner {
   LearnerImpl* impl_;
 };
 
-// Validates learning parameters against the rules of docs/learning.md; throws
-// std::invalid_argument naming the offending field.
+// Validates learning parameters against the rules of docs/learning.md: every field against
+// its documented range (learning_schema.hpp) and the rules below; throws
+// std::invalid_argument naming the offending field. The loader runs the same rules and
+// blames the key they concern.
 void validate_learning_params(const LearningParams& params);
+
+// Time-scale separation (van Keulen, Kleefstra, Beerens, section III-C; van Keulen et al.,
+// section 3.4): every adaptation rate ω_F ≤ time_scale_ratio · ω_T, ω_T = 1/horizon.
+double adaptation_rate_limit(const LearningParams& params);
+// What is wrong with one learned parameter's adaptation rate (nullopt: nothing).
+std::optional<std::string> adaptation_rate_problem(double rate, const LearningParams& params);
+struct AdaptationSystemProblem {
+  enum class Kind { kShape, kNonFinite, kFastPole, kNotHurwitz, kBandwidth };
+  Kind kind;
+  std::string message;
+};
+// An adaptation system must be n×n/n×1/1×n, finite, slow (|λ(A)| and the bandwidth of
+// F(s) = −C (sI − A)⁻¹ B within the time-scale bound) and its learning loop A − B C Hurwitz.
+std::optional<AdaptationSystemProblem> adaptation_system_problem(const AdaptationSystem& system,
+                                                                 const LearningParams& params);
+// The lowpass gain C (row-major k×k in basis order) must have k² finite entries and be
+// invertible (smallest singular value > 1e-12 × largest).
+std::optional<std::string> lowpass_gain_problem(const std::vector<double>& gain, std::size_t k);
 
 // --- Added by the learning layer. ---
 // "velocity" | "acceleration" | "jerk" | "snap" → basis; nullopt for an unknown name.

@@ -1,0 +1,127 @@
+#pragma once
+// The controller file, described once (stagectl/schema/field.hpp): every section and key of
+// ControllerConfig in file order. Cross-field rules (ranges that depend on other keys) are
+// the named checks of the loader (src/io/config_checks.cpp).
+
+#include "stagectl/config/config.hpp"
+#include "stagectl/control/control_schema.hpp"
+#include "stagectl/learning/learning_schema.hpp"
+#include "stagectl/schema/field.hpp"
+#include "stagectl/trajectory/trajectory_schema.hpp"
+
+namespace stagectl {
+
+inline constexpr std::array<std::string_view, 2> kClockWords = {"timer", "encoder"};
+
+template <class A, schema::Is<LoopParams> P>
+void visit_fields(A& a, P& p) {
+  // 1 MHz is far above anything a CAN bus can carry; it only guards against typos.
+  a.number({"rate_hz", "Hz", "loop rate 1/Ts"}, p.rate_hz, schema::above_upto(0.0, 1.0e6));
+  a.choice({"clock", "", "timer: CLOCK_MONOTONIC deadlines; encoder: paced by encoder frames"},
+           p.clock, kClockWords);
+  // SCHED_FIFO priorities are 1..99 on Linux; 0 selects SCHED_OTHER.
+  a.integer({"priority", "", "SCHED_FIFO priority of the loop thread; 0: SCHED_OTHER"}, p.priority,
+            schema::IntRange{0, 99});
+  a.integer({"cpu", "", "CPU affinity; -1: none"}, p.cpu, schema::IntRange{-1, 4095});
+  a.number({"rx_window_us", "µs", "wait for the encoder frame within a period", false,
+            "< 1e6 / rate_hz"},
+           p.rx_window_us, schema::nonnegative());
+  a.boolean({"require_realtime", "", "refuse to start without SCHED_FIFO and mlockall"},
+            p.require_realtime);
+}
+
+template <class A, schema::Is<CanParams> P>
+void visit_fields(A& a, P& p) {
+  a.text({"interface", "", "network interface (1..15 characters), or virtual (in-process bus)"},
+         p.interface);
+  a.boolean({"fd", "", "CAN FD frames"}, p.fd);
+  // 0x180 + node_id and 0x200 + node_id must be 11-bit identifiers; CANopen node ids are
+  // 0..127 (0x200 + 127 = 0x27F < 0x800).
+  a.integer({"node_id", "", "node id of the drive"}, p.node_id, schema::IntRange{0, 127});
+  a.integer({"bitrate", "bit/s", "nominal bit rate"}, p.bitrate, schema::IntRange{1, 1000000});
+  // CAN FD data phases run up to 8-12 Mbit/s in practice; 20 Mbit/s guards typos.
+  a.integer({"data_bitrate", "bit/s", "CAN FD data-phase bit rate", false, ">= bitrate"},
+            p.data_bitrate, schema::IntRange{1, 20000000});
+}
+
+template <class A, schema::Is<EncoderParams> P>
+void visit_fields(A& a, P& p) {
+  a.number({"counts_per_meter", "1/m", "encoder counts per metre"}, p.counts_per_meter,
+           schema::positive());
+}
+
+template <class A, schema::Is<ActuatorParams> P>
+void visit_fields(A& a, P& p) {
+  a.number({"newton_per_count", "N", "force per count of the 32-bit force field", false,
+            ">= feedback.force_limit / (2³¹ − 1)"},
+           p.newton_per_count, schema::positive());
+}
+
+template <class A, schema::Is<SafetyParams> P>
+void visit_fields(A& a, P& p) {
+  a.integer({"encoder_timeout_cycles", "cycles", "missing encoder frames before the trip"},
+            p.encoder_timeout_cycles, schema::IntRange{1, 1000000});
+  a.number({"following_error_limit", "m", "|e| above this trips"}, p.following_error_limit,
+           schema::positive());
+  a.number({"auto_clear_s", "s", "a latched fault clears after this; 0: stays latched"},
+           p.auto_clear_s, schema::nonnegative());
+}
+
+template <class A, schema::Is<LimitsParams> P>
+void visit_fields(A& a, P& p) {
+  a.custom({"position", "m", "travel [min, max], min < max"}, p, schema::Custom::kInterval);
+}
+
+template <class A, schema::Is<LearningThreadParams> P>
+void visit_fields(A& a, P& p) {
+  a.integer({"priority", "", "learning thread priority; 0: SCHED_OTHER"}, p.priority,
+            schema::IntRange{0, 99});
+  // At least a few samples; at most 2^24 entries (hundreds of MiB would be a typo).
+  a.integer({"ring_capacity", "samples", "loop → learning ring"}, p.ring_capacity,
+            schema::IntRange{16, 1 << 24});
+}
+
+// The YAML nests learning.thread inside learning; the struct keeps it apart.
+template <class L, class T>
+struct LearningSection {
+  L& learning;
+  T& thread;
+};
+template <class A, class L, class T>
+void visit_fields(A& a, LearningSection<L, T>& s) {
+  visit_fields(a, s.learning);
+  a.section({"thread", "", "the learning thread"}, s.thread);
+}
+
+// run: {plant, profile}, relative to the configuration file's folder.
+template <class S>
+struct RunSection {
+  S& plant;
+  S& profile;
+};
+template <class A, class S>
+void visit_fields(A& a, RunSection<S>& s) {
+  a.text({"plant", "", "plant file of the embedded emulator (can.interface: virtual)"}, s.plant);
+  a.text({"profile", "", "profile the daemon plays when the command line names none"}, s.profile);
+}
+
+template <class A, schema::Is<ControllerConfig> P>
+void visit_fields(A& a, P& p) {
+  a.section({"loop", "", "the servo loop"}, p.loop);
+  a.section({"trajectory", "", "default motion bounds", true}, p.trajectory);
+  a.section({"feedback", "", "PID, low-pass, notches", true}, p.feedback);
+  a.section({"feedforward", "", "ζ̂ s + m̂ s² + Σ θᵢ ψᵢ", true}, p.feedforward);
+  LearningSection<std::remove_reference_t<decltype((p.learning))>,
+                  std::remove_reference_t<decltype((p.learning_thread))>>
+      learning{p.learning, p.learning_thread};
+  a.section({"learning", "", "online feedforward learning"}, learning);
+  a.section({"can", "", "the CAN bus"}, p.can);
+  a.section({"encoder", "", "encoder scaling"}, p.encoder);
+  a.section({"actuator", "", "actuator scaling"}, p.actuator);
+  a.section({"safety", "", "trips"}, p.safety);
+  a.section({"limits", "", "travel"}, p.limits);
+  RunSection<std::remove_reference_t<decltype((p.run_plant))>> run{p.run_plant, p.run_profile};
+  a.section({"run", "", "files the daemon runs when the command line names none"}, run);
+}
+
+}  // namespace stagectl
