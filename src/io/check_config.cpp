@@ -1,8 +1,21 @@
+// `stagectl check-config FILE` (check_config.hpp): load, cross-check, construct every
+// component, then the warnings a motion-control engineer wants to see before a run.
+
 #include "stagectl/io/check_config.hpp"
 
+#include <cmath>
 #include <exception>
+#include <optional>
 
+#include "config_yaml.hpp"
+#include "stagectl/config/derived.hpp"
+#include "stagectl/control/safety.hpp"
+#include "stagectl/control/servo.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/learning/learner.hpp"
+#include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/protocol/codec.hpp"
+#include "stagectl/trajectory/profile.hpp"
 
 namespace stagectl {
 
@@ -25,13 +38,104 @@ int ConfigCheckReport::exit_code() const {
   return has_warnings() ? 1 : 0;
 }
 
+namespace {
+
+using config_yaml::num;
+
+void warn(ConfigCheckReport& report, const ControllerConfig& config, const std::string& path,
+          const std::string& message) {
+  report.diagnostics.push_back(
+      {ConfigDiagnostic::Severity::kWarning, config.source + ": " + path + ": " + message});
+}
+
+// Every component the daemon and the simulator build from the configuration. Throws what
+// their constructors throw.
+void construct_components(const ControllerConfig& config, const std::optional<PlantParams>& plant,
+                          const std::optional<ProfileSpec>& profile) {
+  const double ts = config.loop.sample_time();
+  check_counts_per_meter(config.encoder.counts_per_meter);
+  check_newton_per_count(config.actuator.newton_per_count);
+  const FeedbackController feedback(config.feedback, ts);
+  const SetpointSchedule schedule(profile.value_or(ProfileSpec{}), config.trajectory);
+  const ServoController servo(config.feedback, config.feedforward, schedule, ts);
+  const SafetyMonitor safety(safety_limits_from_config(config));
+  if (config.learning.enabled) {
+    const Learner learner(config.learning, config.feedback, config.feedforward, ts, &schedule);
+  }
+  if (plant) const ChainPlant chain(*plant, ts);
+}
+
+void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
+                  const std::optional<PlantParams>& plant) {
+  // Auto-clear re-enables a drive that tripped; only a drive that is the time master
+  // (lockstep, loop.clock: encoder) stops with the loop, so elsewhere a fault can re-arm a
+  // moving axis without an operator.
+  if (config.safety.auto_clear_s > 0.0 && config.loop.clock != LoopParams::Clock::kEncoder) {
+    warn(report, config, "safety.auto_clear_s",
+         "is " + num(config.safety.auto_clear_s) +
+             " s with loop.clock: timer: a latched fault clears itself while the drive runs on "
+             "its own clock; use 0 (stay latched) unless the setup is lockstep");
+  }
+  const LearningParams& l = config.learning;
+  if (l.enabled) {
+    for (std::size_t i = 0; i < kBasisCount; ++i) {
+      if (!l.learn[i]) continue;
+      const std::string name(kBasisNames[i]);
+      // A trust region much narrower than the instrument's scale clamps θ before the estimate
+      // can move it by one θ^IV (van Keulen et al., eq. (29): θ^IV exceeds the mismatch).
+      const double width = l.theta_max[i] - l.theta_min[i];
+      if (width < std::fabs(l.instruments[i])) {
+        warn(report, config, "learning.trust_region." + name,
+             "is " + num(width) + " wide, narrower than |instruments." + name +
+                 "| = " + num(std::fabs(l.instruments[i])) +
+                 ": theta will sit on the clamp instead of converging");
+      }
+    }
+    // The window must hold a move's worth of samples; fewer than ~20 makes the estimate noisy.
+    if (l.horizon * config.loop.rate_hz < 20.0) {
+      warn(report, config, "learning.horizon",
+           "holds only " + num(l.horizon * config.loop.rate_hz) +
+               " samples; the least-squares estimate will be noisy (20 or more recommended)");
+    }
+  }
+  // One encoder count is the position resolution; a following-error limit within a few counts
+  // trips on quantisation alone.
+  const double count = 1.0 / config.encoder.counts_per_meter;
+  if (config.safety.following_error_limit < 10.0 * count) {
+    warn(report, config, "safety.following_error_limit",
+         "is " + num(config.safety.following_error_limit) + " m, within 10 encoder counts (" +
+             num(count) + " m per count): quantisation alone may trip it");
+  }
+  if (plant && plant->noise_rms > 0.0 &&
+      config.safety.following_error_limit < 10.0 * plant->noise_rms) {
+    warn(report, config, "safety.following_error_limit",
+         "is within 10 × the plant's noise_rms (" + num(plant->noise_rms) +
+             " m): measurement noise alone may trip it");
+  }
+}
+
+}  // namespace
+
 ConfigCheckReport check_config_file(const std::string& path) {
   ConfigCheckReport report;
   try {
     const ControllerConfig config = load_controller_config(path);
-    if (!config.run_plant.empty())
-      check_loop_stable(config, load_plant_config(config.run_plant), config.run_plant);
-    if (!config.run_profile.empty()) load_profile(config.run_profile);
+    std::optional<PlantParams> plant;
+    std::optional<ProfileSpec> profile;
+    if (!config.run_plant.empty()) {
+      plant = load_plant_config(config.run_plant);
+      check_loop_stable(config, *plant, config.run_plant);
+    }
+    if (!config.run_profile.empty()) profile = load_profile(config.run_profile);
+    try {
+      construct_components(config, plant, profile);
+    } catch (const std::exception& e) {
+      // A loader rule is missing if this happens: say where the configuration came from.
+      report.diagnostics.push_back(
+          {ConfigDiagnostic::Severity::kError, config.source + ": (construction): " + e.what()});
+      return report;
+    }
+    add_warnings(report, config, plant);
   } catch (const std::exception& e) {
     report.diagnostics.push_back({ConfigDiagnostic::Severity::kError, e.what()});
   }

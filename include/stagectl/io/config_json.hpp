@@ -1,0 +1,26 @@
+#pragma once
+// The running configuration as JSON, the key paths two configurations differ in (for a live
+// reload), and the key table of docs/configuration.md: all from the one description of the
+// parameters (the *_schema.hpp headers). Start-up and tooling code; never on the loop thread.
+
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "stagectl/config/config.hpp"
+
+namespace stagectl {
+
+// Every key of the controller file with its value (unset optional values are null).
+nlohmann::json config_to_json(const ControllerConfig& config);
+nlohmann::json plant_to_json(const PlantParams& plant);
+nlohmann::json profile_to_json(const ProfileSpec& profile);
+
+// The key paths ("feedback.notches[1].pole_damping") whose values differ, in file order.
+std::vector<std::string> config_diff(const ControllerConfig& a, const ControllerConfig& b);
+
+// The markdown key tables (controller, plant and profile files) that docs/configuration.md
+// holds between its "BEGIN KEY TABLE" and "END KEY TABLE" marker comments.
+std::string config_key_tables();
+
+}  // namespace stagectl
