@@ -59,7 +59,11 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
   const SetpointSchedule schedule(profile.value_or(ProfileSpec{}), config.trajectory);
   const ServoController servo(config.feedback, config.feedforward, schedule, ts);
   const SafetyMonitor safety(safety_limits_from_config(config));
-  if (config.learning.enabled) {
+  // A lowpass estimator without lowpass_gain derives C from the profile: without run.profile
+  // the profile comes from the command line, and the daemon checks it then.
+  const bool gain_from_profile =
+      config.learning.estimator == EstimatorKind::kLowpass && config.learning.lowpass_gain.empty();
+  if (config.learning.enabled && (profile || !gain_from_profile)) {
     const Learner learner(config.learning, config.feedback, config.feedforward, ts, &schedule);
   }
   if (plant) const ChainPlant chain(*plant, ts);
@@ -77,6 +81,12 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
              "its own clock; use 0 (stay latched) unless the setup is lockstep");
   }
   const LearningParams& l = config.learning;
+  if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
+      config.run_profile.empty()) {
+    warn(report, config, "learning.lowpass_gain",
+         "is not given and run.profile names no profile: the lowpass gain C comes from the "
+         "profile given at start, which must move (the learner is not constructed here)");
+  }
   if (l.enabled) {
     for (std::size_t i = 0; i < kBasisCount; ++i) {
       if (!l.learn[i]) continue;

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "stagectl/control/loop_analysis.hpp"
+#include "stagectl/learning/regressor.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 
 namespace stagectl::config_checks {
@@ -106,7 +107,10 @@ void check_rx_window(const LoopParams& loop, const ReadContext& ctx) {
 void check_filters_below_nyquist(const ControllerConfig& config, const ReadContext& ctx) {
   const Range r = below_nyquist(config.loop.rate_hz);
   const auto check = [&](const std::string& path, double f) {
-    if (ctx.has(path) && !r.contains(f)) ctx.blame(path, schema::out_of_range(r, f));
+    if (ctx.has(path) && !r.contains(f)) {
+      ctx.blame(path, schema::out_of_range(r, f) + " (below Nyquist, loop.rate_hz / 2 = " +
+                          num(config.loop.rate_hz / 2.0) + " Hz)");
+    }
   };
   check("feedback.lowpass.frequency_hz", config.feedback.lowpass.frequency_hz);
   for (std::size_t i = 0; i < config.feedback.notches.size(); ++i) {
@@ -257,7 +261,9 @@ void check_rigid_body_stable(const ControllerConfig& config, const ReadContext& 
     analysis = analyze_loop(
         controller, rigid_body_plant(config.feedforward.mass, config.feedforward.damping, ts));
   } catch (const std::invalid_argument& e) {
-    ctx.blame("feedback", std::string("rejected by the controller: ") + e.what());
+    ctx.blame("feedback", std::string("rejected by the controller with the rigid-body model of "
+                                      "feedforward.mass = ") +
+                              num(config.feedforward.mass) + " kg: " + e.what());
   }
   if (!analysis.stable) {
     ctx.blame("feedback",
@@ -268,6 +274,25 @@ void check_rigid_body_stable(const ControllerConfig& config, const ReadContext& 
                   " s (van Keulen et al., Assumption 2), but the closed loop is unstable: "
                   "largest closed-loop pole |z| = " +
                   approx(analysis.max_pole_magnitude) + " >= 1");
+  }
+}
+
+// The regressors' model loop (learning.model over feedforward and feedback) must be stable
+// too (van Keulen et al., Assumption 2); the same RegressorBank the Learner builds decides.
+void check_learning_model_stable(const ControllerConfig& config, const ReadContext& ctx) {
+  const LearningParams& p = config.learning;
+  if (!p.enabled) return;
+  FeedbackParams fb = config.feedback;
+  if (p.model.pid) fb.pid = *p.model.pid;
+  if (p.model.lowpass) fb.lowpass = *p.model.lowpass;
+  try {
+    const RegressorBank bank(
+        resolve_regressor_model(p.model.mass.value_or(config.feedforward.mass),
+                                p.model.damping.value_or(config.feedforward.damping), fb,
+                                p.model.include_notches),
+        p.learn, p.instruments, config.loop.sample_time());
+  } catch (const std::invalid_argument& e) {
+    ctx.blame(ctx.has("learning.model") ? "learning.model" : "learning", e.what());
   }
 }
 
@@ -304,6 +329,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
     ctx.blame("learning", e.what());
   }
   check_rigid_body_stable(config, ctx);
+  check_learning_model_stable(config, ctx);
 }
 
 void check_plant_chain(PlantParams& p, const ReadContext& ctx) {

@@ -83,8 +83,9 @@ TEST(ConfigSchema, DiffNamesTheChangedKeys) {
   b.feedback.notches[1].pole_damping = 0.2;
   b.learning.adaptation_rate[1] = 1.0;
   b.can.interface = "can0";
-  const std::vector<std::string> expected = {
-      "feedback.notches[1].pole_damping", "learning.adaptation_rate.acceleration", "can.interface"};
+  // Keys in the JSON object's order (alphabetical within each level).
+  const std::vector<std::string> expected = {"can.interface", "feedback.notches[1].pole_damping",
+                                             "learning.adaptation_rate.acceleration"};
   EXPECT_EQ(config_diff(a, b), expected);
   b = a;
   b.feedback.notches.pop_back();
@@ -202,11 +203,11 @@ class KeyCollector {
     out_.push_back({path(f), {"0", "18446744073709551615"}});
   }
   template <class... T>
-  void boolean(T&&...) {}
+  void boolean(const schema::Field&, T&&...) {}
   template <class... T>
-  void text(T&&...) {}
+  void text(const schema::Field&, T&&...) {}
   template <class... T>
-  void choice(T&&...) {}
+  void choice(const schema::Field&, T&&...) {}
   template <class S>
   void section(const schema::Field& f, S& s) {
     KeyCollector sub(path(f) + ".", out_);
@@ -236,7 +237,7 @@ class KeyCollector {
     }
   }
   template <class... T>
-  void custom(T&&...) {}
+  void custom(const schema::Field&, T&&...) {}
 
  private:
   std::string path(const schema::Field& f) const { return prefix_ + std::string(f.key); }
@@ -268,10 +269,10 @@ void set_path(YAML::Node node, const std::string& path, const std::string& value
         child[index] = value;
         return;
       }
-      node = element;
+      node.reset(element);
       pos = close + 2;  // skip "]."
     } else {
-      node = child;
+      node.reset(child);
       pos = next + 1;
     }
   }

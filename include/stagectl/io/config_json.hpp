@@ -16,7 +16,8 @@ nlohmann::json config_to_json(const ControllerConfig& config);
 nlohmann::json plant_to_json(const PlantParams& plant);
 nlohmann::json profile_to_json(const ProfileSpec& profile);
 
-// The key paths ("feedback.notches[1].pole_damping") whose values differ, in file order.
+// The key paths ("feedback.notches[1].pole_damping") whose values differ, in the order of
+// config_to_json (alphabetical within each level).
 std::vector<std::string> config_diff(const ControllerConfig& a, const ControllerConfig& b);
 
 // The markdown key tables (controller, plant and profile files) that docs/configuration.md
