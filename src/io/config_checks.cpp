@@ -11,6 +11,7 @@
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/learning/regressor.hpp"
 #include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/protocol/codec.hpp"
 
 namespace stagectl::config_checks {
 
@@ -131,6 +132,20 @@ void check_force_fits_actuator_field(const ControllerConfig& config, const ReadC
                   num(config.feedback.force_limit / 2147483647.0) +
                   " N so that the force limit fits the 32-bit force field (got " +
                   num(config.actuator.newton_per_count) + ")");
+  }
+}
+
+void check_travel_fits_position_field(const ControllerConfig& config, const ReadContext& ctx) {
+  // The encoder frame carries the position as signed 48-bit counts (docs/protocol.md): the
+  // whole travel must be representable, or the position saturates inside limits.position.
+  const double travel =
+      std::max(std::fabs(config.limits.position_min), std::fabs(config.limits.position_max));
+  const double most = static_cast<double>(kPosition48Max) / travel;
+  if (config.encoder.counts_per_meter > most) {
+    ctx.blame("encoder.counts_per_meter",
+              "must be <= (2^47 - 1) / max(|limits.position|) = " + approx(most) +
+                  " so that the travel fits the 48-bit position field (got " +
+                  num(config.encoder.counts_per_meter) + ")");
   }
 }
 
@@ -311,6 +326,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   check_can_interface(config.can, ctx);
   check_data_bitrate(config.can, ctx);
   check_force_fits_actuator_field(config, ctx);
+  check_travel_fits_position_field(config, ctx);
 
   LearningParams& p = config.learning;
   if (p.model.pid) check_pid_form(*p.model.pid, "learning.model.pid", ctx);

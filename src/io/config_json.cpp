@@ -177,7 +177,7 @@ class DocRows {
     std::vector<std::string> list;
     for (const auto& w : words) list.push_back("`" + std::string(w) + "`");
     row(f, "`" + std::string(words[static_cast<std::size_t>(v)]) + "`",
-        "one of " + schema::join(list, " \\| "));
+        "one of " + schema::join(list, " | "));
   }
   template <class S>
   void section(const Field& f, S& s) {
@@ -210,12 +210,21 @@ class DocRows {
 
  private:
   std::string path(const Field& f) const { return prefix_ + std::string(f.key); }
+  // A '|' inside a cell would end it.
+  static std::string cell(std::string_view text) {
+    std::string out;
+    for (const char c : text) {
+      if (c == '|') out += '\\';
+      out += c;
+    }
+    return out;
+  }
   void row(const Field& f, const std::string& fallback, const std::string& allowed) {
     std::string text = allowed;
     if (!f.also.empty()) text += "; " + std::string(f.also);
     out_ += "| `" + path(f) + "` | " + (f.unit.empty() ? "" : std::string(f.unit)) + " | " +
-            (f.required ? std::string("required") : fallback) + " | " + text + " | " +
-            std::string(f.doc) + " |\n";
+            (f.required ? std::string("required") : fallback) + " | " + cell(text) + " | " +
+            cell(f.doc) + " |\n";
   }
   std::string prefix_;
   std::string& out_;

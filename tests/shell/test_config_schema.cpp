@@ -45,7 +45,7 @@ TEST(ConfigSchema, DocsTableMatchesTheSchema) {
   const std::string path = kRoot + "/docs/configuration.md";
   std::string doc = read(path);
   const auto begin = doc.find(kBegin);
-  const auto end = doc.find(kEnd);
+  auto end = doc.find(kEnd);
   ASSERT_NE(begin, std::string::npos) << "no BEGIN KEY TABLE marker in " << path;
   ASSERT_NE(end, std::string::npos) << "no END KEY TABLE marker in " << path;
   const auto from = begin + std::string(kBegin).size();
@@ -53,6 +53,7 @@ TEST(ConfigSchema, DocsTableMatchesTheSchema) {
   if (std::getenv("STAGECTL_UPDATE_DOCS") != nullptr) {
     doc.replace(from, end - from, table);
     std::ofstream(path) << doc;
+    end = doc.find(kEnd);
   }
   EXPECT_EQ(doc.substr(from, end - from), table)
       << "docs/configuration.md's key table differs from the schema; regenerate it with "
@@ -350,6 +351,29 @@ TEST(ConfigSchema, EveryNumericKeyAtItsRangeEndsLoadsOrIsRefusedAtLoad) {
   }
   EXPECT_GT(accepted, 0);
   EXPECT_GT(refused, 0);
+}
+
+TEST(ConfigSchema, CrossFieldRulesBlameTheirKey) {
+  const std::string base = read(kRoot + "/config/three-body.yaml");
+  const auto error_of = [](const std::string& text) {
+    try {
+      parse_controller_config(text, "c.yaml");
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  // ±0.5 m of travel at 1e15 counts/m needs 5e14 counts: beyond the 48-bit position field.
+  const std::string fine = with(base, "encoder.counts_per_meter", "1.0e14");
+  EXPECT_EQ(error_of(fine), "accepted");
+  const std::string e = error_of(with(base, "encoder.counts_per_meter", "1.0e15"));
+  EXPECT_NE(e.find(": encoder.counts_per_meter: must be <= (2^47 - 1) / max(|limits.position|)"),
+            std::string::npos)
+      << e;
+  // A regressor model the feedback cannot stabilise is refused at learning.model (it would
+  // fail in the Learner's constructor otherwise).
+  const std::string m = error_of(with(base, "learning.model.mass", "1.0e-4"));
+  EXPECT_NE(m.find(": learning.model: "), std::string::npos) << m;
 }
 
 }  // namespace

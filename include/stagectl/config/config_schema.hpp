@@ -46,8 +46,9 @@ void visit_fields(A& a, P& p) {
 
 template <class A, schema::Is<EncoderParams> P>
 void visit_fields(A& a, P& p) {
-  a.number({"counts_per_meter", "1/m", "encoder counts per metre"}, p.counts_per_meter,
-           schema::positive());
+  a.number({"counts_per_meter", "1/m", "encoder counts per metre", false,
+            "<= (2⁴⁷ − 1) / max(|limits.position|)"},
+           p.counts_per_meter, schema::positive());
 }
 
 template <class A, schema::Is<ActuatorParams> P>
