@@ -7,6 +7,7 @@
 #include <exception>
 #include <optional>
 
+#include "config_reader.hpp"
 #include "config_yaml.hpp"
 #include "stagectl/config/derived.hpp"
 #include "stagectl/control/safety.hpp"
@@ -42,10 +43,15 @@ namespace {
 
 using config_yaml::num;
 
-void warn(ConfigCheckReport& report, const ControllerConfig& config, const std::string& path,
-          const std::string& message) {
-  report.diagnostics.push_back(
-      {ConfigDiagnostic::Severity::kWarning, config.source + ": " + path + ": " + message});
+// Where the warnings point: the reading of the file under check.
+struct Warner {
+  ConfigCheckReport& report;
+  const config_yaml::ReadContext& ctx;
+};
+
+void warn(Warner& w, const std::string& path, const std::string& message) {
+  w.report.diagnostics.push_back(
+      {ConfigDiagnostic::Severity::kWarning, w.ctx.where(path) + ": " + path + ": " + message});
 }
 
 // Every component the daemon and the simulator build from the configuration. Throws what
@@ -69,13 +75,13 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
   if (plant) const ChainPlant chain(*plant, ts);
 }
 
-void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
+void add_warnings(Warner& w, const ControllerConfig& config,
                   const std::optional<PlantParams>& plant) {
   // Auto-clear re-enables a drive that tripped; only a drive that is the time master
   // (lockstep, loop.clock: encoder) stops with the loop, so elsewhere a fault can re-arm a
   // moving axis without an operator.
   if (config.safety.auto_clear_s > 0.0 && config.loop.clock != LoopParams::Clock::kEncoder) {
-    warn(report, config, "safety.auto_clear_s",
+    warn(w, "safety.auto_clear_s",
          "is " + num(config.safety.auto_clear_s) +
              " s with loop.clock: timer: a latched fault clears itself while the drive runs on "
              "its own clock; use 0 (stay latched) unless the setup is lockstep");
@@ -83,7 +89,7 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
   const LearningParams& l = config.learning;
   if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
       config.run_profile.empty()) {
-    warn(report, config, "learning.lowpass_gain",
+    warn(w, "learning.lowpass_gain",
          "is not given and run.profile names no profile: the lowpass gain C comes from the "
          "profile given at start, which must move (the learner is not constructed here)");
   }
@@ -95,7 +101,7 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
       // can move it by one θ^IV (van Keulen et al., eq. (29): θ^IV exceeds the mismatch).
       const double width = l.theta_max[i] - l.theta_min[i];
       if (width < std::fabs(l.instruments[i])) {
-        warn(report, config, "learning.trust_region." + name,
+        warn(w, "learning.trust_region." + name,
              "is " + num(width) + " wide, narrower than |instruments." + name +
                  "| = " + num(std::fabs(l.instruments[i])) +
                  ": theta will sit on the clamp instead of converging");
@@ -103,7 +109,7 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
     }
     // The window must hold a move's worth of samples; fewer than ~20 makes the estimate noisy.
     if (l.horizon * config.loop.rate_hz < 20.0) {
-      warn(report, config, "learning.horizon",
+      warn(w, "learning.horizon",
            "holds only " + num(l.horizon * config.loop.rate_hz) +
                " samples; the least-squares estimate will be noisy (20 or more recommended)");
     }
@@ -112,13 +118,13 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
   // trips on quantisation alone.
   const double count = 1.0 / config.encoder.counts_per_meter;
   if (config.safety.following_error_limit < 10.0 * count) {
-    warn(report, config, "safety.following_error_limit",
+    warn(w, "safety.following_error_limit",
          "is " + num(config.safety.following_error_limit) + " m, within 10 encoder counts (" +
              num(count) + " m per count): quantisation alone may trip it");
   }
   if (plant && plant->noise_rms > 0.0 &&
       config.safety.following_error_limit < 10.0 * plant->noise_rms) {
-    warn(report, config, "safety.following_error_limit",
+    warn(w, "safety.following_error_limit",
          "is within 10 × the plant's noise_rms (" + num(plant->noise_rms) +
              " m): measurement noise alone may trip it");
   }
@@ -129,7 +135,8 @@ void add_warnings(ConfigCheckReport& report, const ControllerConfig& config,
 ConfigCheckReport check_config_file(const std::string& path) {
   ConfigCheckReport report;
   try {
-    const ControllerConfig config = load_controller_config(path);
+    config_yaml::ReadContext ctx;
+    const ControllerConfig config = config_yaml::load_controller_config_into(path, ctx);
     std::optional<PlantParams> plant;
     std::optional<ProfileSpec> profile;
     if (!config.run_plant.empty()) {
@@ -145,7 +152,8 @@ ConfigCheckReport check_config_file(const std::string& path) {
           {ConfigDiagnostic::Severity::kError, config.source + ": (construction): " + e.what()});
       return report;
     }
-    add_warnings(report, config, plant);
+    Warner w{report, ctx};
+    add_warnings(w, config, plant);
   } catch (const std::exception& e) {
     report.diagnostics.push_back({ConfigDiagnostic::Severity::kError, e.what()});
   }

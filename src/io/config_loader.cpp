@@ -168,14 +168,26 @@ void read_custom(const Value& v, LimitsParams& p, schema::Custom kind, ReadConte
   p.position_max = bounds[1];
 }
 
-void ReadContext::blame(const std::string& path, const std::string& message) const {
+namespace {
+
+YAML::Mark nearest_mark(const ReadContext& ctx, const std::string& path) {
   std::string at = path;
-  while (!has(at) && !at.empty()) {
+  while (!ctx.has(at) && !at.empty()) {
     const auto cut = at.find_last_of(".[");
     at = cut == std::string::npos ? std::string() : at.substr(0, cut);
   }
-  const auto it = marks.find(at);
-  fail_at(*file, it == marks.end() ? YAML::Mark::null_mark() : it->second, path, message);
+  const auto it = ctx.marks.find(at);
+  return it == ctx.marks.end() ? YAML::Mark::null_mark() : it->second;
+}
+
+}  // namespace
+
+void ReadContext::blame(const std::string& path, const std::string& message) const {
+  fail_at(*file, nearest_mark(*this, path), path, message);
+}
+
+std::string ReadContext::where(const std::string& path) const {
+  return location(*file, nearest_mark(*this, path));
 }
 
 void ReadContext::blame_missing(const std::string& parent, const std::string& key) const {
@@ -200,8 +212,8 @@ S read_document(const std::string& text, const std::string& source, S value, Rea
   return value;
 }
 
-ControllerConfig parse_controller_document(const std::string& text, const std::string& source) {
-  ReadContext ctx;
+ControllerConfig parse_controller_document(const std::string& text, const std::string& source,
+                                           ReadContext& ctx) {
   ControllerConfig config;
   config.source = source;
   config = read_document(text, source, config, ctx);
@@ -231,11 +243,18 @@ ProfileSpec parse_profile_document(const std::string& text, const std::string& s
 
 ControllerConfig parse_controller_config(const std::string& yaml_text,
                                          const std::string& source_name) {
-  return parse_controller_document(yaml_text, source_name);
+  ReadContext ctx;
+  return parse_controller_document(yaml_text, source_name, ctx);
 }
 
 ControllerConfig load_controller_config(const std::string& path) {
-  return parse_controller_document(config_yaml::read_file(path), path);
+  ReadContext ctx;
+  return parse_controller_document(config_yaml::read_file(path), path, ctx);
+}
+
+ControllerConfig config_yaml::load_controller_config_into(const std::string& path,
+                                                          ReadContext& ctx) {
+  return parse_controller_document(config_yaml::read_file(path), path, ctx);
 }
 
 PlantParams parse_plant_config(const std::string& yaml_text, const std::string& source_name) {

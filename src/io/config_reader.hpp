@@ -26,9 +26,15 @@ struct ReadContext {
   bool is_mapping(const std::string& path) const { return allowed.count(path) != 0; }
   // Fails at `path`'s own position, or at the nearest enclosing key that was given.
   [[noreturn]] void blame(const std::string& path, const std::string& message) const;
+  // "file:line:col" of `path`, or of the nearest enclosing key that was given.
+  std::string where(const std::string& path) const;
   // "missing required key …" at the mapping `parent` (which should hold it).
   [[noreturn]] void blame_missing(const std::string& parent, const std::string& key) const;
 };
+
+// load_controller_config that also returns what the reading left (for check_config's
+// warnings). `path` must outlive ctx.
+ControllerConfig load_controller_config_into(const std::string& path, ReadContext& ctx);
 
 // Collects the keys a visit_fields names, in order.
 class KeyLister {

@@ -148,7 +148,9 @@ TEST(ConfigSchema, CheckConfigExitCodes) {
       check_config_file(write("cc_warn.yaml", base + "safety: {auto_clear_s: 0.5}\n"));
   EXPECT_EQ(warned.exit_code(), 1);
   ASSERT_FALSE(warned.diagnostics.empty());
-  EXPECT_NE(warned.diagnostics[0].message.find("safety.auto_clear_s"), std::string::npos);
+  EXPECT_NE(warned.diagnostics[0].message.find("cc_warn.yaml:29:24: safety.auto_clear_s: is 0.5 s"),
+            std::string::npos)
+      << warned.diagnostics[0].message;
   const ConfigCheckReport bad =
       check_config_file(write("cc_bad.yaml", base + "safety: {auto_clear_s: -1}\n"));
   EXPECT_EQ(bad.exit_code(), 2);
