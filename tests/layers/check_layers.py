@@ -33,7 +33,8 @@ ALLOWED = {
     "can/linux": ["schema", "can", "protocol", "concurrency", "os"],
     "io": CORE,
     "emulator": CORE + ["os", "can/linux"],
-    "runtime": CORE + ["os", "can/linux", "io", "emulator"],
+    # The daemon runs the servo session, not the simulator: it includes nothing from sim.
+    "runtime": [l for l in CORE if l != "sim"] + ["os", "can/linux", "io", "emulator"],
     "apps": CORE + SHELL,
 }
 
