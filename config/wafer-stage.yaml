@@ -21,3 +21,6 @@ learning:
   instruments: {velocity: 50.0, acceleration: 22.3, jerk: 3.0e-3}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
+# The plant and profile the daemon plays with the embedded emulator when the command line names
+# none; check-config also derives the default low-pass gain C from this profile.
+run: {plant: plant/wafer-stage.yaml, profile: profiles/wafer-stage.yaml}

@@ -3,6 +3,7 @@
 
 #include <Eigen/Eigenvalues>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -95,8 +96,17 @@ RegressorBank::RegressorBank(const RegressorModel& model,
     Acl.bottomLeftCorner(nc, 2) = -c.B * Cp;
     Acl.bottomRightCorner(nc, nc) = c.A;
   }
-  Eigen::EigenSolver<Eigen::MatrixXd> es(Acl, false);
-  spectral_radius_ = es.eigenvalues().cwiseAbs().maxCoeff();
+  // A model whose sampled matrices overflow (e.g. a mass of a few ulps) has no meaningful
+  // spectrum: Eigen's solver and maxCoeff give arbitrary values on inf/NaN, so such a model is
+  // refused as unstable rather than judged by chance.
+  spectral_radius_ = std::numeric_limits<double>::infinity();
+  if (Acl.allFinite()) {
+    Eigen::EigenSolver<Eigen::MatrixXd> es(Acl, false);
+    const Eigen::VectorXd magnitudes = es.eigenvalues().cwiseAbs();
+    if (es.info() == Eigen::Success && !magnitudes.hasNaN()) {
+      spectral_radius_ = magnitudes.maxCoeff();
+    }
+  }
   if (!(spectral_radius_ < 1.0)) {
     throw std::invalid_argument(
         "learning.model: the regressor model loop (rigid body m̂ = " + std::to_string(model.mass) +
