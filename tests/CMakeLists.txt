@@ -1,6 +1,13 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# tests/support: the allocation guard of the no-allocation tests. Linked into every test program;
+# being a static library, it enters (and replaces the allocation functions of) only the programs
+# that use it.
+add_library(stagectl_test_support STATIC ${CMAKE_CURRENT_SOURCE_DIR}/support/alloc_guard.cpp)
+target_include_directories(stagectl_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(stagectl_test_support PRIVATE stagectl_warnings)
+
 # One test program per file. tests/core/* link the pure core alone; tests/shell/* link the
 # Linux shell. Tests find the repository's config files through STAGECTL_SOURCE_DIR.
 function(stagectl_add_test_dir dir lib)
@@ -8,7 +15,8 @@ function(stagectl_add_test_dir dir lib)
   foreach(src IN LISTS test_sources)
     get_filename_component(name ${src} NAME_WE)
     add_executable(${name} ${src})
-    target_link_libraries(${name} PRIVATE ${lib} GTest::gtest GTest::gtest_main stagectl_warnings)
+    target_link_libraries(${name} PRIVATE ${lib} stagectl_test_support GTest::gtest GTest::gtest_main
+                                          stagectl_warnings)
     target_compile_definitions(${name} PRIVATE STAGECTL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})

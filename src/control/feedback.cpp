@@ -138,13 +138,13 @@ FeedbackController::FeedbackController(const FeedbackParams& params, double samp
   filters_ = SosCascade(std::move(sections));
 }
 
-double FeedbackController::rt_preview_filters(double input) const {
+double FeedbackController::rt_preview_filters(double input) const noexcept {
   // Output of each TDF-II section is b0·in + s1: a pure function of the current state.
   for (const auto& section : filters_.sections()) input = section.b0 * input + section.s1;
   return input;
 }
 
-FeedbackOutput FeedbackController::rt_step(double error, double feedforward) {
+FeedbackOutput FeedbackController::rt_step(double error, double feedforward) noexcept {
   // Proportional/derivative part (with the low-pass: everything except the pure integral).
   double linear = 0.0;
   if (has_lowpass_) {

@@ -10,7 +10,8 @@ ServoController::ServoController(const FeedbackParams& feedback,
       schedule_(schedule),
       sample_time_(sample_time) {}
 
-ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position, const Theta& theta) {
+ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
+                                     const Theta& theta) noexcept {
   ServoCycle cycle;
   // Time from the integer cycle count, not an accumulated sum, so that t_k is exact for
   // arbitrarily long runs.

@@ -48,22 +48,22 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
   if (settings.jitter_us < 0.0) throw std::invalid_argument("emulator: jitter_us must be ≥ 0");
 }
 
-void EmulatorCore::rt_activate_fault(EmulatorFault fault) noexcept {
+void EmulatorCore::drive_activate_fault(EmulatorFault fault) noexcept {
   if (fault == EmulatorFault::kNone) return;
   active_ = fault;
   corrupt_pending_ = fault == EmulatorFault::kCorrupt;
   ++counters_.faults_injected;
 }
 
-void EmulatorCore::rt_check_fault_schedule() noexcept {
+void EmulatorCore::drive_check_fault_schedule() noexcept {
   if (settings_.fault_after_cycles >= 0 && cycle_ == settings_.fault_after_cycles &&
       active_ == EmulatorFault::kNone) {
-    rt_activate_fault(settings_.fault);
+    drive_activate_fault(settings_.fault);
   }
 }
 
-bool EmulatorCore::rt_encoder_frame(CanFrame& out) noexcept {
-  rt_check_fault_schedule();
+bool EmulatorCore::drive_encoder_frame(CanFrame& out) noexcept {
+  drive_check_fault_schedule();
   if (active_ == EmulatorFault::kStop) return false;
   EncoderMessage message;
   // The same quantisation as `stagectl sim` (stagectl/protocol/scaling.hpp).
@@ -80,9 +80,9 @@ bool EmulatorCore::rt_encoder_frame(CanFrame& out) noexcept {
   return true;
 }
 
-bool EmulatorCore::rt_offer(const CanFrame& frame) noexcept {
+bool EmulatorCore::drive_offer(const CanFrame& frame) noexcept {
   ActuatorMessage message;
-  if (classifier_.rt_classify(frame, message) != FrameKind::kOk) {
+  if (classifier_.drive_classify(frame, message) != FrameKind::kOk) {
     ++counters_.actuator_rejected;
     return false;
   }
@@ -99,14 +99,14 @@ bool EmulatorCore::rt_offer(const CanFrame& frame) noexcept {
   return true;
 }
 
-void EmulatorCore::rt_step() noexcept {
+void EmulatorCore::drive_step() noexcept {
   if (!enable_) ++counters_.disabled_cycles;
   plant_.step(enable_ ? force_ : 0.0);
   ++cycle_;
   ++counters_.cycles;
 }
 
-std::int64_t EmulatorCore::rt_jitter_ns() noexcept {
+std::int64_t EmulatorCore::drive_jitter_ns() noexcept {
   if (active_ != EmulatorFault::kJitter || settings_.jitter_us <= 0.0) return 0;
   std::uniform_real_distribution<double> delay(0.0, settings_.jitter_us * 1e3);
   return static_cast<std::int64_t>(delay(jitter_rng_));
@@ -119,29 +119,29 @@ EmulatorCounters EmulatorCore::counters() const noexcept {
 EmulatorRunner::EmulatorRunner(EmulatorCore& core, CanTransport& transport)
     : core_(core), transport_(transport) {}
 
-bool EmulatorRunner::rt_stopping(const std::atomic<bool>* external_stop) const noexcept {
+bool EmulatorRunner::drive_stopping(const std::atomic<bool>* external_stop) const noexcept {
   if (stop_.load(std::memory_order_relaxed)) return true;
   if (external_stop && external_stop->load(std::memory_order_relaxed)) return true;
   const std::int64_t max = core_.settings().max_cycles;
   return max > 0 && core_.cycle() >= max;
 }
 
-void EmulatorRunner::rt_poll_fault_request() noexcept {
+void EmulatorRunner::drive_poll_fault_request() noexcept {
   const std::uint32_t requests = fault_requests_.load(std::memory_order_relaxed);
   if (requests != fault_requests_seen_) {
     fault_requests_seen_ = requests;
     const EmulatorFault fault = core_.settings().fault == EmulatorFault::kNone
                                     ? EmulatorFault::kStop
                                     : core_.settings().fault;
-    core_.rt_activate_fault(fault);
+    core_.drive_activate_fault(fault);
   }
 }
 
-bool EmulatorRunner::rt_send_encoder() noexcept {
+bool EmulatorRunner::drive_send_encoder() noexcept {
   CanFrame frame;
-  if (!core_.rt_encoder_frame(frame)) return false;
-  const std::int64_t jitter = core_.rt_jitter_ns();
-  if (jitter > 0) rt_sleep_until(monotonic_ns() + jitter);
+  if (!core_.drive_encoder_frame(frame)) return false;
+  const std::int64_t jitter = core_.drive_jitter_ns();
+  if (jitter > 0) sleep_until_ns(monotonic_ns() + jitter);
   if (transport_.rt_send(frame) != TxStatus::kOk) return false;
   return true;
 }
@@ -156,16 +156,16 @@ EmulatorCounters EmulatorRunner::counters() const noexcept {
 void EmulatorRunner::run(const std::atomic<bool>* external_stop) noexcept {
   running_.store(true, std::memory_order_relaxed);
   if (core_.settings().lockstep) {
-    rt_run_lockstep(external_stop);
+    drive_run_lockstep(external_stop);
   } else {
-    rt_run_realtime(external_stop);
+    drive_run_realtime(external_stop);
   }
   running_.store(false, std::memory_order_relaxed);
 }
 
 // Lockstep: send encoder frame k, wait for the actuator frame echoing k, apply that force for
 // one period, step. Deterministic: the plant sees exactly the forces of the daemon's cycles.
-void EmulatorRunner::rt_run_lockstep(const std::atomic<bool>* external_stop) noexcept {
+void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) noexcept {
   const auto resend_ns = static_cast<std::int64_t>(core_.settings().resend_timeout_s * 1e9);
   constexpr std::int64_t kPollNs = 10'000'000;  // stop-flag latency while waiting
   const auto* consumed = core_.settings().pace_consumed;
@@ -174,50 +174,51 @@ void EmulatorRunner::rt_run_lockstep(const std::atomic<bool>* external_stop) noe
   const std::int64_t min_period_ns =
       max_rate > 0.0 ? static_cast<std::int64_t>(std::llround(1e9 / max_rate)) : 0;
   std::int64_t next_send_ns = monotonic_ns();
-  while (!rt_stopping(external_stop)) {
-    rt_poll_fault_request();
+  while (!drive_stopping(external_stop)) {
+    drive_poll_fault_request();
     if (min_period_ns > 0) {
-      rt_sleep_until(next_send_ns);
+      sleep_until_ns(next_send_ns);
       // No catch-up bursts after a stall: the next slot is at least a period from now.
       next_send_ns = std::max(next_send_ns + min_period_ns, monotonic_ns());
     }
     if (consumed && produced) {
       while (consumed->load(std::memory_order_acquire) <
                  produced->load(std::memory_order_acquire) &&
-             !rt_stopping(external_stop)) {
-        rt_sleep_until(monotonic_ns() + 5'000);
+             !drive_stopping(external_stop)) {
+        sleep_until_ns(monotonic_ns() + 5'000);
       }
     }
-    if (!rt_send_encoder()) {
+    if (!drive_send_encoder()) {
       if (core_.active_fault() == EmulatorFault::kStop) {
-        rt_sleep_until(monotonic_ns() + kPollNs);  // silent drive: idle until stopped
+        sleep_until_ns(monotonic_ns() + kPollNs);  // silent drive: idle until stopped
         continue;
       }
       ++tx_failures_;
     }
     std::int64_t sent_at = monotonic_ns();
     bool answered = false;
-    while (!answered && !rt_stopping(external_stop)) {
+    while (!answered && !drive_stopping(external_stop)) {
       const std::int64_t now = monotonic_ns();
       if (now - sent_at >= resend_ns) {
         ++resends_;
-        rt_send_encoder();
+        drive_send_encoder();
         sent_at = monotonic_ns();
         continue;
       }
       CanFrame frame;
       const std::int64_t wait = std::min(kPollNs, sent_at + resend_ns - now);
-      if (transport_.rt_receive(frame, wait) == RxStatus::kFrame) answered = core_.rt_offer(frame);
+      if (transport_.rt_receive(frame, wait) == RxStatus::kFrame)
+        answered = core_.drive_offer(frame);
     }
     if (!answered) break;
-    core_.rt_step();
+    core_.drive_step();
     cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
   }
 }
 
 // Real-time mode: on its own clock (phased to the daemon's grid), send the current sample,
 // wait a bounded time for the force answering it, step with the newest force received.
-void EmulatorRunner::rt_run_realtime(const std::atomic<bool>* external_stop) noexcept {
+void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) noexcept {
   const auto period_ns =
       static_cast<std::int64_t>(std::llround(core_.settings().sample_time * 1e9));
   const auto offset_ns =
@@ -226,10 +227,10 @@ void EmulatorRunner::rt_run_realtime(const std::atomic<bool>* external_stop) noe
                                                    static_cast<double>(period_ns));
   PeriodicTimer timer(period_ns);
   timer.start(next_grid_deadline(monotonic_ns() + period_ns, period_ns, offset_ns));
-  while (!rt_stopping(external_stop)) {
-    const TimerTick tick = timer.rt_wait_next();
-    rt_poll_fault_request();
-    if (!rt_send_encoder() && core_.active_fault() != EmulatorFault::kStop) ++tx_failures_;
+  while (!drive_stopping(external_stop)) {
+    const TimerTick tick = timer.wait_next();
+    drive_poll_fault_request();
+    if (!drive_send_encoder() && core_.active_fault() != EmulatorFault::kStop) ++tx_failures_;
     CanFrame frame;
     bool answered = false;
     const std::int64_t deadline = tick.deadline_ns + window_ns;
@@ -237,10 +238,10 @@ void EmulatorRunner::rt_run_realtime(const std::atomic<bool>* external_stop) noe
       const std::int64_t remaining = deadline - monotonic_ns();
       if (remaining <= 0) break;
       if (transport_.rt_receive(frame, remaining) != RxStatus::kFrame) break;
-      if (core_.rt_offer(frame)) answered = core_.last_echo_current();
+      if (core_.drive_offer(frame)) answered = core_.last_echo_current();
     }
-    while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.rt_offer(frame);
-    core_.rt_step();
+    while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
+    core_.drive_step();
     cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
   }
 }

@@ -10,36 +10,6 @@
 
 namespace stagectl {
 
-Eigen::MatrixXd matrix_exponential(const Eigen::MatrixXd& M) {
-  // Scaling and squaring: exp(M) = exp(M / 2^s)^(2^s) with ‖M / 2^s‖ ≤ 0.5, where a Taylor
-  // series of 20 terms is accurate to far below double precision.
-  const double norm = M.cwiseAbs().rowwise().sum().maxCoeff();
-  int squarings = 0;
-  if (norm > 0.5) squarings = static_cast<int>(std::ceil(std::log2(norm / 0.5)));
-  const Eigen::MatrixXd X = M / std::ldexp(1.0, squarings);
-  Eigen::MatrixXd term = Eigen::MatrixXd::Identity(M.rows(), M.cols());
-  Eigen::MatrixXd result = term;
-  for (int n = 1; n <= 20; ++n) {
-    term = term * X / static_cast<double>(n);
-    result += term;
-  }
-  for (int i = 0; i < squarings; ++i) result = result * result;
-  return result;
-}
-
-void zoh_discretise(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double sample_time,
-                    Eigen::MatrixXd& Ad, Eigen::MatrixXd& Bd) {
-  // exp([[A, B], [0, 0]] Ts) = [[Ad, Bd], [0, I]].
-  const Eigen::Index n = A.rows();
-  const Eigen::Index m = B.cols();
-  Eigen::MatrixXd M = Eigen::MatrixXd::Zero(n + m, n + m);
-  M.topLeftCorner(n, n) = A * sample_time;
-  M.topRightCorner(n, m) = B * sample_time;
-  const Eigen::MatrixXd E = matrix_exponential(M);
-  Ad = E.topLeftCorner(n, n);
-  Bd = E.topRightCorner(n, m);
-}
-
 namespace {
 std::complex<double> adaptation_response(const AdaptationSystem& system, double omega) {
   // F(jω) = −C (jωI − A)⁻¹ B (van Keulen et al., eq. (35)).

@@ -155,7 +155,7 @@ std::int64_t monotonic_ns() noexcept {
   return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
 }
 
-void rt_sleep_until(std::int64_t deadline_ns) noexcept {
+void sleep_until_ns(std::int64_t deadline_ns) noexcept {
   timespec ts{};
   ts.tv_sec = static_cast<time_t>(deadline_ns / 1'000'000'000);
   ts.tv_nsec = static_cast<long>(deadline_ns % 1'000'000'000);
@@ -190,7 +190,7 @@ void PeriodicTimer::start(std::int64_t first_deadline_ns) noexcept {
   skipped_ = 0;
 }
 
-TimerTick PeriodicTimer::rt_wait_next() noexcept {
+TimerTick PeriodicTimer::wait_next() noexcept {
   TimerTick tick;
   const std::int64_t now = monotonic_ns();
   // Tolerate a wake-up slightly behind: only deadlines more than half a period gone are
@@ -203,7 +203,7 @@ TimerTick PeriodicTimer::rt_wait_next() noexcept {
     index_ += skip;
   }
   tick.skipped = skip;
-  rt_sleep_until(next_deadline_ns_);
+  sleep_until_ns(next_deadline_ns_);
   tick.index = index_;
   tick.deadline_ns = next_deadline_ns_;
   tick.wake_ns = monotonic_ns();

@@ -18,10 +18,6 @@ constexpr int kMaxSubsteps = 1000;
 constexpr double kMaxDelaySamples = 1000.0;
 // Mass drift cannot make a mass vanish: the scale is held at or above this value.
 constexpr double kMinMassScale = 0.05;
-// Taylor degree of the matrix exponential after scaling to ‖X‖₁ ≤ 1/2: the truncation error
-// is below 0.5¹⁹/19! ≈ 1e-23, far under double precision.
-constexpr int kTaylorDegree = 18;
-
 void require(bool condition, const std::string& message) {
   if (!condition) throw std::invalid_argument("plant: " + message);
 }
@@ -32,50 +28,6 @@ bool finite(double value) {
 
 std::size_t body_count(const PlantParams& p) {
   return p.masses.size();
-}
-
-// out = a * b with plain loops: allocation-free by construction (small matrices only).
-void multiply_into(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b, Eigen::MatrixXd& out) {
-  const Eigen::Index rows = a.rows(), cols = b.cols(), inner = a.cols();
-  for (Eigen::Index j = 0; j < cols; ++j) {
-    for (Eigen::Index i = 0; i < rows; ++i) {
-      double sum = 0.0;
-      for (Eigen::Index k = 0; k < inner; ++k) sum += a(i, k) * b(k, j);
-      out(i, j) = sum;
-    }
-  }
-}
-
-// result = exp(x) by scaling and squaring with a Taylor series. x is overwritten. All four
-// matrices are square of the same size and pre-allocated; nothing is allocated here, so the
-// plant may re-discretise inside step() (mass drift).
-void expm_in_place(Eigen::MatrixXd& x, Eigen::MatrixXd& term, Eigen::MatrixXd& tmp,
-                   Eigen::MatrixXd& result) {
-  const Eigen::Index size = x.rows();
-  double norm = 0.0;
-  for (Eigen::Index j = 0; j < size; ++j) {
-    double column = 0.0;
-    for (Eigen::Index i = 0; i < size; ++i) column += std::abs(x(i, j));
-    norm = std::max(norm, column);
-  }
-  int squarings = 0;
-  while (norm > 0.5 && squarings < 60) {
-    norm *= 0.5;
-    ++squarings;
-  }
-  x *= std::ldexp(1.0, -squarings);
-  result.setIdentity();
-  term.setIdentity();
-  for (int k = 1; k <= kTaylorDegree; ++k) {
-    multiply_into(term, x, tmp);
-    term.swap(tmp);
-    term /= static_cast<double>(k);
-    result += term;
-  }
-  for (int i = 0; i < squarings; ++i) {
-    multiply_into(result, result, tmp);
-    result.swap(tmp);
-  }
 }
 
 // Adds the stiffness and damping matrices of the chain (and the viscous friction to ground
@@ -287,10 +239,9 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
     Ad_[i] = Eigen::MatrixXd::Identity(2 * n_, 2 * n_);
     Bd_[i] = Eigen::VectorXd::Zero(2 * n_);
   }
-  exp_x_ = Eigen::MatrixXd::Zero(2 * n_ + 1, 2 * n_ + 1);
-  exp_term_ = exp_x_;
-  exp_tmp_ = exp_x_;
-  exp_result_ = exp_x_;
+  augmented_ = Eigen::MatrixXd::Zero(2 * n_ + 1, 2 * n_ + 1);
+  // Only mass drift re-discretises inside step(); only it needs the allocation-free exponential.
+  if (params_.mass_drift_per_s != 0.0) step_exponential_ = FixedSizeExponential(2 * n_ + 1);
   state_scale_ = balancing_scale(params_, sample_time_);
   nonlinear_ = has_nonlinear_effects(params_);
   substeps_ = choose_substeps(params_, sample_time_);
@@ -322,16 +273,19 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
                                                     static_cast<double>(kRediscretiseInterval) *
                                                     sample_time_);
   }
-  rediscretise();
+  discretise(false);
   update_measurement();
 }
 
-void ChainPlant::rediscretise() {
+void ChainPlant::discretise(bool in_step) {
   for (std::size_t i = 0; i < kPieceCount; ++i) {
     if (piece_length_[i] <= 0.0) continue;
-    fill_augmented(params_, mass_scale_, state_scale_, piece_length_[i], exp_x_);
-    expm_in_place(exp_x_, exp_term_, exp_tmp_, exp_result_);
-    extract_discrete(exp_result_, n_, state_scale_, Ad_[i], Bd_[i]);
+    fill_augmented(params_, mass_scale_, state_scale_, piece_length_[i], augmented_);
+    if (in_step) {
+      extract_discrete(step_exponential_.compute(augmented_), n_, state_scale_, Ad_[i], Bd_[i]);
+    } else {
+      extract_discrete(matrix_exponential(augmented_), n_, state_scale_, Ad_[i], Bd_[i]);
+    }
   }
 }
 
@@ -357,7 +311,7 @@ void ChainPlant::step(double force_command) {
     const double block_mid =
         time_ + 0.5 * static_cast<double>(kRediscretiseInterval) * sample_time_;
     mass_scale_ = std::max(kMinMassScale, 1.0 + params_.mass_drift_per_s * block_mid);
-    rediscretise();
+    discretise(true);
   }
   const std::size_t length = delay_line_.size();
   delay_line_[delay_head_] = force_command;
@@ -439,10 +393,9 @@ void ChainPlant::set_state(const Eigen::VectorXd& positions, const Eigen::Vector
 
 StateSpace ChainPlant::discrete_state_space() const {
   Eigen::MatrixXd x = Eigen::MatrixXd::Zero(2 * n_ + 1, 2 * n_ + 1);
-  Eigen::MatrixXd term = x, tmp = x, result = x;
   const double scale = balancing_scale(params_, sample_time_);
   fill_augmented(params_, 1.0, scale, sample_time_, x);
-  expm_in_place(x, term, tmp, result);
+  const Eigen::MatrixXd result = matrix_exponential(x);
   StateSpace ss;
   ss.A.resize(2 * n_, 2 * n_);
   ss.B.resize(2 * n_, 1);
@@ -465,10 +418,8 @@ StateSpace ChainPlant::delayed_discrete_state_space() const {
     bd = Eigen::VectorXd::Zero(ns);
     if (length <= 0.0) return;
     Eigen::MatrixXd x = Eigen::MatrixXd::Zero(ns + 1, ns + 1);
-    Eigen::MatrixXd term = x, tmp = x, result = x;
     fill_augmented(params_, 1.0, scale, length, x);
-    expm_in_place(x, term, tmp, result);
-    extract_discrete(result, n_, scale, ad, bd);
+    extract_discrete(matrix_exponential(x), n_, scale, ad, bd);
   };
   Eigen::MatrixXd a_f, a_g;
   Eigen::VectorXd b_f, b_g;

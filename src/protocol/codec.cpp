@@ -262,8 +262,8 @@ FrameKind EncoderFrameClassifier::rt_classify(const CanFrame& frame, EncoderMess
 ActuatorFrameClassifier::ActuatorFrameClassifier(int node_id)
     : node_id_(checked_node_id(node_id)) {}
 
-FrameKind ActuatorFrameClassifier::rt_classify(const CanFrame& frame,
-                                               ActuatorMessage& out) noexcept {
+FrameKind ActuatorFrameClassifier::drive_classify(const CanFrame& frame,
+                                                  ActuatorMessage& out) noexcept {
   const FrameKind kind = kind_of(decode_actuator(frame, node_id_, out));
   counters_.rt_count(kind);
   return kind;

@@ -156,7 +156,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       }
       rt_report_promise.set_value(report);
       while (!go.load(std::memory_order_acquire) && !abort.load(std::memory_order_acquire)) {
-        rt_sleep_until(monotonic_ns() + 1'000'000);
+        sleep_until_ns(monotonic_ns() + 1'000'000);
       }
       if (!abort.load(std::memory_order_acquire)) d.loop->rt_run(stop);
       rt_done.store(true, std::memory_order_release);

@@ -103,7 +103,7 @@ void LearningWorker::run(const std::atomic<bool>& rt_done, std::int64_t idle_ns)
     const bool done = rt_done.load(std::memory_order_acquire);
     if (drain() == 0) {
       if (done) break;
-      rt_sleep_until(monotonic_ns() + idle_ns);
+      sleep_until_ns(monotonic_ns() + idle_ns);
     }
   }
 }

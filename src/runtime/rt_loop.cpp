@@ -160,7 +160,7 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
 // loop.clock timer: our own absolute deadlines; then the newest encoder frame, waiting at most
 // loop.rx_window_us for a fresh one.
 bool RtLoop::rt_cycle_timer_clock() noexcept {
-  const TimerTick tick = timer_.rt_wait_next();
+  const TimerTick tick = timer_.wait_next();
   stats_.wake_latency_ns.record(static_cast<double>(tick.wake_ns - tick.deadline_ns));
   stats_.overruns.store(timer_.overruns(), std::memory_order_relaxed);
   stats_.skipped_periods.store(timer_.skipped_periods(), std::memory_order_relaxed);

@@ -11,8 +11,8 @@
 #include <random>
 #include <vector>
 
-#include "stagectl/protocol/codec.hpp"
 #include "stagectl/can/frame.hpp"
+#include "stagectl/protocol/codec.hpp"
 #include "stagectl/protocol/messages.hpp"
 
 namespace stagectl {
@@ -416,14 +416,14 @@ TEST(Classifier, CountsEachKindOnce) {
 TEST(Classifier, Actuator) {
   ActuatorFrameClassifier c(2);
   ActuatorMessage m;
-  EXPECT_EQ(c.rt_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
+  EXPECT_EQ(c.drive_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
   EXPECT_EQ(m.force_counts, -5);
   // Same sequence again is fine on the actuator side (timer mode may reuse a sample).
-  EXPECT_EQ(c.rt_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
+  EXPECT_EQ(c.drive_classify(encode_actuator({-5, 9, true}, 2, false), m), FrameKind::kOk);
   CanFrame e = encode_actuator({1, 1, true}, 2, true);
   e.error = true;
-  EXPECT_EQ(c.rt_classify(e, m), FrameKind::kWrongFlags);
-  EXPECT_EQ(c.rt_classify(encode_encoder({1, 1, 0}, 2, true), m), FrameKind::kOtherId);
+  EXPECT_EQ(c.drive_classify(e, m), FrameKind::kWrongFlags);
+  EXPECT_EQ(c.drive_classify(encode_encoder({1, 1, 0}, 2, true), m), FrameKind::kOtherId);
   const FrameCounters n = c.counters();
   EXPECT_EQ(n.ok, 2u);
   EXPECT_EQ(n.wrong_flags, 1u);

@@ -4,7 +4,6 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <complex>
 #include <cstdio>
@@ -15,46 +14,7 @@
 #include <vector>
 
 #include "stagectl/plant/chain_plant.hpp"
-
-// --- Allocation counter: malloc interposition (glibc), so Eigen's std::malloc calls count too.
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define STAGECTL_COUNT_ALLOCATIONS 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
-#define STAGECTL_COUNT_ALLOCATIONS 0
-#endif
-#endif
-#ifndef STAGECTL_COUNT_ALLOCATIONS
-#define STAGECTL_COUNT_ALLOCATIONS 1
-#endif
-
-#if STAGECTL_COUNT_ALLOCATIONS
-namespace {
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-}  // namespace
-extern "C" {
-void* __libc_malloc(std::size_t);
-void* __libc_calloc(std::size_t, std::size_t);
-void* __libc_realloc(void*, std::size_t);
-void __libc_free(void*);
-void* malloc(std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  return __libc_malloc(size);
-}
-void* calloc(std::size_t count, std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  return __libc_calloc(count, size);
-}
-void* realloc(void* pointer, std::size_t size) {
-  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1);
-  return __libc_realloc(pointer, size);
-}
-void free(void* pointer) {
-  __libc_free(pointer);
-}
-}
-#endif
+#include "support/alloc_guard.hpp"
 
 namespace stagectl {
 namespace {
@@ -651,8 +611,10 @@ TEST(ChainPlant, MassDriftScalesTheAccelerationResponse) {
   EXPECT_NEAR(now.snap, -std::pow(4.0 * plant.mass_scale(), 2) * 5.0 / (8.0 * kK), 1e-18);
 }
 
+// The emulator thread and the simulator step the plant every sample: step() allocates nothing,
+// mass-drift re-discretisations included (tests/support/alloc_guard.hpp sees malloc, so Eigen
+// temporaries would count; its control tests are in tests/shell/test_no_alloc.cpp).
 TEST(ChainPlant, StepAllocatesNothingWithEveryEffectOn) {
-#if STAGECTL_COUNT_ALLOCATIONS
   PlantParams p = three_body();
   p.viscous_friction = 2.0;
   p.coulomb_friction = 1.0;
@@ -663,26 +625,20 @@ TEST(ChainPlant, StepAllocatesNothingWithEveryEffectOn) {
   p.quantization = 1e-10;
   ChainPlant plant(p, kTs);
   plant.step(1.0);
-  // Positive control: the counter sees a heap allocation.
-  g_allocations = 0;
-  g_counting = true;
   {
-    std::vector<double> probe(16, 1.0);
-    EXPECT_EQ(probe.size(), 16U);
+    // Positive control: an Eigen temporary inside the guarded region is seen.
+    test_support::AllocGuard guard;
+    const Eigen::VectorXd probe = Eigen::VectorXd::Constant(32, plant.measured_position());
+    const double sum = probe.sum();
+    EXPECT_GE(guard.stop(), 1U);
+    EXPECT_TRUE(std::isfinite(sum));
   }
-  Eigen::VectorXd probe_eigen = Eigen::VectorXd::Zero(32);
-  g_counting = false;
-  EXPECT_GE(g_allocations.load(), 2);
-  EXPECT_EQ(probe_eigen.size(), 32);
-  g_allocations = 0;
-  g_counting = true;
+  const double scale_before = plant.mass_scale();
+  test_support::AllocGuard guard;
   for (int k = 0; k < 1000; ++k) plant.step(test_force(k));  // includes 10 re-discretisations
-  g_counting = false;
-  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_EQ(guard.stop(), 0U);
+  EXPECT_GT(plant.mass_scale(), scale_before);  // the re-discretisations did happen
   EXPECT_TRUE(std::isfinite(plant.measured_position()));
-#else
-  GTEST_SKIP() << "allocation counting is disabled under sanitizers";
-#endif
 }
 
 TEST(ChainPlant, RejectsBadParameters) {

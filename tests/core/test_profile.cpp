@@ -2,38 +2,15 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
-#include <new>
 #include <random>
 #include <stdexcept>
 #include <vector>
 
 #include "stagectl/trajectory/profile.hpp"
-
-// Counts heap allocations in this test program, to show that sampling allocates nothing.
-namespace {
-std::atomic<long> g_allocations{0};
-}  // namespace
-
-// GCC 12 flags free() in a replaced operator delete as mismatched with operator new after
-// inlining (a false positive: the replaced new above allocates with malloc).
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-void* operator new(std::size_t size) {
-  g_allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept {
-  std::free(p);
-}
-void operator delete(void* p, std::size_t) noexcept {
-  std::free(p);
-}
-#pragma GCC diagnostic pop
+#include "support/alloc_guard.hpp"
 
 namespace stagectl {
 namespace {
@@ -293,17 +270,18 @@ TEST(Schedule, ZeroDistanceMoveIsADwellAndOverridesApply) {
 
 TEST(Schedule, SamplingAllocatesNothing) {
   const SetpointSchedule sched(random_spec(three_body_random(6), 4), kThreeBody);
-  const long before = g_allocations.load();
   double acc = 0.0;
+  test_support::AllocGuard guard;
   for (int k = 0; k < 100000; ++k) {
     const double t = sched.duration() * k / 100000.0;
     acc += sched.sample(t).position + (sched.moving_at(t) ? 1.0 : 0.0) + sched.move_index_at(t);
   }
-  EXPECT_EQ(g_allocations.load(), before);
+  EXPECT_EQ(guard.stop(), 0u);
   EXPECT_TRUE(std::isfinite(acc));
-  // The counter does see allocations (so the check above can fail).
+  // The guard does see allocations (so the check above can fail).
+  test_support::AllocGuard control;
   const std::vector<double> probe(16, acc);
-  EXPECT_GT(g_allocations.load(), before);
+  EXPECT_EQ(control.stop(), 1u);
   EXPECT_EQ(probe.size(), 16u);
 }
 

@@ -1,106 +1,39 @@
-// The steady-state real-time cycle allocates nothing: a global operator new/delete override
-// counts allocations made on a thread while its thread-local flag is set. The cycle under test
-// is the daemon's own: RtLoop::rt_cycle (encoder-frame receive and classification, θ read from
-// the triple buffer, ServoController::rt_cycle, SafetyMonitor::rt_update, actuator encode and
-// send on the VirtualBus, RtSample push into the SPSC ring, statistics), with the emulator core
-// answering on the same bus. A second test proves the counter is live: an allocating call in
-// the counted region is seen (otherwise the first test could pass vacuously).
+// The steady-state real-time cycle allocates nothing, seen by the allocation guard of
+// tests/support/alloc_guard.hpp (every malloc-family call and every operator new made on this
+// thread while it is armed, Eigen's included). The cycle under test is the daemon's own:
+// RtLoop::rt_cycle (encoder-frame receive and classification, θ read from the triple buffer,
+// ServoController::rt_cycle, SafetyMonitor::rt_update, actuator encode and send on the
+// VirtualBus, RtSample push into the SPSC ring, statistics), with the emulator core answering on
+// the same bus. The control tests at the end prove the guard is live for each way of allocating
+// (otherwise the zero counts could pass vacuously); they run in the plain build and under
+// ASan+UBSan and TSan (tools/test), where the guard uses the sanitizer's allocator hook.
 
 #include <gtest/gtest.h>
+#include <malloc.h>
 
+#include <Eigen/Dense>
 #include <atomic>
 #include <cstdint>
 #include <cstdlib>
+#include <memory>
 #include <new>
 #include <string>
+#include <thread>
 #include <vector>
 
-#include "stagectl/config/derived.hpp"
 #include "stagectl/can/linux/virtual_bus.hpp"
+#include "stagectl/config/derived.hpp"
+#include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/learning/learner.hpp"
-#include "stagectl/emulator/emulator.hpp"
 #include "stagectl/runtime/learning_worker.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
-
-// The replacement operator delete below frees what the replacement operator new malloc'ed;
-// GCC cannot see that pairing through inlining and warns about free() on a new'ed pointer.
-#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
-
-namespace {
-
-thread_local bool t_counting = false;
-thread_local std::uint64_t t_allocations = 0;
-
-void* counted_alloc(std::size_t size, std::size_t align) {
-  if (t_counting) ++t_allocations;
-  if (size == 0) size = 1;
-  void* p = align > alignof(std::max_align_t)
-                ? std::aligned_alloc(align, (size + align - 1) / align * align)
-                : std::malloc(size);
-  return p;
-}
-
-struct CountScope {
-  CountScope() {
-    t_allocations = 0;
-    t_counting = true;
-  }
-  ~CountScope() { t_counting = false; }
-  std::uint64_t count() const { return t_allocations; }
-};
-
-}  // namespace
-
-void* operator new(std::size_t size) {
-  if (void* p = counted_alloc(size, 0)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) {
-  if (void* p = counted_alloc(size, 0)) return p;
-  throw std::bad_alloc();
-}
-void* operator new(std::size_t size, std::align_val_t align) {
-  if (void* p = counted_alloc(size, static_cast<std::size_t>(align))) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size, std::align_val_t align) {
-  if (void* p = counted_alloc(size, static_cast<std::size_t>(align))) return p;
-  throw std::bad_alloc();
-}
-void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
-  return counted_alloc(size, 0);
-}
-void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
-  return counted_alloc(size, 0);
-}
-void operator delete(void* p) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p) noexcept {
-  std::free(p);
-}
-void operator delete(void* p, std::size_t) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p, std::size_t) noexcept {
-  std::free(p);
-}
-void operator delete(void* p, std::align_val_t) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p, std::align_val_t) noexcept {
-  std::free(p);
-}
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept {
-  std::free(p);
-}
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept {
-  std::free(p);
-}
+#include "support/alloc_guard.hpp"
 
 namespace stagectl {
 namespace {
+
+using test_support::AllocGuard;
 
 std::string source(const std::string& relative) {
   return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
@@ -152,12 +85,13 @@ struct Rig {
   // One lockstep round trip: drive sends sample k, the loop runs cycle k, the drive applies it.
   bool round_trip() {
     CanFrame frame;
-    if (!drive->rt_encoder_frame(frame)) return false;
+    if (!drive->drive_encoder_frame(frame)) return false;
     drive_end->rt_send(frame);
     loop->rt_cycle();
     bool answered = false;
-    while (drive_end->rt_receive(frame, 0) == RxStatus::kFrame) answered |= drive->rt_offer(frame);
-    if (answered) drive->rt_step();
+    while (drive_end->rt_receive(frame, 0) == RxStatus::kFrame)
+      answered |= drive->drive_offer(frame);
+    if (answered) drive->drive_step();
     RtSample sample;
     while (ring.pop(sample)) {
     }
@@ -168,18 +102,15 @@ struct Rig {
 TEST(NoAlloc, SteadyStateRtCycleAllocatesNothing) {
   Rig rig;
   for (int i = 0; i < 200; ++i) ASSERT_TRUE(rig.round_trip());  // warm-up: first frame etc.
-  std::uint64_t allocations = 0;
   int answered = 0;
-  {
-    CountScope scope;
-    // Through both moves and their dwells: moving and standstill branches, θ publications.
-    for (int i = 0; i < 8000; ++i) {
-      if (i % 10 == 0) rig.theta.publish(Theta{0.0, 0.01 * i, 0.0, 1e-9});
-      answered += rig.round_trip() ? 1 : 0;
-    }
-    allocations = scope.count();
+  AllocGuard guard;
+  // Through both moves and their dwells: moving and standstill branches, θ publications.
+  for (int i = 0; i < 8000; ++i) {
+    if (i % 10 == 0) rig.theta.publish(Theta{0.0, 0.01 * i, 0.0, 1e-9});
+    answered += rig.round_trip() ? 1 : 0;
   }
-  EXPECT_EQ(allocations, 0u) << "the real-time cycle allocated";
+  const std::uint64_t allocations = guard.stop();
+  EXPECT_EQ(allocations, 0u) << "the real-time cycle allocated " << guard.bytes() << " bytes";
   // Not vacuous: the loop closed every cycle, nothing tripped, samples went to the ring.
   EXPECT_EQ(answered, 8000);
   EXPECT_EQ(rig.stats.closed_cycles.load(), 8200u);
@@ -191,14 +122,11 @@ TEST(NoAlloc, SteadyStateRtCycleAllocatesNothing) {
 TEST(NoAlloc, SafeStateAndShutdownAllocateNothing) {
   Rig rig;
   for (int i = 0; i < 100; ++i) ASSERT_TRUE(rig.round_trip());
-  std::uint64_t allocations = 0;
-  {
-    CountScope scope;
-    rig.drive->rt_activate_fault(EmulatorFault::kFaultBit);  // drive fault → safe state
-    for (int i = 0; i < 500; ++i) rig.round_trip();
-    rig.loop->rt_shutdown();
-    allocations = scope.count();
-  }
+  AllocGuard guard;
+  rig.drive->drive_activate_fault(EmulatorFault::kFaultBit);  // drive fault → safe state
+  for (int i = 0; i < 500; ++i) rig.round_trip();
+  rig.loop->rt_shutdown();
+  const std::uint64_t allocations = guard.stop();
   EXPECT_EQ(allocations, 0u);
   EXPECT_TRUE(rig.safety->safe_state());
   EXPECT_EQ(rig.safety->latch().cause, SafetyCause::kDriveFault);
@@ -217,48 +145,210 @@ TEST(NoAlloc, LearnerStepAllocatesNothing) {
   samples.reserve(4000);
   for (int i = 0; i < 4000; ++i) {
     CanFrame frame;
-    rig.drive->rt_encoder_frame(frame);
+    rig.drive->drive_encoder_frame(frame);
     rig.drive_end->rt_send(frame);
     rig.loop->rt_cycle();
-    while (rig.drive_end->rt_receive(frame, 0) == RxStatus::kFrame) rig.drive->rt_offer(frame);
-    rig.drive->rt_step();
+    while (rig.drive_end->rt_receive(frame, 0) == RxStatus::kFrame) rig.drive->drive_offer(frame);
+    rig.drive->drive_step();
     RtSample s;
     while (rig.ring.pop(s)) samples.push_back(s);
   }
   ASSERT_GE(samples.size(), 4000u);
-  std::uint64_t allocations = 0;
-  {
-    CountScope scope;
-    for (const auto& s : samples) l.step(s.learning);
-    allocations = scope.count();
-  }
+  AllocGuard guard;
+  for (const auto& s : samples) l.step(s.learning);
+  const std::uint64_t allocations = guard.stop();
   EXPECT_EQ(allocations, 0u) << "Learner::step allocated";
   EXPECT_EQ(l.status().samples, samples.size());
 }
 
-// The counter is live: an allocation inside the counted region is seen. If this fails, the
-// zero counts above prove nothing.
-TEST(NoAlloc, CounterSeesAnAllocationInTheCountedRegion) {
+// ---- The guard is live: each way of allocating is seen ---------------------------------------
+// If one of these fails, the zero counts above prove nothing for that kind of allocation.
+
+// Keeps the compiler from eliding an allocation whose block is never used (it may drop a
+// malloc/free or new/delete pair otherwise).
+void escape(const void* p) {
+  asm volatile("" : : "g"(p) : "memory");
+}
+
+template <typename Allocate>
+std::uint64_t allocations_of(Allocate allocate) {
+  AllocGuard guard;
+  allocate();
+  return guard.stop();
+}
+
+struct alignas(64) CacheLine {
+  double values[8];
+};
+
+TEST(AllocGuardControl, SeesEveryWayOfAllocating) {
+  EXPECT_EQ(allocations_of([] {}), 0u);
+  EXPECT_EQ(allocations_of([] {
+              void* p = std::malloc(24);
+              escape(p);
+              std::free(p);
+            }),
+            1u)
+      << "malloc";
+  EXPECT_EQ(allocations_of([] {
+              void* p = std::calloc(3, 8);
+              escape(p);
+              std::free(p);
+            }),
+            1u)
+      << "calloc";
+  EXPECT_EQ(allocations_of([] {
+              void* p = std::malloc(8);
+              escape(p);
+              p = std::realloc(p, 4096);  // counted: malloc + realloc
+              escape(p);
+              std::free(p);
+            }),
+            2u)
+      << "realloc";
+  EXPECT_EQ(allocations_of([] {
+              void* p = nullptr;
+              if (posix_memalign(&p, 64, 100) == 0) escape(p);
+              std::free(p);
+            }),
+            1u)
+      << "posix_memalign";
+  EXPECT_EQ(allocations_of([] {
+              void* p = std::aligned_alloc(64, 128);
+              escape(p);
+              std::free(p);
+            }),
+            1u)
+      << "aligned_alloc";
+  EXPECT_EQ(allocations_of([] {
+              void* p = memalign(64, 100);
+              escape(p);
+              std::free(p);
+            }),
+            1u)
+      << "memalign";
+  EXPECT_EQ(allocations_of([] {
+              int* p = new int(7);
+              escape(p);
+              delete p;
+            }),
+            1u)
+      << "new";
+  EXPECT_EQ(allocations_of([] {
+              int* p = new int[33];
+              escape(p);
+              delete[] p;
+            }),
+            1u)
+      << "new[]";
+  EXPECT_EQ(allocations_of([] {
+              auto* p = new CacheLine;
+              escape(p);
+              delete p;
+            }),
+            1u)
+      << "aligned new";
+  EXPECT_EQ(allocations_of([] {
+              auto* p = new CacheLine[3];
+              escape(p);
+              delete[] p;
+            }),
+            1u)
+      << "aligned new[]";
+  EXPECT_EQ(allocations_of([] {
+              int* p = new (std::nothrow) int(7);
+              escape(p);
+              delete p;
+            }),
+            1u)
+      << "nothrow new";
+  // Eigen's dynamic matrices allocate with malloc (or its aligned forms), not operator new.
+  EXPECT_EQ(allocations_of([] {
+              Eigen::MatrixXd m = Eigen::MatrixXd::Identity(6, 6);
+              escape(m.data());
+            }),
+            1u)
+      << "Eigen::MatrixXd";
+  EXPECT_EQ(allocations_of([] {
+              std::vector<double> v(16, 1.0);
+              escape(v.data());
+            }),
+            1u)
+      << "std::vector";
+}
+
+TEST(AllocGuardControl, SeesAnAllocationInsideTheRtCycle) {
   Rig rig;
   for (int i = 0; i < 50; ++i) rig.round_trip();
   std::vector<double> grows;
-  std::uint64_t allocations = 0;
-  {
-    CountScope scope;
-    for (int i = 0; i < 100; ++i) {
-      rig.round_trip();
-      grows.push_back(static_cast<double>(i));  // the deliberate allocation
-    }
-    allocations = scope.count();
+  AllocGuard guard;
+  for (int i = 0; i < 100; ++i) {
+    rig.round_trip();
+    grows.push_back(static_cast<double>(i));  // the deliberate allocation
   }
+  const std::uint64_t allocations = guard.stop();
   EXPECT_GT(allocations, 0u);
   EXPECT_EQ(grows.size(), 100u);
-  // And a counted region on another thread does not see this thread's allocations.
+}
+
+TEST(AllocGuardControl, CountsFromConstructionAndNests) {
+  AllocGuard outer;
+  void* before = std::malloc(8);
+  escape(before);
+  std::uint64_t inner_count = 0;
+  {
+    AllocGuard inner;
+    void* p = std::malloc(8);
+    escape(p);
+    std::free(p);
+    inner_count = inner.stop();
+  }
+  std::free(before);
+  EXPECT_EQ(inner_count, 1u);
+  EXPECT_EQ(outer.stop(), 2u);
+  EXPECT_GE(outer.bytes(), 16u);
+  // Stopped: later allocations are not counted.
+  void* after = std::malloc(8);
+  escape(after);
+  std::free(after);
+  EXPECT_EQ(outer.count(), 2u);
+}
+
+// Thread-local arming: another thread's allocations do not count for this thread's guard, and a
+// guard on another thread does not see this thread's; Threads::kAll sees them all.
+TEST(AllocGuardControl, CountsOnlyItsOwnThreadUnlessAskedForAll) {
+  constexpr int kAllocations = 25;
+  auto allocate_n = [] {
+    for (int i = 0; i < kAllocations; ++i) {
+      void* p = std::malloc(32);
+      escape(p);
+      std::free(p);
+    }
+  };
+  std::atomic<bool> go{false};
+  std::atomic<bool> done{false};
+  std::thread worker([&] {
+    while (!go.load()) std::this_thread::yield();
+    allocate_n();
+    done.store(true);
+  });
+  AllocGuard mine;
+  AllocGuard all(AllocGuard::Threads::kAll);
+  go.store(true);
+  while (!done.load()) std::this_thread::yield();
+  const std::uint64_t all_count = all.stop();
+  const std::uint64_t my_count = mine.stop();
+  worker.join();
+  EXPECT_EQ(my_count, 0u);
+  EXPECT_GE(all_count, static_cast<std::uint64_t>(kAllocations));
+
   std::uint64_t other = 1;
-  std::thread([&] {
-    CountScope scope;
-    other = scope.count();
-  }).join();
+  std::thread quiet([&] {
+    AllocGuard guard;
+    other = guard.stop();
+  });
+  allocate_n();
+  quiet.join();
   EXPECT_EQ(other, 0u);
 }
 

@@ -11,11 +11,11 @@
 #include <thread>
 #include <vector>
 
-#include "stagectl/io/config_loader.hpp"
 #include "stagectl/emulator/emulator.hpp"
-#include "stagectl/runtime/learning_worker.hpp"
+#include "stagectl/io/config_loader.hpp"
 #include "stagectl/os/realtime.hpp"
 #include "stagectl/os/signals.hpp"
+#include "stagectl/runtime/learning_worker.hpp"
 
 namespace stagectl {
 namespace {
@@ -50,12 +50,12 @@ TEST(PeriodicTimer, KeepsTheRateAndSkipsOverrunsWithoutBurst) {
   PeriodicTimer timer(kPeriod);
   const std::int64_t start = monotonic_ns() + kPeriod;
   timer.start(start);
-  TimerTick first = timer.rt_wait_next();
+  TimerTick first = timer.wait_next();
   EXPECT_GE(first.wake_ns, first.deadline_ns);
   EXPECT_EQ(first.deadline_ns, start);
   // A cycle that overruns by 3.4 periods.
-  rt_sleep_until(first.deadline_ns + 34 * kPeriod / 10);
-  const TimerTick late = timer.rt_wait_next();
+  sleep_until_ns(first.deadline_ns + 34 * kPeriod / 10);
+  const TimerTick late = timer.wait_next();
   // The deadlines that passed are skipped (D1, D2; D3 at 3 T is within half a period of the
   // wake-up and served late, later ones only if this thread woke later still): the deadline
   // served is never more than half a period behind the end of the overrun.
@@ -66,7 +66,7 @@ TEST(PeriodicTimer, KeepsTheRateAndSkipsOverrunsWithoutBurst) {
   EXPECT_GE(timer.overruns(), 1u);
   EXPECT_EQ(timer.skipped_periods(), static_cast<std::uint64_t>(late.skipped));
   // The following tick is one period later, not back-to-back.
-  const TimerTick next = timer.rt_wait_next();
+  const TimerTick next = timer.wait_next();
   EXPECT_EQ(next.deadline_ns, late.deadline_ns + kPeriod);
   EXPECT_GE(next.wake_ns, next.deadline_ns);
 }
@@ -124,38 +124,38 @@ TEST(EmulatorCore, LockstepAppliesOnlyTheEchoOfTheCurrentSample) {
   d.plant.quantization = 0.0;
   EmulatorCore core(d.plant, d.settings);
   CanFrame enc;
-  ASSERT_TRUE(core.rt_encoder_frame(enc));
+  ASSERT_TRUE(core.drive_encoder_frame(enc));
   EXPECT_EQ(enc.id, encoder_id(1));
   EncoderMessage m;
   ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
   EXPECT_EQ(m.sequence, 0);
   EXPECT_EQ(m.status & EncoderStatus::kDriveEnabled, 0);
   // An echo of another sample is stale; the echo of sample 0 is accepted.
-  EXPECT_FALSE(core.rt_offer(encode_actuator({1000000, 7, true}, 1, true)));
+  EXPECT_FALSE(core.drive_offer(encode_actuator({1000000, 7, true}, 1, true)));
   EXPECT_EQ(core.counters().actuator_stale, 1u);
-  EXPECT_TRUE(core.rt_offer(encode_actuator({1000000, 0, true}, 1, true)));  // 1 N
-  core.rt_step();
+  EXPECT_TRUE(core.drive_offer(encode_actuator({1000000, 0, true}, 1, true)));  // 1 N
+  core.drive_step();
   // 1 N on the 4 kg chain for 100 µs from rest: x = F t² / (2 m) on the rigid body, and the
   // force body (1 kg, springs 4e7) starts faster; bound it between the two.
   const double t = 1e-4;
   EXPECT_GT(core.plant().true_position(), 1.0 * t * t / (2 * 4.0));
   EXPECT_LT(core.plant().true_position(), 1.0 * t * t / (2 * 1.0) * 1.0001);
-  ASSERT_TRUE(core.rt_encoder_frame(enc));
+  ASSERT_TRUE(core.drive_encoder_frame(enc));
   ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
   EXPECT_EQ(m.sequence, 1);
   EXPECT_NE(m.status & EncoderStatus::kDriveEnabled, 0);
   EXPECT_EQ(m.position_counts,
             position_to_counts(core.plant().measured_position(), d.settings.scaling));
   // enable = 0: zero force whatever the force field says.
-  EXPECT_TRUE(core.rt_offer(encode_actuator({1000000, 1, false}, 1, true)));
+  EXPECT_TRUE(core.drive_offer(encode_actuator({1000000, 1, false}, 1, true)));
   const double v_before = core.plant().velocity_of(0);
-  core.rt_step();
+  core.drive_step();
   EXPECT_EQ(core.counters().disabled_cycles, 1u);
   EXPECT_LE(core.plant().velocity_of(0), v_before + 1e-12);
   // A malformed frame is rejected and counted.
   CanFrame bad = encode_actuator({5, 2, true}, 1, true);
   bad.length = 7;
-  EXPECT_FALSE(core.rt_offer(bad));
+  EXPECT_FALSE(core.drive_offer(bad));
   EXPECT_EQ(core.counters().actuator_rejected, 1u);
 }
 
@@ -168,12 +168,12 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
     CanFrame enc;
     EncoderMessage m;
     for (int k = 0; k < 2; ++k) {
-      ASSERT_TRUE(core.rt_encoder_frame(enc));
-      core.rt_step();
+      ASSERT_TRUE(core.drive_encoder_frame(enc));
+      core.drive_step();
     }
-    ASSERT_TRUE(core.rt_encoder_frame(enc));  // sample 2: corrupt
+    ASSERT_TRUE(core.drive_encoder_frame(enc));  // sample 2: corrupt
     EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kReservedBits);
-    ASSERT_TRUE(core.rt_encoder_frame(enc));  // its resend: fine again
+    ASSERT_TRUE(core.drive_encoder_frame(enc));  // its resend: fine again
     EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
     EXPECT_EQ(m.sequence, 2);
   }
@@ -182,10 +182,10 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
     EmulatorCore core(d.plant, d.settings);
     CanFrame enc;
     for (int k = 0; k < 2; ++k) {
-      ASSERT_TRUE(core.rt_encoder_frame(enc));
-      core.rt_step();
+      ASSERT_TRUE(core.drive_encoder_frame(enc));
+      core.drive_step();
     }
-    EXPECT_FALSE(core.rt_encoder_frame(enc));
+    EXPECT_FALSE(core.drive_encoder_frame(enc));
     EXPECT_EQ(core.active_fault(), EmulatorFault::kStop);
   }
   d.settings.fault = EmulatorFault::kFaultBit;
@@ -194,10 +194,10 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
     CanFrame enc;
     EncoderMessage m;
     for (int k = 0; k < 3; ++k) {
-      ASSERT_TRUE(core.rt_encoder_frame(enc));
+      ASSERT_TRUE(core.drive_encoder_frame(enc));
       ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
       EXPECT_EQ((m.status & EncoderStatus::kDriveFault) != 0, k >= 2) << k;
-      core.rt_step();
+      core.drive_step();
     }
   }
   EXPECT_EQ(parse_emulator_fault("fault-bit"), EmulatorFault::kFaultBit);

@@ -1,8 +1,8 @@
 #pragma once
 // The CAN transport the real-time loop and the emulator talk through: a SocketCAN raw socket
-// (stagectl/can/linux/socketcan.hpp) or the in-process virtual bus (stagectl/can/linux/virtual_bus.hpp).
-// Thread contract: one thread sends and receives on a given endpoint; rt_* calls never
-// allocate, never lock, never throw, never log.
+// (stagectl/can/linux/socketcan.hpp) or the in-process virtual bus
+// (stagectl/can/linux/virtual_bus.hpp). Thread contract: one thread sends and receives on a given
+// endpoint; rt_* calls never allocate, never lock, never throw, never log.
 
 #include <cstdint>
 
@@ -30,11 +30,11 @@ class CanTransport {
  public:
   virtual ~CanTransport() = default;
   // Non-blocking send.
-  virtual TxStatus rt_send(const CanFrame& frame) = 0;
+  virtual TxStatus rt_send(const CanFrame& frame) noexcept = 0;
   // Waits at most timeout_ns (0: poll) for one frame. rx_timestamp_ns gets the receive time
   // (CLOCK_MONOTONIC-comparable where available, else 0) when non-null.
   virtual RxStatus rt_receive(CanFrame& frame, std::int64_t timeout_ns,
-                              std::int64_t* rx_timestamp_ns = nullptr) = 0;
+                              std::int64_t* rx_timestamp_ns = nullptr) noexcept = 0;
   // A snapshot of the counters; safe from any thread (relaxed atomics inside).
   virtual TransportCounters counters() const = 0;
 };

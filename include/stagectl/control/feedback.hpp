@@ -60,7 +60,7 @@ class FeedbackController {
   FeedbackController(const FeedbackParams& params, double sample_time, bool include_notches = true);
 
   // One sample: error e = r - y, feedforward force u_ff. Real-time safe.
-  FeedbackOutput rt_step(double error, double feedforward);
+  FeedbackOutput rt_step(double error, double feedforward) noexcept;
   void reset();
 
   // Discrete response C(z) of the linear (unsaturated) controller.
@@ -88,7 +88,7 @@ class FeedbackController {
   //   without a low-pass: R(z) = kp + kd (1 − z⁻¹)/Ts (backward-difference derivative);
   //   N(z)  = the notches, each Tustin pre-warped at its own centre.
   // The notch cascade's output for this input, without stepping it (anti-windup decision).
-  double rt_preview_filters(double input) const;
+  double rt_preview_filters(double input) const noexcept;
 
   FeedbackParams params_{};
   double sample_time_ = 1e-4;

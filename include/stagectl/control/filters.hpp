@@ -24,7 +24,7 @@ struct Biquad {
   double b0 = 1.0, b1 = 0.0, b2 = 0.0, a1 = 0.0, a2 = 0.0;
   double s1 = 0.0, s2 = 0.0;  // state
 
-  double rt_step(double input) {
+  double rt_step(double input) noexcept {
     const double output = b0 * input + s1;
     s1 = b1 * input - a1 * output + s2;
     s2 = b2 * input - a2 * output;
@@ -44,7 +44,7 @@ class SosCascade {
  public:
   SosCascade() = default;
   explicit SosCascade(std::vector<Biquad> sections) : sections_(std::move(sections)) {}
-  double rt_step(double input) {
+  double rt_step(double input) noexcept {
     for (auto& section : sections_) input = section.rt_step(input);
     return input;
   }

@@ -28,7 +28,7 @@ class ServoController {
                   const SetpointSchedule& schedule, double sample_time);
 
   // Cycle k: time k·Ts. Real-time safe.
-  ServoCycle rt_cycle(std::int64_t k, double measured_position, const Theta& theta);
+  ServoCycle rt_cycle(std::int64_t k, double measured_position, const Theta& theta) noexcept;
   void reset();
   const SetpointSchedule& schedule() const { return schedule_; }
   double sample_time() const { return sample_time_; }

@@ -5,9 +5,9 @@
 // Used by `stagectl-emu` over SocketCAN and as a thread inside `stagectld` for
 // `can.interface: virtual`.
 //
-// Thread contract: a core and its runner belong to the emulator thread (rt_* calls allocate
-// nothing, lock nothing, throw nothing). request_fault(), request_stop() and counters() may be
-// called from any thread.
+// Thread contract: a core and its runner belong to the emulator (drive) thread, never the
+// controller's loop thread: drive_* calls run there and allocate nothing, lock nothing, throw
+// nothing. request_fault(), request_stop() and counters() may be called from any thread.
 
 #include <atomic>
 #include <cstdint>
@@ -84,19 +84,19 @@ class EmulatorCore {
   EmulatorCore(const PlantParams& plant, const EmulatorSettings& settings);
 
   // The encoder frame for the current sample; false while the stop fault is active.
-  bool rt_encoder_frame(CanFrame& out) noexcept;
+  bool drive_encoder_frame(CanFrame& out) noexcept;
   // Offers a received frame. True when it is a valid actuator frame that echoes the current
   // sample (lockstep) or any valid actuator frame (real-time mode); its force becomes the one
-  // applied at the next rt_step.
-  bool rt_offer(const CanFrame& frame) noexcept;
+  // applied at the next drive_step.
+  bool drive_offer(const CanFrame& frame) noexcept;
   // Whether the last accepted actuator frame echoed the current sample.
   bool last_echo_current() const noexcept { return last_echo_current_; }
   // Applies the accepted force (zero when enable = 0) for one period and advances the sample.
-  void rt_step() noexcept;
+  void drive_step() noexcept;
   // Activates the configured fault (or `fault`) from the current sample on.
-  void rt_activate_fault(EmulatorFault fault) noexcept;
+  void drive_activate_fault(EmulatorFault fault) noexcept;
   // Extra delay before the current frame under the jitter fault [ns] (0 otherwise).
-  std::int64_t rt_jitter_ns() noexcept;
+  std::int64_t drive_jitter_ns() noexcept;
 
   std::int64_t cycle() const noexcept { return cycle_; }
   std::uint8_t sequence() const noexcept { return static_cast<std::uint8_t>(cycle_ & 0xFF); }
@@ -107,7 +107,7 @@ class EmulatorCore {
   FrameCounters actuator_frame_counters() const noexcept { return classifier_.counters(); }
 
  private:
-  void rt_check_fault_schedule() noexcept;
+  void drive_check_fault_schedule() noexcept;
 
   EmulatorSettings settings_;
   ChainPlant plant_;
@@ -140,11 +140,11 @@ class EmulatorRunner {
   EmulatorCounters counters() const noexcept;
 
  private:
-  bool rt_stopping(const std::atomic<bool>* external_stop) const noexcept;
-  void rt_poll_fault_request() noexcept;
-  bool rt_send_encoder() noexcept;
-  void rt_run_lockstep(const std::atomic<bool>* external_stop) noexcept;
-  void rt_run_realtime(const std::atomic<bool>* external_stop) noexcept;
+  bool drive_stopping(const std::atomic<bool>* external_stop) const noexcept;
+  void drive_poll_fault_request() noexcept;
+  bool drive_send_encoder() noexcept;
+  void drive_run_lockstep(const std::atomic<bool>* external_stop) noexcept;
+  void drive_run_realtime(const std::atomic<bool>* external_stop) noexcept;
 
   EmulatorCore& core_;
   CanTransport& transport_;

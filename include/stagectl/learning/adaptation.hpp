@@ -7,16 +7,11 @@
 #include <Eigen/Dense>
 #include <vector>
 
+#include "stagectl/dynamics/matrix_exponential.hpp"  // zoh_discretise
+
 namespace stagectl {
 
 struct AdaptationSystem;
-
-// exp(M) by scaling and squaring with a Taylor series (construction time only).
-Eigen::MatrixXd matrix_exponential(const Eigen::MatrixXd& M);
-
-// Exact ZOH discretisation of ẋ = A x + B u: returns {Ad, Bd}.
-void zoh_discretise(const Eigen::MatrixXd& A, const Eigen::MatrixXd& B, double sample_time,
-                    Eigen::MatrixXd& Ad, Eigen::MatrixXd& Bd);
 
 // Bandwidth of F(s) = −C (sI − A)⁻¹ B: the highest frequency [rad/s] at which |F(jω)| ≥ 1,
 // searched on a logarithmic grid up to max_frequency; and the largest |eig(A)|.

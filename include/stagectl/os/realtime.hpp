@@ -2,7 +2,7 @@
 // Real-time set-up of a thread (SCHED_FIFO priority, CPU affinity, a prefaulted stack), of the
 // process (mlockall), the monotonic clock, and a periodic timer on absolute deadlines.
 // Set-up runs from_non_rt, before the loop starts (it allocates, formats messages, may throw);
-// monotonic_ns and PeriodicTimer::rt_wait_next are the only calls made from_rt.
+// monotonic_ns and PeriodicTimer::wait_next are the only calls made from_rt.
 
 #include <cstdint>
 #include <stdexcept>
@@ -52,8 +52,9 @@ void enforce_realtime(const RealtimeReport& report, bool require, const std::str
 
 // CLOCK_MONOTONIC in nanoseconds. Real-time safe (vDSO, no system call on x86-64).
 std::int64_t monotonic_ns() noexcept;
-// Sleeps until the absolute CLOCK_MONOTONIC time (retries on EINTR). Real-time safe.
-void rt_sleep_until(std::int64_t deadline_ns) noexcept;
+// Sleeps until the absolute CLOCK_MONOTONIC time (retries on EINTR). Real-time safe; any thread
+// (the loop through PeriodicTimer, the emulator, the learning worker's idle wait).
+void sleep_until_ns(std::int64_t deadline_ns) noexcept;
 
 struct TimerTick {
   std::int64_t index = 0;        // deadline index since start (skipped periods included)
@@ -66,12 +67,13 @@ struct TimerTick {
 // previous cycle ran past one or more later deadlines, those periods are skipped (counted in
 // overruns) and the next deadline is the first one still in the future: an overrun is never
 // caught up in a burst of back-to-back cycles.
-// Thread contract: one thread (from_rt); overruns() may be read from any thread afterwards.
+// Thread contract: one thread owns a timer (the loop's, from_rt, or a real-time emulator's);
+// overruns() may be read from any thread afterwards.
 class PeriodicTimer {
  public:
   explicit PeriodicTimer(std::int64_t period_ns);
   void start(std::int64_t first_deadline_ns) noexcept;
-  TimerTick rt_wait_next() noexcept;
+  TimerTick wait_next() noexcept;
   std::int64_t period_ns() const noexcept { return period_ns_; }
   // Cycles that ended after the next deadline; the periods skipped because of them.
   std::uint64_t overruns() const noexcept { return overruns_; }
@@ -91,7 +93,7 @@ class PeriodicTimer {
 std::int64_t next_grid_deadline(std::int64_t now_ns, std::int64_t period_ns,
                                 std::int64_t offset_ns) noexcept;
 
-// The deadline arithmetic of PeriodicTimer::rt_wait_next, pure (for tests): given the deadline
+// The deadline arithmetic of PeriodicTimer::wait_next, pure (for tests): given the deadline
 // just served and the time the cycle finished, the number of deadlines to skip so that the
 // next one is in the future.
 std::int64_t periods_to_skip(std::int64_t next_deadline_ns, std::int64_t now_ns,

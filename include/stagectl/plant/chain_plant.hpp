@@ -10,6 +10,7 @@
 #include <random>
 #include <vector>
 
+#include "stagectl/dynamics/matrix_exponential.hpp"
 #include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
@@ -109,7 +110,9 @@ class ChainPlant {
   // in which the fractionally delayed force switches (docs/plant.md, "Actuator delay").
   enum Piece : std::size_t { kWhole = 0, kBeforeSwitch = 1, kAfterSwitch = 2, kPieceCount = 3 };
 
-  void rediscretise();  // allocation-free: fills Ad_/Bd_ for mass_scale_
+  // Fills Ad_/Bd_ for mass_scale_: with Eigen's exponential at construction, allocation-free
+  // (step_exponential_) when called from step().
+  void discretise(bool in_step);
   void update_measurement();
   double next_gaussian();
   void apply_piece(Piece piece, double command);
@@ -125,8 +128,10 @@ class ChainPlant {
   std::array<Eigen::MatrixXd, kPieceCount> Ad_;
   std::array<Eigen::VectorXd, kPieceCount> Bd_;
   std::array<double, kPieceCount> piece_length_{};
-  // Pre-allocated workspace of the matrix exponential (size 2n + 1).
-  Eigen::MatrixXd exp_x_, exp_term_, exp_tmp_, exp_result_;
+  // The augmented ZOH matrix (size 2n + 1), and the exponential that step() re-discretises with
+  // under mass drift (sized only then).
+  Eigen::MatrixXd augmented_;
+  FixedSizeExponential step_exponential_;
   double flexible_compliance_ = 0.0;  // G_flex(0) at the nominal masses
   double state_scale_ = 1.0;          // positions are scaled by this inside the exponential
   int substeps_ = 1;

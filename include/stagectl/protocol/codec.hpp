@@ -161,7 +161,7 @@ class EncoderFrameClassifier {
 class ActuatorFrameClassifier {
  public:
   explicit ActuatorFrameClassifier(int node_id);  // throws std::invalid_argument
-  FrameKind rt_classify(const CanFrame& frame, ActuatorMessage& out) noexcept;
+  FrameKind drive_classify(const CanFrame& frame, ActuatorMessage& out) noexcept;
   FrameCounters counters() const noexcept { return counters_.snapshot(); }
   std::uint32_t node_id() const noexcept { return node_id_; }
 

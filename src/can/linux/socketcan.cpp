@@ -186,7 +186,7 @@ SocketCanTransport::~SocketCanTransport() {
   if (fd_ >= 0) close(fd_);
 }
 
-TxStatus SocketCanTransport::rt_send(const CanFrame& frame) {
+TxStatus SocketCanTransport::rt_send(const CanFrame& frame) noexcept {
   canid_t id = frame.id;
   if (frame.extended) {
     id = (id & CAN_EFF_MASK) | CAN_EFF_FLAG;
@@ -304,7 +304,7 @@ RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestam
 }
 
 RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns,
-                                        std::int64_t* rx_timestamp_ns) {
+                                        std::int64_t* rx_timestamp_ns) noexcept {
   std::int64_t deadline = 0;
   for (;;) {
     const RxStatus status = read_one(frame, rx_timestamp_ns);

@@ -163,7 +163,7 @@ class VirtualEndpoint final : public CanTransport {
     bus_->open_count.fetch_sub(1, std::memory_order_relaxed);
   }
 
-  TxStatus rt_send(const CanFrame& frame) override {
+  TxStatus rt_send(const CanFrame& frame) noexcept override {
     if (!valid_payload_length(frame.length, frame.fd) || (frame.fd && frame.remote)) {
       bump(self_->tx_errors);
       return TxStatus::kError;
@@ -183,7 +183,7 @@ class VirtualEndpoint final : public CanTransport {
   }
 
   RxStatus rt_receive(CanFrame& frame, std::int64_t timeout_ns,
-                      std::int64_t* rx_timestamp_ns) override {
+                      std::int64_t* rx_timestamp_ns) noexcept override {
     std::int64_t deadline = 0;
     for (;;) {
       std::int64_t stamp = 0;

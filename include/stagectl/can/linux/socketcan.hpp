@@ -44,9 +44,9 @@ class SocketCanTransport final : public CanTransport {
   SocketCanTransport(const SocketCanTransport&) = delete;
   SocketCanTransport& operator=(const SocketCanTransport&) = delete;
 
-  TxStatus rt_send(const CanFrame& frame) override;
+  TxStatus rt_send(const CanFrame& frame) noexcept override;
   RxStatus rt_receive(CanFrame& frame, std::int64_t timeout_ns,
-                      std::int64_t* rx_timestamp_ns = nullptr) override;
+                      std::int64_t* rx_timestamp_ns = nullptr) noexcept override;
   TransportCounters counters() const override;
 
   int native_handle() const noexcept { return fd_; }
