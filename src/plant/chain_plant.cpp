@@ -18,6 +18,7 @@ constexpr int kMaxSubsteps = 1000;
 constexpr double kMaxDelaySamples = 1000.0;
 // Mass drift cannot make a mass vanish: the scale is held at or above this value.
 constexpr double kMinMassScale = 0.05;
+
 void require(bool condition, const std::string& message) {
   if (!condition) throw std::invalid_argument("plant: " + message);
 }
