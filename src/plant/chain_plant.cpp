@@ -241,8 +241,7 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
     Bd_[i] = Eigen::VectorXd::Zero(2 * n_);
   }
   augmented_ = Eigen::MatrixXd::Zero(2 * n_ + 1, 2 * n_ + 1);
-  // Only mass drift re-discretises inside step(); only it needs the allocation-free exponential.
-  if (params_.mass_drift_per_s != 0.0) step_exponential_ = FixedSizeExponential(2 * n_ + 1);
+  piece_exponential_ = FixedSizeExponential(2 * n_ + 1);
   state_scale_ = balancing_scale(params_, sample_time_);
   nonlinear_ = has_nonlinear_effects(params_);
   substeps_ = choose_substeps(params_, sample_time_);
@@ -274,19 +273,15 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
                                                     static_cast<double>(kRediscretiseInterval) *
                                                     sample_time_);
   }
-  discretise(false);
+  rediscretise();
   update_measurement();
 }
 
-void ChainPlant::discretise(bool in_step) {
+void ChainPlant::rediscretise() {
   for (std::size_t i = 0; i < kPieceCount; ++i) {
     if (piece_length_[i] <= 0.0) continue;
     fill_augmented(params_, mass_scale_, state_scale_, piece_length_[i], augmented_);
-    if (in_step) {
-      extract_discrete(step_exponential_.compute(augmented_), n_, state_scale_, Ad_[i], Bd_[i]);
-    } else {
-      extract_discrete(matrix_exponential(augmented_), n_, state_scale_, Ad_[i], Bd_[i]);
-    }
+    extract_discrete(piece_exponential_.compute(augmented_), n_, state_scale_, Ad_[i], Bd_[i]);
   }
 }
 
@@ -312,7 +307,7 @@ void ChainPlant::step(double force_command) {
     const double block_mid =
         time_ + 0.5 * static_cast<double>(kRediscretiseInterval) * sample_time_;
     mass_scale_ = std::max(kMinMassScale, 1.0 + params_.mass_drift_per_s * block_mid);
-    discretise(true);
+    rediscretise();
   }
   const std::size_t length = delay_line_.size();
   delay_line_[delay_head_] = force_command;

@@ -1,11 +1,12 @@
 #pragma once
 // The matrix exponential of the project, in two forms:
 //  - matrix_exponential / zoh_discretise: Eigen's scaling-and-squaring Padé exponential
-//    (unsupported/Eigen/MatrixFunctions). Allocates; for every discretisation done at
-//    construction (controller filters, adaptation systems, the plant's ZOH and delay pieces).
-//  - FixedSizeExponential: the same exponential without allocating, in a workspace allocated
-//    once, for the one per-sample path that needs it (ChainPlant::step re-discretises the plant
-//    under mass drift). Tested against Eigen's in tests/core/test_dynamics.cpp.
+//    (unsupported/Eigen/MatrixFunctions). Allocates; for discretisation at construction (the
+//    learner's adaptation systems, the plant's analysis models).
+//  - FixedSizeExponential: an exponential that allocates nothing, in a workspace allocated once,
+//    for the per-sample path that needs one: ChainPlant re-discretises inside step() under mass
+//    drift (and computes its first piece matrices with it too, docs/plant.md). Tested against
+//    Eigen's in tests/core/test_dynamics.cpp.
 
 #include <Eigen/Dense>
 

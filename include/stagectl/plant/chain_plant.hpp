@@ -110,9 +110,7 @@ class ChainPlant {
   // in which the fractionally delayed force switches (docs/plant.md, "Actuator delay").
   enum Piece : std::size_t { kWhole = 0, kBeforeSwitch = 1, kAfterSwitch = 2, kPieceCount = 3 };
 
-  // Fills Ad_/Bd_ for mass_scale_: with Eigen's exponential at construction, allocation-free
-  // (step_exponential_) when called from step().
-  void discretise(bool in_step);
+  void rediscretise();  // allocation-free: fills Ad_/Bd_ for mass_scale_
   void update_measurement();
   double next_gaussian();
   void apply_piece(Piece piece, double command);
@@ -128,10 +126,12 @@ class ChainPlant {
   std::array<Eigen::MatrixXd, kPieceCount> Ad_;
   std::array<Eigen::VectorXd, kPieceCount> Bd_;
   std::array<double, kPieceCount> piece_length_{};
-  // The augmented ZOH matrix (size 2n + 1), and the exponential that step() re-discretises with
-  // under mass drift (sized only then).
+  // The augmented ZOH matrix (size 2n + 1) and its allocation-free exponential. The pieces are
+  // discretised with it at construction too, not with Eigen's: mass-drift re-discretisations in
+  // step() then continue the first block's numbers, and the encoder quantisation does not turn a
+  // 1e-16 difference between the two exponentials into a different count.
   Eigen::MatrixXd augmented_;
-  FixedSizeExponential step_exponential_;
+  FixedSizeExponential piece_exponential_;
   double flexible_compliance_ = 0.0;  // G_flex(0) at the nominal masses
   double state_scale_ = 1.0;          // positions are scaled by this inside the exponential
   int substeps_ = 1;
