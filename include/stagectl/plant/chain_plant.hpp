@@ -10,6 +10,7 @@
 #include <random>
 #include <vector>
 
+#include "stagectl/dynamics/matrix_exponential.hpp"
 #include "stagectl/dynamics/state_space.hpp"
 
 namespace stagectl {
@@ -120,8 +121,12 @@ class ChainPlant {
   std::array<Eigen::MatrixXd, kPieceCount> Ad_;
   std::array<Eigen::VectorXd, kPieceCount> Bd_;
   std::array<double, kPieceCount> piece_length_{};
-  // Pre-allocated workspace of the matrix exponential (size 2n + 1).
-  Eigen::MatrixXd exp_x_, exp_term_, exp_tmp_, exp_result_;
+  // The augmented ZOH matrix (size 2n + 1) and its allocation-free exponential. The pieces are
+  // discretised with it at construction too, not with Eigen's: mass-drift re-discretisations in
+  // step() then continue the first block's numbers, and the encoder quantisation does not turn a
+  // 1e-16 difference between the two exponentials into a different count.
+  Eigen::MatrixXd augmented_;
+  FixedSizeExponential piece_exponential_;
   double flexible_compliance_ = 0.0;  // G_flex(0) at the nominal masses
   double state_scale_ = 1.0;          // positions are scaled by this inside the exponential
   int substeps_ = 1;
