@@ -97,7 +97,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
 
 Daemon::~Daemon() = default;
 
-const RtStats& Daemon::rt_stats() const {
+const RtStats& Daemon::loop_stats() const {
   return *impl_->stats;
 }
 EmulatorRunner* Daemon::emulator() {

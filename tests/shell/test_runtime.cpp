@@ -203,7 +203,7 @@ TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
   std::thread stopper([&] {
     // Keep running in the safe state for a while, then stop (as SIGTERM would).
     const auto t0 = std::chrono::steady_clock::now();
-    while (!daemon.rt_stats().safe_state.load() &&
+    while (!daemon.loop_stats().safe_state.load() &&
            std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) {
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }
@@ -262,7 +262,7 @@ TEST(Runtime, StopMidMoveEndsWithZeroForceDisabled) {
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   std::thread stopper([&] {
-    while (daemon.rt_stats().closed_cycles.load() < 1500) {
+    while (daemon.loop_stats().closed_cycles.load() < 1500) {
       std::this_thread::sleep_for(std::chrono::microseconds(200));
     }
     stop = true;  // what the SIGTERM handler does
@@ -295,7 +295,7 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   std::atomic<bool> stop{false};
   std::thread stopper([&] {
     const auto t0 = std::chrono::steady_clock::now();
-    while (!daemon.rt_stats().safe_state.load() &&
+    while (!daemon.loop_stats().safe_state.load() &&
            std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10)) {
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
     }

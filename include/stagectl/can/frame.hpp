@@ -66,5 +66,4 @@ struct CanErrorInfo {
 };
 CanErrorInfo decode_error_frame(const CanFrame& frame) noexcept;
 
-
 }  // namespace stagectl

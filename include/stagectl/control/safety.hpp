@@ -13,7 +13,6 @@
 #include <cstdint>
 #include <string_view>
 
-
 namespace stagectl {
 
 enum class SafetyCause : std::uint8_t {

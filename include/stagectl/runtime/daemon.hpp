@@ -101,7 +101,7 @@ class Daemon {
   DaemonSummary run(const std::atomic<bool>& stop);
 
   // Live views for tests and the supervisor (any thread).
-  const RtStats& rt_stats() const;
+  const RtStats& loop_stats() const;
   // Virtual: the embedded emulator runner (request_fault, request_stop); null otherwise.
   EmulatorRunner* emulator();
   const DaemonOptions& options() const;
