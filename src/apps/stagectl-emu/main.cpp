@@ -173,28 +173,18 @@ int main(int argc, char** argv) {
 
   const EmulatorCounters c = runner.counters();
   const TransportCounters t = transport->counters();
-  const nlohmann::ordered_json json = {
+  nlohmann::ordered_json json = {
       {"interface", interface},
       {"lockstep", settings.lockstep},
-      {"cycles", c.cycles},
       {"simulated_s", static_cast<double>(c.cycles) * settings.sample_time},
       {"position", core->plant().true_position()},
-      {"encoder_frames", c.encoder_frames},
-      {"actuator_frames", c.actuator_frames},
-      {"actuator_stale", c.actuator_stale},
-      {"actuator_rejected", c.actuator_rejected},
-      {"resends", c.resends},
-      {"tx_failures", c.tx_failures},
-      {"disabled_cycles", c.disabled_cycles},
-      {"faults_injected", c.faults_injected},
-      {"active_fault", emulator_fault_name(core->active_fault())},
-      {"last_force_counts", c.last_force_counts},
-      {"last_enable", c.last_enable},
-      {"transport",
-       {{"tx_frames", t.tx_frames},
-        {"rx_frames", t.rx_frames},
-        {"rx_dropped", t.rx_dropped},
-        {"tx_queue_full", t.tx_queue_full}}}};
+      {"active_fault", emulator_fault_name(core->active_fault())}};
+  // The counters under the names of their one table (stagectl/emulator/emulator.hpp).
+  c.visit([&](const char* key, const auto& value) { json[key] = value; });
+  json["transport"] = {{"tx_frames", t.tx_frames},
+                       {"rx_frames", t.rx_frames},
+                       {"rx_dropped", t.rx_dropped},
+                       {"tx_queue_full", t.tx_queue_full}};
   std::cout << json.dump(2) << std::endl;
   return 0;
 }
