@@ -17,7 +17,13 @@ start_emu
   >"$work/daemon.json" 2>"$work/daemon.log" &
 daemon_pid=$!
 pids+=("$daemon_pid")
-sleep 3 # mid-move (the first move lasts ~1000 cycles; UML runs ~200 cycles/s)
+# Mid-move: wait until the loop has closed some cycles (the first move lasts ~1000 cycles; UML
+# runs ~200 cycles/s, much less on a loaded machine), rather than a fixed time that a slow
+# User-Mode Linux may not fill.
+for _ in $(seq 1 600); do
+  (($(grep -c ' vcan0 201#' "$work/candump.log" || true) > 200)) && break
+  sleep 0.1
+done
 kill -TERM "$daemon_pid"
 wait "$daemon_pid" || fail "stagectld exited $?"
 sleep 0.3
