@@ -155,6 +155,33 @@ void expect_error(const std::string& message, const std::string& where, const st
 
 constexpr std::size_t kV = 0, kA = 1, kJ = 2, kS = 3;
 
+// The travel range: [min, max] with min < max, finite, and nothing else under limits.
+TEST(ConfigErrors, LimitsPositionGarbage) {
+  const auto with = [](const std::string& value) {
+    return kMinimalController + "limits: {position: " + value + "}\n";
+  };
+  for (const std::string bad : {"[1, -1]", "[0.5]", "[0.2, 0.2]"}) {
+    const std::string text = with(bad);
+    expect_error(controller_error(text), at("c.yaml", text, bad), "limits.position", "min < max");
+  }
+  const std::string word = with("abc");
+  expect_error(controller_error(word), at("c.yaml", word, "abc"), "limits.position",
+               "a finite number");
+  const std::string inf = with("[0, .inf]");
+  expect_error(controller_error(inf), at("c.yaml", inf, ".inf"), "limits.position[1]",
+               "a finite number");
+  const std::string unknown = kMinimalController + "limits: {speed: 1}\n";
+  expect_error(controller_error(unknown), at("c.yaml", unknown, "speed"), "limits.speed",
+               "allowed keys: position");
+  // A good range is read as written; the default is [-0.5, 0.5] m.
+  const ControllerConfig c = parse_controller_config(with("[-0.2, 0.3]"), "c.yaml");
+  EXPECT_EQ(c.limits.position_min, -0.2);
+  EXPECT_EQ(c.limits.position_max, 0.3);
+  const ControllerConfig d = parse_controller_config(kMinimalController, "c.yaml");
+  EXPECT_EQ(d.limits.position_min, -0.5);
+  EXPECT_EQ(d.limits.position_max, 0.5);
+}
+
 // --- Valid configurations --------------------------------------------------------------------
 
 TEST(ConfigValid, FullControllerRoundTrip) {
