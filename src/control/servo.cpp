@@ -12,15 +12,27 @@ ServoController::ServoController(const FeedbackParams& feedback,
 
 ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
                                      const Theta& theta) noexcept {
-  ServoCycle cycle;
   // Time from the integer cycle count, not an accumulated sum, so that t_k is exact for
   // arbitrarily long runs.
-  cycle.time = static_cast<double>(k) * sample_time_;
-  cycle.reference = schedule_.sample(cycle.time);
+  const double time = static_cast<double>(k) * sample_time_;
   // The zero-order hold applies this cycle's force over [t_k, t_k + Ts): the feedforward
   // samples the set-point at the hold's mean time (docs/learning.md, "half-sample delay").
-  cycle.ff_reference =
-      schedule_.sample(cycle.time + feedforward_.time_advance_samples * sample_time_);
+  ServoCycle cycle = rt_cycle_on(
+      time, schedule_.sample(time),
+      schedule_.sample(time + feedforward_.time_advance_samples * sample_time_),
+      measured_position, theta);
+  cycle.moving = schedule_.moving_at(time);
+  cycle.move_index = schedule_.move_index_at(time);
+  return cycle;
+}
+
+ServoCycle ServoController::rt_cycle_on(double time, const SetpointSample& reference,
+                                        const SetpointSample& ff_reference,
+                                        double measured_position, const Theta& theta) noexcept {
+  ServoCycle cycle;
+  cycle.time = time;
+  cycle.reference = reference;
+  cycle.ff_reference = ff_reference;
   cycle.measured = measured_position;
   cycle.error = cycle.reference.position - measured_position;
   cycle.u_ff = feedforward_force(feedforward_, theta, cycle.ff_reference);
@@ -28,13 +40,10 @@ ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
   cycle.u_fb = out.feedback;
   cycle.force = out.force;
   cycle.saturated = out.saturated;
-  cycle.moving = schedule_.moving_at(cycle.time);
-  cycle.move_index = schedule_.move_index_at(cycle.time);
   return cycle;
 }
 
-void ServoController::reset() {
+void ServoController::reset() noexcept {
   feedback_.reset();
 }
-
 }  // namespace stagectl

@@ -77,15 +77,6 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
 
 void add_warnings(Warner& w, const ControllerConfig& config,
                   const std::optional<PlantParams>& plant) {
-  // Auto-clear re-enables a drive that tripped; only a drive that is the time master
-  // (lockstep, loop.clock: encoder) stops with the loop, so elsewhere a fault can re-arm a
-  // moving axis without an operator.
-  if (config.safety.auto_clear_s > 0.0 && config.loop.clock != LoopParams::Clock::kEncoder) {
-    warn(w, "safety.auto_clear_s",
-         "is " + num(config.safety.auto_clear_s) +
-             " s with loop.clock: timer: a latched fault clears itself while the drive runs on "
-             "its own clock; use 0 (stay latched) unless the setup is lockstep");
-  }
   const LearningParams& l = config.learning;
   if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
       config.run_profile.empty()) {

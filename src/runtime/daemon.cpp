@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <future>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <thread>
@@ -21,8 +22,9 @@ namespace stagectl {
 struct Daemon::Impl {
   DaemonOptions options;
   std::unique_ptr<ServoSession> session;
-  std::unique_ptr<SafetyMonitor> safety;
   std::unique_ptr<SpscRing<RtSample>> ring;
+  std::unique_ptr<SpscRing<LoopCommand>> commands;
+  std::mutex command_mutex;  // serialises the command queue's producers (never the loop)
   std::unique_ptr<TripleBuffer<Theta>> theta;
   std::unique_ptr<RtStats> stats;
   std::unique_ptr<VirtualBus> bus;
@@ -52,8 +54,17 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     throw std::invalid_argument("learning_thread.ring_capacity must be ≥ 16");
   }
 
-  d.session = std::make_unique<ServoSession>(config, d.options.profile.value_or(ProfileSpec{}));
-  d.safety = std::make_unique<SafetyMonitor>(safety_limits_from_config(config));
+  const bool run_forever = d.options.run_forever || !d.options.profile;
+  {
+    // The schedule's duration is known only once it is built: build it twice (cheap, start-up).
+    const SetpointSchedule schedule(d.options.profile.value_or(ProfileSpec{}), config.trajectory);
+    SessionOptions so;
+    so.end_cycle = run_end_cycle(config, schedule.duration(), d.options.tail_s, run_forever);
+    so.has_profile = d.options.profile.has_value();
+    d.session =
+        std::make_unique<ServoSession>(config, d.options.profile.value_or(ProfileSpec{}), so);
+  }
+  d.commands = std::make_unique<SpscRing<LoopCommand>>(64);
   d.ring = std::make_unique<SpscRing<RtSample>>(
       static_cast<std::size_t>(config.learning_thread.ring_capacity));
   d.theta = std::make_unique<TripleBuffer<Theta>>(d.session->plan().theta_initial);
@@ -76,7 +87,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     es.resend_timeout_s = d.options.emulator_resend_timeout_s;
     if (d.options.pace_emulator_by_learner) {
       es.pace_consumed = &d.worker->consumed();
-      es.pace_produced = &d.stats->closed_cycles;
+      es.pace_produced = &d.stats->learning_samples;
     }
     d.emulator_core = std::make_unique<EmulatorCore>(*d.options.plant, es);
     d.emulator_runner = std::make_unique<EmulatorRunner>(*d.emulator_core, *d.emulator_transport);
@@ -88,14 +99,18 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     d.transport = std::make_unique<SocketCanTransport>(so);
   }
 
-  RtLoopSettings ls = rt_loop_settings(config, d.session->schedule().duration(), d.options.tail_s,
-                                       d.options.run_forever || !d.options.profile);
+  RtLoopSettings ls = rt_loop_settings(config);
   ls.shutdown_frames = d.options.shutdown_frames;
-  d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.safety, *d.transport, *d.ring,
-                                    *d.theta, *d.stats);
+  d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.transport, *d.ring, *d.theta,
+                                    *d.commands, *d.stats);
 }
 
 Daemon::~Daemon() = default;
+
+bool Daemon::command(LoopCommand command) {
+  const std::lock_guard<std::mutex> lock(impl_->command_mutex);
+  return impl_->commands->rt_push(command);
+}
 
 const RtStats& Daemon::loop_stats() const {
   return *impl_->stats;
@@ -176,14 +191,17 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   }
   go.store(true, std::memory_order_release);
 
-  // Supervision: systemd readiness and watchdog (only while the loop makes progress).
+  // Supervision: systemd readiness and watchdog. The watchdog is fed only when, over the last
+  // interval, the loop ran, the drive answered (fresh samples) and, in the timer clock, the
+  // loop closed at least half of its periods without a run of overruns: a loop that runs but
+  // has lost its drive or its deadlines is not healthy, and systemd should see it.
   std::uint64_t watchdog_usec = 0;
   const bool watchdog = d.options.systemd_notify && sd_watchdog_enabled(0, &watchdog_usec) > 0;
   if (d.options.systemd_notify) sd_notify(0, "READY=1\nSTATUS=loop running");
   const auto ping_every =
       std::chrono::microseconds(watchdog ? static_cast<std::int64_t>(watchdog_usec / 2) : 100'000);
   const auto poll = std::min<std::chrono::microseconds>(ping_every, std::chrono::milliseconds(20));
-  std::uint64_t last_iterations = 0;
+  RtCounters last_judged = d.stats->counters();
   auto last_ping = std::chrono::steady_clock::now();
   bool reported_safe = false;
   std::uint64_t logged_trips = 0;
@@ -192,25 +210,36 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     const std::uint64_t trips = d.stats->safety_trips.load(std::memory_order_acquire);
     if (trips == logged_trips) return;
     logged_trips = trips;
-    spdlog::error("safety trip: cause={} cycle={} value={}",
-                  safety_cause_name(static_cast<SafetyCause>(
-                      d.stats->safety_cause.load(std::memory_order_relaxed))),
+    const auto cause =
+        static_cast<SafetyCause>(d.stats->safety_cause.load(std::memory_order_relaxed));
+    spdlog::error("safety trip: cause={} (category {}) cycle={} value={} {}",
+                  safety_cause_name(cause), static_cast<int>(stop_category(cause)),
                   d.stats->safety_trip_cycle.load(std::memory_order_relaxed),
-                  d.stats->safety_trip_value.load(std::memory_order_relaxed));
+                  d.stats->safety_trip_value.load(std::memory_order_relaxed),
+                  safety_cause_unit(cause));
   };
+  const double periods_per_ping =
+      std::chrono::duration<double>(ping_every).count() * config.loop.rate_hz;
   while (!rt_done.load(std::memory_order_acquire)) {
     std::this_thread::sleep_for(poll);
     const auto now = std::chrono::steady_clock::now();
     if (watchdog && now - last_ping >= ping_every) {
-      const std::uint64_t iterations = d.stats->iterations.load(std::memory_order_relaxed);
-      if (iterations != last_iterations) sd_notify(0, "WATCHDOG=1");
-      last_iterations = iterations;
+      const RtCounters c = d.stats->counters();
+      const std::uint64_t fresh = c.fresh_cycles - last_judged.fresh_cycles;
+      bool healthy = c.iterations != last_judged.iterations && fresh > 0;
+      if (config.loop.clock == LoopParams::Clock::kTimer) {
+        healthy = healthy && static_cast<double>(fresh) >= 0.5 * periods_per_ping &&
+                  c.overruns - last_judged.overruns <
+                      static_cast<std::uint64_t>(config.safety.max_consecutive_overruns);
+      }
+      if (healthy) sd_notify(0, "WATCHDOG=1");
+      last_judged = c;
       last_ping = now;
     }
     log_new_trip();
     const bool safe = d.stats->safe_state.load(std::memory_order_relaxed);
     if (d.options.systemd_notify && safe != reported_safe) {
-      sd_notify(0, safe ? "STATUS=safe state" : "STATUS=loop running");
+      sd_notify(0, safe ? "STATUS=safe state: waiting for the clear command" : "STATUS=loop running");
       reported_safe = safe;
     }
   }
@@ -226,18 +255,32 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   const SessionLearning& learning = d.session->learning();
   summary.wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
-  summary.stop_reason = stop.load() ? "stopped" : "profile_done";
+  const SessionLoop& loop_side = d.session->loop();
+  summary.machine_state = loop_side.state();
+  summary.stop_reason = std::string(run_end_name(loop_side.run_end()));
+  if (loop_side.run_end() == RunEnd::kNone) summary.stop_reason = "stopped";
+  if (loop_side.safety().last_trip().cause == SafetyCause::kNoDevice) {
+    summary.stop_reason = "device_lost";
+  }
+  if (loop_side.stop_begin_cycle() >= 0) {
+    const StopProfile& stop_profile = loop_side.stop_profile();
+    summary.stopped_controlled = true;
+    summary.stop_begin_position = stop_profile.sample(0.0).position;
+    summary.stop_begin_velocity = stop_profile.sample(0.0).velocity;
+    summary.stop_rest_position = stop_profile.rest_position();
+  }
   summary.loop = s.counters();
   summary.last_cycle = s.last_cycle.load();
   summary.simulated_s = static_cast<double>(summary.last_cycle + 1) * config.loop.sample_time();
   summary.histograms = s.histograms();
   summary.encoder_frames = d.loop->classifier().counters();
   summary.transport = d.transport->counters();
-  summary.safe_state = d.safety->safe_state();
-  summary.safety_cause = d.safety->last_trip().cause;
-  summary.safety_trips = d.safety->trips();
-  summary.safety_trip_cycle = d.safety->last_trip().cycle;
-  summary.safety_trip_value = d.safety->last_trip().value;
+  summary.final_position = d.loop->last_measured_position();
+  summary.safe_state = loop_side.safety().latched();
+  summary.safety_cause = loop_side.safety().last_trip().cause;
+  summary.safety_trips = loop_side.safety().trips();
+  summary.safety_trip_cycle = loop_side.safety().last_trip().cycle;
+  summary.safety_trip_value = loop_side.safety().last_trip().value;
   summary.learning_enabled = learning.learning();
   summary.theta_initial = d.session->plan().theta_initial;
   summary.theta = learning.published();
@@ -256,32 +299,11 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   return summary;
 }
 
-namespace {
-
-// What SafetyLatch::value is in, by cause (stagectl/control/safety.hpp).
-std::string_view trip_value_unit(SafetyCause cause) {
-  switch (cause) {
-    case SafetyCause::kEncoderTimeout:
-      return "cycles";
-    case SafetyCause::kEncoderFault:
-    case SafetyCause::kDriveFault:
-      return "status_bits";
-    case SafetyCause::kFollowingError:
-      return "m";
-    case SafetyCause::kForceLimit:
-      return "N";
-    case SafetyCause::kNone:
-    case SafetyCause::kExternal:
-      break;
-  }
-  return "";
-}
-
-}  // namespace
 
 std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& config) {
   nlohmann::ordered_json j = summary_header_json(config, s.simulated_s, s.wall_s);
   j["stop_reason"] = s.stop_reason;
+  j["machine_state"] = machine_state_name(s.machine_state);
   j["interface"] = config.can.interface;
   j["clock"] = config.loop.clock == LoopParams::Clock::kEncoder ? "encoder" : "timer";
   j["last_cycle"] = s.last_cycle;
@@ -331,7 +353,15 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
                  {"trips", s.safety_trips},
                  {"trip_cycle", s.safety_trip_cycle},
                  {"trip_value", s.safety_trip_value},
-                 {"trip_value_unit", trip_value_unit(s.safety_cause)}};
+                 {"trip_value_unit", safety_cause_unit(s.safety_cause)},
+                 {"category", static_cast<int>(stop_category(s.safety_cause))}};
+  if (s.stopped_controlled) {
+    j["stop"] = {{"begin_position_m", s.stop_begin_position},
+                 {"begin_velocity_m_per_s", s.stop_begin_velocity},
+                 {"rest_position_m", s.stop_rest_position},
+                 {"distance_m", s.stop_rest_position - s.stop_begin_position},
+                 {"final_measured_position_m", s.final_position}};
+  }
   if (s.emulator) {
     nlohmann::ordered_json& emulator = j["emulator"] = nlohmann::ordered_json::object();
     s.emulator->visit([&](const char* key, const auto& value) { emulator[key] = value; });

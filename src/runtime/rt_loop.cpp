@@ -21,8 +21,7 @@ std::vector<HistogramReport> RtStats::histograms() const {
   return reports;
 }
 
-RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_duration,
-                                double tail_s, bool run_forever) {
+RtLoopSettings rt_loop_settings(const ControllerConfig& config) {
   RtLoopSettings s;
   s.clock = config.loop.clock;
   s.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config.loop.rate_hz));
@@ -30,23 +29,34 @@ RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_
   s.node_id = config.can.node_id;
   s.fd = config.can.fd;
   s.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
-  // Exactly the sample count of `stagectl sim` (src/sim/simulator.cpp): ceil(duration / Ts).
-  s.end_cycle = run_forever ? 0
-                            : static_cast<std::int64_t>(std::ceil((schedule_duration + tail_s) /
-                                                                  config.loop.sample_time()));
-  s.max_frame_age_ns = s.period_ns * std::max(1, config.safety.encoder_timeout_cycles);
+  s.max_frame_age_ns = static_cast<std::int64_t>(
+      std::llround(config.safety.max_frame_age_periods * static_cast<double>(s.period_ns)));
+  s.max_consecutive_overruns = config.safety.max_consecutive_overruns;
+  // The loop restarts the peer's silence after each of its own stalls (rt_cycle_encoder_clock),
+  // so a stopped process (an in-process drive stops with it) is not a lost peer.
+  s.peer_timeout_ns = static_cast<std::int64_t>(std::llround(config.safety.peer_timeout_s * 1e9));
+  s.max_consecutive_tx_failures = std::max(1, config.drive.command_timeout_cycles);
+  s.enable_on_start = config.start.enable == StartParams::Enable::kOnStart;
   return s;
 }
 
-RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, SafetyMonitor& safety,
-               CanTransport& transport, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
-               RtStats& stats)
+std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_duration, double tail_s,
+                           bool run_forever) {
+  // Exactly the sample count of `stagectl sim` (src/sim/simulator.cpp): ceil(duration / Ts).
+  return run_forever ? 0
+                     : static_cast<std::int64_t>(
+                           std::ceil((schedule_duration + tail_s) / config.loop.sample_time()));
+}
+
+RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
+               SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
+               SpscRing<LoopCommand>& commands, RtStats& stats)
     : settings_(settings),
       session_(session),
-      safety_(safety),
       transport_(transport),
       ring_(ring),
       theta_buffer_(theta),
+      commands_(commands),
       stats_(stats),
       classifier_(settings.node_id),
       node_id_(checked_node_id(settings.node_id)),
@@ -55,57 +65,68 @@ RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, SafetyMonit
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
   timer_.start(next_grid_deadline(monotonic_ns() + settings_.period_ns, settings_.period_ns, 0));
+  const std::int64_t now = monotonic_ns();
+  peer_heard_ns_ = now;
+  last_active_ns_ = now;
   stats_.running.store(true, std::memory_order_relaxed);
 }
 
-void RtLoop::rt_send_actuator(std::int32_t force_counts, bool enable) noexcept {
+void RtLoop::rt_send_actuator(double force, bool enable) noexcept {
   ActuatorMessage message;
-  message.force_counts = enable ? force_counts : 0;
+  message.force_counts = enable ? force_to_counts(force, settings_.scaling) : 0;
   message.sequence = last_used_sequence_;
   message.enable = enable;
   last_sent_ = message;
   answered_any_ = true;
   last_answered_sequence_ = message.sequence;
   const TxStatus status = transport_.rt_send(encode_actuator(message, node_id_, settings_.fd));
+  if (status == TxStatus::kOk) {
+    consecutive_tx_failures_ = 0;
+    return;
+  }
+  ++consecutive_tx_failures_;
   if (status == TxStatus::kQueueFull) {
     stats_.tx_queue_full.fetch_add(1, std::memory_order_relaxed);
-  } else if (status == TxStatus::kError) {
+  } else {
     stats_.tx_errors.fetch_add(1, std::memory_order_relaxed);
   }
 }
 
-// Which received frames are acted on (only in-order frames; jumps, duplicates and
-// malformed frames are counted by kind in the classifier and ignored), with two lockstep
-// recoveries that never act on anything twice:
-//   - a duplicate of the frame we last answered: resend that same actuator frame (our frame
-//     was lost, the drive repeats its sample);
-//   - a repeat of a frame that was ignored as a sequence jump (the drive resends the sample it
-//     is waiting on): it is the drive's current sample and is used once.
+// Which received frames are acted on: in-order frames and forward jumps (the newest sample;
+// the lost ones are counted); duplicates and frames behind the newest are counted and
+// ignored, with one lockstep recovery: a duplicate of the frame we last answered gets that same
+// actuator frame again (ours was lost, the drive repeats its sample).
 RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
                                  bool check_age) noexcept {
   EncoderMessage message;
   const FrameKind kind = classifier_.rt_classify(frame, message);
-  bool use = false;
-  if (kind == FrameKind::kOk) {
-    use = true;
+  int lost = 0;
+  if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump ||
+      kind == FrameKind::kDuplicate) {
+    peer_heard_ns_ = monotonic_ns();
+  }
+  if (kind == FrameKind::kSequenceJump && have_first_) {
+    lost = static_cast<int>(static_cast<Sequence>(message.sequence - last_used_sequence_)) - 1;
   } else if (kind == FrameKind::kDuplicate) {
     if (answered_any_ && message.sequence == last_answered_sequence_) {
       stats_.retransmits.fetch_add(1, std::memory_order_relaxed);
       transport_.rt_send(encode_actuator(last_sent_, node_id_, settings_.fd));
       return Accept::kRetransmit;
     }
-    use = !have_first_ || message.sequence != last_used_sequence_;
-    if (!use) stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
-  } else if (kind == FrameKind::kSequenceJump) {
-    stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
+    if (have_first_) {
+      stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
+      return Accept::kNone;
+    }
+  } else if (kind != FrameKind::kOk && kind != FrameKind::kSequenceJump) {
+    return Accept::kNone;  // malformed (counted by kind in the classifier)
   }
-  if (!use) return Accept::kNone;
   if (check_age && rx_ns > 0 && monotonic_ns() - rx_ns > settings_.max_frame_age_ns) {
     stats_.stale_frames.fetch_add(1, std::memory_order_relaxed);
     return Accept::kNone;
   }
   encoder_ = message;
   encoder_rx_ns_ = rx_ns;
+  encoder_lost_ = lost;
   return Accept::kFresh;
 }
 
@@ -121,130 +142,215 @@ bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
   }
 }
 
-// loop.clock encoder: the drive is the time master. Each fresh frame starts a cycle; a period
-// without one is a missed cycle (the safety monitor counts them).
+// loop.clock encoder: the drive is the time master and the loop counts in its samples. Each
+// fresh frame starts a cycle; k advances by the sequence difference, so samples the drive sent
+// and we never got are missed cycles (a forward jump), whatever the wall clock did. A host stall
+// (the whole process stopped) is therefore not a fault. A drive in another process that falls
+// silent for peer_timeout_s of the loop's own running time is peer_lost.
 bool RtLoop::rt_cycle_encoder_clock() noexcept {
-  // One blocking wait per cycle, not one per period: a lockstep drive may be slower than real
-  // time (User-Mode Linux: milliseconds per frame), and waking every period to count would
-  // steal its CPU. The missed periods are accounted for when the wait ends without a frame.
-  const std::int64_t now = monotonic_ns();
-  const std::int64_t period = settings_.period_ns;
-  std::int64_t deadline = now + period;
-  if (!have_first_) {
-    deadline = now + 100'000'000;  // waiting for the drive: stop-flag latency 100 ms
-  } else if (!safety_.safe_state()) {
-    deadline = last_fresh_ns_ + safety_.limits().encoder_timeout_cycles * period;
-    deadline = std::max(deadline, now + period / 4);
+  constexpr std::int64_t kWaitSliceNs = 20'000'000;  // latency of the stop flag and commands
+  const std::int64_t before = monotonic_ns();
+  // The loop was not running between its last cycle and now (descheduled, SIGSTOP): the
+  // peer had no chance to be heard either, so its silence starts again.
+  constexpr std::int64_t kStallNs = 10'000'000;
+  if (before - last_active_ns_ > kStallNs) {
+    stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
+    peer_heard_ns_ = before;
   }
+  const std::int64_t deadline = before + kWaitSliceNs;
   const bool fresh = rt_wait_frame(deadline, false);
   const std::int64_t start = monotonic_ns();
-  pending_missed_ = 1;
+  if (!fresh && start - deadline > kStallNs) {
+    stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
+    peer_heard_ns_ = start;
+  }
+  LoopInput input;
+  input.fresh = fresh;
+  input.missed_cycles = 0;  // counted in the drive's samples (lost_samples), not in wall time
   if (fresh) {
     if (have_first_) {
-      k_ += static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_);
+      k_ += static_cast<Sequence>(encoder_.sequence - last_used_sequence_);
     } else {
       k_ = 0;
     }
-    last_fresh_ns_ = start;
-    missed_accounted_ = 0;
+    input.lost_samples = encoder_lost_;
     if (encoder_rx_ns_ > 0) {
       stats_.wake_latency_ns.record(static_cast<double>(start - encoder_rx_ns_));
     }
-  } else if (have_first_) {
-    const std::int64_t elapsed = (start - last_fresh_ns_) / period;
-    const std::int64_t increment = std::max<std::int64_t>(1, elapsed - missed_accounted_);
-    missed_accounted_ += increment;
-    pending_missed_ = static_cast<int>(std::min<std::int64_t>(increment, 1 << 30));
+  } else if (have_first_ && settings_.peer_timeout_ns > 0 &&
+             start - peer_heard_ns_ >= settings_.peer_timeout_ns) {
+    input.shell_fault = SafetyCause::kPeerLost;
+    input.shell_fault_value = static_cast<double>(start - peer_heard_ns_) * 1e-9;
   }
-  return rt_control(fresh, start);
+  input.cycle = k_;
+  const bool more = rt_control(input, start);
+  last_active_ns_ = monotonic_ns();
+  return more;
 }
 
 // loop.clock timer: our own absolute deadlines; then the newest encoder frame, waiting at most
-// loop.rx_window_us for a fresh one.
-bool RtLoop::rt_cycle_timer_clock() noexcept {
+// loop.rx_window_us for a fresh one. Every period without a fresh sample is a missed cycle,
+// the periods an overrun skipped included.
+bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
   const TimerTick tick = timer_.wait_next();
   stats_.wake_latency_ns.record(static_cast<double>(tick.wake_ns - tick.deadline_ns));
   stats_.overruns.store(timer_.overruns(), std::memory_order_relaxed);
   stats_.skipped_periods.store(timer_.skipped_periods(), std::memory_order_relaxed);
+  consecutive_overruns_ = tick.skipped > 0 ? consecutive_overruns_ + 1 : 0;
   bool fresh = false;
   CanFrame frame;
   std::int64_t rx_ns = 0;
+  int lost = 0;
   while (transport_.rt_receive(frame, 0, &rx_ns) == RxStatus::kFrame) {
-    if (rt_accept(frame, rx_ns, true) == Accept::kFresh) fresh = true;  // keep the newest
+    if (rt_accept(frame, rx_ns, true) == Accept::kFresh) {
+      lost += encoder_lost_;  // keep the newest; the older ones are counted, not lost
+      fresh = true;
+    }
   }
-  if (!fresh) fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
+  if (!fresh) {
+    fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
+    if (fresh) lost = encoder_lost_;
+  }
   if (!have_first_ && fresh) tick_origin_ = tick.index;
   k_ = tick.index - tick_origin_;
-  return rt_control(fresh, tick.wake_ns);
+  input.cycle = k_;
+  input.fresh = fresh;
+  // Periods an overrun skipped are cycles the loop did not close, whether or not the drive's
+  // frames for them arrived.
+  input.lost_samples = fresh ? std::max<int>(lost, static_cast<int>(std::min<std::int64_t>(
+                                                       tick.skipped, 1 << 30)))
+                             : 0;
+  if (have_first_) {
+    // This tick and the periods the overrun skipped since the last fresh sample.
+    input.missed_cycles = static_cast<int>(std::min<std::int64_t>(1 + tick.skipped, 1 << 30));
+  }
+  if (consecutive_overruns_ >= settings_.max_consecutive_overruns) {
+    input.shell_fault = SafetyCause::kOverruns;
+    input.shell_fault_value = consecutive_overruns_;
+  }
+  return rt_control(input, tick.wake_ns);
 }
 
 bool RtLoop::rt_cycle() noexcept {
   stats_.iterations.fetch_add(1, std::memory_order_relaxed);
-  return settings_.clock == LoopParams::Clock::kEncoder ? rt_cycle_encoder_clock()
-                                                        : rt_cycle_timer_clock();
+  if (settings_.clock == LoopParams::Clock::kEncoder) return rt_cycle_encoder_clock();
+  LoopInput input;
+  return rt_cycle_timer_clock(input);
 }
 
-bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
+// Faults the loop sees outside the frames: the transport's link, refused sends, requests
+// from other threads. The first is reported once, on its edge.
+SafetyCause RtLoop::rt_shell_fault() noexcept {
+  const LinkState link = transport_.rt_link_state();
+  SafetyCause cause = SafetyCause::kNone;
+  if (link != link_state_) {
+    link_state_ = link;
+    stats_.link_state.store(static_cast<std::uint8_t>(link), std::memory_order_relaxed);
+    switch (link) {
+      case LinkState::kOk:
+        break;
+      case LinkState::kErrorPassive:
+        cause = SafetyCause::kErrorPassive;
+        break;
+      case LinkState::kBusOff:
+        cause = SafetyCause::kBusOff;
+        break;
+      case LinkState::kNetDown:
+        cause = SafetyCause::kNetDown;
+        break;
+      case LinkState::kNoDevice:
+        cause = SafetyCause::kNoDevice;
+        break;
+    }
+  }
+  if (cause == SafetyCause::kNone &&
+      consecutive_tx_failures_ >= settings_.max_consecutive_tx_failures) {
+    cause = SafetyCause::kTxFailure;
+  }
+  const std::uint8_t requested = requested_fault_.exchange(0, std::memory_order_acquire);
+  if (cause == SafetyCause::kNone && requested != 0) cause = static_cast<SafetyCause>(requested);
+  return cause;
+}
+
+bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
   // θ applied in this cycle: the newest the learning thread has published (wait-free).
   theta_buffer_.rt_read(session_.rt_theta_slot());
+  const bool fresh = input.fresh;
   if (!have_first_) {
     // Waiting for the drive: nothing to control, nothing to time out yet.
     if (!fresh) return true;
     have_first_ = true;
+    enable_requested_ = settings_.enable_on_start;
   } else if (fresh) {
     stats_.sequence_gap.record(
-        static_cast<double>(static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_)));
+        static_cast<double>(static_cast<Sequence>(encoder_.sequence - last_used_sequence_)));
   }
   if (fresh) {
     last_used_sequence_ = encoder_.sequence;
+    input.measured_position = counts_to_position(encoder_.position_counts, settings_.scaling);
+    input.status = encoder_.status;
+    stats_.fresh_cycles.fetch_add(1, std::memory_order_relaxed);
+    if (input.lost_samples > 0) {
+      stats_.lost_samples.fetch_add(static_cast<std::uint64_t>(input.lost_samples),
+                                    std::memory_order_relaxed);
+    }
     if (encoder_rx_ns_ > 0) {
       stats_.frame_age_ns.record(static_cast<double>(monotonic_ns() - encoder_rx_ns_));
     }
-  } else {
-    stats_.missed_cycles.fetch_add(static_cast<std::uint64_t>(pending_missed_),
+  } else if (input.missed_cycles > 0) {
+    stats_.missed_cycles.fetch_add(static_cast<std::uint64_t>(input.missed_cycles),
                                    std::memory_order_relaxed);
   }
-
-  SafetyInput input;
-  input.encoder_fresh = fresh;
-  input.missed_cycles = pending_missed_;
-  input.encoder_status = fresh ? encoder_.status : std::uint8_t{0};
-  ServoCycle cycle;
-  const bool compute = fresh && !safety_.safe_state();
-  if (compute) {
-    const double y = counts_to_position(encoder_.position_counts, settings_.scaling);
-    cycle = session_.rt_cycle(k_, y);
-    input.following_error = cycle.error;
-    input.force_demand = cycle.u_ff + cycle.u_fb;
+  if (input.shell_fault == SafetyCause::kNone) {
+    input.shell_fault = rt_shell_fault();
+    if (input.shell_fault == SafetyCause::kTxFailure) {
+      input.shell_fault_value = consecutive_tx_failures_;
+    }
   }
-  const SafetyDecision decision = safety_.rt_update(k_, input);
-  if (decision.cleared) session_.rt_reset();  // re-close the loop from a clean controller state
+  // One command per cycle: the stop flag first (and a vanished device, which ends the
+  // process), then the start-up enable, then the queue.
+  if (!finish_sent_ && ((stop_ && stop_->load(std::memory_order_relaxed)) ||
+                        input.shell_fault == SafetyCause::kNoDevice)) {
+    input.command = LoopCommand::kFinish;
+    finish_sent_ = true;
+  } else if (enable_requested_ && fresh) {
+    input.command = LoopCommand::kEnable;
+    enable_requested_ = false;
+  } else if (commands_.pop(input.command)) {
+    stats_.commands.fetch_add(1, std::memory_order_relaxed);
+  }
 
-  if (decision.safe_state || (fresh && !compute)) {
-    // Safe state (or the cycle that left it): every cycle a zero-force, enable = 0 frame, so
-    // that a drive that missed one still stops; every fresh frame is answered (lockstep).
-    rt_send_actuator(0, false);
-    if (decision.safe_state) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
-  } else if (compute) {
-    ring_.rt_push(
-        session_.rt_sample(k_, cycle));  // a full ring is counted there; the loop never waits
+  const LoopOutput out = session_.rt_step(input);
+  if (out.cleared) classifier_.rt_reset_sequence();
+  if (out.command_refused) stats_.refused_commands.fetch_add(1, std::memory_order_relaxed);
+  if (out.has_sample) {
+    ring_.rt_push(out.sample);  // a full ring is counted there; the loop never waits
+    // Before the frame goes out: a paced test drive waits for the learning side to have
+    // consumed every sample counted here.
+    stats_.learning_samples.fetch_add(1, std::memory_order_release);
+  }
+  if (out.send) {
     // Counted before the force goes out, so that whoever sees the force also sees the count.
-    stats_.closed_cycles.fetch_add(1, std::memory_order_release);
-    rt_send_actuator(force_to_counts(cycle.force, settings_.scaling), true);
+    if (out.enable) stats_.closed_cycles.fetch_add(1, std::memory_order_release);
+    rt_send_actuator(out.force, out.enable);
   }
+  if (out.safety.latched) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
 
   stats_.last_cycle.store(k_, std::memory_order_relaxed);
-  stats_.safe_state.store(decision.safe_state, std::memory_order_relaxed);
-  if (decision.tripped) {
-    const SafetyLatch& trip = safety_.last_trip();
+  stats_.safe_state.store(out.safety.latched, std::memory_order_relaxed);
+  stats_.machine_state.store(static_cast<std::uint8_t>(out.state), std::memory_order_relaxed);
+  if (out.safety.tripped) {
+    const SafetyLatch& trip = session_.safety().last_trip();
     stats_.safety_cause.store(static_cast<std::uint8_t>(trip.cause), std::memory_order_relaxed);
     stats_.safety_trip_cycle.store(trip.cycle, std::memory_order_relaxed);
     stats_.safety_trip_value.store(trip.value, std::memory_order_relaxed);
-    stats_.safety_trips.store(safety_.trips(), std::memory_order_release);
+    stats_.safety_trips.store(session_.safety().trips(), std::memory_order_release);
   }
   stats_.compute_ns.record(static_cast<double>(monotonic_ns() - start_ns));
-  k_next_ = k_ + 1;
-  return !(fresh && settings_.end_cycle > 0 && k_ + 1 >= settings_.end_cycle);
+  if (out.finished) {
+    stats_.run_end.store(static_cast<std::uint8_t>(session_.run_end()), std::memory_order_relaxed);
+  }
+  return !out.finished;
 }
 
 void RtLoop::rt_shutdown() noexcept {
@@ -264,8 +370,19 @@ void RtLoop::rt_shutdown() noexcept {
       wait_ns = 0;  // then only what is already queued
     }
   }
+  // Each frame is checked: one refused by a full queue is retried once the queue has had a
+  // period to drain, up to a few periods in all.
   for (int i = 0; i < settings_.shutdown_frames; ++i) {
-    rt_send_actuator(0, false);
+    bool sent = false;
+    for (int attempt = 0; attempt < 4 && !sent; ++attempt) {
+      ActuatorMessage message;
+      message.sequence = last_used_sequence_;
+      sent = transport_.rt_send(encode_actuator(message, node_id_, settings_.fd)) == TxStatus::kOk;
+      if (!sent) {
+        stats_.shutdown_failures.fetch_add(1, std::memory_order_relaxed);
+        sleep_until_ns(monotonic_ns() + settings_.period_ns);
+      }
+    }
     stats_.shutdown_frames.fetch_add(1, std::memory_order_relaxed);
   }
   stats_.running.store(false, std::memory_order_relaxed);
@@ -273,9 +390,9 @@ void RtLoop::rt_shutdown() noexcept {
 }
 
 void RtLoop::rt_run(const std::atomic<bool>& stop) noexcept {
+  stop_ = &stop;
   rt_start();
-  while (!stop.load(std::memory_order_relaxed)) {
-    if (!rt_cycle()) break;
+  while (rt_cycle()) {
   }
   rt_shutdown();
 }

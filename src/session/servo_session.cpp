@@ -5,6 +5,7 @@
 #include <type_traits>
 #include <utility>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 
 namespace stagectl {
@@ -25,9 +26,28 @@ SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& o
   return plan;
 }
 
+MachineSettings session_machine_settings(const ControllerConfig& config,
+                                         const SetpointSchedule& schedule,
+                                         const SessionOptions& options) {
+  MachineSettings m;
+  m.stop_bounds = config.trajectory;
+  m.hold_cycles = static_cast<std::int64_t>(std::llround(config.stop.hold_s * config.loop.rate_hz));
+  m.enable_confirm_cycles = config.safety.enable_confirm_cycles;
+  m.disable_confirm_cycles = config.safety.disable_confirm_cycles;
+  m.start_tolerance = 0.5 / config.encoder.counts_per_meter;
+  m.start_position = schedule.start_position();
+  m.end_cycle = options.end_cycle;
+  m.has_profile = options.has_profile;
+  return m;
+}
+
 SessionLoop::SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
-                         const Theta& theta_initial)
+                         const Theta& theta_initial, const MachineSettings& machine)
     : servo_(config.feedback, config.feedforward, schedule, config.loop.sample_time()),
+      safety_(safety_limits_from_config(config)),
+      machine_(machine),
+      sample_time_(config.loop.sample_time()),
+      ff_advance_s_(config.feedforward.time_advance_samples * config.loop.sample_time()),
       theta_(theta_initial) {}
 
 ServoCycle SessionLoop::rt_cycle(std::int64_t k, double measured_position) noexcept {
@@ -137,7 +157,8 @@ ServoSession::ServoSession(const ControllerConfig& config, const ProfileSpec& pr
                            const SessionOptions& options)
     : schedule_(profile, config.trajectory),
       plan_(session_plan(config, options)),
-      loop_(config, schedule_, plan_.theta_initial),
+      loop_(config, schedule_, plan_.theta_initial,
+            session_machine_settings(config, schedule_, options)),
       learning_(config, schedule_, plan_) {}
 
 }  // namespace stagectl

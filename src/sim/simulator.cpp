@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stagectl/protocol/messages.hpp"
 #include "stagectl/protocol/scaling.hpp"
 
 namespace stagectl {
@@ -41,8 +42,14 @@ double convergence_time(const std::vector<ThetaEvent>& history, const Theta& ini
 SimResult simulate(const ControllerConfig& config, const PlantParams& plant_params,
                    const ProfileSpec& profile, const SimOptions& options) {
   const double ts = config.loop.sample_time();
+  const double ts_for_end = config.loop.sample_time();
+  const double duration_for_end =
+      options.duration > 0.0 ? options.duration
+                             : SetpointSchedule(profile, config.trajectory).duration() + options.tail;
+  const auto end_cycle = static_cast<std::int64_t>(std::ceil(duration_for_end / ts_for_end));
   ServoSession session(config, profile,
-                       SessionOptions{options.learning_enabled, options.fixed_theta});
+                       SessionOptions{options.learning_enabled, options.fixed_theta, end_cycle,
+                                      true});
   SessionLoop& loop = session.loop();
   SessionLearning& learning = session.learning();
   const SetpointSchedule& schedule = session.schedule();
@@ -61,14 +68,32 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
   const auto history_every = static_cast<std::int64_t>(std::max(1.0, std::round(0.01 / ts)));
   const FrameScaling scaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
 
-  for (std::int64_t k = 0; k < samples; ++k) {
+  // The drive as the emulator models it, ideally: it applies the force of the frame answering
+  // sample k over [t_k, t_(k+1)) and reports its enabled state in the next sample's status.
+  bool drive_enabled = false;
+  // The profile's samples count from its first cycle; an approach move before it (the stage
+  // not at the profile's start) adds its own cycles. 10^7 cycles bound the approach (the
+  // planner's bounds would have to be absurd to need more; a fault ends it anyway).
+  constexpr std::int64_t kMaxApproachCycles = 10'000'000;
+  std::int64_t k = 0;
+  for (;; ++k) {
+    const std::int64_t k0 = loop.profile_begin_cycle();
+    if (k0 >= 0 ? k - k0 >= samples : k >= kMaxApproachCycles) break;
     // What the controller sees: the encoder reading carried in the frame.
     double measured = plant.measured_position();
     if (options.frame_quantization) measured = quantize_position(measured, scaling);
-    const ServoCycle cycle = loop.rt_cycle(k, measured);
-    double force = cycle.force;
+    LoopInput input;
+    input.cycle = k;
+    input.fresh = true;
+    input.measured_position = measured;
+    input.status = drive_enabled ? EncoderStatus::kDriveEnabled : std::uint8_t{0};
+    if (k == 0) input.command = LoopCommand::kEnable;  // the run is commanded at its start
+    const LoopOutput out = loop.rt_step(input);
+    const ServoCycle& cycle = out.cycle;
+    double force = out.enable ? out.force : 0.0;
     if (options.frame_quantization) force = quantize_force(force, scaling);
-    if (cycle.saturated) ++result.saturated_samples;
+    if (out.closed && cycle.saturated) ++result.saturated_samples;
+    if (out.send) drive_enabled = out.enable;
 
     const double y_true = plant.true_position();
     const double e_true = cycle.reference.position - y_true;
@@ -79,11 +104,24 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
     if (k % history_every == 0) result.theta_history.push_back({cycle.time, loop.theta()});
     // The learning side records the true error; a published θ is applied from cycle k + 1 on,
     // as the daemon's loop picks it up on its next cycle.
-    if (learning.consume(loop.rt_sample(k, cycle), e_true)) loop.rt_apply(learning.published());
+    if (out.has_sample && learning.consume(out.sample, e_true)) {
+      loop.rt_apply(learning.published());
+    }
     plant.step(force);
+    if (out.finished || out.safety.latched) {
+      // A fault stops the run at the trip: nothing more is played against a disabled plant.
+      if (out.safety.latched) {
+        ++k;
+        break;
+      }
+    }
   }
-  result.simulated_s = static_cast<double>(samples) * ts;
-  result.samples = static_cast<double>(samples);
+  const std::int64_t run_samples = k;
+  result.run_end = loop.safety().latched() ? RunEnd::kFault : RunEnd::kProfileDone;
+  result.fault = loop.safety().latched() ? loop.safety().latch() : SafetyLatch{};
+  result.approach_cycles = std::max<std::int64_t>(0, loop.profile_begin_cycle());
+  result.simulated_s = static_cast<double>(run_samples) * ts;
+  result.samples = static_cast<double>(run_samples);
   result.metrics = learning.metrics();
   result.moves = learning.moves();
   result.theta_final = loop.theta();

@@ -53,7 +53,7 @@ learning:
 can: {interface: vcan1, fd: false, node_id: 5, bitrate: 500000, data_bitrate: 2000000}
 encoder: {counts_per_meter: 1.0e9}
 actuator: {newton_per_count: 1.0e-5}
-safety: {encoder_timeout_cycles: 5, following_error_limit: 2.0e-3, auto_clear_s: 0.5}
+safety: {encoder_timeout_cycles: 5, following_error_limit: 2.0e-3}
 )";
 
 // The experimental paper's PID form, with only the required sections.
@@ -283,7 +283,6 @@ TEST(ConfigValid, FullControllerRoundTrip) {
   EXPECT_DOUBLE_EQ(c.actuator.newton_per_count, 1.0e-5);
   EXPECT_EQ(c.safety.encoder_timeout_cycles, 5);
   EXPECT_DOUBLE_EQ(c.safety.following_error_limit, 2.0e-3);
-  EXPECT_DOUBLE_EQ(c.safety.auto_clear_s, 0.5);
 }
 
 TEST(ConfigValid, MinimalControllerTakesStructDefaults) {

@@ -46,7 +46,7 @@ struct Rig {
   ProfileSpec profile;
   SetpointSchedule schedule;
   std::unique_ptr<ServoSession> session;
-  std::unique_ptr<SafetyMonitor> safety;
+  SpscRing<LoopCommand> commands{16};
   SpscRing<RtSample> ring{1 << 16};
   TripleBuffer<Theta> theta;
   RtStats stats;
@@ -60,12 +60,12 @@ struct Rig {
     config.loop.priority = 0;
     // Single-threaded here: a descheduled test thread must not count as a lost drive.
     config.safety.encoder_timeout_cycles = 1000000;
+    config.start.enable = StartParams::Enable::kOnStart;
     profile.moves = {MoveCommand{0.02, 0.02, std::nullopt}, MoveCommand{-0.01, 0.02, std::nullopt},
                      MoveCommand{0.0, 0.02, std::nullopt}};
     schedule = SetpointSchedule(profile, config.trajectory);
     const double ts = config.loop.sample_time();
     session = std::make_unique<ServoSession>(config, profile);
-    safety = std::make_unique<SafetyMonitor>(safety_limits_from_config(config));
     const auto node = static_cast<std::uint32_t>(config.can.node_id);
     loop_end = bus.open_endpoint({encoder_id(node)}, 64);
     drive_end = bus.open_endpoint({actuator_id(node)}, 64);
@@ -76,8 +76,8 @@ struct Rig {
     es.sample_time = ts;
     es.lockstep = true;
     drive = std::make_unique<EmulatorCore>(plant, es);
-    RtLoopSettings ls = rt_loop_settings(config, schedule.duration(), 0.05, true);
-    loop = std::make_unique<RtLoop>(ls, session->loop(), *safety, *loop_end, ring, theta, stats);
+    RtLoopSettings ls = rt_loop_settings(config);
+    loop = std::make_unique<RtLoop>(ls, session->loop(), *loop_end, ring, theta, commands, stats);
     loop->rt_start();
   }
 
@@ -113,7 +113,7 @@ TEST(NoAlloc, SteadyStateRtCycleAllocatesNothing) {
   // Not vacuous: the loop closed every cycle, nothing tripped, samples went to the ring.
   EXPECT_EQ(answered, 8000);
   EXPECT_EQ(rig.stats.closed_cycles.load(), 8200u);
-  EXPECT_FALSE(rig.safety->safe_state()) << safety_cause_name(rig.safety->latch().cause);
+  EXPECT_FALSE(rig.loop->session().safety().latched()) << safety_cause_name(rig.loop->session().safety().latch().cause);
   EXPECT_EQ(rig.ring.pushed(), 8200u);
   EXPECT_GT(rig.drive->plant().true_position(), -0.02);
 }
@@ -127,8 +127,25 @@ TEST(NoAlloc, SafeStateAndShutdownAllocateNothing) {
   rig.loop->rt_shutdown();
   const std::uint64_t allocations = guard.stop();
   EXPECT_EQ(allocations, 0u);
-  EXPECT_TRUE(rig.safety->safe_state());
-  EXPECT_EQ(rig.safety->latch().cause, SafetyCause::kDriveFault);
+  EXPECT_EQ(rig.loop->session().state(), MachineState::kFault);
+  EXPECT_TRUE(rig.loop->session().safety().latched());
+  EXPECT_EQ(rig.loop->session().safety().latch().cause, SafetyCause::kDriveFault);
+}
+
+TEST(NoAlloc, ControlledStopHoldAndDisableAllocateNothing) {
+  Rig rig;
+  for (int i = 0; i < 300; ++i) ASSERT_TRUE(rig.round_trip());  // inside the first move
+  AllocGuard guard;
+  ASSERT_TRUE(rig.commands.rt_push(LoopCommand::kStop));
+  int cycles = 0;
+  while (rig.loop->session().state() != MachineState::kDisabled && cycles < 20000) {
+    rig.round_trip();
+    ++cycles;
+  }
+  const std::uint64_t allocations = guard.stop();
+  EXPECT_EQ(allocations, 0u);
+  EXPECT_EQ(rig.loop->session().state(), MachineState::kDisabled);
+  EXPECT_GE(rig.loop->session().stop_begin_cycle(), 0);
 }
 
 TEST(NoAlloc, LearnerStepAllocatesNothing) {

@@ -39,6 +39,7 @@ DaemonOptions three_body_lockstep() {
   // descheduled for milliseconds, which must not read as a dead drive here (the timeout
   // itself is tested with an emulator that really stops).
   o.config.safety.encoder_timeout_cycles = 2000;
+  o.config.start.enable = StartParams::Enable::kOnStart;
   o.plant = load_plant_config(source("config/plant/three-body.yaml"));
   o.apply_realtime = false;
   o.systemd_notify = false;
@@ -50,6 +51,10 @@ ProfileSpec short_profile() {
   ProfileSpec p = load_profile(source("config/profiles/three-body.yaml"));
   if (p.random) p.random->count = 12;
   return p;
+}
+
+std::uint64_t hold_cycles(const ControllerConfig& c) {
+  return static_cast<std::uint64_t>(std::llround(c.stop.hold_s * c.loop.rate_hz));
 }
 
 double relative(double a, double b) {
@@ -69,8 +74,9 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   SimOptions so;
   so.tail = o.tail_s;
   const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
-  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples);
-  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
+  // The profile's cycles, then the finishing hold of stop.hold_s (closed, not learned from).
+  EXPECT_EQ(static_cast<double>(d.learning.samples), sim.samples);
+  EXPECT_EQ(d.loop.closed_cycles, d.learning.samples + hold_cycles(o.config));
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     EXPECT_NEAR(d.theta[i], sim.theta_final[i], 1e-9 * std::fabs(sim.theta_final[i]) + 1e-300)
         << kBasisNames[i];
@@ -152,9 +158,9 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   std::printf("rms first10 %.4g/%.4g last10 %.4g/%.4g\n", d.metrics.first10.rms,
               sim.metrics.first10.rms, d.metrics.last10.rms, sim.metrics.last10.rms);
   EXPECT_EQ(d.safety_trips, 0u) << safety_cause_name(d.safety_cause);
-  EXPECT_EQ(static_cast<double>(d.loop.closed_cycles), sim.samples) << "one cycle per sim sample";
+  EXPECT_EQ(static_cast<double>(d.learning.samples), sim.samples) << "one cycle per sim sample";
   EXPECT_EQ(d.ring_overflows, 0u);
-  EXPECT_EQ(d.learning.samples, d.loop.closed_cycles);
+  EXPECT_EQ(d.loop.closed_cycles, d.learning.samples + hold_cycles(o.config));
   EXPECT_EQ(d.encoder_frames.wrong_length + d.encoder_frames.reserved_bits, 0u);
   ASSERT_TRUE(d.learning_enabled);
 
@@ -190,44 +196,27 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   EXPECT_EQ(d.emulator->last_force_counts, 0);
 }
 
-TEST(Runtime, SilentEmulatorTripsTheSafeStateWithinTheTimeout) {
+TEST(Runtime, SilentEmulatorIsALostPeerAndEndsTheRunAtTheFault) {
   DaemonOptions o = three_body_lockstep();
-  // 10 ms: long enough that a descheduled emulator thread on a loaded machine is not a dead
-  // drive, short against the run; the count is exact either way.
-  o.config.safety.encoder_timeout_cycles = 100;
+  // 0.2 s of the loop's own running time without a frame (its stalls do not count).
+  o.config.safety.peer_timeout_s = 0.2;
   o.profile = short_profile();
   o.emulator_fault_after_cycles = 3000;  // mid-move (the first move starts at t = 0)
   o.emulator_fault = EmulatorFault::kStop;
   Daemon daemon(o);
   std::atomic<bool> stop{false};
-  std::thread stopper([&] {
-    // Keep running in the safe state for a while, then stop (as SIGTERM would).
-    const auto t0 = std::chrono::steady_clock::now();
-    while (!daemon.loop_stats().safe_state.load() &&
-           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    }
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    stop = true;
-  });
-  const DaemonSummary d = daemon.run(stop);
-  stopper.join();
+  const auto t0 = std::chrono::steady_clock::now();
+  const DaemonSummary d = daemon.run(stop);  // a finite run ends at the fault by itself
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  EXPECT_EQ(d.stop_reason, "stopped");
+  EXPECT_EQ(d.stop_reason, "fault");
   EXPECT_TRUE(d.safe_state);
-  EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
+  EXPECT_EQ(d.safety_cause, SafetyCause::kPeerLost);
   EXPECT_EQ(d.safety_trips, 1u);
-  // The last frame was sample 2999; the trip came when 100 periods had passed without one.
-  // The value is the periods counted at the trip: 100, more only when the loop thread itself
-  // woke late — SCHED_OTHER on a loaded CI machine, up to milliseconds: allow 10 ms. (The exact
-  // count is asserted on the pure monitor in tests/core/test_safety.cpp.)
-  EXPECT_EQ(d.safety_trip_cycle, 2999);
-  EXPECT_GE(d.safety_trip_value, 100.0);
-  EXPECT_LE(d.safety_trip_value, 200.0);
+  EXPECT_GE(d.safety_trip_value, 0.2);
+  EXPECT_EQ(d.safety_trip_cycle, 2999);  // the last sample it had
   EXPECT_EQ(d.loop.closed_cycles, 3000u);
-  // It kept running in the safe state (one disable frame per missed period).
-  EXPECT_GT(d.loop.safe_cycles, 10u);
-  EXPECT_GE(d.loop.missed_cycles, d.loop.safe_cycles);
+  EXPECT_LT(wall, 20.0);
   ASSERT_TRUE(d.emulator.has_value());
   EXPECT_EQ(d.emulator->cycles, 3000u);
 }
@@ -239,8 +228,11 @@ TEST(Runtime, DriveFaultBitTripsAndFreezesLearning) {
   o.emulator_fault = EmulatorFault::kFaultBit;
   Daemon daemon(o);
   std::atomic<bool> stop{false};
-  const DaemonSummary d = daemon.run(stop);  // the drive keeps sampling: the profile ends
-  EXPECT_EQ(d.stop_reason, "profile_done");
+  const DaemonSummary d = daemon.run(stop);  // the run ends at the fault
+  EXPECT_EQ(d.stop_reason, "fault");
+  EXPECT_EQ(d.machine_state, MachineState::kFinished);
+  EXPECT_LE(d.last_cycle, 2000 + o.config.safety.disable_confirm_cycles + 2)
+      << "nothing more is played against a disabled plant";
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kDriveFault);
   EXPECT_EQ(d.safety_trip_cycle, 2000);
@@ -250,9 +242,9 @@ TEST(Runtime, DriveFaultBitTripsAndFreezesLearning) {
   bool frozen_event = false;
   for (const auto& e : d.learning_events) frozen_event |= e.event == LearnerEvent::kFrozenExternal;
   EXPECT_TRUE(frozen_event);
-  // Every cycle after the trip went out disabled; the drive saw enable = 0.
+  // Category 0: the frame answering the sample that carried the fault bit disabled the drive.
   ASSERT_TRUE(d.emulator.has_value());
-  EXPECT_GT(d.emulator->disabled_cycles, 1000u);
+  EXPECT_GE(d.emulator->disabled_cycles, 1u);
   EXPECT_FALSE(d.emulator->last_enable);
 }
 
@@ -309,7 +301,9 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
-  EXPECT_EQ(d.safety_trip_value, 200.0);
+  // 200 periods, more when the loop thread (SCHED_OTHER here) overran: skipped periods count.
+  EXPECT_GE(d.safety_trip_value, 200.0);
+  EXPECT_LE(d.safety_trip_value, 400.0);
   EXPECT_GT(d.loop.closed_cycles, 500u);
   EXPECT_GT(d.histograms[0].summary.count, 500u);  // a wake-up latency per tick
   EXPECT_EQ(d.stop_reason, "stopped");

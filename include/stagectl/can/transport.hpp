@@ -5,6 +5,7 @@
 // endpoint; rt_* calls never allocate, never lock, never throw, never log.
 
 #include <cstdint>
+#include <string_view>
 
 #include "stagectl/can/frame.hpp"
 
@@ -12,6 +13,9 @@ namespace stagectl {
 
 enum class TxStatus : std::uint8_t { kOk = 0, kQueueFull, kError };
 enum class RxStatus : std::uint8_t { kFrame = 0, kTimeout, kError };
+
+enum class LinkState : std::uint8_t { kOk = 0, kErrorPassive, kBusOff, kNetDown, kNoDevice };
+std::string_view link_state_name(LinkState state);
 
 struct TransportCounters {
   std::uint64_t tx_frames = 0;
@@ -37,6 +41,7 @@ class CanTransport {
                               std::int64_t* rx_timestamp_ns = nullptr) noexcept = 0;
   // A snapshot of the counters; safe from any thread (relaxed atomics inside).
   virtual TransportCounters counters() const = 0;
+  virtual LinkState rt_link_state() const noexcept { return LinkState::kOk; }
 };
 
 }  // namespace stagectl

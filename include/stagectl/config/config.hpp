@@ -45,7 +45,24 @@ struct ActuatorParams {
 struct SafetyParams {
   int encoder_timeout_cycles = 3;
   double following_error_limit = 1.0e-3;
-  double auto_clear_s = 0.0;  // 0: a latched fault stays until cleared or restart
+  double following_error_warning = 0.0;
+  int enable_confirm_cycles = 20;
+  int disable_confirm_cycles = 20;
+  int max_consecutive_overruns = 10;
+  double max_frame_age_periods = 0.5;
+  double peer_timeout_s = 0.5;
+  enum class LearningDivergence { kFreeze, kStop };
+  LearningDivergence on_learning_divergence = LearningDivergence::kFreeze;
+};
+struct StartParams {
+  enum class Enable { kCommand, kOnStart };
+  Enable enable = Enable::kCommand;
+};
+struct StopParams {
+  double hold_s = 0.1;
+};
+struct DriveParams {
+  int command_timeout_cycles = 3;
 };
 
 // The stage's travel: every target and every stopping distance must lie inside it.
@@ -80,6 +97,9 @@ struct ControllerConfig {
   ActuatorParams actuator;
   SafetyParams safety;
   LimitsParams limits;
+  StartParams start;
+  StopParams stop;
+  DriveParams drive;
 };
 
 }  // namespace stagectl

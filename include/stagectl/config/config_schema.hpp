@@ -64,8 +64,6 @@ void visit_fields(A& a, P& p) {
             p.encoder_timeout_cycles, schema::IntRange{1, 1000000});
   a.number({"following_error_limit", "m", "|e| above this trips"}, p.following_error_limit,
            schema::positive());
-  a.number({"auto_clear_s", "s", "a latched fault clears after this; 0: stays latched"},
-           p.auto_clear_s, schema::nonnegative());
 }
 
 template <class A, schema::Is<LimitsParams> P>

@@ -29,7 +29,12 @@ class ServoController {
 
   // Cycle k: time k·Ts. Real-time safe.
   ServoCycle rt_cycle(std::int64_t k, double measured_position, const Theta& theta) noexcept;
-  void reset();
+  // A cycle on a set-point that is not the schedule's (a hold, an approach, a controlled stop):
+  // r(t_k) and r(t_k + advance·Ts) given. moving is false and move_index −1. Real-time safe.
+  ServoCycle rt_cycle_on(double time, const SetpointSample& reference,
+                         const SetpointSample& ff_reference, double measured_position,
+                         const Theta& theta) noexcept;
+  void reset() noexcept;
   const SetpointSchedule& schedule() const { return schedule_; }
   double sample_time() const { return sample_time_; }
   const FeedforwardParams& feedforward() const { return feedforward_; }

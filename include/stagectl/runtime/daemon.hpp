@@ -59,7 +59,10 @@ struct DaemonOptions {
 };
 
 struct DaemonSummary {
-  std::string stop_reason;  // "profile_done", "stopped", "error"
+  // "profile_done", "stopped" (a signal or the stop command, then a controlled stop), "fault"
+  // (a finite run ended at a fault), "device_lost" (the CAN device went away).
+  std::string stop_reason;
+  MachineState machine_state = MachineState::kDisabled;  // when the loop ended
   double wall_s = 0.0;
   double simulated_s = 0.0;
   RtCounters loop{};  // the RT loop's counters (STAGECTL_RT_COUNTERS)
@@ -69,6 +72,15 @@ struct DaemonSummary {
   TransportCounters transport{};
   bool safe_state = false;
   SafetyCause safety_cause = SafetyCause::kNone;  // the last trip's cause
+  // Where the last controlled stop began and where its set-point came to rest [m], and where
+  // the stage was measured at the end (NaN: no stop, no frame).
+  double stop_begin_position = 0.0;
+  double stop_rest_position = 0.0;
+  double stop_begin_velocity = 0.0;
+  bool stopped_controlled = false;
+  double final_position = 0.0;
+  std::uint64_t hup_signals = 0;                 // SIGHUPs seen (logged and ignored)
+  std::string learning_fault;                    // the learning thread's failure, if any
   std::uint64_t safety_trips = 0;
   std::int64_t safety_trip_cycle = -1;
   double safety_trip_value = 0.0;
@@ -99,6 +111,10 @@ class Daemon {
   // Runs to the profile's end or until `stop`; returns the summary. Throws RealtimeError when
   // loop.require_realtime is set and the set-up failed (nothing ran then).
   DaemonSummary run(const std::atomic<bool>& stop);
+
+  // Any non-RT thread (serialised inside): queue a command for the loop, which takes one per
+  // cycle. False when the queue is full.
+  bool command(LoopCommand command);
 
   // Live views for tests and the supervisor (any thread).
   const RtStats& loop_stats() const;

@@ -37,19 +37,26 @@ namespace stagectl {
 
 // The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
 // daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
-#define STAGECTL_RT_COUNTERS(X)                                                   \
-  X(iterations)      /* loop iterations (ticks, or frames and timeouts) */        \
-  X(closed_cycles)   /* servo cycles with a force sent, enabled */                \
-  X(safe_cycles)     /* cycles in the safe state */                               \
-  X(missed_cycles)   /* cycles without a fresh encoder frame */                   \
-  X(stale_frames)    /* valid encoder frames too old to use (timer clock) */      \
-  X(ignored_frames)  /* encoder sequence jumps and duplicates not acted on */     \
-  X(retransmits)     /* actuator frames resent for a duplicate encoder frame */   \
-  X(tx_queue_full)   /* actuator frames refused by a full transmit queue */       \
-  X(tx_errors)       /* actuator frames that failed to send */                    \
-  X(overruns)        /* timer clock: cycles that ended after the next deadline */ \
-  X(skipped_periods) /* timer clock: deadlines skipped after overruns */          \
-  X(shutdown_frames) /* zero-force, enable = 0 frames sent at shutdown */
+#define STAGECTL_RT_COUNTERS(X)                                                      \
+  X(iterations)       /* loop iterations (ticks, or frames and timeouts) */          \
+  X(fresh_cycles)     /* cycles with a fresh encoder sample */                       \
+  X(closed_cycles)    /* servo cycles with a force sent, enabled */                  \
+  X(learning_samples) /* samples handed to the learning side (profile cycles) */     \
+  X(safe_cycles)      /* cycles with a fault latched */                              \
+  X(missed_cycles)    /* cycles without a fresh encoder sample (timer clock) */      \
+  X(lost_samples)     /* encoder samples lost in forward sequence jumps */           \
+  X(stale_frames)     /* valid encoder frames too old to use (timer clock) */        \
+  X(ignored_frames)   /* duplicates and frames behind the newest, not acted on */    \
+  X(retransmits)      /* actuator frames resent for a duplicate encoder frame */     \
+  X(tx_queue_full)    /* actuator frames refused by a full transmit queue */         \
+  X(tx_errors)        /* actuator frames that failed to send */                      \
+  X(overruns)         /* timer clock: cycles that ended after the next deadline */   \
+  X(skipped_periods)  /* timer clock: deadlines skipped after overruns */            \
+  X(host_stalls)      /* encoder clock: the loop itself was not running (not a fault) */ \
+  X(commands)         /* commands taken from the command queue */                    \
+  X(refused_commands) /* commands that did not apply in the machine's state */       \
+  X(shutdown_frames)  /* zero-force, enable = 0 frames sent at shutdown */           \
+  X(shutdown_failures) /* shutdown frames the transport refused */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 256 for
 // sequence gaps (frames); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
@@ -86,7 +93,10 @@ struct RtStats {
   STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
 #undef STAGECTL_X
   std::atomic<std::int64_t> last_cycle{-1};  // k of the last servo cycle
-  std::atomic<bool> safe_state{false};
+  std::atomic<bool> safe_state{false};       // a fault is latched
+  std::atomic<std::uint8_t> machine_state{0};  // MachineState
+  std::atomic<std::uint8_t> run_end{0};        // RunEnd, once finished
+  std::atomic<std::uint8_t> link_state{0};     // LinkState of the transport
   // The last trip (SafetyMonitor::last_trip), stored before safety_trips is incremented
   // (release): a reader that acquires safety_trips sees the trip it counts.
   std::atomic<std::uint8_t> safety_cause{0};
@@ -107,79 +117,108 @@ struct RtLoopSettings {
   int node_id = 1;
   bool fd = true;
   FrameScaling scaling{};
-  // Cycles to run (k = 0 .. end_cycle − 1); 0: until stopped.
-  std::int64_t end_cycle = 0;
   // Disable frames sent at shutdown (zero force, enable = 0).
   int shutdown_frames = 3;
-  // A frame older than this is stale in the timer clock (encoder_timeout_cycles periods).
-  std::int64_t max_frame_age_ns = 300'000;
+  // Timer clock: a frame older than this is stale (safety.max_frame_age_periods).
+  std::int64_t max_frame_age_ns = 50'000;
+  // Timer clock: this many overruns in a row trip (safety.max_consecutive_overruns).
+  int max_consecutive_overruns = 10;
+  // Encoder clock: no frame from the drive for this long of the loop's own running time trips
+  // peer_lost (safety.peer_timeout_s); 0: never.
+  std::int64_t peer_timeout_ns = 500'000'000;
+  // This many actuator frames in a row that the transport refuses trip tx_failure
+  // (drive.command_timeout_cycles: by then the drive has disabled itself).
+  int max_consecutive_tx_failures = 3;
+  // Enable at the first encoder frame (start.enable: on_start).
+  bool enable_on_start = false;
 };
 
-// Settings from the configuration; end_cycle from the schedule's duration plus `tail_s`
-// (the same count of samples `stagectl sim` runs), or 0 when run_forever.
-RtLoopSettings rt_loop_settings(const ControllerConfig& config, double schedule_duration,
-                                double tail_s, bool run_forever);
+// Settings from the configuration.
+RtLoopSettings rt_loop_settings(const ControllerConfig& config);
+// The profile cycles of a finite run: the schedule's duration plus `tail_s`, exactly the
+// sample count `stagectl sim` runs, or 0 when run_forever.
+std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_duration, double tail_s,
+                           bool run_forever);
 
 class RtLoop {
  public:
   // All references must outlive the loop. Construction allocates nothing further.
-  // The loop starts with the θ the session's loop side holds.
-  RtLoop(const RtLoopSettings& settings, SessionLoop& session, SafetyMonitor& safety,
-         CanTransport& transport, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
+  // The loop starts with the θ the session's loop side holds. Commands come through
+  // `commands` (one producer, any non-RT thread; see Daemon::command).
+  RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
+         SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta, SpscRing<LoopCommand>& commands,
          RtStats& stats);
 
   // Arms the clock. Call on the loop thread right before the first rt_cycle.
   void rt_start() noexcept;
-  // One cycle per loop.clock. False once k reached end_cycle (the profile is done).
+  // One cycle per loop.clock. False once the session finished.
   bool rt_cycle() noexcept;
-  // rt_start, cycles until `stop` or done, then rt_shutdown.
+  // rt_start, cycles until the session finished (`stop` asks it to finish: a controlled stop),
+  // then rt_shutdown.
   void rt_run(const std::atomic<bool>& stop) noexcept;
   // Sends shutdown_frames zero-force, enable = 0 frames echoing the last sequence.
   void rt_shutdown() noexcept;
+  // Any thread: a fault for the loop to latch at its next cycle (the supervisor's view of the
+  // learning side, for instance). Lock-free.
+  void request_fault(SafetyCause cause) noexcept {
+    requested_fault_.store(static_cast<std::uint8_t>(cause), std::memory_order_release);
+  }
 
   const Theta& theta_applied() const noexcept { return session_.theta(); }
-  std::int64_t next_cycle() const noexcept { return k_next_; }
   bool started() const noexcept { return have_first_; }
+  // y of the last encoder sample used [m].
+  double last_measured_position() const noexcept {
+    return counts_to_position(encoder_.position_counts, settings_.scaling);
+  }
   const EncoderFrameClassifier& classifier() const noexcept { return classifier_; }
-  const SafetyMonitor& safety() const noexcept { return safety_; }
+  const SessionLoop& session() const noexcept { return session_; }
   const RtLoopSettings& settings() const noexcept { return settings_; }
 
  private:
+  using Sequence = decltype(EncoderMessage::sequence);
   enum class Accept : std::uint8_t { kNone, kFresh, kRetransmit };
   Accept rt_accept(const CanFrame& frame, std::int64_t rx_ns, bool check_age) noexcept;
   bool rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept;
   bool rt_cycle_encoder_clock() noexcept;
-  bool rt_cycle_timer_clock() noexcept;
-  // The cycle proper; returns false once the last cycle of the profile has run.
-  bool rt_control(bool fresh, std::int64_t start_ns) noexcept;
-  void rt_send_actuator(std::int32_t force_counts, bool enable) noexcept;
+  bool rt_cycle_timer_clock(LoopInput& input) noexcept;
+  // The cycle proper: the session's step, the frame, the statistics. False once finished.
+  bool rt_control(LoopInput& input, std::int64_t start_ns) noexcept;
+  void rt_send_actuator(double force, bool enable) noexcept;
+  SafetyCause rt_shell_fault() noexcept;
 
   RtLoopSettings settings_;
   SessionLoop& session_;
-  SafetyMonitor& safety_;
   CanTransport& transport_;
   SpscRing<RtSample>& ring_;
   TripleBuffer<Theta>& theta_buffer_;
+  SpscRing<LoopCommand>& commands_;
   RtStats& stats_;
   EncoderFrameClassifier classifier_;
   std::uint32_t node_id_;
   PeriodicTimer timer_;
+  std::atomic<std::uint8_t> requested_fault_{0};
+  const std::atomic<bool>* stop_ = nullptr;
+  bool finish_sent_ = false;
 
   EncoderMessage encoder_{};  // the frame this cycle uses
   std::int64_t encoder_rx_ns_ = 0;
+  int encoder_lost_ = 0;      // samples lost right before it
   bool have_first_ = false;
-  std::uint8_t last_used_sequence_ = 0;
-  std::uint8_t last_answered_sequence_ = 0;
+  bool enable_requested_ = false;
+  Sequence last_used_sequence_ = 0;
+  Sequence last_answered_sequence_ = 0;
   bool answered_any_ = false;
   ActuatorMessage last_sent_{};
-  std::int64_t k_next_ = 0;       // encoder clock: k of the next fresh frame
   std::int64_t tick_origin_ = 0;  // timer clock: the tick index of k = 0
   std::int64_t k_ = 0;
-  // Encoder clock: arrival of the last fresh frame, periods without one accounted since, and
-  // the periods the current update stands for.
-  std::int64_t last_fresh_ns_ = 0;
-  std::int64_t missed_accounted_ = 0;
-  int pending_missed_ = 1;
+  // Timer clock: periods since the last fresh sample; overruns in a row.
+  std::int64_t last_fresh_tick_ = 0;
+  int consecutive_overruns_ = 0;
+  // Encoder clock: when the peer was last heard of, and when the loop last ran (stalls).
+  std::int64_t peer_heard_ns_ = 0;
+  std::int64_t last_active_ns_ = 0;
+  int consecutive_tx_failures_ = 0;
+  LinkState link_state_ = LinkState::kOk;
 };
 
 }  // namespace stagectl

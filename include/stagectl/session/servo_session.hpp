@@ -19,10 +19,13 @@
 #include <vector>
 
 #include "stagectl/config/config.hpp"
+#include "stagectl/control/safety.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/learning/learner.hpp"
+#include "stagectl/session/loop_machine.hpp"
 #include "stagectl/session/metrics.hpp"
 #include "stagectl/trajectory/profile.hpp"
+#include "stagectl/trajectory/stop_profile.hpp"
 
 namespace stagectl {
 
@@ -40,10 +43,48 @@ struct LearningEventRecord {
   LearnerEvent event = LearnerEvent::kNone;
 };
 
-// Overrides of the configuration (`stagectl sim` options; the daemon uses none).
+// Overrides of the configuration (`stagectl sim` options), and how long the run is.
 struct SessionOptions {
   std::optional<bool> learning_enabled;  // default: learning.enabled
   std::optional<Theta> fixed_theta;  // θ for the loop instead of feedforward.theta; no learning
+  // Profile cycles of a finite run: after cycle end_cycle − 1 of the profile the session stops
+  // (controlled), holds, disables and finishes. 0: no end (hold after the profile until told).
+  std::int64_t end_cycle = 0;
+  // False: no profile; enabling holds where the stage is.
+  bool has_profile = true;
+};
+
+// The machine's settings, from the configuration (session_machine_settings).
+struct MachineSettings {
+  MotionBounds stop_bounds{};       // trajectory: the stop profile's and the approach's bounds
+  std::int64_t hold_cycles = 0;     // stop.hold_s in cycles
+  int enable_confirm_cycles = 20;   // safety.enable_confirm_cycles
+  int disable_confirm_cycles = 20;  // safety.disable_confirm_cycles
+  // The stage is "at the profile's start" within half an encoder count: closer than that the
+  // encoder cannot tell, farther the profile begins with an approach move.
+  double start_tolerance = 0.0;
+  double start_position = 0.0;  // the profile's start [m]
+  std::int64_t end_cycle = 0;   // SessionOptions::end_cycle
+  bool has_profile = true;
+};
+MachineSettings session_machine_settings(const ControllerConfig& config,
+                                         const SetpointSchedule& schedule,
+                                         const SessionOptions& options);
+
+// What the session decided in one cycle.
+struct LoopOutput {
+  bool send = false;    // send an actuator frame this cycle
+  bool enable = false;  // its enable bit
+  double force = 0.0;   // its force [N] (saturated; 0 unless enable)
+  bool closed = false;  // the servo ran this cycle: `cycle` is valid
+  ServoCycle cycle{};
+  bool has_sample = false;  // `sample` goes to the learning side
+  RtSample sample{};
+  SafetyDecision safety{};
+  MachineState state = MachineState::kDisabled;
+  bool command_refused = false;  // the command does not apply in this state
+  bool cleared = false;          // a fault was cleared this cycle (reset the frame sequence)
+  bool finished = false;         // the run is over
 };
 
 // What the configuration makes of a session.
@@ -85,10 +126,15 @@ struct SessionLearningStats {
 
 class SessionLoop {
  public:
+  // Throws std::invalid_argument on bad safety settings.
   SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
-              const Theta& theta_initial);
+              const Theta& theta_initial, const MachineSettings& machine);
 
-  // Servo cycle k on the measured position y_k, with the θ applied now. Never throws.
+  // One cycle of the machine (stagectl/session/loop_machine.hpp): commands, the servo step on
+  // the set-point of the current state, safety, the frame to send. Never throws.
+  LoopOutput rt_step(const LoopInput& input) noexcept;
+
+  // The bare servo cycle k of the profile on y_k, with the θ applied now (no machine).
   ServoCycle rt_cycle(std::int64_t k, double measured_position) noexcept;
   // The learning side's input from cycle k, numbered in the order the samples are produced.
   // Call once per cycle whose sample goes to the learning side.
@@ -101,10 +147,51 @@ class SessionLoop {
   void rt_reset() noexcept;
   const Theta& theta() const noexcept { return theta_; }
 
+  MachineState state() const noexcept { return state_; }
+  RunEnd run_end() const noexcept { return run_end_; }
+  const SafetyMonitor& safety() const noexcept { return safety_; }
+  const MachineSettings& machine() const noexcept { return machine_; }
+  // The last controlled stop: its profile and the cycle it began (−1: none yet).
+  const StopProfile& stop_profile() const noexcept { return stop_; }
+  std::int64_t stop_begin_cycle() const noexcept { return stop_k0_; }
+  // The cycle the profile began (−1: not yet).
+  std::int64_t profile_begin_cycle() const noexcept { return profile_k0_; }
+  std::uint64_t refused_commands() const noexcept { return refused_commands_; }
+
  private:
+  enum class Source : std::uint8_t { kHold, kApproach, kProfile, kStop };
+  void rt_begin_enable(std::int64_t k, double y) noexcept;
+  void rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept;
+  bool rt_apply_command(const LoopInput& input, LoopOutput& out) noexcept;
+  ServoCycle rt_closed_cycle(std::int64_t k, double y) noexcept;
+  void rt_enter_fault() noexcept;
+
   ServoController servo_;
+  SafetyMonitor safety_;
+  MachineSettings machine_;
+  double sample_time_;
+  double ff_advance_s_;
   Theta theta_{};
   std::uint64_t produced_ = 0;
+
+  MachineState state_ = MachineState::kDisabled;
+  RunEnd run_end_ = RunEnd::kNone;
+  Source source_ = Source::kHold;
+  bool pending_enable_ = false;
+  bool profile_started_ = false;
+  bool finish_requested_ = false;
+  bool fault_ends_run_ = false;
+  bool enable_sent_ = false;  // the enable bit of the last frame sent
+  int status_mismatch_ = 0;   // frames whose enabled bit disagrees with enable_sent_
+  std::int64_t fault_cycles_ = 0;
+  double hold_position_ = 0.0;
+  Move approach_{};
+  std::int64_t approach_k0_ = 0;
+  std::int64_t profile_k0_ = -1;
+  StopProfile stop_{};
+  std::int64_t stop_k0_ = -1;
+  std::int64_t hold_until_ = 0;
+  std::uint64_t refused_commands_ = 0;
 };
 
 class SessionLearning {

@@ -61,6 +61,11 @@ struct SimResult {
   std::array<bool, kBasisCount> learned{};
   double converged_s = -1.0;  // learning.converged_s, see docs/learning.md
   std::uint64_t saturated_samples = 0;
+  // The session's machine, as in the daemon: the run is enabled at k = 0 (a commanded start)
+  // and ends at the profile's end ("profile_done") or at a fault ("fault", which stops it).
+  RunEnd run_end = RunEnd::kNone;
+  SafetyLatch fault{};  // the first fault (cause kNone: none)
+  std::int64_t approach_cycles = 0;  // cycles of the approach move before the profile began
 };
 
 // Runs one closed-loop simulation. Throws std::invalid_argument on inconsistent inputs.

@@ -1,0 +1,298 @@
+// The machine around the servo loop (stagectl/session/loop_machine.hpp, docs/stops.md):
+// SessionLoop::rt_step and its helpers. Everything here runs on the loop thread: no
+// allocation, no lock, no exception.
+
+#include <cmath>
+
+#include "stagectl/protocol/messages.hpp"
+#include "stagectl/session/servo_session.hpp"
+
+namespace stagectl {
+
+std::string_view loop_command_name(LoopCommand command) {
+  switch (command) {
+    case LoopCommand::kNone:
+      return "none";
+    case LoopCommand::kEnable:
+      return "enable";
+    case LoopCommand::kStop:
+      return "stop";
+    case LoopCommand::kClear:
+      return "clear";
+    case LoopCommand::kFinish:
+      return "finish";
+  }
+  return "unknown";
+}
+
+std::string_view machine_state_name(MachineState state) {
+  switch (state) {
+#define STAGECTL_X(name, json) \
+  case MachineState::name:     \
+    return json;
+    STAGECTL_MACHINE_STATES(STAGECTL_X)
+#undef STAGECTL_X
+  }
+  return "unknown";
+}
+
+std::string_view run_end_name(RunEnd end) {
+  switch (end) {
+    case RunEnd::kNone:
+      return "none";
+    case RunEnd::kProfileDone:
+      return "profile_done";
+    case RunEnd::kStopped:
+      return "stopped";
+    case RunEnd::kFault:
+      return "fault";
+  }
+  return "unknown";
+}
+
+namespace {
+
+SetpointSample rest_at(double position) noexcept {
+  SetpointSample s;
+  s.position = position;
+  return s;
+}
+
+bool powered(MachineState state) noexcept {
+  return state == MachineState::kEnabled || state == MachineState::kStopping ||
+         state == MachineState::kStopHold;
+}
+
+}  // namespace
+
+void SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
+  state_ = MachineState::kEnabled;
+  servo_.reset();  // the integrator and filters start from rest: no stored force
+  hold_position_ = y;
+  status_mismatch_ = 0;
+  source_ = Source::kHold;
+  if (!machine_.has_profile || profile_started_) return;  // a profile plays once per run
+  profile_started_ = true;
+  const double distance = machine_.start_position - y;
+  if (std::fabs(distance) <= machine_.start_tolerance) {
+    source_ = Source::kProfile;
+    profile_k0_ = k;
+    return;
+  }
+  // Bumpless: the reference starts where the stage is and an approach move brings it to the
+  // profile's start within the planner's bounds (validated at construction, so plan() does
+  // not throw; the distance is finite because y came out of a frame).
+  approach_ = Move::plan(y, distance, machine_.stop_bounds);
+  approach_k0_ = k;
+  source_ = Source::kApproach;
+}
+
+void SessionLoop::rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept {
+  stop_ = StopProfile::plan(state, machine_.stop_bounds);
+  stop_k0_ = k;
+  source_ = Source::kStop;
+  state_ = MachineState::kStopping;
+}
+
+void SessionLoop::rt_enter_fault() noexcept {
+  state_ = MachineState::kFault;
+  fault_cycles_ = 0;
+  pending_enable_ = false;  // nothing enables the drive after a fault but a new command
+}
+
+// Returns false when the command was refused in this state.
+bool SessionLoop::rt_apply_command(const LoopInput& in, LoopOutput& out) noexcept {
+  const std::int64_t k = in.cycle;
+  switch (in.command) {
+    case LoopCommand::kNone:
+      return true;
+    case LoopCommand::kEnable:
+      if (state_ != MachineState::kDisabled || safety_.latched()) return false;
+      pending_enable_ = true;  // applied on the next fresh sample (it needs a position)
+      return true;
+    case LoopCommand::kFinish:
+      finish_requested_ = true;
+      if (run_end_ == RunEnd::kNone) run_end_ = RunEnd::kStopped;
+      [[fallthrough]];
+    case LoopCommand::kStop:
+      pending_enable_ = false;
+      if (state_ == MachineState::kEnabled) {
+        // From the set-point's state at t_k (this cycle's reference), before the cycle runs.
+        SetpointSample state = rest_at(hold_position_);
+        if (source_ == Source::kProfile) {
+          state = servo_.schedule().sample(static_cast<double>(k - profile_k0_) * sample_time_);
+        } else if (source_ == Source::kApproach) {
+          state = approach_.sample(static_cast<double>(k - approach_k0_) * sample_time_);
+        }
+        rt_begin_stop(k, state);
+      } else if (state_ == MachineState::kDisabled ||
+                 (state_ == MachineState::kFault && finish_requested_)) {
+        if (finish_requested_) state_ = MachineState::kFinished;
+      } else if (state_ == MachineState::kFault || state_ == MachineState::kFinished) {
+        return in.command == LoopCommand::kFinish;
+      }
+      return true;
+    case LoopCommand::kClear:
+      if (state_ != MachineState::kFault) return false;
+      safety_.rt_clear();
+      state_ = MachineState::kDisabled;
+      pending_enable_ = false;
+      status_mismatch_ = 0;
+      out.cleared = true;
+      return true;
+  }
+  return false;
+}
+
+ServoCycle SessionLoop::rt_closed_cycle(std::int64_t k, double y) noexcept {
+  switch (source_) {
+    case Source::kProfile:
+      break;
+    case Source::kHold: {
+      const SetpointSample r = rest_at(hold_position_);
+      return servo_.rt_cycle_on(static_cast<double>(k) * sample_time_, r, r, y, theta_);
+    }
+    case Source::kApproach: {
+      const double t = static_cast<double>(k - approach_k0_) * sample_time_;
+      if (t < approach_.duration()) {
+        return servo_.rt_cycle_on(t, approach_.sample(t), approach_.sample(t + ff_advance_s_), y,
+                                  theta_);
+      }
+      // The approach is at rest on the profile's start: the profile begins now.
+      source_ = Source::kProfile;
+      profile_k0_ = k;
+      break;
+    }
+    case Source::kStop: {
+      const double t = static_cast<double>(k - stop_k0_) * sample_time_;
+      return servo_.rt_cycle_on(t, stop_.sample(t), stop_.sample(t + ff_advance_s_), y, theta_);
+    }
+  }
+  return servo_.rt_cycle(k - profile_k0_, y, theta_);
+}
+
+LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
+  LoopOutput out;
+  const std::int64_t k = in.cycle;
+  if (!rt_apply_command(in, out)) {
+    out.command_refused = true;
+    ++refused_commands_;
+  }
+  if (pending_enable_ && in.fresh && state_ == MachineState::kDisabled) {
+    pending_enable_ = false;
+    rt_begin_enable(k, in.measured_position);
+  }
+  // The end of a finite profile: stop (from rest, so at once), hold, disable, finish.
+  if (state_ == MachineState::kEnabled && source_ == Source::kProfile && machine_.end_cycle > 0 &&
+      k - profile_k0_ >= machine_.end_cycle) {
+    finish_requested_ = true;
+    if (run_end_ == RunEnd::kNone) run_end_ = RunEnd::kProfileDone;
+    rt_begin_stop(k, servo_.schedule().sample(static_cast<double>(k - profile_k0_) * sample_time_));
+  }
+
+  // The servo cycle, on the set-point of the current state.
+  const bool drive_enabled = (in.status & EncoderStatus::kDriveEnabled) != 0;
+  if (in.fresh && powered(state_)) {
+    out.cycle = rt_closed_cycle(k, in.measured_position);
+    out.closed = true;
+  } else if (in.fresh) {
+    hold_position_ = in.measured_position;  // disabled: the next enable holds here
+  }
+  const bool profile_cycle = out.closed && source_ == Source::kProfile;
+
+  // Safety: the monitor's own checks, the shell's faults, the drive's enabled bit.
+  SafetyInput si;
+  si.encoder_fresh = in.fresh;
+  si.missed_cycles = in.missed_cycles;
+  si.lost_samples = in.lost_samples;
+  si.encoder_status = in.fresh ? in.status : std::uint8_t{0};
+  si.closed = out.closed;
+  si.following_error = out.cycle.error;
+  si.force_demand = out.cycle.u_ff + out.cycle.u_fb;
+  out.safety = safety_.rt_update(k, si);
+  SafetyCause detected = out.safety.detected;
+  auto trip = [&](SafetyCause cause, double value) {
+    const bool was = safety_.latched();
+    safety_.rt_trip(k, cause, value);
+    out.safety.tripped = out.safety.tripped || (!was && safety_.latched());
+    out.safety.latched = safety_.latched();
+    if (detected == SafetyCause::kNone || stop_category(cause) == StopCategory::kImmediate) {
+      detected = cause;
+    }
+  };
+  if (in.shell_fault != SafetyCause::kNone) trip(in.shell_fault, in.shell_fault_value);
+  if (in.fresh) {
+    // The status answers the frames sent before it: its enabled bit must follow ours.
+    status_mismatch_ = drive_enabled == enable_sent_ ? 0 : status_mismatch_ + 1;
+    const int allowed =
+        enable_sent_ ? machine_.enable_confirm_cycles : machine_.disable_confirm_cycles;
+    if (status_mismatch_ > allowed) {
+      trip(enable_sent_ ? SafetyCause::kDriveNotEnabled : SafetyCause::kDriveNotDisabled,
+           status_mismatch_);
+    }
+  }
+
+  // Reaction: category 0 disables in this cycle; category 1 stops first.
+  if (detected != SafetyCause::kNone && state_ != MachineState::kFinished) {
+    if (stop_category(detected) == StopCategory::kImmediate || !powered(state_)) {
+      if (state_ != MachineState::kFault) rt_enter_fault();
+    } else if (state_ == MachineState::kEnabled) {
+      rt_begin_stop(k, out.closed ? out.cycle.reference : rest_at(hold_position_));
+    }
+  }
+
+  // Progress of the stop.
+  if (state_ == MachineState::kStopping &&
+      static_cast<double>(k - stop_k0_) * sample_time_ >= stop_.duration()) {
+    state_ = MachineState::kStopHold;
+    hold_until_ = k + machine_.hold_cycles;
+  }
+  if (state_ == MachineState::kStopHold && k >= hold_until_) {
+    state_ = MachineState::kDisabling;  // this cycle's frame is the first with enable = 0
+  } else if (state_ == MachineState::kDisabling && in.fresh && enable_sent_ == false &&
+             !drive_enabled) {
+    if (safety_.latched()) {
+      rt_enter_fault();
+    } else {
+      state_ = finish_requested_ ? MachineState::kFinished : MachineState::kDisabled;
+    }
+  }
+  if (state_ == MachineState::kFault) {
+    // A finite (or finishing) run ends at the fault, once the drive confirmed the disable or
+    // had its chance to (drive_not_disabled is reported then).
+    ++fault_cycles_;
+    if ((machine_.end_cycle > 0 || finish_requested_) &&
+        ((in.fresh && !drive_enabled && !enable_sent_) ||
+         fault_cycles_ > machine_.disable_confirm_cycles + 1)) {
+      state_ = MachineState::kFinished;
+    }
+  }
+  // A fault ends the run when it tripped in a finite run or while finishing; a service that
+  // waited in the safe state and is then told to finish has stopped.
+  if (out.safety.tripped && (machine_.end_cycle > 0 || finish_requested_)) fault_ends_run_ = true;
+  if (state_ == MachineState::kFinished) {
+    if (fault_ends_run_) {
+      run_end_ = RunEnd::kFault;
+    } else if (run_end_ == RunEnd::kNone) {
+      run_end_ = RunEnd::kStopped;
+    }
+  }
+
+  // The frame: powered states answer every fresh sample with the servo's force; a fault sends
+  // enable = 0 every cycle (a drive that missed one still stops); otherwise every fresh sample
+  // is answered with enable = 0 (lockstep drives wait for the answer).
+  out.enable = out.closed && powered(state_);
+  out.force = out.enable ? out.cycle.force : 0.0;
+  out.send = in.fresh || state_ == MachineState::kFault || out.safety.tripped;
+  if (out.send) enable_sent_ = out.enable;
+  if (profile_cycle && out.enable &&
+      (machine_.end_cycle == 0 || k - profile_k0_ < machine_.end_cycle)) {
+    out.sample = rt_sample(k - profile_k0_, out.cycle);
+    out.has_sample = true;
+  }
+  out.state = state_;
+  out.finished = state_ == MachineState::kFinished;
+  return out;
+}
+
+}  // namespace stagectl
