@@ -13,3 +13,6 @@ delay_samples: 0.0
 noise_rms: 0.0
 quantization: 1.0e-10
 seed: 1
+# Hard end stops of the force body: 5 cm beyond the ±0.5 m of limits.position (the profiles
+# stay within ±0.15 m, so the stops are never reached in normal runs).
+travel: [-0.55, 0.55]

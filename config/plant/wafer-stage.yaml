@@ -14,3 +14,6 @@ delay_samples: 1.0
 noise_rms: 1.0e-9
 quantization: 1.0e-10
 seed: 2
+# Hard end stops of the force body: 5 cm beyond the ±0.5 m of limits.position (the profiles
+# stay within ±0.15 m, so the stops are never reached in normal runs).
+travel: [-0.55, 0.55]

@@ -46,6 +46,10 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
     throw std::invalid_argument("emulator: sample time must be > 0");
   }
   if (settings.jitter_us < 0.0) throw std::invalid_argument("emulator: jitter_us must be ≥ 0");
+  if (settings.command_timeout_cycles < 1 || settings.command_timeout_cycles > 1000000) {
+    throw std::invalid_argument("emulator: command_timeout_cycles must be in 1..1000000, got " +
+                                std::to_string(settings.command_timeout_cycles));
+  }
 }
 
 void EmulatorCore::drive_activate_fault(EmulatorFault fault) noexcept {
@@ -69,8 +73,11 @@ bool EmulatorCore::drive_encoder_frame(CanFrame& out) noexcept {
   // The same quantisation as `stagectl sim` (stagectl/protocol/scaling.hpp).
   message.position_counts = position_to_counts(plant_.measured_position(), settings_.scaling);
   message.sequence = sequence();
+  // Bit 2 is the drive's actual state (a watchdog trip clears it), every frame.
   message.status = enable_ ? EncoderStatus::kDriveEnabled : std::uint8_t{0};
   if (active_ == EmulatorFault::kFaultBit) message.status |= EncoderStatus::kDriveFault;
+  // A limit switch: the drive reports a fault while the force body is at an end stop.
+  if (plant_.at_end_stop()) message.status |= EncoderStatus::kDriveFault;
   out = encode_encoder(message, node_id_, settings_.fd);
   if (corrupt_pending_) {
     out.data[7] = static_cast<std::uint8_t>(out.data[7] | 0x80u);  // a reserved status bit
@@ -93,6 +100,8 @@ bool EmulatorCore::drive_offer(const CanFrame& frame) noexcept {
   }
   enable_ = message.enable;
   force_ = message.enable ? counts_to_force(message.force_counts, settings_.scaling) : 0.0;
+  commanded_ = true;
+  missed_periods_ = 0;
   counters_.last_force_counts = message.force_counts;
   counters_.last_enable = message.enable;
   ++counters_.actuator_frames;
@@ -106,6 +115,26 @@ void EmulatorCore::drive_step() noexcept {
   ++counters_.cycles;
 }
 
+void EmulatorCore::drive_watchdog_period() noexcept {
+  if (commanded_) {
+    commanded_ = false;
+    return;
+  }
+  drive_watchdog_missed();
+}
+
+void EmulatorCore::drive_watchdog_missed() noexcept {
+  commanded_ = false;
+  if (missed_periods_ < settings_.command_timeout_cycles) ++missed_periods_;
+  if (missed_periods_ >= settings_.command_timeout_cycles && enable_) {
+    // The controller went silent: a drive must not keep applying its last force. Only a new
+    // valid frame with enable = 1 (drive_offer) enables it again.
+    enable_ = false;
+    force_ = 0.0;
+    ++counters_.watchdog_trips;
+  }
+}
+
 std::int64_t EmulatorCore::drive_jitter_ns() noexcept {
   if (active_ != EmulatorFault::kJitter || settings_.jitter_us <= 0.0) return 0;
   std::uniform_real_distribution<double> delay(0.0, settings_.jitter_us * 1e3);
@@ -113,7 +142,9 @@ std::int64_t EmulatorCore::drive_jitter_ns() noexcept {
 }
 
 EmulatorCounters EmulatorCore::counters() const noexcept {
-  return counters_;
+  EmulatorCounters c = counters_;
+  c.end_stop_hits = plant_.end_stop_hits();
+  return c;
 }
 
 EmulatorRunner::EmulatorRunner(EmulatorCore& core, CanTransport& transport)
@@ -200,6 +231,9 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
     while (!answered && !drive_stopping(external_stop)) {
       const std::int64_t now = monotonic_ns();
       if (now - sent_at >= resend_ns) {
+        // No answer within the timeout: one missed watchdog period. The plant does not
+        // advance while waiting, but a killed controller still leaves the drive disabled.
+        core_.drive_watchdog_missed();
         ++resends_;
         drive_send_encoder();
         sent_at = monotonic_ns();
@@ -241,6 +275,8 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
       if (core_.drive_offer(frame)) answered = core_.last_echo_current();
     }
     while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
+    // The frames of this period are in: the watchdog may disable the drive before the step.
+    core_.drive_watchdog_period();
     core_.drive_step();
     cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
   }

@@ -136,15 +136,15 @@ void check_force_fits_actuator_field(const ControllerConfig& config, const ReadC
 }
 
 void check_travel_fits_position_field(const ControllerConfig& config, const ReadContext& ctx) {
-  // The encoder frame carries the position as signed 48-bit counts (docs/protocol.md): the
+  // The encoder frame carries the position as signed 40-bit counts (docs/protocol.md): the
   // whole travel must be representable, or the position saturates inside limits.position.
   const double travel =
       std::max(std::fabs(config.limits.position_min), std::fabs(config.limits.position_max));
-  const double most = static_cast<double>(kPosition48Max) / travel;
+  const double most = static_cast<double>(kPositionMax) / travel;
   if (config.encoder.counts_per_meter > most) {
     ctx.blame("encoder.counts_per_meter",
-              "must be <= (2^47 - 1) / max(|limits.position|) = " + approx(most) +
-                  " so that the travel fits the 48-bit position field (got " +
+              "must be <= (2^39 - 1) / max(|limits.position|) = " + approx(most) +
+                  " so that the travel fits the 40-bit position field (got " +
                   num(config.encoder.counts_per_meter) + ")");
   }
 }

@@ -2,6 +2,7 @@
 
 #include "stagectl/io/config_json.hpp"
 
+#include <cmath>
 #include <optional>
 #include <type_traits>
 
@@ -73,6 +74,11 @@ class JsonWriter {
   }
   void custom(const Field& f, const LimitsParams& p, Custom) {
     put(f, json::array({p.position_min, p.position_max}));
+  }
+  // travel: null when the plant has no end stops (the ±inf defaults).
+  void custom(const Field& f, const PlantParams& p, Custom) {
+    const bool none = std::isinf(p.travel_min) && std::isinf(p.travel_max);
+    put(f, none ? json(nullptr) : json::array({p.travel_min, p.travel_max}));
   }
   void custom(const Field& f, const LearningParams& p, Custom kind) {
     switch (kind) {

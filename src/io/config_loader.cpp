@@ -158,14 +158,27 @@ void read_custom(const Value& v, LearningParams& p, schema::Custom kind, ReadCon
   v.fail("internal: no reader for this key");
 }
 
-void read_custom(const Value& v, LimitsParams& p, schema::Custom kind, ReadContext&) {
+namespace {
+
+// Every Custom::kInterval key ([min, max] in metres): two finite numbers with min < max.
+void read_interval(const Value& v, schema::Custom kind, double& min, double& max) {
   if (kind != schema::Custom::kInterval) v.fail("internal: no reader for this key");
   const std::vector<double> bounds = v.numbers(any());
   if (bounds.size() != 2 || !(bounds[0] < bounds[1])) {
     v.fail("must be [min, max], two finite numbers in metres with min < max");
   }
-  p.position_min = bounds[0];
-  p.position_max = bounds[1];
+  min = bounds[0];
+  max = bounds[1];
+}
+
+}  // namespace
+
+void read_custom(const Value& v, LimitsParams& p, schema::Custom kind, ReadContext&) {
+  read_interval(v, kind, p.position_min, p.position_max);  // limits.position
+}
+
+void read_custom(const Value& v, PlantParams& p, schema::Custom kind, ReadContext&) {
+  read_interval(v, kind, p.travel_min, p.travel_max);  // travel
 }
 
 namespace {

@@ -104,6 +104,7 @@ std::vector<std::string> keys_of(S& s) {
 // The hand-read shapes (config_loader.cpp).
 void read_custom(const Value& v, LearningParams& p, schema::Custom kind, ReadContext& ctx);
 void read_custom(const Value& v, LimitsParams& p, schema::Custom kind, ReadContext& ctx);
+void read_custom(const Value& v, PlantParams& p, schema::Custom kind, ReadContext& ctx);
 
 template <class S>
 void read_section(const Value& v, S& s, ReadContext& ctx);

@@ -166,6 +166,11 @@ void validate_plant_params(const PlantParams& p) {
   require(p.force_body < count, "force_body must be in [0, " + std::to_string(count - 1) + "]");
   require(p.measured_body < count,
           "measured_body must be in [0, " + std::to_string(count - 1) + "]");
+  // ±inf is "no stop" on that side; NaN compares false and is refused here too.
+  require(p.travel_min < p.travel_max && p.travel_min < std::numeric_limits<double>::infinity() &&
+              p.travel_max > -std::numeric_limits<double>::infinity(),
+          "travel: must be [min, max] with min < max (got [" + schema::num(p.travel_min) + ", " +
+              schema::num(p.travel_max) + "])");
 }
 
 double flexible_compliance(const PlantParams& p) {
@@ -220,6 +225,9 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
   piece_exponential_ = FixedSizeExponential(2 * n_ + 1);
   state_scale_ = balancing_scale(params_, sample_time_);
   nonlinear_ = has_nonlinear_effects(params_);
+  // The sub-step count does not depend on the end stops: a plant whose stops are never reached
+  // behaves bit-identically to one without.
+  end_stops_ = std::isfinite(params_.travel_min) || std::isfinite(params_.travel_max);
   substeps_ = choose_substeps(params_, sample_time_);
 
   // docs/plant.md, "Actuator delay": D = n + f samples. Over each sample the applied force is
@@ -276,6 +284,29 @@ void ChainPlant::apply_piece(Piece piece, double command) {
   work_.noalias() = Ad_[piece] * state_;
   work_ += Bd_[piece] * force;
   state_.swap(work_);
+  if (end_stops_) apply_end_stops();
+}
+
+// docs/plant.md, "End stops": after each interval of constant input, a force body beyond a stop
+// is put back on it with zero velocity (a perfectly inelastic impact). The other bodies keep
+// their state: the springs to them then pull or push the force body, which leaves the stop as
+// soon as the integration moves it back inside.
+void ChainPlant::apply_end_stops() {
+  const auto f = static_cast<Eigen::Index>(params_.force_body);
+  double& x = state_(f);
+  double& v = state_(n_ + f);
+  bool contact = false;
+  if (x >= params_.travel_max) {
+    x = params_.travel_max;
+    if (v > 0.0) v = 0.0;
+    contact = true;
+  } else if (x <= params_.travel_min) {
+    x = params_.travel_min;
+    if (v < 0.0) v = 0.0;
+    contact = true;
+  }
+  if (contact && !at_end_stop_) ++end_stop_hits_;
+  at_end_stop_ = contact;
 }
 
 void ChainPlant::step(double force_command) {

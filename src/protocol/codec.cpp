@@ -42,6 +42,12 @@ DecodeStatus check_envelope(const CanFrame& frame, std::uint32_t expected_id) no
   return DecodeStatus::kOk;
 }
 
+// One counter per FrameKind, in enum order (the table's last kind is the enum's last).
+#define STAGECTL_X(name, kind) +1
+static_assert(0 STAGECTL_FRAME_COUNTERS(STAGECTL_X) == kFrameKindCount);
+#undef STAGECTL_X
+static_assert(static_cast<std::size_t>(FrameKind::kBehind) + 1 == kFrameKindCount);
+
 FrameKind kind_of(DecodeStatus status) noexcept {
   switch (status) {
     case DecodeStatus::kOk:
@@ -80,11 +86,11 @@ std::uint32_t checked_node_id(int node_id) {
 CanFrame encode_encoder(const EncoderMessage& message, std::uint32_t node_id, bool fd) noexcept {
   CanFrame frame = make_frame(encoder_id(node_id), fd);
   std::int64_t position = message.position_counts;
-  if (position > kPosition48Max) position = kPosition48Max;
-  if (position < kPosition48Min) position = kPosition48Min;
-  // Two's complement: the low 48 bits of the 64-bit value are the 48-bit field.
-  put_le(frame.data, static_cast<std::uint64_t>(position), 6);
-  frame.data[6] = message.sequence;
+  if (position > kPositionMax) position = kPositionMax;
+  if (position < kPositionMin) position = kPositionMin;
+  // Two's complement: the low 40 bits of the 64-bit value are the 40-bit field.
+  put_le(frame.data, static_cast<std::uint64_t>(position), 5);
+  put_le(frame.data + 5, message.sequence, 2);
   frame.data[7] = static_cast<std::uint8_t>(message.status & kEncoderStatusMask);
   return frame;
 }
@@ -92,9 +98,9 @@ CanFrame encode_encoder(const EncoderMessage& message, std::uint32_t node_id, bo
 CanFrame encode_actuator(const ActuatorMessage& message, std::uint32_t node_id, bool fd) noexcept {
   CanFrame frame = make_frame(actuator_id(node_id), fd);
   put_le(frame.data, static_cast<std::uint32_t>(message.force_counts), 4);
-  frame.data[4] = message.sequence;
-  frame.data[5] = message.enable ? kActuatorControlEnable : std::uint8_t{0};
-  // data[6], data[7] stay zero.
+  put_le(frame.data + 4, message.sequence, 2);
+  frame.data[6] = message.enable ? kActuatorControlEnable : std::uint8_t{0};
+  // data[7] stays zero.
   return frame;
 }
 
@@ -103,11 +109,12 @@ DecodeStatus decode_encoder(const CanFrame& frame, std::uint32_t node_id,
   const DecodeStatus envelope = check_envelope(frame, encoder_id(node_id));
   if (envelope != DecodeStatus::kOk) return envelope;
   if ((frame.data[7] & ~kEncoderStatusMask) != 0) return DecodeStatus::kReservedBits;
-  std::uint64_t raw = get_le(frame.data, 6);
-  // Sign-extend bit 47.
-  if ((raw & (std::uint64_t{1} << 47)) != 0) raw |= ~((std::uint64_t{1} << 48) - 1);
+  std::uint64_t raw = get_le(frame.data, 5);
+  // Sign-extend bit 39.
+  constexpr std::uint64_t kSignBit = std::uint64_t{1} << (kPositionBits - 1);
+  if ((raw & kSignBit) != 0) raw |= ~((std::uint64_t{1} << kPositionBits) - 1);
   out.position_counts = static_cast<std::int64_t>(raw);
-  out.sequence = frame.data[6];
+  out.sequence = static_cast<std::uint16_t>(get_le(frame.data + 5, 2));
   out.status = frame.data[7];
   return DecodeStatus::kOk;
 }
@@ -116,12 +123,12 @@ DecodeStatus decode_actuator(const CanFrame& frame, std::uint32_t node_id,
                              ActuatorMessage& out) noexcept {
   const DecodeStatus envelope = check_envelope(frame, actuator_id(node_id));
   if (envelope != DecodeStatus::kOk) return envelope;
-  if ((frame.data[5] & ~kActuatorControlMask) != 0 || frame.data[6] != 0 || frame.data[7] != 0) {
+  if ((frame.data[6] & ~kActuatorControlMask) != 0 || frame.data[7] != 0) {
     return DecodeStatus::kReservedBits;
   }
   out.force_counts = static_cast<std::int32_t>(static_cast<std::uint32_t>(get_le(frame.data, 4)));
-  out.sequence = frame.data[4];
-  out.enable = (frame.data[5] & kActuatorControlEnable) != 0;
+  out.sequence = static_cast<std::uint16_t>(get_le(frame.data + 4, 2));
+  out.enable = (frame.data[6] & kActuatorControlEnable) != 0;
   return DecodeStatus::kOk;
 }
 
@@ -144,9 +151,9 @@ const char* to_string(DecodeStatus status) noexcept {
 PositionCounts meters_to_counts(double meters, double counts_per_meter) noexcept {
   const double x = std::round(meters * counts_per_meter);
   if (std::isnan(x)) return {0, true};
-  // ±2^47 are exact doubles, so these comparisons are exact.
-  if (x > static_cast<double>(kPosition48Max)) return {kPosition48Max, true};
-  if (x < static_cast<double>(kPosition48Min)) return {kPosition48Min, true};
+  // ±2^39 and 2^39 − 1 are exact doubles, so these comparisons are exact.
+  if (x > static_cast<double>(kPositionMax)) return {kPositionMax, true};
+  if (x < static_cast<double>(kPositionMin)) return {kPositionMin, true};
   return {static_cast<std::int64_t>(x), false};
 }
 
@@ -176,24 +183,23 @@ void check_newton_per_count(double newton_per_count) {
   check_scale(newton_per_count, "actuator.newton_per_count");
 }
 
-SequenceResult SequenceTracker::rt_observe(std::uint8_t sequence) noexcept {
+SequenceResult SequenceTracker::rt_observe(std::uint16_t sequence) noexcept {
   if (!has_last_) {
     has_last_ = true;
     last_ = sequence;
     last_gap_ = 0;
     return SequenceResult::kFirst;
   }
-  const auto delta = static_cast<std::uint8_t>(sequence - last_);  // mod 256
-  last_ = sequence;
+  const auto delta = static_cast<std::uint16_t>(sequence - last_);  // mod 65536
+  last_gap_ = 0;
   if (delta == 1) {
-    last_gap_ = 0;
+    last_ = sequence;
     return SequenceResult::kInOrder;
   }
-  if (delta == 0) {
-    last_gap_ = 0;
-    return SequenceResult::kDuplicate;
-  }
-  last_gap_ = static_cast<std::uint8_t>(delta - 1);
+  if (delta == 0) return SequenceResult::kDuplicate;
+  if (delta >= kHalfRange) return SequenceResult::kBehind;  // keep the newest
+  last_ = sequence;
+  last_gap_ = static_cast<std::uint16_t>(delta - 1);
   return SequenceResult::kGap;
 }
 
@@ -213,6 +219,8 @@ const char* to_string(FrameKind kind) noexcept {
       return "duplicate";
     case FrameKind::kOtherId:
       return "other id";
+    case FrameKind::kBehind:
+      return "behind";
   }
   return "unknown";
 }
@@ -223,18 +231,19 @@ void FrameCounterSet::rt_count(FrameKind kind) noexcept {
   c.store(c.load(std::memory_order_relaxed) + 1, std::memory_order_relaxed);
 }
 
+void FrameCounterSet::rt_add_lost(std::uint64_t frames) noexcept {
+  lost_.store(lost_.load(std::memory_order_relaxed) + frames, std::memory_order_relaxed);
+}
+
 FrameCounters FrameCounterSet::snapshot() const noexcept {
   auto get = [this](FrameKind k) {
     return counts_[static_cast<std::size_t>(k)].load(std::memory_order_relaxed);
   };
   FrameCounters c;
-  c.ok = get(FrameKind::kOk);
-  c.wrong_length = get(FrameKind::kWrongLength);
-  c.wrong_flags = get(FrameKind::kWrongFlags);
-  c.reserved_bits = get(FrameKind::kReservedBits);
-  c.sequence_jump = get(FrameKind::kSequenceJump);
-  c.duplicate = get(FrameKind::kDuplicate);
-  c.other_id = get(FrameKind::kOtherId);
+#define STAGECTL_X(name, kind) c.name = get(FrameKind::kind);
+  STAGECTL_FRAME_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  c.lost_frames = lost_.load(std::memory_order_relaxed);
   return c;
 }
 
@@ -242,6 +251,7 @@ EncoderFrameClassifier::EncoderFrameClassifier(int node_id) : node_id_(checked_n
 
 FrameKind EncoderFrameClassifier::rt_classify(const CanFrame& frame, EncoderMessage& out) noexcept {
   FrameKind kind = kind_of(decode_encoder(frame, node_id_, out));
+  last_gap_ = 0;
   if (kind == FrameKind::kOk) {
     switch (tracker_.rt_observe(out.sequence)) {
       case SequenceResult::kFirst:
@@ -249,9 +259,14 @@ FrameKind EncoderFrameClassifier::rt_classify(const CanFrame& frame, EncoderMess
         break;
       case SequenceResult::kGap:
         kind = FrameKind::kSequenceJump;
+        last_gap_ = tracker_.last_gap();
+        counters_.rt_add_lost(last_gap_);
         break;
       case SequenceResult::kDuplicate:
         kind = FrameKind::kDuplicate;
+        break;
+      case SequenceResult::kBehind:
+        kind = FrameKind::kBehind;
         break;
     }
   }

@@ -141,7 +141,7 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
   pending_missed_ = 1;
   if (fresh) {
     if (have_first_) {
-      k_ += static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_);
+      k_ += static_cast<std::uint16_t>(encoder_.sequence - last_used_sequence_);
     } else {
       k_ = 0;
     }
@@ -193,7 +193,7 @@ bool RtLoop::rt_control(bool fresh, std::int64_t start_ns) noexcept {
     have_first_ = true;
   } else if (fresh) {
     stats_.sequence_gap.record(
-        static_cast<double>(static_cast<std::uint8_t>(encoder_.sequence - last_used_sequence_)));
+        static_cast<double>(static_cast<std::uint16_t>(encoder_.sequence - last_used_sequence_)));
   }
   if (fresh) {
     last_used_sequence_ = encoder_.sequence;

@@ -1,6 +1,6 @@
-// Golden-byte and behaviour tests of the frame protocol (docs/protocol.md). The expected
+// Golden-byte and behaviour tests of the frame protocol v2 (docs/protocol.md). The expected
 // bytes are written out by hand from the protocol definition (little-endian, two's
-// complement), not produced by the encoder.
+// complement; the rows of the docs' golden-bytes table), not produced by the encoder.
 
 #include <gtest/gtest.h>
 
@@ -9,6 +9,7 @@
 #include <initializer_list>
 #include <limits>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "stagectl/can/frame.hpp"
@@ -44,24 +45,26 @@ TEST(EncoderFrame, MinusOneCountIsAllOnes) {
   EXPECT_TRUE(f.fd);
   EXPECT_TRUE(f.bit_rate_switch);
   EXPECT_FALSE(f.extended || f.remote || f.error);
-  EXPECT_EQ(payload(f), (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00}));
+  EXPECT_EQ(payload(f), (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00}));
 }
 
 TEST(EncoderFrame, GoldenBytes) {
   struct Case {
     std::int64_t position;
-    std::uint8_t sequence;
+    std::uint16_t sequence;
     std::uint8_t status;
     Bytes bytes;
   };
+  // Bytes 0–4 position (40-bit), 5–6 sequence (uint16 LE), 7 status.
   const std::vector<Case> cases = {
-      {0x00123456789A, 0x00, 0x00, {0x9a, 0x78, 0x56, 0x34, 0x12, 0x00, 0x00, 0x00}},
-      {0, 0xab, 0x05, {0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xab, 0x05}},
-      {1, 0xff, 0x07, {0x01, 0x00, 0x00, 0x00, 0x00, 0x00, 0xff, 0x07}},
-      {-2, 0x01, 0x04, {0xfe, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01, 0x04}},
-      {-0x123456789A, 0x10, 0x02, {0x66, 0x87, 0xa9, 0xcb, 0xed, 0xff, 0x10, 0x02}},
-      {(std::int64_t{1} << 47) - 1, 0, 0, {0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0}},
-      {-(std::int64_t{1} << 47), 0, 0, {0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0, 0}},
+      {-1, 0x0000, 0x00, {0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00}},
+      {0x123456789A, 0x0000, 0x00, {0x9a, 0x78, 0x56, 0x34, 0x12, 0x00, 0x00, 0x00}},
+      {-0x123456789A, 0x1234, 0x02, {0x66, 0x87, 0xa9, 0xcb, 0xed, 0x34, 0x12, 0x02}},
+      {(std::int64_t{1} << 39) - 1, 0, 0, {0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0, 0}},
+      {-(std::int64_t{1} << 39), 0, 0, {0x00, 0x00, 0x00, 0x00, 0x80, 0, 0, 0}},
+      {0, 0xabcd, 0x05, {0x00, 0x00, 0x00, 0x00, 0x00, 0xcd, 0xab, 0x05}},
+      {1, 0xffff, 0x07, {0x01, 0x00, 0x00, 0x00, 0x00, 0xff, 0xff, 0x07}},
+      {-2, 0x0100, 0x04, {0xfe, 0xff, 0xff, 0xff, 0xff, 0x00, 0x01, 0x04}},
   };
   for (const auto& c : cases) {
     const CanFrame f = encode_encoder({c.position, c.sequence, c.status}, 5, false);
@@ -82,20 +85,32 @@ TEST(EncoderFrame, GoldenBytes) {
 }
 
 TEST(EncoderFrame, OutOfRangePositionSaturatesAndUndefinedStatusBitsAreCleared) {
-  const CanFrame hi = encode_encoder({std::int64_t{1} << 50, 0, 0xff}, 1, true);
-  EXPECT_EQ(payload(hi), (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0x00, 0x07}));
+  const CanFrame hi = encode_encoder({std::int64_t{1} << 40, 0, 0xff}, 1, true);
+  EXPECT_EQ(payload(hi), (Bytes{0xff, 0xff, 0xff, 0xff, 0x7f, 0x00, 0x00, 0x07}));
   const CanFrame lo = encode_encoder({std::numeric_limits<std::int64_t>::min(), 0, 0}, 1, true);
-  EXPECT_EQ(payload(lo), (Bytes{0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x00, 0x00}));
+  EXPECT_EQ(payload(lo), (Bytes{0x00, 0x00, 0x00, 0x00, 0x80, 0x00, 0x00, 0x00}));
+  // One beyond each end saturates too (a v1 48-bit value does not wrap into the field).
+  EXPECT_EQ(payload(encode_encoder({std::int64_t{1} << 39, 0, 0}, 1, true)),
+            (Bytes{0xff, 0xff, 0xff, 0xff, 0x7f, 0x00, 0x00, 0x00}));
+  EXPECT_EQ(payload(encode_encoder({-(std::int64_t{1} << 39) - 1, 0, 0}, 1, true)),
+            (Bytes{0x00, 0x00, 0x00, 0x00, 0x80, 0x00, 0x00, 0x00}));
 }
 
-TEST(EncoderFrame, DecodeSignExtendsBit47) {
+TEST(EncoderFrame, DecodeSignExtendsBit39) {
   EncoderMessage m;
-  ASSERT_EQ(decode_encoder(frame_with(0x181, {0, 0, 0, 0, 0, 0x80, 0, 0}), 1, m),
+  ASSERT_EQ(decode_encoder(frame_with(0x181, {0, 0, 0, 0, 0x80, 0, 0, 0}), 1, m),
             DecodeStatus::kOk);
-  EXPECT_EQ(m.position_counts, -(std::int64_t{1} << 47));
-  ASSERT_EQ(decode_encoder(frame_with(0x181, {0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0}), 1, m),
+  EXPECT_EQ(m.position_counts, -(std::int64_t{1} << 39));
+  EXPECT_EQ(m.position_counts, kPositionMin);
+  ASSERT_EQ(decode_encoder(frame_with(0x181, {0xff, 0xff, 0xff, 0xff, 0x7f, 0, 0, 0}), 1, m),
             DecodeStatus::kOk);
-  EXPECT_EQ(m.position_counts, (std::int64_t{1} << 47) - 1);
+  EXPECT_EQ(m.position_counts, (std::int64_t{1} << 39) - 1);
+  EXPECT_EQ(m.position_counts, kPositionMax);
+  // The sequence bytes do not leak into the position.
+  ASSERT_EQ(decode_encoder(frame_with(0x181, {0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0}), 1, m),
+            DecodeStatus::kOk);
+  EXPECT_EQ(m.position_counts, -1);
+  EXPECT_EQ(m.sequence, 0xffff);
 }
 
 // ---- Actuator message: golden bytes ------------------------------------------------------
@@ -103,17 +118,21 @@ TEST(EncoderFrame, DecodeSignExtendsBit47) {
 TEST(ActuatorFrame, GoldenBytes) {
   struct Case {
     std::int32_t force;
-    std::uint8_t sequence;
+    std::uint16_t sequence;
     bool enable;
     Bytes bytes;
   };
+  // Bytes 0–3 force, 4–5 sequence echo (uint16 LE), 6 control, 7 zero.
   const std::vector<Case> cases = {
-      {0x12345678, 0x9c, true, {0x78, 0x56, 0x34, 0x12, 0x9c, 0x01, 0x00, 0x00}},
-      {-1, 0x00, true, {0xff, 0xff, 0xff, 0xff, 0x00, 0x01, 0x00, 0x00}},
-      {-2, 0xff, false, {0xfe, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00}},
-      {0, 0x00, false, {0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00}},
-      {std::numeric_limits<std::int32_t>::max(), 1, true, {0xff, 0xff, 0xff, 0x7f, 1, 1, 0, 0}},
-      {std::numeric_limits<std::int32_t>::min(), 2, true, {0x00, 0x00, 0x00, 0x80, 2, 1, 0, 0}},
+      {0x12345678, 0xbeef, true, {0x78, 0x56, 0x34, 0x12, 0xef, 0xbe, 0x01, 0x00}},
+      {-1, 0x0000, true, {0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x01, 0x00}},
+      {-2, 0xffff, false, {0xfe, 0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00}},
+      {0, 0x0000, false, {0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00}},
+      {std::numeric_limits<std::int32_t>::max(), 1, true, {0xff, 0xff, 0xff, 0x7f, 1, 0, 1, 0}},
+      {std::numeric_limits<std::int32_t>::min(),
+       0x0102,
+       true,
+       {0x00, 0x00, 0x00, 0x80, 2, 1, 1, 0}},
   };
   for (const auto& c : cases) {
     const CanFrame f = encode_actuator({c.force, c.sequence, c.enable}, 127, true);
@@ -176,13 +195,21 @@ TEST(Decode, ErrorKinds) {
   }
   for (int bit = 1; bit < 8; ++bit) {
     CanFrame a = good_act;
-    a.data[5] = static_cast<std::uint8_t>(a.data[5] | (1u << bit));
+    a.data[6] = static_cast<std::uint8_t>(a.data[6] | (1u << bit));
     EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kReservedBits) << bit;
   }
-  for (int byte = 6; byte < 8; ++byte) {
+  for (int bit = 0; bit < 8; ++bit) {
     CanFrame a = good_act;
-    a.data[byte] = 0x01;
-    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kReservedBits) << byte;
+    a.data[7] = static_cast<std::uint8_t>(1u << bit);
+    EXPECT_EQ(decode_actuator(a, 1, am), DecodeStatus::kReservedBits) << bit;
+  }
+  // Every value of the sequence bytes is valid.
+  {
+    CanFrame a = good_act;
+    a.data[4] = 0xff;
+    a.data[5] = 0xff;
+    ASSERT_EQ(decode_actuator(a, 1, am), DecodeStatus::kOk);
+    EXPECT_EQ(am.sequence, 0xffff);
   }
 
   // A failed decode leaves the output untouched.
@@ -202,20 +229,20 @@ TEST(Decode, ErrorKinds) {
 
 TEST(Decode, RandomRoundTrip) {
   std::mt19937_64 rng(12345);
-  std::uniform_int_distribution<std::int64_t> pos(std::int64_t{-1} << 47,
-                                                  (std::int64_t{1} << 47) - 1);
+  std::uniform_int_distribution<std::int64_t> pos(kPositionMin, kPositionMax);
   std::uniform_int_distribution<std::int32_t> force(std::numeric_limits<std::int32_t>::min(),
                                                     std::numeric_limits<std::int32_t>::max());
   std::uniform_int_distribution<int> byte(0, 255);
+  std::uniform_int_distribution<int> word(0, 65535);
   for (int i = 0; i < 20000; ++i) {
-    const EncoderMessage e{pos(rng), static_cast<std::uint8_t>(byte(rng)),
+    const EncoderMessage e{pos(rng), static_cast<std::uint16_t>(word(rng)),
                            static_cast<std::uint8_t>(byte(rng) & kEncoderStatusMask)};
     EncoderMessage e2;
     ASSERT_EQ(decode_encoder(encode_encoder(e, 3, (i & 1) != 0), 3, e2), DecodeStatus::kOk);
     ASSERT_EQ(e2.position_counts, e.position_counts);
     ASSERT_EQ(e2.sequence, e.sequence);
     ASSERT_EQ(e2.status, e.status);
-    const ActuatorMessage a{force(rng), static_cast<std::uint8_t>(byte(rng)), (i & 2) != 0};
+    const ActuatorMessage a{force(rng), static_cast<std::uint16_t>(word(rng)), (i & 2) != 0};
     ActuatorMessage a2;
     ASSERT_EQ(decode_actuator(encode_actuator(a, 3, (i & 1) != 0), 3, a2), DecodeStatus::kOk);
     ASSERT_EQ(a2.force_counts, a.force_counts);
@@ -259,21 +286,28 @@ TEST(Conversion, MetersToCounts) {
   EXPECT_EQ(meters_to_counts(0.49, 1.0).counts, 0);
   EXPECT_FALSE(meters_to_counts(1.0, 1e10).saturated);
 
-  // 48-bit range at 1e10 counts/m is ±14073.7 m.
-  const double limit_m = std::ldexp(1.0, 47) / 1e10;
+  // 40-bit range at 1e10 counts/m is ±54.98 m.
+  EXPECT_EQ(kPositionMin, -549755813888);
+  EXPECT_EQ(kPositionMax, 549755813887);
+  const double limit_m = std::ldexp(1.0, 39) / 1e10;
+  EXPECT_NEAR(limit_m, 54.9755813888, 1e-9);
+  EXPECT_FALSE(meters_to_counts(54.9, 1e10).saturated);
   auto hi = meters_to_counts(limit_m * 1.01, 1e10);
   EXPECT_TRUE(hi.saturated);
-  EXPECT_EQ(hi.counts, kPosition48Max);
+  EXPECT_EQ(hi.counts, kPositionMax);
   auto lo = meters_to_counts(-limit_m * 1.01, 1e10);
   EXPECT_TRUE(lo.saturated);
-  EXPECT_EQ(lo.counts, kPosition48Min);
+  EXPECT_EQ(lo.counts, kPositionMin);
   // The exact ends are representable.
-  auto end_lo = meters_to_counts(-std::ldexp(1.0, 47), 1.0);
+  auto end_lo = meters_to_counts(-std::ldexp(1.0, 39), 1.0);
   EXPECT_FALSE(end_lo.saturated);
-  EXPECT_EQ(end_lo.counts, kPosition48Min);
-  auto over = meters_to_counts(std::ldexp(1.0, 47), 1.0);
+  EXPECT_EQ(end_lo.counts, kPositionMin);
+  auto end_hi = meters_to_counts(std::ldexp(1.0, 39) - 1.0, 1.0);
+  EXPECT_FALSE(end_hi.saturated);
+  EXPECT_EQ(end_hi.counts, kPositionMax);
+  auto over = meters_to_counts(std::ldexp(1.0, 39), 1.0);
   EXPECT_TRUE(over.saturated);
-  EXPECT_EQ(over.counts, kPosition48Max);
+  EXPECT_EQ(over.counts, kPositionMax);
   EXPECT_TRUE(meters_to_counts(std::nan(""), 1e10).saturated);
   EXPECT_TRUE(meters_to_counts(INFINITY, 1e10).saturated);
 
@@ -352,35 +386,72 @@ TEST(ErrorFrame, DecodesBusOffPassiveAndController) {
 
 TEST(Sequence, WrapGapDuplicate) {
   SequenceTracker t;
-  EXPECT_EQ(t.rt_observe(254), SequenceResult::kFirst);
-  EXPECT_EQ(t.rt_observe(255), SequenceResult::kInOrder);
-  EXPECT_EQ(t.rt_observe(0), SequenceResult::kInOrder);  // wraps
+  EXPECT_EQ(t.rt_observe(65534), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(65535), SequenceResult::kInOrder);
+  EXPECT_EQ(t.rt_observe(0), SequenceResult::kInOrder);  // wraps 65535 → 0
   EXPECT_EQ(t.rt_observe(1), SequenceResult::kInOrder);
   EXPECT_EQ(t.rt_observe(1), SequenceResult::kDuplicate);
+  EXPECT_EQ(t.last_gap(), 0);
   EXPECT_EQ(t.rt_observe(4), SequenceResult::kGap);
   EXPECT_EQ(t.last_gap(), 2);
+  EXPECT_EQ(t.last_sequence(), 4);
   EXPECT_EQ(t.rt_observe(5), SequenceResult::kInOrder);  // resynchronised
   EXPECT_EQ(t.last_gap(), 0);
-  EXPECT_EQ(t.rt_observe(250), SequenceResult::kGap);
-  EXPECT_EQ(t.rt_observe(3), SequenceResult::kGap);  // 250 → 3 across the wrap: 8 lost
-  EXPECT_EQ(t.last_gap(), 8);
-  EXPECT_EQ(t.rt_observe(2), SequenceResult::kGap);  // one step back: 254 "lost"
-  EXPECT_EQ(t.last_gap(), 254);
+  // The old 8-bit wrap is no wrap any more: 255 → 256 is in order.
+  t.reset();
+  EXPECT_EQ(t.rt_observe(255), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(256), SequenceResult::kInOrder);
   t.reset();
   EXPECT_EQ(t.rt_observe(77), SequenceResult::kFirst);
+}
+
+TEST(Sequence, ForwardJumpsAcrossTheWrapCountTheLostFrames) {
+  SequenceTracker t;
+  EXPECT_EQ(t.rt_observe(65530), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(3), SequenceResult::kGap);  // 65530 → 3: 65531..65535, 0..2 lost
+  EXPECT_EQ(t.last_gap(), 8);
+  EXPECT_EQ(t.last_sequence(), 3);
+  EXPECT_EQ(t.rt_observe(4), SequenceResult::kInOrder);
+  // The largest forward jump, d = 32767: 32766 frames lost.
+  EXPECT_EQ(t.rt_observe(static_cast<std::uint16_t>(4 + 32767)), SequenceResult::kGap);
+  EXPECT_EQ(t.last_gap(), 32766);
+}
+
+TEST(Sequence, OlderFramesAreBehindAndDoNotMoveTheTracker) {
+  SequenceTracker t;
+  EXPECT_EQ(t.rt_observe(10), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(11), SequenceResult::kInOrder);
+  // One step back (d = 65535): reordered, not 65534 lost frames.
+  EXPECT_EQ(t.rt_observe(10), SequenceResult::kBehind);
+  EXPECT_EQ(t.last_gap(), 0);
+  EXPECT_EQ(t.last_sequence(), 11);
+  EXPECT_EQ(t.rt_observe(12), SequenceResult::kInOrder);  // the newest was kept
+  // d = 32768 exactly is the first "behind" value of the half-range rule.
+  EXPECT_EQ(t.rt_observe(static_cast<std::uint16_t>(12 + 32768)), SequenceResult::kBehind);
+  EXPECT_EQ(t.last_sequence(), 12);
+  // Behind across the wrap: newest 2, then 65535 (three back).
+  t.reset();
+  EXPECT_EQ(t.rt_observe(1), SequenceResult::kFirst);
+  EXPECT_EQ(t.rt_observe(2), SequenceResult::kInOrder);
+  EXPECT_EQ(t.rt_observe(65535), SequenceResult::kBehind);
+  EXPECT_EQ(t.rt_observe(3), SequenceResult::kInOrder);
 }
 
 TEST(Classifier, CountsEachKindOnce) {
   EncoderFrameClassifier c(1);
   EncoderMessage m;
-  auto enc = [](std::uint8_t seq) { return encode_encoder({100 + seq, seq, 0}, 1, true); };
+  auto enc = [](std::uint16_t seq) { return encode_encoder({100 + seq, seq, 0}, 1, true); };
   EXPECT_EQ(c.rt_classify(enc(10), m), FrameKind::kOk);
   EXPECT_EQ(m.position_counts, 110);
   EXPECT_EQ(c.rt_classify(enc(11), m), FrameKind::kOk);
   EXPECT_EQ(c.rt_classify(enc(11), m), FrameKind::kDuplicate);
   EXPECT_EQ(c.rt_classify(enc(14), m), FrameKind::kSequenceJump);
-  EXPECT_EQ(m.sequence, 14);  // content still delivered
+  EXPECT_EQ(m.sequence, 14);  // content delivered: the newest sample
+  EXPECT_EQ(c.last_gap(), 2);
   EXPECT_EQ(c.rt_classify(enc(15), m), FrameKind::kOk);
+  EXPECT_EQ(c.last_gap(), 0);
+  EXPECT_EQ(c.rt_classify(enc(13), m), FrameKind::kBehind);  // a reordered old frame
+  EXPECT_EQ(c.last_gap(), 0);
 
   CanFrame f = enc(16);
   f.length = 6;
@@ -394,23 +465,63 @@ TEST(Classifier, CountsEachKindOnce) {
   f = enc(16);
   f.id = 0x123;
   EXPECT_EQ(c.rt_classify(f, m), FrameKind::kOtherId);
-  // Rejected frames do not advance the sequence: 16 is still in order.
+  // Rejected and behind frames do not advance the sequence: 16 is still in order.
   EXPECT_EQ(c.rt_classify(enc(16), m), FrameKind::kOk);
+  EXPECT_EQ(c.rt_classify(enc(20), m), FrameKind::kSequenceJump);  // 17..19 lost
+  EXPECT_EQ(c.last_gap(), 3);
 
   const FrameCounters n = c.counters();
   EXPECT_EQ(n.ok, 4u);
   EXPECT_EQ(n.duplicate, 1u);
-  EXPECT_EQ(n.sequence_jump, 1u);
+  EXPECT_EQ(n.sequence_jump, 2u);
+  EXPECT_EQ(n.behind, 1u);
   EXPECT_EQ(n.wrong_length, 1u);
   EXPECT_EQ(n.wrong_flags, 1u);
   EXPECT_EQ(n.reserved_bits, 1u);
   EXPECT_EQ(n.other_id, 1u);
-  EXPECT_EQ(n.total(), 10u);
+  EXPECT_EQ(n.total(), 12u);
+  EXPECT_EQ(n.lost_frames, 5u);  // 2 + 3; not a frame count, not in total()
 
   c.rt_reset_sequence();
   EXPECT_EQ(c.rt_classify(enc(200), m), FrameKind::kOk);
 
   EXPECT_THROW(EncoderFrameClassifier(200), std::invalid_argument);
+}
+
+TEST(Classifier, SequenceWrapsInOrderThroughTheClassifier) {
+  EncoderFrameClassifier c(1);
+  EncoderMessage m;
+  for (std::uint32_t k = 65530; k < 65530 + 12; ++k) {
+    const auto seq = static_cast<std::uint16_t>(k);
+    EXPECT_EQ(c.rt_classify(encode_encoder({0, seq, 0}, 1, false), m), FrameKind::kOk) << k;
+    EXPECT_EQ(m.sequence, seq);
+  }
+  EXPECT_EQ(c.counters().ok, 12u);
+  EXPECT_EQ(c.counters().lost_frames, 0u);
+}
+
+TEST(Classifier, CountersVisitListsEveryFieldOnce) {
+  FrameCounters n;
+  n.ok = 1;
+  n.wrong_length = 2;
+  n.wrong_flags = 3;
+  n.reserved_bits = 4;
+  n.sequence_jump = 5;
+  n.duplicate = 6;
+  n.other_id = 7;
+  n.behind = 8;
+  n.lost_frames = 100;
+  std::vector<std::string> names;
+  std::uint64_t sum = 0;
+  n.visit([&](const char* name, std::uint64_t value) {
+    names.emplace_back(name);
+    sum += value;
+  });
+  EXPECT_EQ(names, (std::vector<std::string>{"ok", "wrong_length", "wrong_flags", "reserved_bits",
+                                             "sequence_jump", "duplicate", "other_id", "behind",
+                                             "lost_frames"}));
+  EXPECT_EQ(sum, 136u);
+  EXPECT_EQ(n.total(), 36u);  // lost_frames is not a frame
 }
 
 TEST(Classifier, Actuator) {

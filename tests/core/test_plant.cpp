@@ -624,6 +624,8 @@ TEST(ChainPlant, StepAllocatesNothingWithEveryEffectOn) {
   p.delay_samples = 1.3;
   p.noise_rms = 1e-9;
   p.quantization = 1e-10;
+  p.travel_min = -1e-4;  // reached under the test forces: the end-stop path runs too
+  p.travel_max = 1e-4;
   ChainPlant plant(p, kTs);
   plant.step(1.0);
   {
@@ -671,7 +673,111 @@ TEST(ChainPlant, RejectsBadParameters) {
   p.springs.clear();
   p.dampers.clear();
   expect_bad(p, "masses");
+  p = three_body();
+  p.travel_min = 0.1;
+  p.travel_max = 0.1;
+  expect_bad(p, "travel");
+  p = three_body();
+  p.travel_max = std::nan("");
+  expect_bad(p, "travel");
+  p = three_body();
+  p.travel_min = INFINITY;
+  expect_bad(p, "travel");
   EXPECT_THROW(ChainPlant(three_body(), 0.0), std::invalid_argument);
+}
+
+// ---- End stops (docs/plant.md, "End stops") -------------------------------------------------
+
+// A rigid 2 kg body pushed by 10 N from rest reaches the stop at 1 mm after
+// t = sqrt(2 m x / F) = 20 ms (200 samples); it stays on it, counts one hit, and leaves it as
+// x = x_max − F t² / (2 m) when the force reverses (the ZOH of a double integrator is exact).
+TEST(EndStops, ABodyPushedIntoAStopStaysThereAndLeavesWhenTheForceReverses) {
+  PlantParams p = single(2.0);
+  p.travel_min = -1e-3;
+  p.travel_max = 1e-3;
+  ChainPlant plant(p, kTs);
+  EXPECT_FALSE(plant.at_end_stop());
+  int k = 0;
+  for (; k < 199; ++k) plant.step(10.0);
+  EXPECT_FALSE(plant.at_end_stop());  // not yet: x(199 Ts) = 0.990 mm
+  EXPECT_NEAR(plant.position_of(0), 10.0 * std::pow(199 * kTs, 2) / (2 * 2.0), 1e-15);
+  EXPECT_EQ(plant.end_stop_hits(), 0u);
+  for (; k < 1000; ++k) {
+    plant.step(10.0);
+    if (k >= 200) {
+      ASSERT_NEAR(plant.position_of(0), p.travel_max, 1e-12) << k;
+      ASSERT_EQ(plant.velocity_of(0), 0.0) << k;
+      ASSERT_TRUE(plant.at_end_stop()) << k;
+    }
+  }
+  EXPECT_EQ(plant.end_stop_hits(), 1u);
+  EXPECT_EQ(plant.measured_position(), p.travel_max);
+  // Reverse: off the stop in the first sample, then the free motion from rest at the stop.
+  for (int j = 1; j <= 100; ++j) {
+    plant.step(-10.0);
+    ASSERT_FALSE(plant.at_end_stop()) << j;
+    ASSERT_NEAR(plant.position_of(0), p.travel_max - 10.0 * std::pow(j * kTs, 2) / (2 * 2.0), 1e-15)
+        << j;
+  }
+  EXPECT_LT(plant.velocity_of(0), 0.0);
+  // On to the lower stop: a second hit.
+  for (int j = 0; j < 1000; ++j) plant.step(-10.0);
+  EXPECT_TRUE(plant.at_end_stop());
+  EXPECT_NEAR(plant.position_of(0), p.travel_min, 1e-12);
+  EXPECT_EQ(plant.end_stop_hits(), 2u);
+}
+
+// Only the force body is stopped: in the three-body chain the other bodies run on into the
+// springs when it hits the stop (their momentum is not absorbed by it). They bounce the force
+// body off the stop a few times; the dampers and the inelastic impacts settle the chain
+// against the stop, pressed by the force.
+TEST(EndStops, OnlyTheForceBodyIsStopped) {
+  PlantParams p = three_body();
+  p.travel_max = 1e-5;
+  ChainPlant plant(p, kTs);
+  double farthest = -INFINITY;
+  double body2_at_first_hit = 0.0;
+  for (int k = 0; k < 20000; ++k) {
+    plant.step(40.0);  // 10 m/s² on 4 kg: the stop is reached after about 1.4 ms
+    farthest = std::max(farthest, plant.position_of(0));
+    if (plant.end_stop_hits() == 1 && body2_at_first_hit == 0.0) {
+      body2_at_first_hit = plant.velocity_of(2);
+      EXPECT_EQ(plant.velocity_of(0), 0.0);
+    }
+  }
+  EXPECT_LE(farthest, p.travel_max);
+  EXPECT_GE(plant.end_stop_hits(), 1u);
+  // About a t = 10 m/s² · 1.4 ms = 0.014 m/s when the force body stops.
+  EXPECT_GT(body2_at_first_hit, 0.005);
+  EXPECT_TRUE(plant.at_end_stop());
+  EXPECT_NEAR(plant.position_of(0), p.travel_max, 1e-12);
+  EXPECT_LT(std::abs(plant.velocity_of(2)), 1e-6);
+}
+
+// End stops that are never reached change nothing, bit for bit (also with the nonlinear
+// sub-stepping and the fractional delay): a trajectory without travel equals one with ±1e9 m.
+TEST(EndStops, UnreachedStopsAreBitIdenticalToNone) {
+  PlantParams p = three_body();
+  p.coulomb_friction = 1.0;
+  p.viscous_friction = 2.0;
+  p.force_ripple = {0.01, 0.01};
+  p.delay_samples = 1.3;
+  p.noise_rms = 1e-9;
+  PlantParams q = p;
+  q.travel_min = -1e9;
+  q.travel_max = 1e9;
+  ChainPlant a(p, kTs), b(q, kTs);
+  ASSERT_EQ(a.substeps(), b.substeps());
+  for (int k = 0; k < 3000; ++k) {
+    const double f = test_force(k);
+    a.step(f);
+    b.step(f);
+    ASSERT_EQ(a.measured_position(), b.measured_position()) << k;
+    ASSERT_EQ(a.position_of(0), b.position_of(0)) << k;
+    ASSERT_EQ(a.velocity_of(2), b.velocity_of(2)) << k;
+  }
+  EXPECT_NE(a.position_of(0), 0.0);  // it did move
+  EXPECT_EQ(b.end_stop_hits(), 0u);
 }
 
 }  // namespace

@@ -365,11 +365,12 @@ TEST(ConfigSchema, CrossFieldRulesBlameTheirKey) {
     }
     return std::string("accepted");
   };
-  // ±0.5 m of travel at 1e15 counts/m needs 5e14 counts: beyond the 48-bit position field.
-  const std::string fine = with(base, "encoder.counts_per_meter", "1.0e14");
+  // ±0.5 m of travel at 1.2e12 counts/m needs 6e11 counts: beyond the 40-bit position field
+  // (2^39 − 1 ≈ 5.5e11); 1e12 counts/m needs 5e11 and fits.
+  const std::string fine = with(base, "encoder.counts_per_meter", "1.0e12");
   EXPECT_EQ(error_of(fine), "accepted");
-  const std::string e = error_of(with(base, "encoder.counts_per_meter", "1.0e15"));
-  EXPECT_NE(e.find(": encoder.counts_per_meter: must be <= (2^47 - 1) / max(|limits.position|)"),
+  const std::string e = error_of(with(base, "encoder.counts_per_meter", "1.2e12"));
+  EXPECT_NE(e.find(": encoder.counts_per_meter: must be <= (2^39 - 1) / max(|limits.position|)"),
             std::string::npos)
       << e;
   // A regressor model the feedback cannot stabilise is refused at learning.model (it would

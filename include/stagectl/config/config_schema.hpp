@@ -47,7 +47,7 @@ void visit_fields(A& a, P& p) {
 template <class A, schema::Is<EncoderParams> P>
 void visit_fields(A& a, P& p) {
   a.number({"counts_per_meter", "1/m", "encoder counts per metre", false,
-            "<= (2⁴⁷ − 1) / max(|limits.position|)"},
+            "<= (2³⁹ − 1) / max(|limits.position|)"},
            p.counts_per_meter, schema::positive());
 }
 

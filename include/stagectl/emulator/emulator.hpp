@@ -47,6 +47,10 @@ struct EmulatorSettings {
   // Lockstep: resend the current encoder frame when no actuator frame echoed it within this
   // time (a lost or ignored frame must not stall the loop forever). Wall time.
   double resend_timeout_s = 0.02;
+  // Drive command watchdog (docs/protocol.md, "Drive command watchdog"): after this many
+  // periods without an accepted actuator frame (lockstep: resend timeouts without an answer)
+  // the drive disables itself. The controller's drive.command_timeout_cycles. 1..1000000.
+  int command_timeout_cycles = 3;
   // Lockstep: at most this many samples per second of wall time (0: as fast as the bus
   // allows). rate_hz gives real-time lockstep, in which the daemon's learning thread keeps up
   // as it does on the real stage.
@@ -76,6 +80,8 @@ struct EmulatorSettings {
   X(std::uint64_t, tx_failures)       /* queue full or error */                                  \
   X(std::uint64_t, disabled_cycles)   /* steps with enable = 0 (zero force) */                   \
   X(std::uint64_t, faults_injected)                                                              \
+  X(std::uint64_t, watchdog_trips) /* command watchdog disabled an enabled drive */              \
+  X(std::uint64_t, end_stop_hits)  /* the plant's force body ran into an end stop */             \
   X(std::int32_t, last_force_counts)                                                             \
   X(bool, last_enable)
 
@@ -107,13 +113,21 @@ class EmulatorCore {
   bool last_echo_current() const noexcept { return last_echo_current_; }
   // Applies the accepted force (zero when enable = 0) for one period and advances the sample.
   void drive_step() noexcept;
+  // Command watchdog, real-time mode: one period ended; counts it as missed unless an actuator
+  // frame was accepted since the last call. Lockstep: one resend timeout without an answer,
+  // always missed. After settings.command_timeout_cycles missed periods in a row the drive
+  // disables itself (zero force, status bit 2 clear) until a valid frame with enable = 1.
+  void drive_watchdog_period() noexcept;
+  void drive_watchdog_missed() noexcept;
+  // Whether the drive applies force (the last accepted enable, unless the watchdog tripped).
+  bool drive_enabled() const noexcept { return enable_; }
   // Activates the configured fault (or `fault`) from the current sample on.
   void drive_activate_fault(EmulatorFault fault) noexcept;
   // Extra delay before the current frame under the jitter fault [ns] (0 otherwise).
   std::int64_t drive_jitter_ns() noexcept;
 
   std::int64_t cycle() const noexcept { return cycle_; }
-  std::uint8_t sequence() const noexcept { return static_cast<std::uint8_t>(cycle_ & 0xFF); }
+  std::uint16_t sequence() const noexcept { return static_cast<std::uint16_t>(cycle_ & 0xFFFF); }
   EmulatorFault active_fault() const noexcept { return active_; }
   const ChainPlant& plant() const noexcept { return plant_; }
   const EmulatorSettings& settings() const noexcept { return settings_; }
@@ -133,6 +147,8 @@ class EmulatorCore {
   EmulatorFault active_ = EmulatorFault::kNone;
   bool corrupt_pending_ = false;
   bool last_echo_current_ = false;
+  bool commanded_ = false;  // an actuator frame was accepted in the current watchdog period
+  int missed_periods_ = 0;  // consecutive watchdog periods without one
   std::mt19937_64 jitter_rng_;
   EmulatorCounters counters_{};
 };

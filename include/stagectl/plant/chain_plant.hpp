@@ -7,6 +7,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -36,6 +37,10 @@ struct PlantParams {
   double quantization = 0.0;      // [m] encoder resolution (0: none)
   std::uint64_t seed = 1;
   int substeps = 0;  // 0: chosen automatically from the fastest mode and the nonlinearities
+  // Hard end stops of the force body [m] (plant file key travel: [min, max]); infinite: none.
+  // Inelastic: a body that would leave [min, max] is held at the stop with zero velocity.
+  double travel_min = -std::numeric_limits<double>::infinity();
+  double travel_max = std::numeric_limits<double>::infinity();
 };
 
 // Theoretical optimum of the feedforward parameters for this plant (docs/plant.md):
@@ -83,6 +88,10 @@ class ChainPlant {
   // Sub-steps per sample actually used (params.substeps, or the automatic choice).
   int substeps() const { return substeps_; }
   double sample_time() const { return sample_time_; }
+  // Whether the force body rests against an end stop (after the last sub-step), and how often
+  // it came into contact with one (entries, not sub-steps in contact).
+  bool at_end_stop() const { return at_end_stop_; }
+  std::uint64_t end_stop_hits() const { return end_stop_hits_; }
   // θ* at the current (drifted) masses s·mᵢ, s = mass_scale(). G_flex(0) does not depend on
   // a common mass scale (docs/plant.md), so θa* = s·m − m̂ and θd* = −(s·m)² G_flex(0).
   std::array<double, 4> theta_optimal_now(double mass_hat, double damping_hat) const;
@@ -109,6 +118,7 @@ class ChainPlant {
   void update_measurement();
   double next_gaussian();
   void apply_piece(Piece piece, double command);
+  void apply_end_stops();
 
   PlantParams params_;
   double sample_time_;
@@ -133,6 +143,9 @@ class ChainPlant {
   int switch_substep_ = 0;     // sub-step in which the delayed force switches
   bool split_switch_ = false;  // the switch falls strictly inside that sub-step
   bool nonlinear_ = false;
+  bool end_stops_ = false;  // a finite travel_min or travel_max
+  bool at_end_stop_ = false;
+  std::uint64_t end_stop_hits_ = 0;
   std::vector<double> delay_line_;  // the last delay_whole_ + 2 commands, ring buffer
   std::size_t delay_head_ = 0;
   std::size_t delay_whole_ = 0;

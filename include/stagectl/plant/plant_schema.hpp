@@ -57,6 +57,9 @@ void visit_fields(A& a, P& p) {
   a.seed({"seed", "", "noise generator seed"}, p.seed);
   a.integer({"substeps", "", "sub-steps per sample; 0: automatic"}, p.substeps,
             schema::IntRange{0, plant_schema::kMaxSubsteps});
+  // Read as an interval (travel_min, travel_max); absent: no end stops (±inf).
+  a.custom({"travel", "m", "hard end stops [min, max] of the force body, min < max; absent: none"},
+           p, schema::Custom::kInterval);
 }
 
 }  // namespace stagectl

@@ -1,6 +1,8 @@
 #pragma once
-// The stagectl frame protocol (docs/protocol.md): 11-bit identifiers, 8-byte little-endian
+// The stagectl frame protocol v2 (docs/protocol.md): 11-bit identifiers, 8-byte little-endian
 // payloads, CAN FD with bit-rate switching or classic CAN. The messages the frames carry.
+// v2 (40-bit position, 16-bit sequence) is incompatible with v1 (48-bit position, 8-bit
+// sequence).
 
 #include <cstdint>
 
@@ -16,14 +18,14 @@ struct EncoderStatus {
 };
 
 struct EncoderMessage {
-  std::int64_t position_counts = 0;  // signed 48-bit
-  std::uint8_t sequence = 0;
-  std::uint8_t status = 0;
+  std::int64_t position_counts = 0;  // signed 40-bit
+  std::uint16_t sequence = 0;        // +1 per sample, wraps 65535 → 0
+  std::uint8_t status = 0;           // EncoderStatus bits
 };
 
 struct ActuatorMessage {
   std::int32_t force_counts = 0;
-  std::uint8_t sequence = 0;  // the encoder frame this force was computed from
+  std::uint16_t sequence = 0;  // the encoder frame this force was computed from
   bool enable = false;
 };
 

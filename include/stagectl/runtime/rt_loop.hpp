@@ -168,8 +168,8 @@ class RtLoop {
   EncoderMessage encoder_{};  // the frame this cycle uses
   std::int64_t encoder_rx_ns_ = 0;
   bool have_first_ = false;
-  std::uint8_t last_used_sequence_ = 0;
-  std::uint8_t last_answered_sequence_ = 0;
+  std::uint16_t last_used_sequence_ = 0;
+  std::uint16_t last_answered_sequence_ = 0;
   bool answered_any_ = false;
   ActuatorMessage last_sent_{};
   std::int64_t k_next_ = 0;       // encoder clock: k of the next fresh frame

@@ -3,6 +3,7 @@
 //                [--node-id N] [--classic] [--counts-per-meter X] [--newton-per-count X]
 //                [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]
 //                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
+//                [--command-timeout-cycles N]
 // --config takes node ID, FD mode, scaling and rate from a controller configuration; explicit
 // options override it. SIGUSR1 injects the configured fault (stop by default) at once;
 // SIGTERM/SIGINT stop. At exit a JSON summary goes to stdout; diagnostics go to the log.
@@ -64,6 +65,7 @@ int main(int argc, char** argv) {
   std::string fault;
   double jitter_us = 0.0;
   double max_rate_hz = 0.0;
+  int command_timeout_cycles = 3;
   bool lockstep = false;
   bool classic = false;
   app.add_option("--plant", plant_path, "Plant model (YAML)")->required();
@@ -100,6 +102,11 @@ int main(int argc, char** argv) {
       app.add_option("--max-rate-hz", max_rate_hz,
                      "Lockstep: at most R samples per second of wall time (0: unpaced)")
           ->transform(cli_number(0.0, 1e7));
+  CLI::Option* command_timeout =
+      app.add_option("--command-timeout-cycles", command_timeout_cycles,
+                     "Drive watchdog: disable after N periods (lockstep: resend timeouts) without "
+                     "an actuator frame (default 3)")
+          ->transform(cli_number(1.0, 1e6, true));
   if (auto status = cli_parse(app, argc, argv)) return *status;
 
   PlantParams plant;
@@ -135,6 +142,7 @@ int main(int argc, char** argv) {
     if (fault_kind->count() > 0) settings.fault = parse_emulator_fault(fault);
     if (jitter->count() > 0) settings.jitter_us = jitter_us;
     if (max_rate->count() > 0) settings.lockstep_max_rate_hz = max_rate_hz;
+    if (command_timeout->count() > 0) settings.command_timeout_cycles = command_timeout_cycles;
 
     core = std::make_unique<EmulatorCore>(plant, settings);
     SocketCanOptions so;
