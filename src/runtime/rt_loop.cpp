@@ -117,6 +117,9 @@ RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
       stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);
       return Accept::kNone;
     }
+  } else if (kind == FrameKind::kBehind) {
+    stats_.ignored_frames.fetch_add(1, std::memory_order_relaxed);  // older than the newest
+    return Accept::kNone;
   } else if (kind != FrameKind::kOk && kind != FrameKind::kSequenceJump) {
     return Accept::kNone;  // malformed (counted by kind in the classifier)
   }
@@ -364,8 +367,7 @@ void RtLoop::rt_shutdown() noexcept {
   while (transport_.rt_receive(frame, wait_ns, &rx_ns) == RxStatus::kFrame) {
     EncoderMessage message;
     const FrameKind kind = classifier_.rt_classify(frame, message);
-    if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump ||
-        kind == FrameKind::kDuplicate) {
+    if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump) {
       last_used_sequence_ = message.sequence;
       wait_ns = 0;  // then only what is already queued
     }

@@ -58,13 +58,13 @@ namespace stagectl {
   X(shutdown_frames)  /* zero-force, enable = 0 frames sent at shutdown */           \
   X(shutdown_failures) /* shutdown frames the transport refused */
 
-// The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 256 for
-// sequence gaps (frames); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
+// The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
+// sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
 #define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
   X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
   X(compute_ns, 100.0, 1e9)      /* cycle start → actuator frame sent */                        \
   X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
-  X(sequence_gap, 1.0, 257.0)    /* consecutive used sequence numbers' difference (1: none) */
+  X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */
 
 struct RtCounters {
 #define STAGECTL_X(name) std::uint64_t name = 0;
