@@ -11,6 +11,7 @@ namespace {
 std::atomic<bool> g_stop{false};
 std::atomic<int> g_stop_signal{0};
 std::atomic<std::uint32_t> g_usr1{0};
+std::atomic<std::uint32_t> g_hup{0};
 static_assert(std::atomic<bool>::is_always_lock_free && std::atomic<int>::is_always_lock_free &&
                   std::atomic<std::uint32_t>::is_always_lock_free,
               "signal handlers need lock-free atomics");
@@ -18,6 +19,10 @@ static_assert(std::atomic<bool>::is_always_lock_free && std::atomic<int>::is_alw
 extern "C" void on_signal(int signal_number) {
   if (signal_number == SIGUSR1) {
     g_usr1.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  if (signal_number == SIGHUP) {
+    g_hup.fetch_add(1, std::memory_order_relaxed);
     return;
   }
   g_stop_signal.store(signal_number, std::memory_order_relaxed);
@@ -30,6 +35,7 @@ sigset_t handled_signals() {
   sigaddset(&set, SIGTERM);
   sigaddset(&set, SIGINT);
   sigaddset(&set, SIGUSR1);
+  sigaddset(&set, SIGHUP);
   return set;
 }
 
@@ -44,6 +50,7 @@ void install_signal_handlers() {
   sigaction(SIGTERM, &action, nullptr);
   sigaction(SIGINT, &action, nullptr);
   sigaction(SIGUSR1, &action, nullptr);
+  sigaction(SIGHUP, &action, nullptr);
 }
 
 std::atomic<bool>& stop_flag() noexcept {
@@ -54,6 +61,9 @@ int stop_signal() noexcept {
 }
 std::uint32_t usr1_count() noexcept {
   return g_usr1.load(std::memory_order_relaxed);
+}
+std::uint32_t hup_count() noexcept {
+  return g_hup.load(std::memory_order_relaxed);
 }
 
 void reset_stop_flag() noexcept {

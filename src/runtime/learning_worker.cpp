@@ -1,6 +1,10 @@
 #include "stagectl/runtime/learning_worker.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
+#include <cstdio>
+#include <exception>
 
 #include "stagectl/os/realtime.hpp"
 
@@ -10,24 +14,68 @@ LearningWorker::LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ri
                                TripleBuffer<Theta>& theta, const RtStats& rt_stats)
     : learning_(learning), ring_(ring), theta_(theta), rt_stats_(rt_stats) {}
 
+std::optional<std::string> LearningWorker::fault() const {
+  if (!faulted()) return std::nullopt;
+  return std::string(fault_text_);
+}
+
+void LearningWorker::record_fault(const char* where, std::int64_t cycle,
+                                  const char* what) noexcept {
+  if (faulted_.load(std::memory_order_relaxed)) return;  // only the first cause is kept
+  // A fixed buffer: recording the fault must not allocate (the fault may be std::bad_alloc).
+  std::snprintf(fault_text_, sizeof fault_text_, "%s at cycle %lld: %s", where,
+                static_cast<long long>(cycle), what);
+  faulted_.store(true, std::memory_order_release);
+  try {
+    spdlog::error("learning stopped for the rest of the run ({}); the loop keeps the last "
+                  "published theta",
+                  fault_text_);
+  } catch (...) {  // a failed log record must not end the worker either
+  }
+}
+
 void LearningWorker::follow_safety() {
+  if (faulted_.load(std::memory_order_relaxed)) return;
   const bool safe = rt_stats_.safe_state.load(std::memory_order_relaxed);
-  if (safe && !learning_.frozen_external()) {
-    learning_.freeze_external();
-  } else if (!safe && learning_.frozen_external()) {
-    learning_.resume();
+  try {
+    if (safe && !learning_.frozen_external()) {
+      learning_.freeze_external();
+    } else if (!safe && learning_.frozen_external()) {
+      learning_.resume();
+    }
+  } catch (const std::exception& e) {
+    record_fault(safe ? "freezing the learner" : "resuming the learner",
+                 rt_stats_.last_cycle.load(std::memory_order_relaxed), e.what());
+  } catch (...) {
+    record_fault(safe ? "freezing the learner" : "resuming the learner",
+                 rt_stats_.last_cycle.load(std::memory_order_relaxed), "unknown exception");
   }
 }
 
 void LearningWorker::process(const RtSample& sample) {
-  // The daemon has no true position: its metrics record the measured error.
-  if (learning_.consume(sample, sample.learning.error)) theta_.publish(learning_.published());
+  if (!faulted_.load(std::memory_order_relaxed)) {
+    try {
+      if (step_hook_) step_hook_(sample);
+      // The daemon has no true position: its metrics record the measured error.
+      if (learning_.consume(sample, sample.learning.error)) theta_.publish(learning_.published());
+    } catch (const std::exception& e) {
+      record_fault("learning step", sample.cycle, e.what());
+    } catch (...) {
+      record_fault("learning step", sample.cycle, "unknown exception");
+    }
+  }
+  if (faulted_.load(std::memory_order_relaxed)) {
+    discarded_.fetch_add(1, std::memory_order_relaxed);
+  }
+  ++processed_;
   const std::int64_t lag = std::max<std::int64_t>(
       0, rt_stats_.last_cycle.load(std::memory_order_relaxed) - sample.cycle);
   lag_.max_cycles = std::max(lag_.max_cycles, lag);
-  lag_.mean_cycles += (static_cast<double>(lag) - lag_.mean_cycles) /
-                      static_cast<double>(learning_.stats().samples);
-  consumed_.store(learning_.consumed(), std::memory_order_release);  // after the publication
+  lag_.mean_cycles +=
+      (static_cast<double>(lag) - lag_.mean_cycles) / static_cast<double>(processed_);
+  // After the publication. This sample is done with either way (learned from or discarded), so
+  // a consumer pacing on consumed() (the lockstep emulator) never stalls on a fault.
+  consumed_.store(sample.push_sequence + 1, std::memory_order_release);
 }
 
 std::size_t LearningWorker::drain() {

@@ -1,13 +1,16 @@
 // SocketCanTransport on a real vcan0 (CAN FD, MTU 72). On a kernel without CAN these tests
 // skip; under tools/uml-run (tests/vcan: ctest -L vcan) STAGECTL_REQUIRE_VCAN=1 turns a skip
-// into a failure, so the vcan job cannot pass vacuously.
+// into a failure, so the vcan job cannot pass vacuously. The link-state machine (error frames
+// and errno → LinkState) is pure and tested everywhere.
 
 #include <gtest/gtest.h>
 #include <time.h>
 
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <memory>
@@ -63,6 +66,138 @@ SocketCanOptions options(std::vector<std::uint32_t> ids, bool fd = true) {
 // Receive with a generous timeout: vcan delivers synchronously, but UML is slow.
 constexpr std::int64_t kWait = 1000000000;
 
+// An error frame as the kernel builds it (can_change_state, can_bus_off, can_restart).
+CanErrorInfo error_frame(std::uint32_t classes, std::uint8_t controller = 0) {
+  CanFrame f;
+  f.error = true;
+  f.length = 8;
+  f.id = classes;
+  f.data[1] = controller;
+  return decode_error_frame(f);
+}
+
+constexpr LinkState kAllStates[] = {LinkState::kOk, LinkState::kErrorPassive, LinkState::kBusOff,
+                                    LinkState::kNetDown, LinkState::kNoDevice};
+
+TEST(LinkState, NamesAreTheDocumentedOnes) {
+  EXPECT_EQ(link_state_name(LinkState::kOk), "ok");
+  EXPECT_EQ(link_state_name(LinkState::kErrorPassive), "error_passive");
+  EXPECT_EQ(link_state_name(LinkState::kBusOff), "bus_off");
+  EXPECT_EQ(link_state_name(LinkState::kNetDown), "net_down");
+  EXPECT_EQ(link_state_name(LinkState::kNoDevice), "no_device");
+}
+
+// The sequence a controller goes through on a bus with a broken terminator: warning, passive,
+// bus-off, restart (restart-ms), and back to active as the counters fall.
+TEST(LinkState, ErrorFramesWalkThroughTheControllerStates) {
+  LinkState s = LinkState::kOk;
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kTxWarning));
+  EXPECT_EQ(s, LinkState::kOk);  // warning is still error-active
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kTxPassive));
+  EXPECT_EQ(s, LinkState::kErrorPassive);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kRxPassive));
+  EXPECT_EQ(s, LinkState::kErrorPassive);
+  // Protocol errors and lost arbitration say nothing about the state.
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kProtocol | CanErrorClass::kBusError));
+  EXPECT_EQ(s, LinkState::kErrorPassive);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kBusOff));
+  EXPECT_EQ(s, LinkState::kBusOff);
+  // A warning or passive report does not end a bus-off: only a restart or error-active does.
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kNoAck));
+  EXPECT_EQ(s, LinkState::kBusOff);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kRestarted));
+  EXPECT_EQ(s, LinkState::kOk);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kRxPassive));
+  EXPECT_EQ(s, LinkState::kErrorPassive);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kRxWarning));
+  EXPECT_EQ(s, LinkState::kOk);  // the state decreased to warning: below passive again
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kTxPassive));
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kActive));
+  EXPECT_EQ(s, LinkState::kOk);
+  // Bus-off wins within one frame; a controller that recovers on its own (hardware
+  // auto-recovery) reports error-active, which ends the bus-off too.
+  s = link_state_after_error_frame(
+      LinkState::kOk, error_frame(CanErrorClass::kBusOff | CanErrorClass::kController,
+                                  CanControllerStatus::kTxPassive));
+  EXPECT_EQ(s, LinkState::kBusOff);
+  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
+                                                  CanControllerStatus::kActive));
+  EXPECT_EQ(s, LinkState::kOk);
+  // A restart that finds the counters already passive.
+  EXPECT_EQ(link_state_after_error_frame(
+                LinkState::kBusOff, error_frame(CanErrorClass::kRestarted | CanErrorClass::kController,
+                                                CanControllerStatus::kTxPassive)),
+            LinkState::kErrorPassive);
+  // Overflows are controller problems, not state changes.
+  EXPECT_EQ(link_state_after_error_frame(
+                LinkState::kErrorPassive, error_frame(CanErrorClass::kController,
+                                                      CanControllerStatus::kRxOverflow)),
+            LinkState::kErrorPassive);
+  // A data frame is not an error frame.
+  EXPECT_EQ(link_state_after_error_frame(LinkState::kBusOff, decode_error_frame(CanFrame{})),
+            LinkState::kBusOff);
+}
+
+TEST(LinkState, ErrnoDownAndGone) {
+  for (LinkState s : kAllStates) {
+    const bool gone = s == LinkState::kNoDevice;
+    EXPECT_EQ(link_state_after_errno(s, ENETDOWN), gone ? s : LinkState::kNetDown);
+    EXPECT_EQ(link_state_after_errno(s, ENODEV), LinkState::kNoDevice);
+    EXPECT_EQ(link_state_after_errno(s, ENXIO), LinkState::kNoDevice);
+    EXPECT_EQ(link_state_after_errno(s, EINVAL), s);  // not a link fact
+    // Error frames cannot revive a vanished device either.
+    EXPECT_EQ(link_state_after_error_frame(LinkState::kNoDevice,
+                                           error_frame(CanErrorClass::kRestarted)),
+              LinkState::kNoDevice);
+  }
+  // A send or receive that works clears net-down only; the controller states clear through
+  // error frames, the missing device never.
+  EXPECT_EQ(link_state_after_success(LinkState::kNetDown), LinkState::kOk);
+  EXPECT_EQ(link_state_after_success(LinkState::kBusOff), LinkState::kBusOff);
+  EXPECT_EQ(link_state_after_success(LinkState::kErrorPassive), LinkState::kErrorPassive);
+  EXPECT_EQ(link_state_after_success(LinkState::kNoDevice), LinkState::kNoDevice);
+  EXPECT_EQ(link_state_after_success(LinkState::kOk), LinkState::kOk);
+  // An error frame proves the interface is up.
+  EXPECT_EQ(link_state_after_error_frame(LinkState::kNetDown,
+                                         error_frame(CanErrorClass::kController,
+                                                     CanControllerStatus::kTxWarning)),
+            LinkState::kOk);
+}
+
+TEST(LinkState, ErrnoToStatus) {
+  EXPECT_EQ(tx_status_for_errno(EAGAIN), TxStatus::kQueueFull);
+  EXPECT_EQ(tx_status_for_errno(ENOBUFS), TxStatus::kQueueFull);
+  EXPECT_EQ(tx_status_for_errno(ENETDOWN), TxStatus::kNetDown);
+  EXPECT_EQ(tx_status_for_errno(ENODEV), TxStatus::kNoDevice);
+  EXPECT_EQ(tx_status_for_errno(ENXIO), TxStatus::kNoDevice);
+  EXPECT_EQ(tx_status_for_errno(EINVAL), TxStatus::kError);
+  EXPECT_EQ(rx_status_for_errno(EAGAIN), RxStatus::kTimeout);
+  EXPECT_EQ(rx_status_for_errno(EINTR), RxStatus::kTimeout);
+  EXPECT_EQ(rx_status_for_errno(ENETDOWN), RxStatus::kNetDown);
+  EXPECT_EQ(rx_status_for_errno(ENODEV), RxStatus::kNoDevice);
+  EXPECT_EQ(rx_status_for_errno(EBADF), RxStatus::kError);
+}
+
+// The kernel filter must let through every class the state machine reads, and not the
+// per-bit floods.
+TEST(LinkState, ErrorFilterHasTheStateClasses) {
+  for (std::uint32_t c : {CanErrorClass::kController, CanErrorClass::kBusOff,
+                          CanErrorClass::kRestarted}) {
+    EXPECT_NE(kSocketCanErrorClasses & c, 0u) << c;
+  }
+  for (std::uint32_t c : {CanErrorClass::kProtocol, CanErrorClass::kBusError,
+                          CanErrorClass::kLostArbitration}) {
+    EXPECT_EQ(kSocketCanErrorClasses & c, 0u) << c;
+  }
+}
+
 TEST(SocketCan, ConstructionErrorsSayWhatToDo) {
   std::string reason;
   if (!SocketCanTransport::kernel_supports_can(&reason)) {
@@ -99,6 +234,10 @@ TEST(SocketCan, FdRoundTripWithTimestamp) {
   SocketCanTransport ctl(options({encoder_id(1)}));
   SocketCanTransport drive(options({actuator_id(1)}));
   EXPECT_GT(drive.send_buffer_bytes(), 0);
+  EXPECT_EQ(drive.limits().send_buffer_bytes, drive.send_buffer_bytes());
+  EXPECT_EQ(drive.rt_link_state(), LinkState::kOk);
+  std::printf("SO_SNDBUF granted: %d bytes, %s txqueuelen %d\n", drive.send_buffer_bytes(),
+              kInterface, drive.tx_queue_length());
 
   const CanFrame sent = encode_encoder({-1, 0x42, EncoderStatus::kDriveEnabled}, 1, true);
   const std::int64_t before = mono_ns();
@@ -308,6 +447,7 @@ TEST(SocketCan, ErrorFramesAreCountedNotReturned) {
   err.length = 8;
   err.id = CanErrorClass::kBusOff | CanErrorClass::kController;
   err.data[1] = CanControllerStatus::kTxPassive;
+  EXPECT_EQ(rx.rt_link_state(), LinkState::kOk);
   ASSERT_EQ(tx.rt_send(err), TxStatus::kOk);
   ASSERT_EQ(tx.rt_send(encode_encoder({1, 1, 0}, 1, true)), TxStatus::kOk);
   for (SocketCanTransport* r : {&rx, &rx_no_err}) {
@@ -323,7 +463,20 @@ TEST(SocketCan, ErrorFramesAreCountedNotReturned) {
   EXPECT_EQ(c.error_passive, 1u);
   EXPECT_EQ(c.controller_problems, 1u);
   EXPECT_EQ(c.rx_frames, 1u);
+  EXPECT_EQ(rx.rt_link_state(), LinkState::kBusOff);
+  EXPECT_EQ(c.link_changes, 1u);
   EXPECT_EQ(rx_no_err.counters().error_frames, 0u);  // filtered out in the kernel
+  EXPECT_EQ(rx_no_err.rt_link_state(), LinkState::kOk);
+  // The restart the kernel reports after restart-ms.
+  CanFrame restarted;
+  restarted.error = true;
+  restarted.length = 8;
+  restarted.id = CanErrorClass::kRestarted;
+  ASSERT_EQ(tx.rt_send(restarted), TxStatus::kOk);
+  CanFrame f;
+  EXPECT_EQ(rx.rt_receive(f, kWait / 10), RxStatus::kTimeout);  // counted, not returned
+  EXPECT_EQ(rx.rt_link_state(), LinkState::kOk);
+  EXPECT_EQ(rx.counters().restarts, 1u);
 }
 
 // Lockstep as the emulator runs it (main thread = drive): encoder k out, actuator k back from

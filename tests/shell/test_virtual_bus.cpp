@@ -1,6 +1,7 @@
 // The in-process virtual CAN bus (stagectl/can/linux/virtual_bus.hpp): delivery rules, filtering,
-// overflow counting, timeouts, and a two-thread ping-pong like the daemon loop and the
-// embedded emulator. Run under -DSTAGECTL_SANITIZE=thread to check the lock-free design.
+// overflow counting, timeouts, the link state and its test hooks, and a two-thread ping-pong
+// like the daemon loop and the embedded emulator. Run under -DSTAGECTL_SANITIZE=thread to check
+// the lock-free design.
 
 #include <gtest/gtest.h>
 #include <time.h>
@@ -154,6 +155,120 @@ TEST(VirtualBus, ErrorFramesAreCountedNotReturned) {
   EXPECT_EQ(c.error_passive, 1u);
   EXPECT_EQ(c.controller_problems, 1u);
   EXPECT_EQ(c.rx_frames, 1u);
+  // The receiver's link state follows the error frames, as on SocketCAN; the sender's not.
+  EXPECT_EQ(b->rt_link_state(), LinkState::kBusOff);
+  EXPECT_EQ(a->rt_link_state(), LinkState::kOk);
+  err.id = CanErrorClass::kRestarted;
+  a->rt_send(err);
+  EXPECT_EQ(b->rt_receive(f, 0), RxStatus::kTimeout);
+  EXPECT_EQ(b->rt_link_state(), LinkState::kOk);
+  EXPECT_EQ(b->counters().restarts, 1u);
+  EXPECT_EQ(b->counters().link_changes, 2u);
+}
+
+TEST(VirtualBus, InjectedLinkStateAndFailures) {
+  VirtualBus bus;
+  auto ctl = bus.open_endpoint({encoder_id(1)});
+  auto drive = bus.open_endpoint({actuator_id(1)});
+  EXPECT_EQ(ctl->rt_link_state(), LinkState::kOk);
+  EXPECT_EQ(ctl->limits().send_buffer_bytes, 0);  // no kernel queue behind a virtual endpoint
+
+  // One endpoint: its state changes, the other's does not.
+  ASSERT_TRUE(VirtualBus::inject_link_state(*ctl, LinkState::kBusOff));
+  EXPECT_EQ(ctl->rt_link_state(), LinkState::kBusOff);
+  EXPECT_EQ(drive->rt_link_state(), LinkState::kOk);
+  EXPECT_EQ(ctl->counters().link_changes, 1u);
+  // The link state alone does not stop frames; the send failure does, until cleared.
+  EXPECT_EQ(ctl->rt_send(encode_actuator({1, 1, true}, 1, true)), TxStatus::kOk);
+  ASSERT_TRUE(VirtualBus::inject_send_failure(*ctl, TxStatus::kNetDown));
+  EXPECT_EQ(ctl->rt_send(encode_actuator({2, 2, true}, 1, true)), TxStatus::kNetDown);
+  ASSERT_TRUE(VirtualBus::inject_send_failure(*ctl, TxStatus::kQueueFull));
+  EXPECT_EQ(ctl->rt_send(encode_actuator({3, 3, true}, 1, true)), TxStatus::kQueueFull);
+  ASSERT_TRUE(VirtualBus::inject_send_failure(*ctl, TxStatus::kOk));
+  EXPECT_EQ(ctl->rt_send(encode_actuator({4, 4, true}, 1, true)), TxStatus::kOk);
+  const TransportCounters c = ctl->counters();
+  EXPECT_EQ(c.tx_frames, 2u);
+  EXPECT_EQ(c.tx_errors, 1u);
+  EXPECT_EQ(c.tx_queue_full, 1u);
+  // Only the frames that were "sent" arrive: 1 and 4.
+  CanFrame f;
+  ActuatorMessage m;
+  ASSERT_EQ(drive->rt_receive(f, 0), RxStatus::kFrame);
+  ASSERT_EQ(decode_actuator(f, 1, m), DecodeStatus::kOk);
+  EXPECT_EQ(m.force_counts, 1);
+  ASSERT_EQ(drive->rt_receive(f, 0), RxStatus::kFrame);
+  ASSERT_EQ(decode_actuator(f, 1, m), DecodeStatus::kOk);
+  EXPECT_EQ(m.force_counts, 4);
+  EXPECT_EQ(drive->rt_receive(f, 0), RxStatus::kTimeout);
+
+  // Receive failures: an error status at once, a timeout after the timeout; frames wait.
+  drive->rt_send(encode_encoder({7, 7, 0}, 1, true));
+  ASSERT_TRUE(VirtualBus::inject_receive_failure(*ctl, RxStatus::kNoDevice));
+  EXPECT_EQ(ctl->rt_receive(f, 0), RxStatus::kNoDevice);
+  ASSERT_TRUE(VirtualBus::inject_receive_failure(*ctl, RxStatus::kTimeout));
+  const std::int64_t t0 = mono_ns();
+  EXPECT_EQ(ctl->rt_receive(f, 5000000), RxStatus::kTimeout);
+  EXPECT_GE(mono_ns() - t0, 5000000);
+  ASSERT_TRUE(VirtualBus::inject_receive_failure(*ctl, RxStatus::kFrame));
+  ASSERT_EQ(ctl->rt_receive(f, 0), RxStatus::kFrame);
+  EXPECT_EQ(f.id, encoder_id(1));
+  EXPECT_EQ(ctl->counters().rx_errors, 1u);
+
+  // Bus-wide: every endpoint opened so far.
+  bus.inject_link_state(LinkState::kNoDevice);
+  EXPECT_EQ(ctl->rt_link_state(), LinkState::kNoDevice);
+  EXPECT_EQ(drive->rt_link_state(), LinkState::kNoDevice);
+  bus.inject_send_failure(TxStatus::kNoDevice);
+  EXPECT_EQ(drive->rt_send(encode_encoder({8, 8, 0}, 1, true)), TxStatus::kNoDevice);
+  bus.inject_send_failure(TxStatus::kOk);
+  bus.inject_link_state(LinkState::kOk);
+  EXPECT_EQ(drive->rt_send(encode_encoder({9, 9, 0}, 1, true)), TxStatus::kOk);
+  EXPECT_EQ(drive->rt_link_state(), LinkState::kOk);
+  auto late = bus.open_endpoint({});
+  EXPECT_EQ(late->rt_link_state(), LinkState::kOk);
+}
+
+// A transport that is not a virtual endpoint: the static hooks refuse it.
+class NotVirtual final : public CanTransport {
+ public:
+  TxStatus rt_send(const CanFrame&) noexcept override { return TxStatus::kOk; }
+  RxStatus rt_receive(CanFrame&, std::int64_t, std::int64_t*) noexcept override {
+    return RxStatus::kTimeout;
+  }
+  LinkState rt_link_state() const noexcept override { return LinkState::kOk; }
+  TransportCounters counters() const override { return {}; }
+};
+
+TEST(VirtualBus, HooksRefuseOtherTransports) {
+  NotVirtual t;
+  EXPECT_FALSE(VirtualBus::inject_link_state(t, LinkState::kBusOff));
+  EXPECT_FALSE(VirtualBus::inject_send_failure(t, TxStatus::kError));
+  EXPECT_FALSE(VirtualBus::inject_receive_failure(t, RxStatus::kError));
+}
+
+// The loop thread sends and reads the state while a test thread flips it (TSan: no race).
+TEST(VirtualBus, InjectionFromAnotherThread) {
+  VirtualBus bus;
+  auto ctl = bus.open_endpoint({});
+  auto peer = bus.open_endpoint({});
+  std::atomic<bool> done{false};
+  std::uint64_t seen_bus_off = 0;
+  std::thread loop([&] {
+    while (!done.load(std::memory_order_acquire)) {
+      ctl->rt_send(data_frame(0x201, 0));
+      if (ctl->rt_link_state() == LinkState::kBusOff) ++seen_bus_off;
+    }
+  });
+  for (int i = 0; i < 200; ++i) {
+    bus.inject_link_state(i % 2 == 0 ? LinkState::kBusOff : LinkState::kOk);
+    bus.inject_send_failure(i % 2 == 0 ? TxStatus::kError : TxStatus::kOk);
+    std::this_thread::sleep_for(std::chrono::microseconds(100));
+  }
+  done.store(true, std::memory_order_release);
+  loop.join();
+  EXPECT_GT(seen_bus_off, 0u);
+  EXPECT_GT(ctl->counters().tx_errors, 0u);
+  EXPECT_GT(ctl->counters().tx_frames, 0u);
 }
 
 TEST(VirtualBus, RejectsOversizeFramesAndBadCapacity) {

@@ -2,6 +2,9 @@
 // Process signals. The handlers only set lock-free atomic flags (async-signal-safe); the loops
 // poll them. SIGTERM/SIGINT request a clean stop (the loop sends zero-force, enable = 0 frames,
 // then stops); SIGUSR1 is counted (the emulator uses it to inject its configured fault).
+// SIGHUP is counted and changes nothing else: its default action would kill the daemon (a
+// `systemctl reload`, a closed terminal), and with the stage enabled that is an uncontrolled
+// stop. The supervisor logs each new count and ignores it until live retuning exists.
 // Threads that must not be interrupted (the RT loop, the learning thread) are started with
 // these signals blocked (SignalBlock), so delivery always lands on the supervising thread.
 
@@ -11,7 +14,7 @@
 
 namespace stagectl {
 
-// Installs the SIGTERM, SIGINT and SIGUSR1 handlers (from_non_rt, once at start-up).
+// Installs the SIGTERM, SIGINT, SIGUSR1 and SIGHUP handlers (from_non_rt, once at start-up).
 void install_signal_handlers();
 
 // The process-wide stop flag. stop_flag() may be handed to loops as their stop condition.
@@ -26,10 +29,12 @@ inline void request_stop() noexcept {
 int stop_signal() noexcept;
 // SIGUSR1 deliveries so far.
 std::uint32_t usr1_count() noexcept;
+// SIGHUP deliveries so far (any thread; a lock-free atomic the handler increments).
+std::uint32_t hup_count() noexcept;
 // For tests: clears the stop flag and signal number.
 void reset_stop_flag() noexcept;
 
-// Blocks SIGTERM, SIGINT and SIGUSR1 in the calling thread while alive (threads created in the
+// Blocks SIGTERM, SIGINT, SIGUSR1 and SIGHUP in the calling thread while alive (threads created in the
 // meantime inherit the mask); restores the previous mask on destruction.
 class SignalBlock {
  public:

@@ -8,8 +8,17 @@
 // the start position until stopped. `--plant` (and the fault options) are for
 // `can.interface: virtual`, where the emulator runs as a thread on an in-process bus.
 // Diagnostics go to the log: the journal under systemd, else stderr (os/logging.hpp).
-// Exit status: 0 the run ended (profile done or signal; the JSON tells the safety state),
-// 2 bad arguments, configuration or start-up failure (message in the log), 1 internal error.
+// SIGHUP does not stop it: it is counted (the supervisor logs it) and changes nothing yet.
+// Exit status (docs/service.md; systemd/stagectld.service keys its restart policy on it):
+//   0  the run ended normally: profile done, or stopped by SIGTERM/SIGINT or a stop command
+//      (after the controlled stop); the JSON tells the safety state
+//   1  internal error (an exception the daemon did not expect)
+//   2  bad arguments, configuration or start-up failure (message in the log): a restart
+//      cannot fix it
+//   3  the run ended in a fault (stop_reason "fault"): a human must look at it and clear it;
+//      a restart would come up disabled anyway
+//   4  the CAN device went away (stop_reason "device_lost", e.g. an adapter unplugged):
+//      restartable, the unit waits for the device to come back
 
 #include <spdlog/spdlog.h>
 
@@ -28,6 +37,20 @@
 namespace {
 
 using namespace stagectl;
+
+constexpr int kExitInternalError = 1;
+constexpr int kExitFault = 3;
+constexpr int kExitDeviceLost = 4;
+
+// The exit status for how the run ended (DaemonSummary::stop_reason). An unknown reason is an
+// internal error: a new stop reason must be given its status here.
+int exit_status_for(const std::string& stop_reason) {
+  if (stop_reason == "profile_done" || stop_reason == "stopped") return 0;
+  if (stop_reason == "fault") return kExitFault;
+  if (stop_reason == "device_lost") return kExitDeviceLost;
+  spdlog::error("internal error: unknown stop reason '{}'", stop_reason);
+  return kExitInternalError;
+}
 
 // A fault name the emulator knows (its parser holds the list), as a CLI11 check.
 std::string check_fault_name(const std::string& name) {
@@ -132,12 +155,17 @@ int main(int argc, char** argv) {
       spdlog::error("safe state entered at cycle {}, cause {}", summary.safety_trip_cycle,
                     safety_cause_name(summary.safety_cause));
     }
-    return 0;
+    const int status = exit_status_for(summary.stop_reason);
+    if (status != 0) spdlog::error("run ended: {} (exit status {})", summary.stop_reason, status);
+    return status;
   } catch (const RealtimeError& e) {
     spdlog::error("{}", e.what());
     return kExitBadInput;
   } catch (const std::exception& e) {
     spdlog::error("internal error: {}", e.what());
-    return 1;
+    return kExitInternalError;
+  } catch (...) {
+    spdlog::error("internal error: unknown exception");
+    return kExitInternalError;
   }
 }

@@ -37,6 +37,55 @@ static_assert(CanControllerStatus::kRxPassive == CAN_ERR_CRTL_RX_PASSIVE);
 static_assert(CanControllerStatus::kTxPassive == CAN_ERR_CRTL_TX_PASSIVE);
 static_assert(CanControllerStatus::kActive == CAN_ERR_CRTL_ACTIVE);
 static_assert(sizeof(canfd_frame) == CANFD_MTU && CANFD_MTU == 72);
+static_assert((kSocketCanErrorClasses & ~CAN_ERR_MASK) == 0);
+static_assert(std::atomic<LinkState>::is_always_lock_free);
+
+LinkState link_state_after_error_frame(LinkState current, const CanErrorInfo& info) noexcept {
+  if (current == LinkState::kNoDevice || !info.is_error_frame) return current;
+  if (info.bus_off) return LinkState::kBusOff;
+  LinkState next = current;
+  // An error frame arrived, so the interface is up.
+  if (next == LinkState::kNetDown) next = LinkState::kOk;
+  constexpr std::uint8_t kPassive = CanControllerStatus::kRxPassive | CanControllerStatus::kTxPassive;
+  constexpr std::uint8_t kBelowPassive = CanControllerStatus::kActive |
+                                         CanControllerStatus::kRxWarning |
+                                         CanControllerStatus::kTxWarning;
+  const std::uint8_t status = info.controller_problem ? info.controller_status : 0;
+  // The kernel reports a state change with the new state's bits (can_change_state): warning or
+  // active without passive means the controller is back below error-passive.
+  if (info.restarted || ((status & kBelowPassive) != 0 && (status & kPassive) == 0)) {
+    next = LinkState::kOk;
+  }
+  if ((status & kPassive) != 0) next = LinkState::kErrorPassive;
+  return next;
+}
+
+LinkState link_state_after_errno(LinkState current, int err) noexcept {
+  if (current == LinkState::kNoDevice) return current;
+  // ENODEV: the raw socket's notifier saw the interface unregister (it unbinds the socket);
+  // ENXIO: a send on such an unbound socket finds no interface.
+  if (err == ENODEV || err == ENXIO) return LinkState::kNoDevice;
+  if (err == ENETDOWN) return LinkState::kNetDown;
+  return current;
+}
+
+LinkState link_state_after_success(LinkState current) noexcept {
+  return current == LinkState::kNetDown ? LinkState::kOk : current;
+}
+
+TxStatus tx_status_for_errno(int err) noexcept {
+  if (err == EAGAIN || err == EWOULDBLOCK || err == ENOBUFS) return TxStatus::kQueueFull;
+  if (err == ENETDOWN) return TxStatus::kNetDown;
+  if (err == ENODEV || err == ENXIO) return TxStatus::kNoDevice;
+  return TxStatus::kError;
+}
+
+RxStatus rx_status_for_errno(int err) noexcept {
+  if (err == EAGAIN || err == EWOULDBLOCK || err == EINTR) return RxStatus::kTimeout;
+  if (err == ENETDOWN) return RxStatus::kNetDown;
+  if (err == ENODEV || err == ENXIO) return RxStatus::kNoDevice;
+  return RxStatus::kError;
+}
 
 namespace {
 
@@ -161,7 +210,7 @@ SocketCanTransport::SocketCanTransport(const SocketCanOptions& options) : option
     }
   }
   if (options_.error_frames) {
-    const can_err_mask_t mask = CAN_ERR_MASK;
+    const can_err_mask_t mask = kSocketCanErrorClasses;
     if (setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &mask, sizeof mask) < 0) {
       fail("CAN_RAW_ERR_FILTER");
     }
@@ -180,6 +229,17 @@ SocketCanTransport::SocketCanTransport(const SocketCanOptions& options) : option
   }
   socklen_t len = sizeof send_buffer_bytes_;
   getsockopt(fd_, SOL_SOCKET, SO_SNDBUF, &send_buffer_bytes_, &len);
+  // The device queue behind the socket (frames); documented, not set here: changing it needs
+  // CAP_NET_ADMIN, which the daemon does not have (docs/service.md, "TX queue").
+  ifreq ifr{};
+  std::memcpy(ifr.ifr_name, options_.interface.c_str(), options_.interface.size() + 1);
+  if (ioctl(fd_, SIOCGIFTXQLEN, &ifr) == 0) tx_queue_length_ = ifr.ifr_qlen;
+}
+
+void SocketCanTransport::set_link_state(LinkState next) noexcept {
+  if (next == link_state_.load(std::memory_order_relaxed)) return;
+  link_state_.store(next, std::memory_order_relaxed);
+  bump(link_changes_);
 }
 
 SocketCanTransport::~SocketCanTransport() {
@@ -218,15 +278,18 @@ TxStatus SocketCanTransport::rt_send(const CanFrame& frame) noexcept {
   }
   if (n >= 0) {
     bump(tx_frames_);
+    set_link_state(link_state_after_success(link_state_.load(std::memory_order_relaxed)));
     return TxStatus::kOk;
   }
   const int err = errno;
-  if (err == EAGAIN || err == EWOULDBLOCK || err == ENOBUFS) {
+  const TxStatus status = tx_status_for_errno(err);
+  if (status == TxStatus::kQueueFull) {
     bump(tx_queue_full_);
-    return TxStatus::kQueueFull;
+  } else {
+    bump(tx_errors_);
+    set_link_state(link_state_after_errno(link_state_.load(std::memory_order_relaxed), err));
   }
-  bump(tx_errors_);
-  return TxStatus::kError;
+  return status;
 }
 
 RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestamp_ns) noexcept {
@@ -239,9 +302,11 @@ RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestam
   const ssize_t n = recvmsg(fd_, &msg, MSG_DONTWAIT);
   if (n < 0) {
     const int err = errno;
-    if (err == EAGAIN || err == EWOULDBLOCK || err == EINTR) return RxStatus::kTimeout;
+    const RxStatus status = rx_status_for_errno(err);
+    if (status == RxStatus::kTimeout) return status;
     bump(rx_errors_);
-    return RxStatus::kError;
+    set_link_state(link_state_after_errno(link_state_.load(std::memory_order_relaxed), err));
+    return status;
   }
 
   std::int64_t stamp_realtime = 0;
@@ -289,6 +354,7 @@ RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestam
     bump(rx_errors_);
     return RxStatus::kError;
   }
+  set_link_state(link_state_after_success(link_state_.load(std::memory_order_relaxed)));
 
   if (rx_timestamp_ns != nullptr) {
     if (stamp_realtime != 0) {
@@ -308,7 +374,7 @@ RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns
   std::int64_t deadline = 0;
   for (;;) {
     const RxStatus status = read_one(frame, rx_timestamp_ns);
-    if (status == RxStatus::kError) return status;
+    if (status != RxStatus::kFrame && status != RxStatus::kTimeout) return status;
     if (status == RxStatus::kFrame) {
       if (!frame.error) {
         bump(rx_frames_);
@@ -319,6 +385,8 @@ RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns
       if (info.bus_off) bump(bus_off_);
       if (info.error_passive) bump(error_passive_);
       if (info.controller_problem) bump(controller_problems_);
+      if (info.restarted) bump(restarts_);
+      set_link_state(link_state_after_error_frame(link_state_.load(std::memory_order_relaxed), info));
       continue;  // error frames are counted, never returned
     }
     // Nothing queued.
@@ -337,6 +405,7 @@ RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns
       return RxStatus::kError;
     }
     if (r == 0) return RxStatus::kTimeout;
+    // POLLERR: a pending socket error (ENETDOWN, ENODEV) that the next recvmsg returns.
   }
 }
 
@@ -353,6 +422,8 @@ TransportCounters SocketCanTransport::counters() const {
   c.bus_off = r(bus_off_);
   c.error_passive = r(error_passive_);
   c.controller_problems = r(controller_problems_);
+  c.restarts = r(restarts_);
+  c.link_changes = r(link_changes_);
   return c;
 }
 

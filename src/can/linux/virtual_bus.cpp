@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {
@@ -39,6 +40,14 @@ void futex_wait(std::atomic<std::uint32_t>* word, std::uint32_t expected,
   // Relative timeout; EAGAIN (value changed), EINTR and ETIMEDOUT all just return.
   syscall(SYS_futex, reinterpret_cast<std::uint32_t*>(word), FUTEX_WAIT_PRIVATE, expected, &ts,
           nullptr, 0);
+}
+
+void sleep_ns(std::int64_t ns) noexcept {
+  timespec ts{};
+  ts.tv_sec = static_cast<time_t>(ns / 1000000000);
+  ts.tv_nsec = static_cast<long>(ns % 1000000000);
+  while (nanosleep(&ts, &ts) != 0 && errno == EINTR) {
+  }
 }
 
 void futex_wake_one(std::atomic<std::uint32_t>* word) noexcept {
@@ -138,7 +147,16 @@ struct VirtualEndpointState {
   // sender, the rest by the owner.
   std::atomic<std::uint64_t> tx_frames{0}, tx_queue_full{0}, tx_errors{0}, rx_frames{0},
       rx_errors{0}, rx_dropped{0}, error_frames{0}, bus_off{0}, error_passive{0},
-      controller_problems{0};
+      controller_problems{0}, restarts{0}, link_changes{0};
+
+  // Written by the owner (error frames) and by the test hooks (any thread).
+  std::atomic<LinkState> link_state{LinkState::kOk};
+  std::atomic<TxStatus> send_failure{TxStatus::kOk};
+  std::atomic<RxStatus> receive_failure{RxStatus::kFrame};  // kFrame: none
+
+  void set_link_state(LinkState next) noexcept {
+    if (link_state.exchange(next, std::memory_order_relaxed) != next) bump(link_changes);
+  }
 };
 
 struct VirtualBusState {
@@ -168,6 +186,11 @@ class VirtualEndpoint final : public CanTransport {
       bump(self_->tx_errors);
       return TxStatus::kError;
     }
+    const TxStatus injected = self_->send_failure.load(std::memory_order_relaxed);
+    if (injected != TxStatus::kOk) {
+      bump(injected == TxStatus::kQueueFull ? self_->tx_queue_full : self_->tx_errors);
+      return injected;
+    }
     const std::int64_t stamp = monotonic_ns();
     const std::size_t n = bus_->slot_count.load(std::memory_order_acquire);
     for (std::size_t i = 0; i < n; ++i) {
@@ -184,6 +207,15 @@ class VirtualEndpoint final : public CanTransport {
 
   RxStatus rt_receive(CanFrame& frame, std::int64_t timeout_ns,
                       std::int64_t* rx_timestamp_ns) noexcept override {
+    const RxStatus injected = self_->receive_failure.load(std::memory_order_relaxed);
+    if (injected == RxStatus::kTimeout) {
+      if (timeout_ns > 0) sleep_ns(timeout_ns);
+      return injected;
+    }
+    if (injected != RxStatus::kFrame) {
+      bump(self_->rx_errors);
+      return injected;
+    }
     std::int64_t deadline = 0;
     for (;;) {
       std::int64_t stamp = 0;
@@ -225,8 +257,16 @@ class VirtualEndpoint final : public CanTransport {
     c.bus_off = r(self_->bus_off);
     c.error_passive = r(self_->error_passive);
     c.controller_problems = r(self_->controller_problems);
+    c.restarts = r(self_->restarts);
+    c.link_changes = r(self_->link_changes);
     return c;
   }
+
+  LinkState rt_link_state() const noexcept override {
+    return self_->link_state.load(std::memory_order_relaxed);
+  }
+
+  detail::VirtualEndpointState& state() noexcept { return *self_; }
 
  private:
   // Pops one entry; error frames are decoded and counted here.
@@ -238,6 +278,9 @@ class VirtualEndpoint final : public CanTransport {
       if (info.bus_off) bump(self_->bus_off);
       if (info.error_passive) bump(self_->error_passive);
       if (info.controller_problem) bump(self_->controller_problems);
+      if (info.restarted) bump(self_->restarts);
+      self_->set_link_state(
+          link_state_after_error_frame(self_->link_state.load(std::memory_order_relaxed), info));
     }
     return true;
   }
@@ -282,6 +325,57 @@ std::unique_ptr<CanTransport> VirtualBus::open_endpoint(std::vector<std::uint32_
 
 std::size_t VirtualBus::open_endpoints() const {
   return state_->open_count.load(std::memory_order_relaxed);
+}
+
+namespace {
+
+template <typename F>
+void for_each_endpoint(detail::VirtualBusState& bus, F&& f) {
+  const std::size_t n = bus.slot_count.load(std::memory_order_acquire);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (detail::VirtualEndpointState* ep = bus.slots[i].load(std::memory_order_acquire)) f(*ep);
+  }
+}
+
+detail::VirtualEndpointState* endpoint_state(CanTransport& endpoint) {
+  auto* virtual_endpoint = dynamic_cast<VirtualEndpoint*>(&endpoint);
+  return virtual_endpoint != nullptr ? &virtual_endpoint->state() : nullptr;
+}
+
+}  // namespace
+
+void VirtualBus::inject_link_state(LinkState state) {
+  for_each_endpoint(*state_, [state](detail::VirtualEndpointState& ep) { ep.set_link_state(state); });
+}
+
+void VirtualBus::inject_send_failure(TxStatus status) {
+  for_each_endpoint(*state_, [status](detail::VirtualEndpointState& ep) {
+    ep.send_failure.store(status, std::memory_order_relaxed);
+  });
+}
+
+void VirtualBus::inject_receive_failure(RxStatus status) {
+  for_each_endpoint(*state_, [status](detail::VirtualEndpointState& ep) {
+    ep.receive_failure.store(status, std::memory_order_relaxed);
+  });
+}
+
+bool VirtualBus::inject_link_state(CanTransport& endpoint, LinkState state) {
+  detail::VirtualEndpointState* ep = endpoint_state(endpoint);
+  if (ep != nullptr) ep->set_link_state(state);
+  return ep != nullptr;
+}
+
+bool VirtualBus::inject_send_failure(CanTransport& endpoint, TxStatus status) {
+  detail::VirtualEndpointState* ep = endpoint_state(endpoint);
+  if (ep != nullptr) ep->send_failure.store(status, std::memory_order_relaxed);
+  return ep != nullptr;
+}
+
+bool VirtualBus::inject_receive_failure(CanTransport& endpoint, RxStatus status) {
+  detail::VirtualEndpointState* ep = endpoint_state(endpoint);
+  if (ep != nullptr) ep->receive_failure.store(status, std::memory_order_relaxed);
+  return ep != nullptr;
 }
 
 }  // namespace stagectl

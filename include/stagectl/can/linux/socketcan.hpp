@@ -7,12 +7,18 @@
 // - Kernel filters (CAN_RAW_FILTER) on the identifiers to receive, so the loop never wakes for
 //   foreign traffic. The mask leaves out the EFF/RTR flag bits: extended or remote frames that
 //   carry our identifier still arrive, so the classifier can count them as wrong flags.
-// - CAN_RAW_ERR_FILTER for all error classes: error frames are decoded and counted
-//   (error_frames, bus_off, error_passive, controller_problems) and never returned.
+// - CAN_RAW_ERR_FILTER for the classes the link state needs (kSocketCanErrorClasses): error
+//   frames are decoded and counted (error_frames, bus_off, error_passive, controller_problems,
+//   restarts), move rt_link_state() (link_state_after_error_frame) and are never returned.
+// - errno: ENETDOWN (interface down) and ENODEV/ENXIO (interface gone) move rt_link_state()
+//   (link_state_after_errno) and come back as TxStatus/RxStatus kNetDown / kNoDevice.
 // - SO_RXQ_OVFL: rx_dropped is the kernel's count of frames dropped on this socket's receive
 //   queue. SO_TIMESTAMPNS: the kernel RX time, converted to CLOCK_MONOTONIC.
-// - A small SO_SNDBUF on a non-blocking socket: a full TX queue shows up as EAGAIN (or ENOBUFS
-//   from the device queue), counted as tx_queue_full and returned as kQueueFull; never blocks.
+// - The smallest SO_SNDBUF on a non-blocking socket: a full TX queue shows up as EAGAIN (or
+//   ENOBUFS from the device queue), counted as tx_queue_full and returned as kQueueFull; never
+//   blocks. Few frames can wait in the kernel, so few stale ones can go out after a bus-off
+//   (docs/service.md, "TX queue"); limits() reports the granted SO_SNDBUF and the
+//   interface's txqueuelen.
 //
 // Thread contract: as CanTransport; one thread uses a given instance (the receive buffers are
 // members). counters() from any thread. Construction throws std::runtime_error with the errno
@@ -27,11 +33,36 @@
 
 namespace stagectl {
 
+// The error classes CAN_RAW_ERR_FILTER lets through: controller state (kController: warning,
+// passive, active), bus-off, restart, and the informative TX timeout / no ACK / transceiver
+// classes. Left out: protocol violations, bus errors and lost arbitration, which a driver with
+// berr-reporting emits once per bad bit or lost arbitration: a flood the loop would wade through
+// every cycle on a noisy bus without learning anything the controller state does not say.
+inline constexpr std::uint32_t kSocketCanErrorClasses =
+    CanErrorClass::kController | CanErrorClass::kBusOff | CanErrorClass::kRestarted |
+    CanErrorClass::kTxTimeout | CanErrorClass::kNoAck | CanErrorClass::kTransceiver;
+
+// The link-state machine, pure (no socket), so that it is tested on machines without CAN.
+// kNoDevice is sticky in all three. After an error frame: bus-off → kBusOff; otherwise a
+// restart, or a controller report of error-active or warning (the state decreased below
+// passive) → kOk, then RX/TX passive → kErrorPassive; other classes leave the state alone.
+LinkState link_state_after_error_frame(LinkState current, const CanErrorInfo& info) noexcept;
+// After a failed send or receive: ENETDOWN → kNetDown, ENODEV/ENXIO → kNoDevice, other errno
+// values leave the state alone.
+LinkState link_state_after_errno(LinkState current, int err) noexcept;
+// After a send or receive that worked: kNetDown clears (the interface is up again); bus-off
+// and error-passive clear only through error frames.
+LinkState link_state_after_success(LinkState current) noexcept;
+// The status a failed send / receive with this errno returns.
+TxStatus tx_status_for_errno(int err) noexcept;
+RxStatus rx_status_for_errno(int err) noexcept;
+
 struct SocketCanOptions {
   std::string interface = "vcan0";
   bool fd = true;
   std::vector<std::uint32_t> receive_ids;  // kernel filter; empty: every data frame
-  bool error_frames = true;                // CAN_RAW_ERR_FILTER for all classes
+  bool error_frames = true;  // CAN_RAW_ERR_FILTER for kSocketCanErrorClasses; false: none (no
+                             // bus-off or error-passive in rt_link_state())
   int send_buffer_bytes = 0;               // SO_SNDBUF request; 0: the kernel's minimum
   int receive_buffer_bytes = 0;            // SO_RCVBUF request; 0: the kernel default
 };
@@ -47,13 +78,19 @@ class SocketCanTransport final : public CanTransport {
   TxStatus rt_send(const CanFrame& frame) noexcept override;
   RxStatus rt_receive(CanFrame& frame, std::int64_t timeout_ns,
                       std::int64_t* rx_timestamp_ns = nullptr) noexcept override;
+  LinkState rt_link_state() const noexcept override {
+    return link_state_.load(std::memory_order_relaxed);
+  }
   TransportCounters counters() const override;
+  TransportLimits limits() const override { return {send_buffer_bytes_, tx_queue_length_}; }
 
   int native_handle() const noexcept { return fd_; }
   const std::string& interface() const noexcept { return options_.interface; }
   bool fd_mode() const noexcept { return options_.fd; }
   // The SO_SNDBUF the kernel granted (it doubles and clamps the request).
   int send_buffer_bytes() const noexcept { return send_buffer_bytes_; }
+  // The interface's txqueuelen at construction (SIOCGIFTXQLEN; 0 if unknown).
+  int tx_queue_length() const noexcept { return tx_queue_length_; }
 
   // True when this kernel can open a CAN raw socket at all (socket(PF_CAN) works); otherwise
   // *reason (when non-null) says why. Does not check any interface.
@@ -65,10 +102,15 @@ class SocketCanTransport final : public CanTransport {
 
  private:
   RxStatus read_one(CanFrame& frame, std::int64_t* rx_timestamp_ns) noexcept;
+  void set_link_state(LinkState next) noexcept;
 
   SocketCanOptions options_;
   int fd_ = -1;
   int send_buffer_bytes_ = 0;
+  int tx_queue_length_ = 0;
+  // Written by the endpoint's thread only (inside rt_send/rt_receive); atomic so that a
+  // supervisor may peek at it too.
+  std::atomic<LinkState> link_state_{LinkState::kOk};
   std::uint32_t last_kernel_drops_ = 0;
 
   // recvmsg buffers, preallocated (rt_receive allocates nothing).
@@ -77,7 +119,7 @@ class SocketCanTransport final : public CanTransport {
 
   std::atomic<std::uint64_t> tx_frames_{0}, tx_queue_full_{0}, tx_errors_{0}, rx_frames_{0},
       rx_errors_{0}, rx_dropped_{0}, error_frames_{0}, bus_off_{0}, error_passive_{0},
-      controller_problems_{0};
+      controller_problems_{0}, restarts_{0}, link_changes_{0};
 };
 
 }  // namespace stagectl

@@ -12,6 +12,19 @@
 //   that endpoint and counted in its rx_dropped; the send still succeeds (as on a real bus,
 //   where a slow reader does not stall the sender).
 // - rx_timestamp_ns is CLOCK_MONOTONIC at the time the frame was sent (it entered the queue).
+// - rt_link_state() follows the error frames received as SocketCanTransport's does
+//   (link_state_after_error_frame), and the test hooks below; it starts kOk.
+//
+// Test hooks (for in-process tests of how the daemon reacts to link faults; production code
+// never calls them): inject_link_state sets an endpoint's link state as if the controller or
+// the kernel had reported it; inject_send_failure makes its rt_send fail with a given status
+// (the frame is not delivered; kQueueFull counts as tx_queue_full, other failures as
+// tx_errors) until called again with TxStatus::kOk; inject_receive_failure does the same for
+// rt_receive (kTimeout included: the endpoint hears nothing, its queue keeps filling). The two
+// are independent: a test that wants "bus-off and nothing gets through" sets both. Any thread;
+// they take effect at the endpoint's next rt_* call. The bus-wide forms act on every endpoint
+// opened so far (later ones start clean); the static forms on one endpoint, and return false
+// for a transport that is not a virtual endpoint.
 //
 // Thread contract: open_endpoint may be called from any thread at any time (it locks and
 // allocates). Each endpoint is used by one thread at a time; different endpoints may be used
@@ -59,6 +72,14 @@ class VirtualBus {
                                               std::size_t queue_capacity = 1024);
   // Endpoints currently open.
   std::size_t open_endpoints() const;
+
+  // Test hooks (see the top of this file).
+  void inject_link_state(LinkState state);
+  void inject_send_failure(TxStatus status);
+  void inject_receive_failure(RxStatus status);
+  static bool inject_link_state(CanTransport& endpoint, LinkState state);
+  static bool inject_send_failure(CanTransport& endpoint, TxStatus status);
+  static bool inject_receive_failure(CanTransport& endpoint, RxStatus status);
 
  private:
   std::shared_ptr<detail::VirtualBusState> state_;
