@@ -27,9 +27,10 @@ void LearningWorker::record_fault(const char* where, std::int64_t cycle,
                 static_cast<long long>(cycle), what);
   faulted_.store(true, std::memory_order_release);
   try {
-    spdlog::error("learning stopped for the rest of the run ({}); the loop keeps the last "
-                  "published theta",
-                  fault_text_);
+    spdlog::error(
+        "learning stopped for the rest of the run ({}); the loop keeps the last "
+        "published theta",
+        fault_text_);
   } catch (...) {  // a failed log record must not end the worker either
   }
 }

@@ -152,7 +152,8 @@ TEST(LearningWorkerFault, ThreadedWorkerSurvivesAndKeepsTheRingEmpty) {
   EXPECT_EQ(learned + rig.worker.samples_discarded() + refused,
             static_cast<std::uint64_t>(kSamples));
   EXPECT_LE(learned, static_cast<std::uint64_t>(kThrowAt));
-  EXPECT_GE(rig.worker.samples_discarded(), static_cast<std::uint64_t>(kSamples - kThrowAt) - refused);
+  EXPECT_GE(rig.worker.samples_discarded(),
+            static_cast<std::uint64_t>(kSamples - kThrowAt) - refused);
   std::printf("threaded learning fault: %llu learned, %llu discarded, %llu refused by the ring\n",
               static_cast<unsigned long long>(learned),
               static_cast<unsigned long long>(rig.worker.samples_discarded()),

@@ -91,17 +91,18 @@ TEST(LinkState, NamesAreTheDocumentedOnes) {
 // bus-off, restart (restart-ms), and back to active as the counters fall.
 TEST(LinkState, ErrorFramesWalkThroughTheControllerStates) {
   LinkState s = LinkState::kOk;
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kTxWarning));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kTxWarning));
   EXPECT_EQ(s, LinkState::kOk);  // warning is still error-active
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kTxPassive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kTxPassive));
   EXPECT_EQ(s, LinkState::kErrorPassive);
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kRxPassive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kRxPassive));
   EXPECT_EQ(s, LinkState::kErrorPassive);
   // Protocol errors and lost arbitration say nothing about the state.
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kProtocol | CanErrorClass::kBusError));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kProtocol | CanErrorClass::kBusError));
   EXPECT_EQ(s, LinkState::kErrorPassive);
   s = link_state_after_error_frame(s, error_frame(CanErrorClass::kBusOff));
   EXPECT_EQ(s, LinkState::kBusOff);
@@ -110,35 +111,36 @@ TEST(LinkState, ErrorFramesWalkThroughTheControllerStates) {
   EXPECT_EQ(s, LinkState::kBusOff);
   s = link_state_after_error_frame(s, error_frame(CanErrorClass::kRestarted));
   EXPECT_EQ(s, LinkState::kOk);
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kRxPassive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kRxPassive));
   EXPECT_EQ(s, LinkState::kErrorPassive);
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kRxWarning));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kRxWarning));
   EXPECT_EQ(s, LinkState::kOk);  // the state decreased to warning: below passive again
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kTxPassive));
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kActive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kTxPassive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kActive));
   EXPECT_EQ(s, LinkState::kOk);
   // Bus-off wins within one frame; a controller that recovers on its own (hardware
   // auto-recovery) reports error-active, which ends the bus-off too.
-  s = link_state_after_error_frame(
-      LinkState::kOk, error_frame(CanErrorClass::kBusOff | CanErrorClass::kController,
-                                  CanControllerStatus::kTxPassive));
+  s = link_state_after_error_frame(LinkState::kOk,
+                                   error_frame(CanErrorClass::kBusOff | CanErrorClass::kController,
+                                               CanControllerStatus::kTxPassive));
   EXPECT_EQ(s, LinkState::kBusOff);
-  s = link_state_after_error_frame(s, error_frame(CanErrorClass::kController,
-                                                  CanControllerStatus::kActive));
+  s = link_state_after_error_frame(
+      s, error_frame(CanErrorClass::kController, CanControllerStatus::kActive));
   EXPECT_EQ(s, LinkState::kOk);
   // A restart that finds the counters already passive.
-  EXPECT_EQ(link_state_after_error_frame(
-                LinkState::kBusOff, error_frame(CanErrorClass::kRestarted | CanErrorClass::kController,
-                                                CanControllerStatus::kTxPassive)),
-            LinkState::kErrorPassive);
+  EXPECT_EQ(
+      link_state_after_error_frame(
+          LinkState::kBusOff, error_frame(CanErrorClass::kRestarted | CanErrorClass::kController,
+                                          CanControllerStatus::kTxPassive)),
+      LinkState::kErrorPassive);
   // Overflows are controller problems, not state changes.
   EXPECT_EQ(link_state_after_error_frame(
-                LinkState::kErrorPassive, error_frame(CanErrorClass::kController,
-                                                      CanControllerStatus::kRxOverflow)),
+                LinkState::kErrorPassive,
+                error_frame(CanErrorClass::kController, CanControllerStatus::kRxOverflow)),
             LinkState::kErrorPassive);
   // A data frame is not an error frame.
   EXPECT_EQ(link_state_after_error_frame(LinkState::kBusOff, decode_error_frame(CanFrame{})),
@@ -153,9 +155,9 @@ TEST(LinkState, ErrnoDownAndGone) {
     EXPECT_EQ(link_state_after_errno(s, ENXIO), LinkState::kNoDevice);
     EXPECT_EQ(link_state_after_errno(s, EINVAL), s);  // not a link fact
     // Error frames cannot revive a vanished device either.
-    EXPECT_EQ(link_state_after_error_frame(LinkState::kNoDevice,
-                                           error_frame(CanErrorClass::kRestarted)),
-              LinkState::kNoDevice);
+    EXPECT_EQ(
+        link_state_after_error_frame(LinkState::kNoDevice, error_frame(CanErrorClass::kRestarted)),
+        LinkState::kNoDevice);
   }
   // A send or receive that works clears net-down only; the controller states clear through
   // error frames, the missing device never.
@@ -165,9 +167,9 @@ TEST(LinkState, ErrnoDownAndGone) {
   EXPECT_EQ(link_state_after_success(LinkState::kNoDevice), LinkState::kNoDevice);
   EXPECT_EQ(link_state_after_success(LinkState::kOk), LinkState::kOk);
   // An error frame proves the interface is up.
-  EXPECT_EQ(link_state_after_error_frame(LinkState::kNetDown,
-                                         error_frame(CanErrorClass::kController,
-                                                     CanControllerStatus::kTxWarning)),
+  EXPECT_EQ(link_state_after_error_frame(
+                LinkState::kNetDown,
+                error_frame(CanErrorClass::kController, CanControllerStatus::kTxWarning)),
             LinkState::kOk);
 }
 
@@ -188,12 +190,12 @@ TEST(LinkState, ErrnoToStatus) {
 // The kernel filter must let through every class the state machine reads, and not the
 // per-bit floods.
 TEST(LinkState, ErrorFilterHasTheStateClasses) {
-  for (std::uint32_t c : {CanErrorClass::kController, CanErrorClass::kBusOff,
-                          CanErrorClass::kRestarted}) {
+  for (std::uint32_t c :
+       {CanErrorClass::kController, CanErrorClass::kBusOff, CanErrorClass::kRestarted}) {
     EXPECT_NE(kSocketCanErrorClasses & c, 0u) << c;
   }
-  for (std::uint32_t c : {CanErrorClass::kProtocol, CanErrorClass::kBusError,
-                          CanErrorClass::kLostArbitration}) {
+  for (std::uint32_t c :
+       {CanErrorClass::kProtocol, CanErrorClass::kBusError, CanErrorClass::kLostArbitration}) {
     EXPECT_EQ(kSocketCanErrorClasses & c, 0u) << c;
   }
 }

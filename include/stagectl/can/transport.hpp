@@ -49,18 +49,18 @@ enum class RxStatus : std::uint8_t { kFrame = 0, kTimeout, kError, kNetDown, kNo
 
 // The transport counters, one line each (name, meaning); TransportCounters holds them and
 // visit() hands them to the JSON summaries under these names.
-#define STAGECTL_TRANSPORT_COUNTERS(X)                                                        \
-  X(tx_frames)           /* frames handed to the kernel / bus */                              \
-  X(tx_queue_full)       /* sends refused because the TX queue was full (EAGAIN, ENOBUFS) */  \
-  X(tx_errors)           /* failed sends of any other kind */                                 \
-  X(rx_frames)           /* data frames received */                                           \
-  X(rx_errors)           /* failed receives */                                                \
-  X(rx_dropped)          /* SO_RXQ_OVFL (kernel drop count) or virtual overflow */            \
-  X(error_frames)        /* CAN error frames (all classes) */                                 \
-  X(bus_off)             /* error frames reporting bus-off */                                 \
-  X(error_passive)       /* error frames reporting RX or TX error-passive */                  \
-  X(controller_problems) /* error frames of the controller class */                           \
-  X(restarts)            /* error frames reporting a controller restart after bus-off */      \
+#define STAGECTL_TRANSPORT_COUNTERS(X)                                                       \
+  X(tx_frames)           /* frames handed to the kernel / bus */                             \
+  X(tx_queue_full)       /* sends refused because the TX queue was full (EAGAIN, ENOBUFS) */ \
+  X(tx_errors)           /* failed sends of any other kind */                                \
+  X(rx_frames)           /* data frames received */                                          \
+  X(rx_errors)           /* failed receives */                                               \
+  X(rx_dropped)          /* SO_RXQ_OVFL (kernel drop count) or virtual overflow */           \
+  X(error_frames)        /* CAN error frames received (any class let through) */             \
+  X(bus_off)             /* error frames reporting bus-off */                                \
+  X(error_passive)       /* error frames reporting RX or TX error-passive */                 \
+  X(controller_problems) /* error frames of the controller class */                          \
+  X(restarts)            /* error frames reporting a controller restart after bus-off */     \
   X(link_changes)        /* changes of rt_link_state() */
 
 struct TransportCounters {

@@ -34,8 +34,8 @@ std::uint32_t hup_count() noexcept;
 // For tests: clears the stop flag and signal number.
 void reset_stop_flag() noexcept;
 
-// Blocks SIGTERM, SIGINT, SIGUSR1 and SIGHUP in the calling thread while alive (threads created in the
-// meantime inherit the mask); restores the previous mask on destruction.
+// Blocks SIGTERM, SIGINT, SIGUSR1 and SIGHUP in the calling thread while alive (threads created in
+// the meantime inherit the mask); restores the previous mask on destruction.
 class SignalBlock {
  public:
   SignalBlock();

@@ -46,7 +46,8 @@ LinkState link_state_after_error_frame(LinkState current, const CanErrorInfo& in
   LinkState next = current;
   // An error frame arrived, so the interface is up.
   if (next == LinkState::kNetDown) next = LinkState::kOk;
-  constexpr std::uint8_t kPassive = CanControllerStatus::kRxPassive | CanControllerStatus::kTxPassive;
+  constexpr std::uint8_t kPassive =
+      CanControllerStatus::kRxPassive | CanControllerStatus::kTxPassive;
   constexpr std::uint8_t kBelowPassive = CanControllerStatus::kActive |
                                          CanControllerStatus::kRxWarning |
                                          CanControllerStatus::kTxWarning;
@@ -386,7 +387,8 @@ RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns
       if (info.error_passive) bump(error_passive_);
       if (info.controller_problem) bump(controller_problems_);
       if (info.restarted) bump(restarts_);
-      set_link_state(link_state_after_error_frame(link_state_.load(std::memory_order_relaxed), info));
+      set_link_state(
+          link_state_after_error_frame(link_state_.load(std::memory_order_relaxed), info));
       continue;  // error frames are counted, never returned
     }
     // Nothing queued.

@@ -345,7 +345,8 @@ detail::VirtualEndpointState* endpoint_state(CanTransport& endpoint) {
 }  // namespace
 
 void VirtualBus::inject_link_state(LinkState state) {
-  for_each_endpoint(*state_, [state](detail::VirtualEndpointState& ep) { ep.set_link_state(state); });
+  for_each_endpoint(*state_,
+                    [state](detail::VirtualEndpointState& ep) { ep.set_link_state(state); });
 }
 
 void VirtualBus::inject_send_failure(TxStatus status) {

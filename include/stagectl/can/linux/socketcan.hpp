@@ -61,10 +61,10 @@ struct SocketCanOptions {
   std::string interface = "vcan0";
   bool fd = true;
   std::vector<std::uint32_t> receive_ids;  // kernel filter; empty: every data frame
-  bool error_frames = true;  // CAN_RAW_ERR_FILTER for kSocketCanErrorClasses; false: none (no
-                             // bus-off or error-passive in rt_link_state())
-  int send_buffer_bytes = 0;               // SO_SNDBUF request; 0: the kernel's minimum
-  int receive_buffer_bytes = 0;            // SO_RCVBUF request; 0: the kernel default
+  bool error_frames = true;      // CAN_RAW_ERR_FILTER for kSocketCanErrorClasses; false: none (no
+                                 // bus-off or error-passive in rt_link_state())
+  int send_buffer_bytes = 0;     // SO_SNDBUF request; 0: the kernel's minimum
+  int receive_buffer_bytes = 0;  // SO_RCVBUF request; 0: the kernel default
 };
 
 class SocketCanTransport final : public CanTransport {
