@@ -31,6 +31,9 @@ actuator: {newton_per_count: 1.0e-6}
 # priority can stall for tens of milliseconds: 1000 cycles (0.1 s) keeps the demo from
 # tripping on such a hiccup. A stage controller PC with SCHED_FIFO uses the default of 3.
 safety: {encoder_timeout_cycles: 1000, following_error_limit: 1.0e-3}
+# The demo enables the drive itself at start, so that it plays its profile without an operator;
+# a service config leaves the default `enable: command` (disabled until the enable command).
+start: {enable: on_start}
 run:
   plant: plant/three-body.yaml
   profile: profiles/three-body.yaml

@@ -26,3 +26,6 @@ learning:
   instruments: {acceleration: 6.12, snap: -4.217e-7}   # θ^IV = 1.5 m̂ and −m̂²/ω_nt1²
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
+# The lockstep tests play a profile with this config, so the drive is enabled at start; a
+# service config leaves the default `enable: command` (disabled until the enable command).
+start: {enable: on_start}

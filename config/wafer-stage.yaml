@@ -21,6 +21,9 @@ learning:
   instruments: {velocity: 50.0, acceleration: 22.3, jerk: 3.0e-3}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
+# The lockstep tests play a profile with this config, so the drive is enabled at start; a
+# service config leaves the default `enable: command` (disabled until the enable command).
+start: {enable: on_start}
 # The plant and profile the daemon plays with the embedded emulator when the command line names
 # none; check-config also derives the default low-pass gain C from this profile.
 run: {plant: plant/wafer-stage.yaml, profile: profiles/wafer-stage.yaml}

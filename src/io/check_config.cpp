@@ -1,5 +1,6 @@
 // `stagectl check-config FILE` (check_config.hpp): load, cross-check, construct every
-// component, then the warnings a motion-control engineer wants to see before a run.
+// component, check run.profile against the travel, then the warnings a motion-control
+// engineer wants to see before a run.
 
 #include "stagectl/io/check_config.hpp"
 
@@ -13,6 +14,7 @@
 #include "stagectl/control/safety.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/travel_check.hpp"
 #include "stagectl/learning/learner.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/codec.hpp"
@@ -77,15 +79,6 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
 
 void add_warnings(Warner& w, const ControllerConfig& config,
                   const std::optional<PlantParams>& plant) {
-  // Auto-clear re-enables a drive that tripped; only a drive that is the time master
-  // (lockstep, loop.clock: encoder) stops with the loop, so elsewhere a fault can re-arm a
-  // moving axis without an operator.
-  if (config.safety.auto_clear_s > 0.0 && config.loop.clock != LoopParams::Clock::kEncoder) {
-    warn(w, "safety.auto_clear_s",
-         "is " + num(config.safety.auto_clear_s) +
-             " s with loop.clock: timer: a latched fault clears itself while the drive runs on "
-             "its own clock; use 0 (stay latched) unless the setup is lockstep");
-  }
   const LearningParams& l = config.learning;
   if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
       config.run_profile.empty()) {
@@ -151,6 +144,11 @@ ConfigCheckReport check_config_file(const std::string& path) {
       report.diagnostics.push_back(
           {ConfigDiagnostic::Severity::kError, config.source + ": (construction): " + e.what()});
       return report;
+    }
+    // The daemon refuses a profile that leaves the travel (or whose stops do) at start.
+    if (profile) {
+      check_profile_travel(config, SetpointSchedule(*profile, config.trajectory),
+                           config.run_profile);
     }
     Warner w{report, ctx};
     add_warnings(w, config, plant);

@@ -149,6 +149,17 @@ void check_travel_fits_position_field(const ControllerConfig& config, const Read
   }
 }
 
+// The warning starts a controlled stop before the limit's category 0 trip: a warning at or
+// above the limit could never act, since the trip comes first.
+void check_following_error_warning(const SafetyParams& safety, const ReadContext& ctx) {
+  if (!(safety.following_error_warning > 0.0)) return;  // 0: no warning stop
+  if (safety.following_error_warning < safety.following_error_limit) return;
+  ctx.blame("safety.following_error_warning",
+            "must be 0 (off) or a finite number in (0, " + num(safety.following_error_limit) +
+                ") below safety.following_error_limit, which trips first (got " +
+                num(safety.following_error_warning) + ")");
+}
+
 void check_learning_names_parameters(const LearningParams& p, const ReadContext& ctx) {
   if (p.enabled && learned_bases(p).empty()) {
     ctx.blame("learning.enabled",
@@ -327,6 +338,11 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   check_data_bitrate(config.can, ctx);
   check_force_fits_actuator_field(config, ctx);
   check_travel_fits_position_field(config, ctx);
+  check_following_error_warning(config.safety, ctx);
+  // Where the travel is set, for the travel check of a profile played later.
+  config.limits_location = ctx.has("limits.position")
+                               ? ctx.where("limits.position")
+                               : config.source + " (limits.position: default)";
 
   LearningParams& p = config.learning;
   if (p.model.pid) check_pid_form(*p.model.pid, "learning.model.pid", ctx);

@@ -17,6 +17,7 @@ void check_rx_window(const LoopParams& loop, const ReadContext& ctx);
 void check_filters_below_nyquist(const ControllerConfig& config, const ReadContext& ctx);
 void check_force_fits_actuator_field(const ControllerConfig& config, const ReadContext& ctx);
 void check_travel_fits_position_field(const ControllerConfig& config, const ReadContext& ctx);
+void check_following_error_warning(const SafetyParams& safety, const ReadContext& ctx);
 void check_learning_names_parameters(const LearningParams& p, const ReadContext& ctx);
 void check_horizon_samples(const ControllerConfig& config, const ReadContext& ctx);
 void check_publish_rate(ControllerConfig& config, const ReadContext& ctx);

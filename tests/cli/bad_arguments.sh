@@ -109,6 +109,18 @@ expect "--trace-decimation requires --trace" "$stagectl" sim --config "$cfg" --p
 expect "--estimator: fast" "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$profile" --estimator fast
 expect "--profile is required" "$stagectl" sim --config "$cfg" --plant "$plant"
 expect "masses" "$stagectl" sim --config "$cfg" --plant "$cfg" --profile "$profile"
+# A profile outside the travel: the target itself, and a target inside that a controlled stop
+# at the config's 1 m/s overshoots.
+travel_dir=$(mktemp -d)
+trap 'rm -rf "$travel_dir"' EXIT
+printf 'moves: [{to: 0.1}, {to: 0.6}]\n' >"$travel_dir/far.yaml"
+printf 'moves: [{to: 0.499}]\n' >"$travel_dir/edge.yaml"
+expect "far.yaml: move 1 (to 0.6 m): the target is outside limits.position [-0.5, 0.5]" \
+  "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$travel_dir/far.yaml"
+expect "edge.yaml: move 0 (to 0.499 m): a controlled stop begun" \
+  "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$travel_dir/edge.yaml"
+expect "outside limits.position [-0.5, 0.5] ($cfg (limits.position: default))" \
+  "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$travel_dir/edge.yaml"
 expect "FILE is required" "$stagectl" check-config
 expect "not expected: extra.yaml" "$stagectl" check-config "$cfg" extra.yaml
 

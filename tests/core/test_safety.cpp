@@ -188,11 +188,9 @@ TEST(Safety, FromConfigAndBadLimits) {
   c.loop.rate_hz = 10000;
   c.safety.encoder_timeout_cycles = 5;
   c.safety.following_error_limit = 2e-3;
-  c.safety.auto_clear_s = 0.25;
   c.feedback.force_limit = 300;
   const SafetyLimits l = safety_limits_from_config(c);
   EXPECT_EQ(l.encoder_timeout_cycles, 5);
-  EXPECT_EQ(l.auto_clear_cycles, 2500);
   EXPECT_DOUBLE_EQ(l.force_limit, 300);
   SafetyLimits bad = limits();
   bad.encoder_timeout_cycles = 0;

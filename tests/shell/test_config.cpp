@@ -5,13 +5,18 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <string>
+#include <vector>
 
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/travel_check.hpp"
+#include "stagectl/schema/field.hpp"
+#include "stagectl/trajectory/travel.hpp"
 
 namespace stagectl {
 namespace {
@@ -53,7 +58,11 @@ learning:
 can: {interface: vcan1, fd: false, node_id: 5, bitrate: 500000, data_bitrate: 2000000}
 encoder: {counts_per_meter: 1.0e9}
 actuator: {newton_per_count: 1.0e-5}
-safety: {encoder_timeout_cycles: 5, following_error_limit: 2.0e-3, auto_clear_s: 0.5}
+safety: {encoder_timeout_cycles: 5, following_error_limit: 2.0e-3, following_error_warning: 1.5e-3, enable_confirm_cycles: 30, disable_confirm_cycles: 40, max_consecutive_overruns: 7, max_frame_age_periods: 0.75, peer_timeout_s: 2.5, on_learning_divergence: stop}
+limits: {position: [-0.4, 0.3]}
+start: {enable: on_start}
+stop: {hold_s: 0.25}
+drive: {command_timeout_cycles: 9}
 )";
 
 // The experimental paper's PID form, with only the required sections.
@@ -123,6 +132,18 @@ std::string at(const std::string& source, const std::string& text, const std::st
   return source + ":" + std::to_string(line) + ":" + std::to_string(pos - line_start + 1) + ": ";
 }
 
+// at() for the first `needle` at or after offset `from` (e.g. inside an appended line).
+std::string at_after(const std::string& source, const std::string& text, const std::string& needle,
+                     std::size_t from) {
+  const std::size_t pos = text.find(needle, from);
+  EXPECT_NE(pos, std::string::npos) << "test bug: '" << needle << "' not in the text";
+  if (pos == std::string::npos) return "?";
+  const std::string head = text.substr(0, pos);
+  const std::size_t line = static_cast<std::size_t>(std::count(head.begin(), head.end(), '\n')) + 1;
+  const std::size_t line_start = head.rfind('\n') == std::string::npos ? 0 : head.rfind('\n') + 1;
+  return source + ":" + std::to_string(line) + ":" + std::to_string(pos - line_start + 1) + ": ";
+}
+
 template <class F>
 std::string error_of(F&& f) {
   try {
@@ -180,6 +201,133 @@ TEST(ConfigErrors, LimitsPositionGarbage) {
   const ControllerConfig d = parse_controller_config(kMinimalController, "c.yaml");
   EXPECT_EQ(d.limits.position_min, -0.5);
   EXPECT_EQ(d.limits.position_max, 0.5);
+}
+
+// The keys of the safety upgrade (start, stop, drive and the new safety keys): a value outside
+// each key's range is refused at that value with the allowed range.
+TEST(ConfigErrors, SafetyUpgradeKeysOutOfRange) {
+  struct Bad {
+    std::string line;   // appended to the minimal controller
+    std::string value;  // the offending value as written (where the error must point)
+    std::string path;
+    std::string allowed;
+  };
+  const std::vector<Bad> cases = {
+      {"safety: {following_error_warning: -1.0e-4}", "-1.0e-4", "safety.following_error_warning",
+       "must be a finite number >= 0 (got -0.0001)"},
+      {"safety: {enable_confirm_cycles: 0}", "0}", "safety.enable_confirm_cycles",
+       "must be an integer in [1, 1000000] (got 0)"},
+      {"safety: {disable_confirm_cycles: 1000001}", "1000001", "safety.disable_confirm_cycles",
+       "must be an integer in [1, 1000000] (got 1000001)"},
+      {"safety: {max_consecutive_overruns: 2.5}", "2.5", "safety.max_consecutive_overruns",
+       "must be an integer in [1, 1000000] (got '2.5')"},
+      {"safety: {max_frame_age_periods: 0}", "0}", "safety.max_frame_age_periods",
+       "must be a finite number in (0, 1000] (got 0)"},
+      {"safety: {peer_timeout_s: 3601}", "3601", "safety.peer_timeout_s",
+       "must be a finite number in (0, 3600] (got 3601)"},
+      {"safety: {on_learning_divergence: halt}", "halt", "safety.on_learning_divergence",
+       "must be one of: freeze, stop (got 'halt')"},
+      {"start: {enable: auto}", "auto", "start.enable",
+       "must be one of: command, on_start (got 'auto')"},
+      {"start: {enabled: command}", "enabled", "start.enabled", "allowed keys: enable"},
+      {"stop: {hold_s: 61}", "61", "stop.hold_s", "must be a finite number in [0, 60] (got 61)"},
+      {"stop: {hold_s: -0.1}", "-0.1", "stop.hold_s", "must be a finite number in [0, 60]"},
+      {"drive: {command_timeout_cycles: 0}", "0}", "drive.command_timeout_cycles",
+       "must be an integer in [1, 1000000] (got 0)"},
+  };
+  for (const Bad& b : cases) {
+    const std::string text = kMinimalController + b.line + "\n";
+    expect_error(controller_error(text),
+                 at_after("c.yaml", text, b.value, kMinimalController.size()), b.path, b.allowed);
+  }
+  // The ends of each range are accepted.
+  const ControllerConfig ends = parse_controller_config(
+      kMinimalController +
+          "safety: {enable_confirm_cycles: 1, disable_confirm_cycles: 1000000, "
+          "max_frame_age_periods: 1000, peer_timeout_s: 3600}\nstop: {hold_s: 0}\n",
+      "c.yaml");
+  EXPECT_EQ(ends.safety.enable_confirm_cycles, 1);
+  EXPECT_EQ(ends.safety.disable_confirm_cycles, 1000000);
+  EXPECT_DOUBLE_EQ(ends.safety.max_frame_age_periods, 1000.0);
+  EXPECT_DOUBLE_EQ(ends.safety.peer_timeout_s, 3600.0);
+  EXPECT_DOUBLE_EQ(ends.stop.hold_s, 0.0);
+}
+
+// The warning stops under control before the limit trips: it must lie below the limit.
+TEST(ConfigErrors, FollowingErrorWarningBelowTheLimit) {
+  const auto with = [](const std::string& safety) {
+    return kMinimalController + "safety: {" + safety + "}\n";
+  };
+  const std::string equal = with("following_error_limit: 1.0e-3, following_error_warning: 1.0e-3");
+  expect_error(controller_error(equal), at("c.yaml", equal, "1.0e-3}"),
+               "safety.following_error_warning",
+               "must be 0 (off) or a finite number in (0, 0.001) below "
+               "safety.following_error_limit, which trips first (got 0.001)");
+  // Against the default limit (1 mm) when only the warning is given.
+  const std::string above = with("following_error_warning: 2.0e-3");
+  expect_error(controller_error(above), at("c.yaml", above, "2.0e-3"),
+               "safety.following_error_warning", "(got 0.002)");
+  const ControllerConfig below =
+      parse_controller_config(with("following_error_limit: 1.0e-3, following_error_warning: "
+                                   "0.999e-3"),
+                              "c.yaml");
+  EXPECT_DOUBLE_EQ(below.safety.following_error_warning, 0.999e-3);
+  // 0 is off, whatever the limit.
+  EXPECT_NO_THROW(parse_controller_config(with("following_error_warning: 0"), "c.yaml"));
+}
+
+// auto_clear_s was removed: a fault latches until the clear command. An old file is refused
+// at the key rather than silently losing its auto-clear.
+TEST(ConfigErrors, AutoClearIsRefused) {
+  const std::string text = kMinimalController + "safety: {auto_clear_s: 0.5}\n";
+  expect_error(controller_error(text), at("c.yaml", text, "auto_clear_s"), "safety.auto_clear_s",
+               "unknown key 'auto_clear_s'; allowed keys: encoder_timeout_cycles");
+}
+
+// --- The travel check of a profile (stagectl/io/travel_check.hpp) -----------------------------
+
+TEST(ConfigTravel, ProfileOutsideTheLimitsNamesTheMoveAndWhereTheLimitsAre) {
+  const std::string text = kMinimalController + "limits: {position: [-0.5, 0.5]}\n";
+  const ControllerConfig c = parse_controller_config(text, "c.yaml");
+  const std::string limits_at = at("c.yaml", text, "[-0.5, 0.5]");
+  const std::string where = limits_at.substr(0, limits_at.size() - 2);
+  const auto travel_error = [&](const std::string& profile_text) {
+    const ProfileSpec p = parse_profile(profile_text, "r.yaml");
+    return error_of([&] { check_profile_travel(c, SetpointSchedule(p, c.trajectory), "r.yaml"); });
+  };
+  EXPECT_NO_THROW(check_profile_travel(
+      c,
+      SetpointSchedule(parse_profile("moves: [{to: 0.1}, {to: -0.2}]\n", "r.yaml"), c.trajectory),
+      "r.yaml"));
+  EXPECT_EQ(travel_error("moves: [{to: 0.1}, {to: 0.6}]\n"),
+            "r.yaml: move 1 (to 0.6 m): the target is outside limits.position [-0.5, 0.5] (" +
+                where + ")");
+  EXPECT_EQ(
+      travel_error("start_position: -0.7\nmoves: [{to: 0.1}]\n"),
+      "r.yaml: the start position -0.7 m is outside limits.position [-0.5, 0.5] (" + where + ")");
+  // A target inside by less than the overshoot of a stop begun while the move brakes.
+  const Move edge = Move::plan(0.0, 0.5, c.trajectory);
+  const double overshoot = stop_rest_extent(edge, c.trajectory).farthest - 0.5;
+  ASSERT_GT(overshoot, 1e-4);
+  const double target = 0.5 - overshoot / 2.0;
+  const ProfileSpec p = parse_profile("moves: [{to: " + schema::num(target) + "}]\n", "r.yaml");
+  const SetpointSchedule schedule(p, c.trajectory);
+  const auto v = check_schedule_travel(schedule, c.trajectory, {-0.5, 0.5});
+  ASSERT_TRUE(v.has_value());
+  ASSERT_TRUE(v->stop_overshoot);
+  EXPECT_GT(v->position, 0.5);
+  EXPECT_EQ(error_of([&] { check_profile_travel(c, schedule, "r.yaml"); }),
+            "r.yaml: move 0 (to " + schema::approx(target) + " m): a controlled stop begun " +
+                schema::approx(v->time) + " s into the move comes to rest at " +
+                schema::approx(v->position) + " m, outside limits.position [-0.5, 0.5] (" + where +
+                ")");
+  // Without limits in the file: the file and the key are named.
+  const ControllerConfig d = parse_controller_config(kMinimalController, "d.yaml");
+  const std::string e = error_of([&] {
+    check_profile_travel(d, SetpointSchedule(parse_profile("moves: [{to: 0.6}]\n"), d.trajectory),
+                         "r.yaml");
+  });
+  EXPECT_NE(e.find("(d.yaml (limits.position: default))"), std::string::npos) << e;
 }
 
 // --- Valid configurations --------------------------------------------------------------------
@@ -283,7 +431,20 @@ TEST(ConfigValid, FullControllerRoundTrip) {
   EXPECT_DOUBLE_EQ(c.actuator.newton_per_count, 1.0e-5);
   EXPECT_EQ(c.safety.encoder_timeout_cycles, 5);
   EXPECT_DOUBLE_EQ(c.safety.following_error_limit, 2.0e-3);
-  EXPECT_DOUBLE_EQ(c.safety.auto_clear_s, 0.5);
+  EXPECT_DOUBLE_EQ(c.safety.following_error_warning, 1.5e-3);
+  EXPECT_EQ(c.safety.enable_confirm_cycles, 30);
+  EXPECT_EQ(c.safety.disable_confirm_cycles, 40);
+  EXPECT_EQ(c.safety.max_consecutive_overruns, 7);
+  EXPECT_DOUBLE_EQ(c.safety.max_frame_age_periods, 0.75);
+  EXPECT_DOUBLE_EQ(c.safety.peer_timeout_s, 2.5);
+  EXPECT_EQ(c.safety.on_learning_divergence, SafetyParams::LearningDivergence::kStop);
+  EXPECT_EQ(c.limits.position_min, -0.4);
+  EXPECT_EQ(c.limits.position_max, 0.3);
+  const std::string limits_at = at("three-body.yaml", kController, "[-0.4, 0.3]");
+  EXPECT_EQ(c.limits_location, limits_at.substr(0, limits_at.size() - 2));  // without ": "
+  EXPECT_EQ(c.start.enable, StartParams::Enable::kOnStart);
+  EXPECT_DOUBLE_EQ(c.stop.hold_s, 0.25);
+  EXPECT_EQ(c.drive.command_timeout_cycles, 9);
 }
 
 TEST(ConfigValid, MinimalControllerTakesStructDefaults) {
@@ -308,6 +469,18 @@ TEST(ConfigValid, MinimalControllerTakesStructDefaults) {
   for (std::size_t i = 0; i < kBasisCount; ++i) EXPECT_FALSE(c.learning.learn[i]);
   EXPECT_FALSE(c.learning.adaptation_system.has_value());
   EXPECT_EQ(c.learning_thread.ring_capacity, defaults.learning_thread.ring_capacity);
+  // The documented defaults of the safety upgrade's keys (docs/configuration.md).
+  EXPECT_DOUBLE_EQ(c.safety.following_error_warning, 0.0);  // off
+  EXPECT_EQ(c.safety.enable_confirm_cycles, 20);
+  EXPECT_EQ(c.safety.disable_confirm_cycles, 20);
+  EXPECT_EQ(c.safety.max_consecutive_overruns, 10);
+  EXPECT_DOUBLE_EQ(c.safety.max_frame_age_periods, 0.5);
+  EXPECT_DOUBLE_EQ(c.safety.peer_timeout_s, 0.5);
+  EXPECT_EQ(c.safety.on_learning_divergence, SafetyParams::LearningDivergence::kFreeze);
+  EXPECT_EQ(c.start.enable, StartParams::Enable::kCommand);
+  EXPECT_DOUBLE_EQ(c.stop.hold_s, 0.1);
+  EXPECT_EQ(c.drive.command_timeout_cycles, 3);
+  EXPECT_EQ(c.limits_location, "min.yaml (limits.position: default)");
 }
 
 TEST(ConfigValid, PlantRoundTrip) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -72,6 +73,18 @@ TEST(ConfigSchema, JsonHoldsTheRunningValues) {
   EXPECT_EQ(j["learning"]["thread"]["ring_capacity"].get<int>(), c.learning_thread.ring_capacity);
   EXPECT_EQ(j["learning"]["parameters"], nlohmann::json::array({"acceleration", "snap"}));
   EXPECT_TRUE(j["learning"]["model"]["mass"].is_null());
+  // The keys of the safety upgrade, with the file's values or their defaults.
+  EXPECT_EQ(j["start"]["enable"].get<std::string>(), "on_start");
+  EXPECT_EQ(j["stop"]["hold_s"].get<double>(), c.stop.hold_s);
+  EXPECT_EQ(j["drive"]["command_timeout_cycles"].get<int>(), c.drive.command_timeout_cycles);
+  EXPECT_EQ(j["safety"]["following_error_warning"].get<double>(), 0.0);
+  EXPECT_EQ(j["safety"]["enable_confirm_cycles"].get<int>(), 20);
+  EXPECT_EQ(j["safety"]["disable_confirm_cycles"].get<int>(), 20);
+  EXPECT_EQ(j["safety"]["max_consecutive_overruns"].get<int>(), 10);
+  EXPECT_EQ(j["safety"]["max_frame_age_periods"].get<double>(), 0.5);
+  EXPECT_EQ(j["safety"]["peer_timeout_s"].get<double>(), 0.5);
+  EXPECT_EQ(j["safety"]["on_learning_divergence"].get<std::string>(), "freeze");
+  EXPECT_FALSE(j["safety"].contains("auto_clear_s"));
   const nlohmann::json p =
       plant_to_json(load_plant_config(kRoot + "/config/plant/three-body.yaml"));
   EXPECT_EQ(p["masses"][1].get<double>(), 2.0);
@@ -88,6 +101,14 @@ TEST(ConfigSchema, DiffNamesTheChangedKeys) {
   const std::vector<std::string> expected = {"can.interface", "feedback.notches[1].pole_damping",
                                              "learning.adaptation_rate.acceleration"};
   EXPECT_EQ(config_diff(a, b), expected);
+  b = a;
+  b.safety.on_learning_divergence = SafetyParams::LearningDivergence::kStop;
+  b.start.enable = StartParams::Enable::kCommand;
+  b.stop.hold_s = 0.5;
+  b.drive.command_timeout_cycles = 4;
+  EXPECT_EQ(config_diff(a, b), (std::vector<std::string>{"drive.command_timeout_cycles",
+                                                         "safety.on_learning_divergence",
+                                                         "start.enable", "stop.hold_s"}));
   b = a;
   b.feedback.notches.pop_back();
   EXPECT_EQ(config_diff(a, b), std::vector<std::string>{"feedback.notches"});
@@ -144,19 +165,58 @@ TEST(ConfigSchema, CheckConfigExitCodes) {
   const ConfigCheckReport clean = check_config_file(write("cc_clean.yaml", base));
   EXPECT_EQ(clean.exit_code(), 0) << (clean.diagnostics.empty() ? ""
                                                                 : clean.diagnostics[0].message);
+  // The line and column of a key appended to the file: computed from the text.
+  const std::string appended_line = std::to_string(std::count(base.begin(), base.end(), '\n') + 1);
+  // 5e-10 m is within 10 encoder counts of 1e-10 m: quantisation alone may trip it.
   const ConfigCheckReport warned =
-      check_config_file(write("cc_warn.yaml", base + "safety: {auto_clear_s: 0.5}\n"));
+      check_config_file(write("cc_warn.yaml", base + "safety: {following_error_limit: 5.0e-10}\n"));
   EXPECT_EQ(warned.exit_code(), 1);
   ASSERT_FALSE(warned.diagnostics.empty());
-  EXPECT_NE(warned.diagnostics[0].message.find("cc_warn.yaml:29:24: safety.auto_clear_s: is 0.5 s"),
+  EXPECT_NE(warned.diagnostics[0].message.find(
+                "cc_warn.yaml:" + appended_line +
+                ":33: safety.following_error_limit: is 5e-10 m, within 10 encoder counts"),
             std::string::npos)
       << warned.diagnostics[0].message;
   const ConfigCheckReport bad =
-      check_config_file(write("cc_bad.yaml", base + "safety: {auto_clear_s: -1}\n"));
+      check_config_file(write("cc_bad.yaml", base + "safety: {max_frame_age_periods: 0}\n"));
   EXPECT_EQ(bad.exit_code(), 2);
   ASSERT_FALSE(bad.diagnostics.empty());
-  EXPECT_NE(bad.diagnostics[0].message.find("cc_bad.yaml:29:"), std::string::npos)
+  EXPECT_NE(bad.diagnostics[0].message.find("cc_bad.yaml:" + appended_line +
+                                            ":33: safety.max_frame_age_periods: "),
+            std::string::npos)
       << bad.diagnostics[0].message;
+  // The removed auto-clear is an error, not a silently ignored key.
+  const ConfigCheckReport old =
+      check_config_file(write("cc_old.yaml", base + "safety: {auto_clear_s: 0.5}\n"));
+  EXPECT_EQ(old.exit_code(), 2);
+  ASSERT_FALSE(old.diagnostics.empty());
+  EXPECT_NE(old.diagnostics[0].message.find("safety.auto_clear_s: unknown key"), std::string::npos)
+      << old.diagnostics[0].message;
+}
+
+// check-config refuses a run.profile that leaves the travel, as the daemon would at start:
+// here a target inside the travel that a controlled stop at 1 m/s overshoots.
+TEST(ConfigSchema, CheckConfigChecksTheRunProfileAgainstTheTravel) {
+  const std::string base = read(kRoot + "/config/three-body.yaml");
+  write("cc_edge_profile.yaml", "moves: [{to: 0.499, dwell: 0.01}]\n");
+  const std::string text =
+      base + "limits: {position: [-0.5, 0.5]}\nrun: {profile: cc_edge_profile.yaml}\n";
+  const ConfigCheckReport r = check_config_file(write("cc_edge.yaml", text));
+  EXPECT_EQ(r.exit_code(), 2);
+  ASSERT_FALSE(r.diagnostics.empty());
+  const std::string& m = r.diagnostics[0].message;
+  const std::string limits_line = std::to_string(std::count(base.begin(), base.end(), '\n') + 1);
+  EXPECT_NE(m.find("cc_edge_profile.yaml: move 0 (to 0.499 m): a controlled stop begun "),
+            std::string::npos)
+      << m;
+  EXPECT_NE(m.find("outside limits.position [-0.5, 0.5] (" + std::string(STAGECTL_BINARY_DIR) +
+                   "/cc_edge.yaml:" + limits_line + ":20)"),
+            std::string::npos)
+      << m;
+  // The same profile with room to stop passes.
+  const std::string roomy =
+      base + "limits: {position: [-0.5, 0.6]}\nrun: {profile: cc_edge_profile.yaml}\n";
+  EXPECT_EQ(check_config_file(write("cc_roomy.yaml", roomy)).exit_code(), 0);
 }
 
 // --- Property: accepted → constructible ----------------------------------------------------------

@@ -3,10 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <string>
 #include <utility>
 #include <vector>
 
+#include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/travel_check.hpp"
 
 namespace stagectl {
 namespace {
@@ -51,6 +54,24 @@ TEST(RepoConfigs, DemoRunSectionResolvesNextToTheConfig) {
   EXPECT_TRUE(fs::exists(c.run_plant)) << c.run_plant;
   EXPECT_TRUE(fs::exists(c.run_profile)) << c.run_profile;
   EXPECT_EQ(fs::path(c.run_plant).filename(), "three-body.yaml");
+}
+
+// The demo and the lockstep configs play a profile on their own: they enable the drive at
+// start. check-config passes them clean (exit 0), and their profiles, stops included, stay
+// inside the travel.
+TEST(RepoConfigs, ProfileConfigsEnableOnStartAndStayInsideTheTravel) {
+  const std::vector<std::pair<std::string, std::string>> runs = {
+      {"demo", ""}, {"wafer-stage", ""}, {"three-body", "profiles/three-body.yaml"}};
+  for (const auto& [name, profile] : runs) {
+    const std::string path = (kConfig / (name + ".yaml")).string();
+    const ControllerConfig c = load_controller_config(path);
+    EXPECT_EQ(c.start.enable, StartParams::Enable::kOnStart) << name;
+    EXPECT_EQ(check_config_file(path).exit_code(), 0) << name;
+    const std::string profile_path = profile.empty() ? c.run_profile : (kConfig / profile).string();
+    ASSERT_FALSE(profile_path.empty()) << name;
+    const SetpointSchedule schedule(load_profile(profile_path), c.trajectory);
+    EXPECT_NO_THROW(check_profile_travel(c, schedule, profile_path)) << name;
+  }
 }
 
 TEST(RepoConfigs, RunSectionRejectsUnknownKeysWithTheirLocation) {

@@ -42,16 +42,46 @@ struct ActuatorParams {
   double newton_per_count = 1.0e-6;
 };
 
+// The trips of the safety monitor and the stops they cause. A category 0 trip (stop
+// category 0, IEC 60204-1) removes the force at once; a category 1 (controlled) stop brings
+// the set-point to rest along a StopProfile, holds (stop.hold_s), then disables.
+// A latched fault stays until the clear command or a restart.
 struct SafetyParams {
   int encoder_timeout_cycles = 3;
-  double following_error_limit = 1.0e-3;
-  double auto_clear_s = 0.0;  // 0: a latched fault stays until cleared or restart
+  double following_error_limit = 1.0e-3;  // [m] |e| above this: category 0 trip
+  double following_error_warning = 0.0;   // [m] |e| above this: category 1 stop; 0: off
+  int enable_confirm_cycles = 20;         // the drive must report enabled within this many frames
+  int disable_confirm_cycles = 20;        // the drive must report disabled within this many frames
+  int max_consecutive_overruns = 10;      // timer clock: this many overruns in a row trip
+  double max_frame_age_periods = 0.5;     // timer clock: an older encoder frame is stale
+  double peer_timeout_s = 0.5;            // encoder clock (lockstep): no frame for this long trips
+  enum class LearningDivergence { kFreeze, kStop };
+  LearningDivergence on_learning_divergence = LearningDivergence::kFreeze;
 };
 
 // The stage's travel: every target and every stopping distance must lie inside it.
 struct LimitsParams {
   double position_min = -0.5;  // limits.position[0] [m]
   double position_max = 0.5;   // limits.position[1] [m]
+};
+
+// start: how the drive gets enabled.
+struct StartParams {
+  // kCommand: the drive stays disabled until the enable command (a service config);
+  // kOnStart: the daemon enables it at start (the demo and the lockstep profile runs).
+  enum class Enable { kCommand, kOnStart };
+  Enable enable = Enable::kCommand;
+};
+
+// stop: the controlled (category 1) stop.
+struct StopParams {
+  double hold_s = 0.1;  // [s] hold at rest after a controlled stop, then disable
+};
+
+// drive: what the drive is programmed with (the emulator plays the drive with these).
+struct DriveParams {
+  // Actuator frames the drive may miss in a row before it removes the force on its own.
+  int command_timeout_cycles = 3;
 };
 
 struct LearningThreadParams {
@@ -64,6 +94,9 @@ struct ControllerConfig {
   // "<file>:<line>:<col>" of the feedback section, so that later checks against a plant
   // (check_loop_stable) can point at it.
   std::string feedback_location;
+  // "<file>:<line>:<col>" of limits.position (or of the file when the key was not given), so
+  // that the travel check of a profile (check_profile_travel) can point at it.
+  std::string limits_location;
   // run: {plant, profile} — the plant the embedded emulator runs (can.interface: virtual) and
   // the profile the daemon plays when the command line names none. Resolved against the
   // config file's folder; empty when not given.
@@ -80,6 +113,9 @@ struct ControllerConfig {
   ActuatorParams actuator;
   SafetyParams safety;
   LimitsParams limits;
+  StartParams start;
+  StopParams stop;
+  DriveParams drive;
 };
 
 }  // namespace stagectl

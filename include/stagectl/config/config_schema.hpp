@@ -58,19 +58,70 @@ void visit_fields(A& a, P& p) {
            p.newton_per_count, schema::positive());
 }
 
+inline constexpr std::array<std::string_view, 2> kLearningDivergenceWords = {"freeze", "stop"};
+
 template <class A, schema::Is<SafetyParams> P>
 void visit_fields(A& a, P& p) {
+  // Cycle counts: at least one frame; 10⁶ (100 s at 10 kHz) only guards against typos.
+  constexpr schema::IntRange kCycles{1, 1000000};
   a.integer({"encoder_timeout_cycles", "cycles", "missing encoder frames before the trip"},
-            p.encoder_timeout_cycles, schema::IntRange{1, 1000000});
-  a.number({"following_error_limit", "m", "|e| above this trips"}, p.following_error_limit,
-           schema::positive());
-  a.number({"auto_clear_s", "s", "a latched fault clears after this; 0: stays latched"},
-           p.auto_clear_s, schema::nonnegative());
+            p.encoder_timeout_cycles, kCycles);
+  a.number({"following_error_limit", "m", "|e| above this trips (category 0: force off)"},
+           p.following_error_limit, schema::positive());
+  a.number({"following_error_warning", "m",
+            "|e| above this starts a controlled stop (category 1); 0: off", false,
+            "< following_error_limit when > 0"},
+           p.following_error_warning, schema::nonnegative());
+  a.integer({"enable_confirm_cycles", "cycles",
+             "the drive must report enabled within this many frames after enable"},
+            p.enable_confirm_cycles, kCycles);
+  a.integer({"disable_confirm_cycles", "cycles",
+             "the drive must report disabled within this many frames after disable"},
+            p.disable_confirm_cycles, kCycles);
+  a.integer({"max_consecutive_overruns", "cycles",
+             "loop.clock timer: this many overrun periods in a row trip"},
+            p.max_consecutive_overruns, kCycles);
+  // More than 1000 periods is no longer a freshness test; the bound guards typos.
+  a.number({"max_frame_age_periods", "periods",
+            "loop.clock timer: an encoder frame older than this many periods is stale"},
+           p.max_frame_age_periods, schema::above_upto(0.0, 1000.0));
+  // An hour without the peer is a dead setup; the bound guards typos.
+  a.number({"peer_timeout_s", "s",
+            "loop.clock encoder (lockstep): no frame from the peer for this long trips"},
+           p.peer_timeout_s, schema::above_upto(0.0, 3600.0));
+  a.choice({"on_learning_divergence", "",
+            "freeze: the learner freezes θ and the axis moves on; stop: also a controlled stop"},
+           p.on_learning_divergence, kLearningDivergenceWords);
 }
 
 template <class A, schema::Is<LimitsParams> P>
 void visit_fields(A& a, P& p) {
   a.custom({"position", "m", "travel [min, max], min < max"}, p, schema::Custom::kInterval);
+}
+
+inline constexpr std::array<std::string_view, 2> kEnableWords = {"command", "on_start"};
+
+template <class A, schema::Is<StartParams> P>
+void visit_fields(A& a, P& p) {
+  a.choice({"enable", "",
+            "command: the drive stays disabled until the enable command; on_start: enabled at "
+            "start"},
+           p.enable, kEnableWords);
+}
+
+template <class A, schema::Is<StopParams> P>
+void visit_fields(A& a, P& p) {
+  // A hold of more than a minute is a typo: the drive would stand energised doing nothing.
+  a.number({"hold_s", "s", "hold at rest after a controlled stop, then disable"}, p.hold_s,
+           schema::closed(0.0, 60.0));
+}
+
+template <class A, schema::Is<DriveParams> P>
+void visit_fields(A& a, P& p) {
+  // As the safety cycle counts: at least one frame, 10⁶ guards typos.
+  a.integer({"command_timeout_cycles", "cycles",
+             "actuator frames the drive may miss in a row before it removes the force itself"},
+            p.command_timeout_cycles, schema::IntRange{1, 1000000});
 }
 
 template <class A, schema::Is<LearningThreadParams> P>
@@ -121,6 +172,9 @@ void visit_fields(A& a, P& p) {
   a.section({"actuator", "", "actuator scaling"}, p.actuator);
   a.section({"safety", "", "trips"}, p.safety);
   a.section({"limits", "", "travel"}, p.limits);
+  a.section({"start", "", "how the drive gets enabled"}, p.start);
+  a.section({"stop", "", "the controlled (category 1) stop"}, p.stop);
+  a.section({"drive", "", "what the drive is programmed with (the emulator plays it)"}, p.drive);
   RunSection<std::remove_reference_t<decltype((p.run_plant))>> run{p.run_plant, p.run_profile};
   a.section({"run", "", "files the daemon runs when the command line names none"}, run);
 }

@@ -4,6 +4,8 @@
 //   stagectl sim          --config C.yaml --plant P.yaml --profile PROFILE.yaml [--trace out.csv]
 //                         [--json] [--no-learning] [--theta-optimal]
 //                         [--estimator window|lowpass] [--duration S] [--trace-decimation N]
+//                         (refuses a profile whose targets or controlled stops leave
+//                         limits.position)
 //   stagectl check-config FILE
 //   stagectl [COMMAND] --help, stagectl --version
 // Exit status: 0 success, 1 unstable loop (analyze) or warnings only (check-config), 2 bad
@@ -30,6 +32,7 @@
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/summary_json.hpp"
+#include "stagectl/io/travel_check.hpp"
 #include "stagectl/os/logging.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "stagectl/trajectory/planner.hpp"
@@ -177,6 +180,8 @@ int cmd_sim(const SimArgs& args) {
   const PlantParams plant = load_plant_config(args.plant);
   check_loop_stable(config, plant, args.plant);
   const ProfileSpec profile = load_profile(args.profile);
+  // The same refusal as the daemon's: a target or a controlled stop outside limits.position.
+  check_profile_travel(config, SetpointSchedule(profile, config.trajectory), args.profile);
   if (args.estimator == "window") {
     config.learning.estimator = EstimatorKind::kWindow;
   } else if (args.estimator == "lowpass") {
