@@ -33,8 +33,10 @@ struct TravelViolation {
 // A move is inside the limits when its start, its target and the rest position of a
 // controlled stop (StopProfile::plan from its set-point state, with stop_bounds) begun at any
 // time during the move lie within [min, max]. Reports the start, else the target, else the
-// stop that comes to rest farthest beyond the limits (its position found to ~1e-12 m, see
-// travel.cpp). Allocation-free.
+// stop that comes to rest farthest along the move, if that is outside (its position found to
+// within 1e-9 m, see travel.cpp). Allocation-free; it plans a few hundred stops (~0.15 ms of
+// CPU for a move of config/three-body.yaml), so a loop at 10 kHz must not run it within one
+// cycle.
 std::optional<TravelViolation> check_move_travel(const Move& move, const MotionBounds& stop_bounds,
                                                  const TravelLimits& limits) noexcept;
 
@@ -44,8 +46,9 @@ std::optional<TravelViolation> check_schedule_travel(const SetpointSchedule& sch
                                                      const TravelLimits& limits);
 
 // Where stops begun during the move come to rest: farthest along the move's direction (the
-// peak, refined) and nearest (the least, on the grid alone: a stop never comes to rest behind
-// the position it began at, so this is the start up to rounding). Exposed for the tests;
+// peak, refined) and nearest (the least, on the grid alone: from a state of a planned move a
+// stop never comes to rest behind the position it began at, so this is the start up to
+// rounding; it is checked as a guard). Exposed for the tests;
 // check_move_travel uses it. Allocation-free.
 struct StopRestExtent {
   double farthest_time = 0.0;  // [s] since the move began
