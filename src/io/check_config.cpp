@@ -1,5 +1,6 @@
 // `stagectl check-config FILE` (check_config.hpp): load, cross-check, construct every
-// component, then the warnings a motion-control engineer wants to see before a run.
+// component, check run.profile against the travel, then the warnings a motion-control
+// engineer wants to see before a run.
 
 #include "stagectl/io/check_config.hpp"
 
@@ -13,6 +14,7 @@
 #include "stagectl/control/safety.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/travel_check.hpp"
 #include "stagectl/learning/learner.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/codec.hpp"
@@ -142,6 +144,11 @@ ConfigCheckReport check_config_file(const std::string& path) {
       report.diagnostics.push_back(
           {ConfigDiagnostic::Severity::kError, config.source + ": (construction): " + e.what()});
       return report;
+    }
+    // The daemon refuses a profile that leaves the travel (or whose stops do) at start.
+    if (profile) {
+      check_profile_travel(config, SetpointSchedule(*profile, config.trajectory),
+                           config.run_profile);
     }
     Warner w{report, ctx};
     add_warnings(w, config, plant);
