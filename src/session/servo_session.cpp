@@ -34,7 +34,9 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
   m.hold_cycles = static_cast<std::int64_t>(std::llround(config.stop.hold_s * config.loop.rate_hz));
   m.enable_confirm_cycles = config.safety.enable_confirm_cycles;
   m.disable_confirm_cycles = config.safety.disable_confirm_cycles;
-  m.start_tolerance = 0.5 / config.encoder.counts_per_meter;
+  // Never below half an encoder count: closer than that the encoder cannot tell.
+  m.start_tolerance =
+      std::max(config.start.position_tolerance, 0.5 / config.encoder.counts_per_meter);
   m.start_position = schedule.start_position();
   m.end_cycle = options.end_cycle;
   m.has_profile = options.has_profile;

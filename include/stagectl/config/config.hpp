@@ -71,6 +71,10 @@ struct StartParams {
   // kOnStart: the daemon enables it at start (the demo and the lockstep profile runs).
   enum class Enable { kCommand, kOnStart };
   Enable enable = Enable::kCommand;
+  // At enable the stage counts as at the profile's start within this distance, and the
+  // profile begins at once (the reference steps by at most this much, a measurement-noise
+  // level); farther away an approach move brings it there from where it is.
+  double position_tolerance = 1.0e-7;  // [m]
 };
 
 // stop: the controlled (category 1) stop.

@@ -107,6 +107,10 @@ void visit_fields(A& a, P& p) {
             "command: the drive stays disabled until the enable command; on_start: enabled at "
             "start"},
            p.enable, kEnableWords);
+  // Up to 1 mm (the default following-error limit): beyond that a "tolerance" is a jump.
+  a.number({"position_tolerance", "m",
+            "at the profile's start within this: no approach move (a noise-level step)"},
+           p.position_tolerance, schema::closed(0.0, 1.0e-3));
 }
 
 template <class A, schema::Is<StopParams> P>

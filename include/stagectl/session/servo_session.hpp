@@ -60,8 +60,8 @@ struct MachineSettings {
   std::int64_t hold_cycles = 0;     // stop.hold_s in cycles
   int enable_confirm_cycles = 20;   // safety.enable_confirm_cycles
   int disable_confirm_cycles = 20;  // safety.disable_confirm_cycles
-  // The stage is "at the profile's start" within half an encoder count: closer than that the
-  // encoder cannot tell, farther the profile begins with an approach move.
+  // The stage is "at the profile's start" within start.position_tolerance (at least half an
+  // encoder count); farther, the profile begins with an approach move.
   double start_tolerance = 0.0;
   double start_position = 0.0;  // the profile's start [m]
   std::int64_t end_cycle = 0;   // SessionOptions::end_cycle
