@@ -15,6 +15,7 @@
 #include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/config/derived.hpp"
 #include "stagectl/io/summary_json.hpp"
+#include "stagectl/io/travel_check.hpp"
 #include "stagectl/os/signals.hpp"
 
 namespace stagectl {
@@ -64,6 +65,10 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     d.session =
         std::make_unique<ServoSession>(config, d.options.profile.value_or(ProfileSpec{}), so);
   }
+  // Every target and every controlled stop begun during a move inside limits.position.
+  if (d.options.profile) {
+    check_profile_travel(config, d.session->schedule(), d.options.profile_source);
+  }
   d.commands = std::make_unique<SpscRing<LoopCommand>>(64);
   d.ring = std::make_unique<SpscRing<RtSample>>(
       static_cast<std::size_t>(config.learning_thread.ring_capacity));
@@ -85,6 +90,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     es.fault_after_cycles = d.options.emulator_fault_after_cycles;
     es.fault = d.options.emulator_fault;
     es.resend_timeout_s = d.options.emulator_resend_timeout_s;
+    es.command_timeout_cycles = config.drive.command_timeout_cycles;
     if (d.options.pace_emulator_by_learner) {
       es.pace_consumed = &d.worker->consumed();
       es.pace_produced = &d.stats->learning_samples;
@@ -220,9 +226,37 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   };
   const double periods_per_ping =
       std::chrono::duration<double>(ping_every).count() * config.loop.rate_hz;
+  std::uint32_t seen_hups = hup_count();
+  bool escalated_divergence = false;
+  // The learning thread stalls when it consumes nothing for this long while the loop produces:
+  // learning then stops with that cause and the loop runs on the last θ.
+  constexpr auto kLearningStall = std::chrono::seconds(2);
+  std::uint64_t last_consumed = 0;
+  auto consumed_since = std::chrono::steady_clock::now();
+  bool stall_reported = false;
   while (!rt_done.load(std::memory_order_acquire)) {
     std::this_thread::sleep_for(poll);
     const auto now = std::chrono::steady_clock::now();
+    if (const std::uint32_t hups = hup_count(); hups != seen_hups) {
+      seen_hups = hups;
+      spdlog::warn("SIGHUP: ignored (live retuning does not exist yet); the loop runs on");
+    }
+    if (!escalated_divergence && d.worker->diverged() &&
+        config.safety.on_learning_divergence == SafetyParams::LearningDivergence::kStop) {
+      escalated_divergence = true;
+      d.loop->request_fault(SafetyCause::kLearningDiverged);  // category 1: a controlled stop
+    }
+    const std::uint64_t consumed = d.worker->consumed().load(std::memory_order_acquire);
+    const std::uint64_t produced = d.stats->learning_samples.load(std::memory_order_acquire);
+    if (consumed != last_consumed || produced == consumed) {
+      last_consumed = consumed;
+      consumed_since = now;
+    } else if (!stall_reported && now - consumed_since > kLearningStall) {
+      stall_reported = true;
+      d.worker->request_freeze("the learning thread stalled (nothing consumed for 2 s)");
+      spdlog::error("learning thread stalled: {} samples waiting; learning stops, the loop runs on",
+                    produced - consumed);
+    }
     if (watchdog && now - last_ping >= ping_every) {
       const RtCounters c = d.stats->counters();
       const std::uint64_t fresh = c.fresh_cycles - last_judged.fresh_cycles;
@@ -275,6 +309,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.histograms = s.histograms();
   summary.encoder_frames = d.loop->classifier().counters();
   summary.transport = d.transport->counters();
+  summary.link_state = d.transport->rt_link_state();
   summary.final_position = d.loop->last_measured_position();
   summary.safe_state = loop_side.safety().latched();
   summary.safety_cause = loop_side.safety().last_trip().cause;
@@ -290,6 +325,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.ring_overflows = d.ring->overflows();
   summary.learner_lag = d.worker->lag();
   summary.learning_events = learning.events();
+  summary.hup_signals = hup_count();
+  if (auto fault = d.worker->fault()) summary.learning_fault = *fault;
   summary.metrics = learning.metrics();
   if (d.emulator_runner) {
     summary.emulator = d.emulator_runner->counters();
@@ -318,6 +355,9 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   learning["ring_overflows"] = s.ring_overflows;
   learning["max_lag_cycles"] = s.learner_lag.max_cycles;
   learning["mean_lag_cycles"] = s.learner_lag.mean_cycles;
+  learning["fault"] = s.learning_fault.empty() ? nlohmann::ordered_json()
+                                               : nlohmann::ordered_json(s.learning_fault);
+  j["sighup_ignored"] = s.hup_signals;
 
   nlohmann::ordered_json& loop = j["loop"] = nlohmann::ordered_json::object();
   s.loop.visit([&](const char* key, std::uint64_t value) { loop[key] = value; });
@@ -327,27 +367,12 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
                           {"p50", h.summary.p50},     {"p99", h.summary.p99},
                           {"p999", h.summary.p999},   {"max", h.summary.max}};
   }
-  const FrameCounters& f = s.encoder_frames;
-  const TransportCounters& t = s.transport;
-  j["frames"] = {{"encoder",
-                  {{"ok", f.ok},
-                   {"wrong_length", f.wrong_length},
-                   {"wrong_flags", f.wrong_flags},
-                   {"reserved_bits", f.reserved_bits},
-                   {"sequence_jump", f.sequence_jump},
-                   {"duplicate", f.duplicate},
-                   {"other_id", f.other_id}}},
-                 {"transport",
-                  {{"tx_frames", t.tx_frames},
-                   {"tx_queue_full", t.tx_queue_full},
-                   {"tx_errors", t.tx_errors},
-                   {"rx_frames", t.rx_frames},
-                   {"rx_errors", t.rx_errors},
-                   {"rx_dropped", t.rx_dropped},
-                   {"error_frames", t.error_frames},
-                   {"bus_off", t.bus_off},
-                   {"error_passive", t.error_passive},
-                   {"controller_problems", t.controller_problems}}}};
+  nlohmann::ordered_json& frames = j["frames"] = nlohmann::ordered_json::object();
+  nlohmann::ordered_json& encoder = frames["encoder"] = nlohmann::ordered_json::object();
+  s.encoder_frames.visit([&](const char* key, std::uint64_t value) { encoder[key] = value; });
+  nlohmann::ordered_json& transport = frames["transport"] = nlohmann::ordered_json::object();
+  s.transport.visit([&](const char* key, const auto& value) { transport[key] = value; });
+  transport["link_state"] = link_state_name(s.link_state);
   j["safety"] = {{"state", s.safe_state ? "safe" : "operational"},
                  {"cause", safety_cause_name(s.safety_cause)},
                  {"trips", s.safety_trips},

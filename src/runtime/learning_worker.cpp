@@ -54,11 +54,17 @@ void LearningWorker::follow_safety() {
 }
 
 void LearningWorker::process(const RtSample& sample) {
+  if (const char* cause = freeze_request_.load(std::memory_order_acquire)) {
+    record_fault("supervisor", sample.cycle, cause);
+  }
   if (!faulted_.load(std::memory_order_relaxed)) {
     try {
       if (step_hook_) step_hook_(sample);
       // The daemon has no true position: its metrics record the measured error.
       if (learning_.consume(sample, sample.learning.error)) theta_.publish(learning_.published());
+      if (learning_.learner_status().last_event == LearnerEvent::kFrozenDivergence) {
+        diverged_.store(true, std::memory_order_release);
+      }
     } catch (const std::exception& e) {
       record_fault("learning step", sample.cycle, e.what());
     } catch (...) {

@@ -87,7 +87,7 @@ void RtLoop::rt_send_actuator(double force, bool enable) noexcept {
   ++consecutive_tx_failures_;
   if (status == TxStatus::kQueueFull) {
     stats_.tx_queue_full.fetch_add(1, std::memory_order_relaxed);
-  } else {
+  } else {  // kError, kNetDown, kNoDevice
     stats_.tx_errors.fetch_add(1, std::memory_order_relaxed);
   }
 }

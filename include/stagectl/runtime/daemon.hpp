@@ -36,7 +36,8 @@ namespace stagectl {
 
 struct DaemonOptions {
   ControllerConfig config;
-  std::optional<ProfileSpec> profile;  // none: hold the start position until stopped
+  std::optional<ProfileSpec> profile;  // none: hold where the stage is once enabled
+  std::string profile_source;          // the profile's file (for travel-limit errors)
   std::optional<PlantParams> plant;    // required for can.interface: virtual
   // Cycles after the profile's end before the daemon exits (the tail `stagectl sim` runs).
   double tail_s = 0.05;
@@ -70,6 +71,7 @@ struct DaemonSummary {
   std::vector<HistogramReport> histograms;
   FrameCounters encoder_frames{};
   TransportCounters transport{};
+  LinkState link_state = LinkState::kOk;
   bool safe_state = false;
   SafetyCause safety_cause = SafetyCause::kNone;  // the last trip's cause
   // Where the last controlled stop began and where its set-point came to rest [m], and where

@@ -56,6 +56,14 @@ class LearningWorker {
 
   // True once the learning side threw; any thread.
   bool faulted() const noexcept { return faulted_.load(std::memory_order_acquire); }
+  // The learner froze itself on divergence (LearnerEvent::kFrozenDivergence); any thread.
+  bool diverged() const noexcept { return diverged_.load(std::memory_order_acquire); }
+  // Any thread (the supervisor, when the worker stalls): learning stops for the rest of the run
+  // with this cause, as after an exception; the worker records it at its next step. `cause`
+  // must outlive the worker (a string literal).
+  void request_freeze(const char* cause) noexcept {
+    freeze_request_.store(cause, std::memory_order_release);
+  }
   // The cause ("<what> at cycle <k>: <exception text>"), once faulted(); nullopt before.
   // Any thread: the text is written once, before faulted() turns true (release/acquire).
   std::optional<std::string> fault() const;
@@ -82,6 +90,8 @@ class LearningWorker {
   TripleBuffer<Theta>& theta_;
   const RtStats& rt_stats_;
   std::atomic<std::uint64_t> consumed_{0};
+  std::atomic<bool> diverged_{false};
+  std::atomic<const char*> freeze_request_{nullptr};
   LearningLag lag_;
   std::uint64_t processed_ = 0;  // samples popped (the lag mean's count)
   std::function<void(const RtSample&)> step_hook_;

@@ -115,8 +115,10 @@ int main(int argc, char** argv) {
     // The command line wins over the config's run: section.
     if (!profile_path.empty()) {
       options.profile = load_profile(profile_path);
+      options.profile_source = profile_path;
     } else if (!options.config.run_profile.empty()) {
       options.profile = load_profile(options.config.run_profile);
+      options.profile_source = options.config.run_profile;
     }
     if (plant_path.empty() && !options.config.run_plant.empty() &&
         options.config.can.interface == "virtual") {
