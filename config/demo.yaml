@@ -27,10 +27,12 @@ learning:
 can: {interface: virtual, fd: true, node_id: 1}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
-# The encoder timeout counts periods of wall-clock time. A shared desktop without real-time
-# priority can stall for tens of milliseconds: 1000 cycles (0.1 s) keeps the demo from
-# tripping on such a hiccup. A stage controller PC with SCHED_FIFO uses the default of 3.
-safety: {encoder_timeout_cycles: 1000, following_error_limit: 1.0e-3}
+# Lockstep runs in the drive's time: the encoder timeout counts samples the drive sent and the
+# loop never got (the default 3), so a host stall is not a fault. A drive that falls silent is
+# peer_lost after peer_timeout_s of the loop's own running time (its stalls restart the count):
+# 2 s, because on a shared desktop without real-time priority the emulator thread alone can be
+# descheduled for a long time while the loop thread runs.
+safety: {following_error_limit: 1.0e-3, peer_timeout_s: 2.0}
 # The demo enables the drive itself at start, so that it plays its profile without an operator;
 # a service config leaves the default `enable: command` (disabled until the enable command).
 start: {enable: on_start}

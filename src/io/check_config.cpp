@@ -79,6 +79,16 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
 
 void add_warnings(Warner& w, const ControllerConfig& config,
                   const std::optional<PlantParams>& plant) {
+  // A drive on a real bus that enables itself at every start re-energises after a restart by
+  // systemd: only an operator's command should. The in-process bus and vcan are test set-ups.
+  const std::string& interface = config.can.interface;
+  if (config.start.enable == StartParams::Enable::kOnStart && interface != "virtual" &&
+      interface.rfind("vcan", 0) != 0) {
+    warn(w, "start.enable",
+         "is on_start with can.interface " + interface +
+             ": the drive is enabled at every start, a restart included; a service uses "
+             "command (the default)");
+  }
   const LearningParams& l = config.learning;
   if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
       config.run_profile.empty()) {
