@@ -78,6 +78,16 @@ std::string sim_summary_json(const SimResult& r, const ControllerConfig& config,
                     r.learning_stats, r.learning_events);
   learning["converged_s"] = r.converged_s >= 0 ? nlohmann::ordered_json(r.converged_s) : nullptr;
   j["saturated_samples"] = r.saturated_samples;
+  // As the daemon's: the run ends at the profile's end or at a fault, which stops it.
+  j["stop_reason"] = run_end_name(r.run_end);
+  j["safety"] = {{"state", r.fault.cause == SafetyCause::kNone ? "operational" : "safe"},
+                 {"cause", safety_cause_name(r.fault.cause)},
+                 {"trip_cycle", r.fault.cycle},
+                 {"trip_value", r.fault.value},
+                 {"trip_value_unit", safety_cause_unit(r.fault.cause)},
+                 {"category", static_cast<int>(stop_category(r.fault.cause))}};
+  j["approach_cycles"] = r.approach_cycles;
+  j["plant"] = {{"end_stop_hits", r.end_stop_hits}};
   return j.dump(2);
 }
 

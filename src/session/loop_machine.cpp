@@ -65,19 +65,20 @@ bool powered(MachineState state) noexcept {
 
 }  // namespace
 
-void SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
+bool SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
+  if (!(y >= machine_.travel_min && y <= machine_.travel_max)) return false;
   state_ = MachineState::kEnabled;
   servo_.reset();  // the integrator and filters start from rest: no stored force
   hold_position_ = y;
   status_mismatch_ = 0;
   source_ = Source::kHold;
-  if (!machine_.has_profile || profile_started_) return;  // a profile plays once per run
+  if (!machine_.has_profile || profile_started_) return true;  // a profile plays once per run
   profile_started_ = true;
   const double distance = machine_.start_position - y;
   if (std::fabs(distance) <= machine_.start_tolerance) {
     source_ = Source::kProfile;
     profile_k0_ = k;
-    return;
+    return true;
   }
   // Bumpless: the reference starts where the stage is and an approach move brings it to the
   // profile's start within the planner's bounds (validated at construction, so plan() does
@@ -85,6 +86,7 @@ void SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
   approach_ = Move::plan(y, distance, machine_.stop_bounds);
   approach_k0_ = k;
   source_ = Source::kApproach;
+  return true;
 }
 
 void SessionLoop::rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept {
@@ -180,7 +182,10 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
   }
   if (pending_enable_ && in.fresh && state_ == MachineState::kDisabled) {
     pending_enable_ = false;
-    rt_begin_enable(k, in.measured_position);
+    if (!rt_begin_enable(k, in.measured_position)) {
+      out.command_refused = true;  // outside the travel: nothing moves
+      ++refused_commands_;
+    }
   }
   // The end of a finite profile: stop (from rest, so at once), hold, disable, finish.
   if (state_ == MachineState::kEnabled && source_ == Source::kProfile && machine_.end_cycle > 0 &&

@@ -38,6 +38,8 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
   m.start_tolerance =
       std::max(config.start.position_tolerance, 0.5 / config.encoder.counts_per_meter);
   m.start_position = schedule.start_position();
+  m.travel_min = config.limits.position_min;
+  m.travel_max = config.limits.position_max;
   m.end_cycle = options.end_cycle;
   m.has_profile = options.has_profile;
   return m;

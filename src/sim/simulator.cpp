@@ -87,6 +87,8 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
     input.fresh = true;
     input.measured_position = measured;
     input.status = drive_enabled ? EncoderStatus::kDriveEnabled : std::uint8_t{0};
+    // An end stop is the drive's limit switch: its fault bit, as the emulator reports it.
+    if (plant.at_end_stop()) input.status |= EncoderStatus::kDriveFault;
     if (k == 0) input.command = LoopCommand::kEnable;  // the run is commanded at its start
     const LoopOutput out = loop.rt_step(input);
     const ServoCycle& cycle = out.cycle;
@@ -120,6 +122,7 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
   result.run_end = loop.safety().latched() ? RunEnd::kFault : RunEnd::kProfileDone;
   result.fault = loop.safety().latched() ? loop.safety().latch() : SafetyLatch{};
   result.approach_cycles = std::max<std::int64_t>(0, loop.profile_begin_cycle());
+  result.end_stop_hits = plant.end_stop_hits();
   result.simulated_s = static_cast<double>(run_samples) * ts;
   result.samples = static_cast<double>(run_samples);
   result.metrics = learning.metrics();

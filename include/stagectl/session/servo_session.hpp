@@ -64,6 +64,10 @@ struct MachineSettings {
   // encoder count); farther, the profile begins with an approach move.
   double start_tolerance = 0.0;
   double start_position = 0.0;  // the profile's start [m]
+  // limits.position: an enable with the stage outside it is refused (the approach would be a
+  // move from outside the travel; the profile itself was checked at load).
+  double travel_min = -0.5;
+  double travel_max = 0.5;
   std::int64_t end_cycle = 0;   // SessionOptions::end_cycle
   bool has_profile = true;
 };
@@ -160,7 +164,7 @@ class SessionLoop {
 
  private:
   enum class Source : std::uint8_t { kHold, kApproach, kProfile, kStop };
-  void rt_begin_enable(std::int64_t k, double y) noexcept;
+  bool rt_begin_enable(std::int64_t k, double y) noexcept;
   void rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept;
   bool rt_apply_command(const LoopInput& input, LoopOutput& out) noexcept;
   ServoCycle rt_closed_cycle(std::int64_t k, double y) noexcept;

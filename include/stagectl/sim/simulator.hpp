@@ -66,6 +66,7 @@ struct SimResult {
   RunEnd run_end = RunEnd::kNone;
   SafetyLatch fault{};  // the first fault (cause kNone: none)
   std::int64_t approach_cycles = 0;  // cycles of the approach move before the profile began
+  std::uint64_t end_stop_hits = 0;   // the plant's end stops (plant travel) were hit
 };
 
 // Runs one closed-loop simulation. Throws std::invalid_argument on inconsistent inputs.
