@@ -123,6 +123,7 @@ int main(int argc, char** argv) {
       settings.fd = c.can.fd;
       settings.scaling = FrameScaling{c.encoder.counts_per_meter, c.actuator.newton_per_count};
       sample_rate_hz = c.loop.rate_hz;
+      settings.command_timeout_cycles = c.drive.command_timeout_cycles;
       if (c.can.interface != "virtual") config_interface = c.can.interface;
     }
     if (interface_opt->count() == 0 && !config_interface.empty()) interface = config_interface;
