@@ -66,7 +66,6 @@ void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
   timer_.start(next_grid_deadline(monotonic_ns() + settings_.period_ns, settings_.period_ns, 0));
   const std::int64_t now = monotonic_ns();
-  peer_heard_ns_ = now;
   last_active_ns_ = now;
   stats_.running.store(true, std::memory_order_relaxed);
 }
@@ -103,7 +102,7 @@ RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
   int lost = 0;
   if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump ||
       kind == FrameKind::kDuplicate) {
-    peer_heard_ns_ = monotonic_ns();
+    peer_heard_ = true;
   }
   if (kind == FrameKind::kSequenceJump && have_first_) {
     lost = static_cast<int>(static_cast<Sequence>(message.sequence - last_used_sequence_)) - 1;
@@ -152,21 +151,20 @@ bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
 // silent for peer_timeout_s of the loop's own running time is peer_lost.
 bool RtLoop::rt_cycle_encoder_clock() noexcept {
   constexpr std::int64_t kWaitSliceNs = 20'000'000;  // latency of the stop flag and commands
-  const std::int64_t before = monotonic_ns();
-  // The loop was not running between its last cycle and now (descheduled, SIGSTOP): the
-  // peer had no chance to be heard either, so its silence starts again.
+  // Longer than this, the loop itself was not running (descheduled, SIGSTOP): between its
+  // cycles, or past the deadline of its wait. That time is left out of the peer's silence (the
+  // peer had no chance to be heard), the rest of the time adds up.
   constexpr std::int64_t kStallNs = 10'000'000;
-  if (before - last_active_ns_ > kStallNs) {
-    stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
-    peer_heard_ns_ = before;
-  }
+  const std::int64_t before = monotonic_ns();
+  std::int64_t stalled = std::max<std::int64_t>(0, before - last_active_ns_ - kStallNs);
   const std::int64_t deadline = before + kWaitSliceNs;
   const bool fresh = rt_wait_frame(deadline, false);
   const std::int64_t start = monotonic_ns();
-  if (!fresh && start - deadline > kStallNs) {
-    stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
-    peer_heard_ns_ = start;
-  }
+  if (!fresh) stalled += std::max<std::int64_t>(0, start - deadline - kStallNs);
+  if (stalled > 0) stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
+  peer_silent_ns_ += std::max<std::int64_t>(0, start - last_active_ns_ - stalled);
+  if (peer_heard_) peer_silent_ns_ = 0;  // a valid frame from the drive during this wait
+  peer_heard_ = false;
   LoopInput input;
   input.fresh = fresh;
   input.missed_cycles = 0;  // counted in the drive's samples (lost_samples), not in wall time
@@ -181,9 +179,9 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
       stats_.wake_latency_ns.record(static_cast<double>(start - encoder_rx_ns_));
     }
   } else if (have_first_ && settings_.peer_timeout_ns > 0 &&
-             start - peer_heard_ns_ >= settings_.peer_timeout_ns) {
+             peer_silent_ns_ >= settings_.peer_timeout_ns) {
     input.shell_fault = SafetyCause::kPeerLost;
-    input.shell_fault_value = static_cast<double>(start - peer_heard_ns_) * 1e-9;
+    input.shell_fault_value = static_cast<double>(peer_silent_ns_) * 1e-9;
   }
   input.cycle = k_;
   const bool more = rt_control(input, start);

@@ -215,7 +215,8 @@ class RtLoop {
   std::int64_t last_fresh_tick_ = 0;
   int consecutive_overruns_ = 0;
   // Encoder clock: when the peer was last heard of, and when the loop last ran (stalls).
-  std::int64_t peer_heard_ns_ = 0;
+  std::int64_t peer_silent_ns_ = 0;  // the loop's running time since the drive was last heard
+  bool peer_heard_ = false;          // a valid frame arrived in the current wait
   std::int64_t last_active_ns_ = 0;
   int consecutive_tx_failures_ = 0;
   LinkState link_state_ = LinkState::kOk;
