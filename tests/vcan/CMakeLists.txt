@@ -20,11 +20,15 @@ endif()
 
 # stagectld and stagectl-emu as separate processes over vcan0, in lockstep.
 # learning: ≥ 20 s of simulated moves, θ and errors against `stagectl sim`; emulator_killed:
-# safe state within encoder_timeout_cycles; garbage: cansend/cangen frames counted and
-# ignored; sigterm: candump's last actuator frame has enable = 0 and zero force.
+# peer_lost after safety.peer_timeout_s, the finite run ends in a fault (exit 3); garbage:
+# cansend/cangen frames counted and ignored; sigterm: a controlled stop, candump's last
+# actuator frame has enable = 0 and zero force; stop_at_speed: SIGTERM at 1 m/s, the stop's
+# begin velocity, rest position and the stage there; drive_watchdog: a SIGKILLed daemon, the
+# drive disables itself after --command-timeout-cycles; fault_exit: a drive fault disables in
+# the detection cycle and ends the run (exit 3).
 # The learning test is the long one (UML delivers frames on its 1 ms tick: ~8 min here).
 if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
-  foreach(t learning emulator_killed garbage sigterm)
+  foreach(t learning emulator_killed garbage sigterm stop_at_speed drive_watchdog fault_exit)
     add_test(NAME vcan_daemon_${t}
              COMMAND ${STAGECTL_UML_RUN} --timeout 2400 --
                      ${CMAKE_CURRENT_SOURCE_DIR}/test_daemon_${t}.sh $<TARGET_FILE:stagectld>

@@ -1,48 +1,72 @@
 #!/usr/bin/env bash
-# vcan test: the emulator is killed (SIGKILL) mid-move; the daemon enters the safe
-# state after exactly encoder_timeout_cycles missed cycles, keeps running (disable frames every
-# period) and reports the cause.
+# vcan test: the emulator is killed (SIGKILL) mid-move. In lockstep the drive is the clock, so
+# the loop's sample count stops; the silent peer is peer_lost after safety.peer_timeout_s of
+# the loop's own running time, a category-0 fault (force off at once), and the finite run then
+# ends there: stop_reason "fault", exit status 3.
 # Usage: test_daemon_emulator_killed.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 source "$here/daemon_lib.sh"
 
 start_emu
+# A finite run: the profile's 60 moves take ~7 s of simulated time, far more than the loop
+# gets through before the kill (UML: a few hundred cycles per second).
 "$stagectld" --config "$config" --profile "$source_dir/config/profiles/three-body.yaml" \
-  --run-forever >"$work/daemon.json" 2>"$work/daemon.log" &
+  >"$work/daemon.json" 2>"$work/daemon.log" &
 daemon_pid=$!
 pids+=("$daemon_pid")
-# Mid-move: the first move starts at t = 0 and lasts ~100 ms (1000 cycles). Under User-Mode
-# Linux lockstep runs at only ~200 cycles/s (frames are delivered on the 1 ms tick).
+# Mid-move: the first move starts at t = 0 and lasts ~100 ms (1000 cycles).
 sleep 3
+kill -0 "$daemon_pid" 2>/dev/null || fail "the daemon ended before the emulator was killed"
 kill -KILL "$emu_pid"
-sleep 4 # the timeout (1000 periods = 0.1 s), then the loop keeps iterating in the safe state
-kill -0 "$daemon_pid" 2>/dev/null || fail "the daemon died with the emulator"
-kill -TERM "$daemon_pid"
-wait "$daemon_pid" || fail "stagectld exited $?"
+killed_at=$(date +%s.%N)
+# It must end by itself: peer_timeout_s, then disable_confirm_cycles + 1 loop slices of 20 ms
+# waiting for a confirmation that cannot come. 60 s is generous for a loaded UML.
+for _ in $(seq 1 600); do
+  kill -0 "$daemon_pid" 2>/dev/null || break
+  sleep 0.1
+done
+ended_at=$(date +%s.%N)
+if kill -0 "$daemon_pid" 2>/dev/null; then
+  kill -TERM "$daemon_pid"
+  fail "the daemon did not end its finite run after the peer was lost"
+fi
+set +e
+wait "$daemon_pid"
+rc=$?
+set -e
+echo "stagectld exited $rc, $(awk -v a="$killed_at" -v b="$ended_at" 'BEGIN { printf "%.1f", b - a }') s after the kill"
+((rc == 3)) || fail "stagectld exited $rc, expected 3 (a finite run ended at a fault)"
 
-python3 - "$work/daemon.json" "$timeout_cycles" <<'PY' || fail "wrong safety behaviour"
+python3 - "$work/daemon.json" "$peer_timeout_s" "$killed_at" "$ended_at" <<'PY' ||
 import json, sys
 d = json.load(open(sys.argv[1]))
-timeout = int(sys.argv[2])
+timeout = float(sys.argv[2])
+waited = float(sys.argv[4]) - float(sys.argv[3])
 ok = True
 def check(what, cond, detail):
     global ok
     print(("ok   " if cond else "FAIL ") + what + ": " + detail)
     ok = ok and cond
-check("stopped by SIGTERM", d["stop_reason"] == "stopped", d["stop_reason"])
-check("safe state", d["safety"]["state"] == "safe", d["safety"]["state"])
-check("cause", d["safety"]["cause"] == "encoder_timeout", d["safety"]["cause"])
-check("one trip", d["safety"]["trips"] == 1, str(d["safety"]["trips"]))
-# The trip comes when encoder_timeout_cycles periods have passed without a frame; the value is
-# the periods counted then (more only if the loop itself woke late: allow 10 %).
-check("within encoder_timeout_cycles", timeout <= d["safety"]["trip_value"] <= 1.1 * timeout,
-      f'{d["safety"]["trip_value"]} missed cycles')
-check("tripped on the last sample", d["safety"]["trip_cycle"] == d["last_cycle"],
-      f'{d["safety"]["trip_cycle"]} vs {d["last_cycle"]}')
-# Under UML the safe-state loop wakes on the 1 ms tick at best (~500/s seen): "kept running"
-# means it went on iterating for hundreds of periods after the trip, not a particular rate.
-check("kept running", d["loop"]["safe_cycles"] > 200, str(d["loop"]["safe_cycles"]))
+s = d["safety"]
+check("ended at the fault", d["stop_reason"] == "fault", d["stop_reason"])
+check("safe state", s["state"] == "safe", s["state"])
+check("cause", s["cause"] == "peer_lost", s["cause"])
+check("category 0", s["category"] == 0, str(s["category"]))
+check("one trip", s["trips"] == 1, str(s["trips"]))
+# The trip value is the silence the loop measured [s]: at least the timeout, and not much more
+# than one 20 ms wait slice past it (the loop checks once per slice); 1 s allows for UML
+# stalls, which restart the count rather than add to it.
+check("after peer_timeout_s", timeout <= s["trip_value"] <= timeout + 1.0,
+      f'{s["trip_value"]} {s["trip_value_unit"]} (timeout {timeout} s)')
+# The kill came within a few ms of the last frame, so the daemon cannot have ended sooner
+# than the timeout after it.
+check("not before the timeout", waited >= timeout - 0.5, f"{waited:.1f} s after the kill")
+# No frame came after the kill, so the sample count stood still: the trip is on the last one.
+check("tripped on the last sample", s["trip_cycle"] == d["last_cycle"],
+      f'{s["trip_cycle"]} vs {d["last_cycle"]}')
 check("moved before", d["loop"]["closed_cycles"] >= 10, str(d["loop"]["closed_cycles"]))
+check("no controlled stop", "stop" not in d, "a stop object" if "stop" in d else "none")
 sys.exit(0 if ok else 1)
 PY
+  fail "wrong safety behaviour"
 echo "test_daemon_emulator_killed: ok"

@@ -4,9 +4,9 @@
 # unchanged (θ and the errors agree with `stagectl sim` as in test 1, on a shorter profile).
 # Usage: test_daemon_garbage.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
-# No safety trip wanted here: under User-Mode Linux a process can stall for > 100 ms, so the
-# encoder timeout is 2 s of wall time (test_daemon_emulator_killed.sh tests the timeout).
-STAGECTL_VCAN_TIMEOUT_CYCLES=${STAGECTL_VCAN_TIMEOUT_CYCLES:-20000}
+# No safety trip wanted here. A UML stall of > 100 ms is no fault in lockstep: the encoder
+# timeout counts samples lost in the drive's sequence (none on vcan), and the silent-peer
+# timeout is daemon_lib.sh's 5 s (test_daemon_emulator_killed.sh tests it).
 source "$here/daemon_lib.sh"
 
 # Three short moves and a 2 s dwell (2.3 s simulated): lockstep under User-Mode Linux runs at
