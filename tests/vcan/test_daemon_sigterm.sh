@@ -46,8 +46,9 @@ echo "last actuator frame: $last (force $force, control $control)"
 # The moves before it were real: some frame was enabled with a nonzero force.
 enabled_force=0
 while read -r line; do
+  [[ $line == *' vcan0 201#'* ]] || continue
   q=$(payload "$line")
   [ "${q:12:2}" = 01 ] && [ "${q:0:8}" != 00000000 ] && { enabled_force=1; break; }
-done < <(grep ' vcan0 201#' "$work/candump.log")
+done <"$work/candump.log"
 ((enabled_force)) || fail "no enabled frame with a nonzero force seen"
 echo "test_daemon_sigterm: ok"

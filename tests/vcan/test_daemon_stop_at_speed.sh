@@ -23,13 +23,15 @@ YAML
 # peak velocity.
 "$stagectl" plan --config "$config" --distance "$target" --csv "$work/plan.csv" \
   >"$work/plan.json" 2>"$work/plan.log" || fail "stagectl plan failed"
-read -r v_peak p_cruise p_decel < <(python3 - "$work/plan.json" "$work/plan.csv" <<'PY'
+# (No process substitution: the UML guest has no /dev/fd.)
+cruise=$(python3 - "$work/plan.json" "$work/plan.csv" <<'PY'
 import csv, json, sys
 v_peak = json.load(open(sys.argv[1]))["peak"]["velocity_m_per_s"]
 rows = [r for r in csv.DictReader(open(sys.argv[2])) if float(r["velocity"]) >= 0.999 * v_peak]
 print(v_peak, rows[0]["position"], rows[-1]["position"])
 PY
 )
+read -r v_peak p_cruise p_decel <<<"$cruise"
 echo "planner: cruise at $v_peak m/s from $p_cruise m to $p_decel m"
 python3 -c "import sys; sys.exit(0 if abs($v_peak - 1.0) < 0.01 else 1)" ||
   fail "the move does not cruise at the trajectory's 1 m/s ($v_peak m/s)"
