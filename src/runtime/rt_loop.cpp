@@ -160,7 +160,7 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
   const std::int64_t deadline = before + kWaitSliceNs;
   const bool fresh = rt_wait_frame(deadline, false);
   const std::int64_t start = monotonic_ns();
-  if (!fresh) stalled += std::max<std::int64_t>(0, start - deadline - kStallNs);
+  stalled += std::max<std::int64_t>(0, start - deadline - kStallNs);
   if (stalled > 0) stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
   peer_silent_ns_ += std::max<std::int64_t>(0, start - last_active_ns_ - stalled);
   if (peer_heard_) peer_silent_ns_ = 0;  // a valid frame from the drive during this wait
