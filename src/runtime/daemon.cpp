@@ -121,6 +121,9 @@ bool Daemon::command(LoopCommand command) {
 const RtStats& Daemon::loop_stats() const {
   return *impl_->stats;
 }
+CanTransport& Daemon::loop_transport_for_test() {
+  return *impl_->transport;
+}
 EmulatorRunner* Daemon::emulator() {
   return impl_->emulator_runner.get();
 }

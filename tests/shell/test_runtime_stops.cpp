@@ -21,6 +21,7 @@
 #include <string>
 #include <thread>
 
+#include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/trajectory/profile.hpp"
@@ -143,9 +144,48 @@ TEST(RuntimeStops, DriveFaultBitDisablesInTheAnsweringFrame) {
   EXPECT_EQ(d.emulator->last_force_counts, 0);
 }
 
-TEST(RuntimeStops, BusOffThroughTheVirtualBus) {
-  GTEST_SKIP() << "Daemon keeps its VirtualBus in Daemon::Impl (src/runtime/daemon.cpp): no "
-                  "public way to reach inject_link_state from a test";
+// Bus-off is category 0; the recovery of the bus (restart-ms) does not re-enable anything: the
+// loop stays in the fault until the clear command, and then comes up disabled.
+TEST(RuntimeStops, BusOffTripsAndRecoveryComesBackDisabled) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile.reset();
+  o.run_forever = true;  // a service: hold where the stage is once enabled
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::uint64_t closed_after_trip = 0, closed_after_clear = 0;
+  std::uint8_t state_after_recovery = 0, state_after_clear = 0;
+  std::thread operator_thread([&] {
+    const RtStats& s = daemon.loop_stats();
+    auto wait_for = [&](auto condition) {
+      const auto t0 = std::chrono::steady_clock::now();
+      while (!condition() && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      }
+    };
+    wait_for([&] { return s.closed_cycles.load() > 500; });
+    VirtualBus::inject_link_state(daemon.loop_transport_for_test(), LinkState::kBusOff);
+    wait_for([&] { return s.safe_state.load(); });
+    closed_after_trip = s.closed_cycles.load();
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    VirtualBus::inject_link_state(daemon.loop_transport_for_test(), LinkState::kOk);  // recovered
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    state_after_recovery = s.machine_state.load();
+    daemon.command(LoopCommand::kClear);
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    state_after_clear = s.machine_state.load();
+    closed_after_clear = s.closed_cycles.load();
+    stop = true;
+  });
+  const DaemonSummary d = daemon.run(stop);
+  operator_thread.join();
+  EXPECT_EQ(d.safety_cause, SafetyCause::kBusOff);
+  EXPECT_EQ(stop_category(d.safety_cause), StopCategory::kImmediate);
+  EXPECT_EQ(static_cast<MachineState>(state_after_recovery), MachineState::kFault);
+  EXPECT_EQ(static_cast<MachineState>(state_after_clear), MachineState::kDisabled);
+  EXPECT_EQ(closed_after_clear, closed_after_trip) << "no enabled frame after the trip";
+  EXPECT_EQ(d.stop_reason, "stopped");
+  ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_FALSE(d.emulator->last_enable);
 }
 
 // The child's stall lies inside the run when the run ends after fork + 0.8 s (the parent's
@@ -200,8 +240,8 @@ TEST(RuntimeStops, AHostStallChangesNothingInVirtualLockstep) {
   ASSERT_TRUE(stalled.stall_inside) << "the run must outlast the stall: make the profile longer";
   std::printf("host stalls %llu, wall %.2f s (unstalled %.2f s)\n",
               static_cast<unsigned long long>(b.loop.host_stalls), b.wall_s, a.wall_s);
-  // host_stalls should count it, but misses a stall that falls inside the loop's frame wait
-  // and ends with a frame (src/runtime/rt_loop.cpp, rt_cycle_encoder_clock): printed only.
+  // The loop saw its own stall (and left it out of the drive's silence).
+  EXPECT_GE(b.loop.host_stalls, 1u);
   EXPECT_GT(b.wall_s, 0.8);
   EXPECT_EQ(a.safety_trips, 0u) << safety_cause_name(a.safety_cause);
   EXPECT_EQ(b.safety_trips, 0u) << safety_cause_name(b.safety_cause);

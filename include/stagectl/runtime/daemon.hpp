@@ -122,6 +122,9 @@ class Daemon {
   const RtStats& loop_stats() const;
   // Virtual: the embedded emulator runner (request_fault, request_stop); null otherwise.
   EmulatorRunner* emulator();
+  // Test hook: the loop's transport (a VirtualBus endpoint for can.interface: virtual, whose
+  // inject_* hooks a test may call from any thread).
+  CanTransport& loop_transport_for_test();
   const DaemonOptions& options() const;
 
  private:
