@@ -111,8 +111,7 @@ SafetyDecision SafetyMonitor::rt_update(std::int64_t cycle, const SafetyInput& i
                ++saturated_cycles_ >= limits_.force_limit_cycles) {
       cause = SafetyCause::kForceLimit;
       value = input.force_demand;
-    } else if (limits_.following_error_warning > 0.0 &&
-               error > limits_.following_error_warning) {
+    } else if (limits_.following_error_warning > 0.0 && error > limits_.following_error_warning) {
       cause = SafetyCause::kFollowingErrorWarning;
       value = input.following_error;
     }

@@ -17,10 +17,10 @@ ServoCycle ServoController::rt_cycle(std::int64_t k, double measured_position,
   const double time = static_cast<double>(k) * sample_time_;
   // The zero-order hold applies this cycle's force over [t_k, t_k + Ts): the feedforward
   // samples the set-point at the hold's mean time (docs/learning.md, "half-sample delay").
-  ServoCycle cycle = rt_cycle_on(
-      time, schedule_.sample(time),
-      schedule_.sample(time + feedforward_.time_advance_samples * sample_time_),
-      measured_position, theta);
+  ServoCycle cycle =
+      rt_cycle_on(time, schedule_.sample(time),
+                  schedule_.sample(time + feedforward_.time_advance_samples * sample_time_),
+                  measured_position, theta);
   cycle.moving = schedule_.moving_at(time);
   cycle.move_index = schedule_.move_index_at(time);
   return cycle;

@@ -276,7 +276,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     log_new_trip();
     const bool safe = d.stats->safe_state.load(std::memory_order_relaxed);
     if (d.options.systemd_notify && safe != reported_safe) {
-      sd_notify(0, safe ? "STATUS=safe state: waiting for the clear command" : "STATUS=loop running");
+      sd_notify(0,
+                safe ? "STATUS=safe state: waiting for the clear command" : "STATUS=loop running");
       reported_safe = safe;
     }
   }
@@ -338,7 +339,6 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   }
   return summary;
 }
-
 
 std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& config) {
   nlohmann::ordered_json j = summary_header_json(config, s.simulated_s, s.wall_s);

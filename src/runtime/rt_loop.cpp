@@ -100,8 +100,7 @@ RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
   EncoderMessage message;
   const FrameKind kind = classifier_.rt_classify(frame, message);
   int lost = 0;
-  if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump ||
-      kind == FrameKind::kDuplicate) {
+  if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump || kind == FrameKind::kDuplicate) {
     peer_heard_ = true;
   }
   if (kind == FrameKind::kSequenceJump && have_first_) {
@@ -218,9 +217,9 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
   input.fresh = fresh;
   // Periods an overrun skipped are cycles the loop did not close, whether or not the drive's
   // frames for them arrived.
-  input.lost_samples = fresh ? std::max<int>(lost, static_cast<int>(std::min<std::int64_t>(
-                                                       tick.skipped, 1 << 30)))
-                             : 0;
+  input.lost_samples =
+      fresh ? std::max<int>(lost, static_cast<int>(std::min<std::int64_t>(tick.skipped, 1 << 30)))
+            : 0;
   if (have_first_) {
     // This tick and the periods the overrun skipped since the last fresh sample.
     input.missed_cycles = static_cast<int>(std::min<std::int64_t>(1 + tick.skipped, 1 << 30));

@@ -44,12 +44,13 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
   const double ts = config.loop.sample_time();
   const double ts_for_end = config.loop.sample_time();
   const double duration_for_end =
-      options.duration > 0.0 ? options.duration
-                             : SetpointSchedule(profile, config.trajectory).duration() + options.tail;
+      options.duration > 0.0
+          ? options.duration
+          : SetpointSchedule(profile, config.trajectory).duration() + options.tail;
   const auto end_cycle = static_cast<std::int64_t>(std::ceil(duration_for_end / ts_for_end));
-  ServoSession session(config, profile,
-                       SessionOptions{options.learning_enabled, options.fixed_theta, end_cycle,
-                                      true});
+  ServoSession session(
+      config, profile,
+      SessionOptions{options.learning_enabled, options.fixed_theta, end_cycle, true});
   SessionLoop& loop = session.loop();
   SessionLearning& learning = session.learning();
   const SetpointSchedule& schedule = session.schedule();

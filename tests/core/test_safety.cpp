@@ -167,7 +167,7 @@ TEST(Safety, LostSamplesCountAsConsecutiveMissedCycles) {
   SafetyInput missing = healthy();
   missing.encoder_fresh = false;
   EXPECT_FALSE(m.rt_update(1, missing).latched);  // 1 missed
-  jump.lost_samples = 2;                           // 1 + 2 = 3 consecutive
+  jump.lost_samples = 2;                          // 1 + 2 = 3 consecutive
   const auto d = m.rt_update(2, jump);
   EXPECT_TRUE(d.tripped);
   EXPECT_EQ(m.latch().cause, SafetyCause::kEncoderTimeout);
@@ -201,9 +201,10 @@ TEST(Safety, WarningBandIsACategoryOneCauseAndTheLimitCategoryZero) {
 }
 
 TEST(Safety, CategoriesOfTheIssueCauses) {
-  for (SafetyCause c : {SafetyCause::kEncoderTimeout, SafetyCause::kDriveFault,
-                        SafetyCause::kForceLimit, SafetyCause::kBusOff, SafetyCause::kFollowingError,
-                        SafetyCause::kNoDevice, SafetyCause::kNetDown, SafetyCause::kPeerLost}) {
+  for (SafetyCause c :
+       {SafetyCause::kEncoderTimeout, SafetyCause::kDriveFault, SafetyCause::kForceLimit,
+        SafetyCause::kBusOff, SafetyCause::kFollowingError, SafetyCause::kNoDevice,
+        SafetyCause::kNetDown, SafetyCause::kPeerLost}) {
     EXPECT_EQ(stop_category(c), StopCategory::kImmediate) << safety_cause_name(c);
   }
   for (SafetyCause c : {SafetyCause::kErrorPassive, SafetyCause::kFollowingErrorWarning,

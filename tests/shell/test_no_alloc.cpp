@@ -113,7 +113,8 @@ TEST(NoAlloc, SteadyStateRtCycleAllocatesNothing) {
   // Not vacuous: the loop closed every cycle, nothing tripped, samples went to the ring.
   EXPECT_EQ(answered, 8000);
   EXPECT_EQ(rig.stats.closed_cycles.load(), 8200u);
-  EXPECT_FALSE(rig.loop->session().safety().latched()) << safety_cause_name(rig.loop->session().safety().latch().cause);
+  EXPECT_FALSE(rig.loop->session().safety().latched())
+      << safety_cause_name(rig.loop->session().safety().latch().cause);
   EXPECT_EQ(rig.ring.pushed(), 8200u);
   EXPECT_GT(rig.drive->plant().true_position(), -0.02);
 }

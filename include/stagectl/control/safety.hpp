@@ -20,23 +20,23 @@
 namespace stagectl {
 
 // Every cause, with its stop category (IEC 60204-1): X(name, json name, category, value unit).
-#define STAGECTL_SAFETY_CAUSES(X)                                                  \
-  X(kEncoderTimeout, "encoder_timeout", 0, "cycles")                               \
-  X(kEncoderFault, "encoder_fault", 0, "status_bits")                              \
-  X(kDriveFault, "drive_fault", 0, "status_bits")                                  \
-  X(kFollowingError, "following_error", 0, "m")                                    \
-  X(kForceLimit, "force_limit", 0, "N")                                            \
-  X(kExternal, "external", 0, "")                                                  \
-  X(kFollowingErrorWarning, "following_error_warning", 1, "m")                     \
-  X(kDriveNotEnabled, "drive_not_enabled", 0, "frames")                            \
-  X(kDriveNotDisabled, "drive_not_disabled", 0, "frames")                          \
-  X(kBusOff, "bus_off", 0, "")                                                     \
-  X(kErrorPassive, "error_passive", 1, "")                                         \
-  X(kNetDown, "net_down", 0, "")                                                   \
-  X(kNoDevice, "no_device", 0, "")                                                 \
-  X(kPeerLost, "peer_lost", 0, "s")                                                \
-  X(kOverruns, "overruns", 0, "cycles")                                            \
-  X(kTxFailure, "tx_failure", 0, "frames")                                         \
+#define STAGECTL_SAFETY_CAUSES(X)                              \
+  X(kEncoderTimeout, "encoder_timeout", 0, "cycles")           \
+  X(kEncoderFault, "encoder_fault", 0, "status_bits")          \
+  X(kDriveFault, "drive_fault", 0, "status_bits")              \
+  X(kFollowingError, "following_error", 0, "m")                \
+  X(kForceLimit, "force_limit", 0, "N")                        \
+  X(kExternal, "external", 0, "")                              \
+  X(kFollowingErrorWarning, "following_error_warning", 1, "m") \
+  X(kDriveNotEnabled, "drive_not_enabled", 0, "frames")        \
+  X(kDriveNotDisabled, "drive_not_disabled", 0, "frames")      \
+  X(kBusOff, "bus_off", 0, "")                                 \
+  X(kErrorPassive, "error_passive", 1, "")                     \
+  X(kNetDown, "net_down", 0, "")                               \
+  X(kNoDevice, "no_device", 0, "")                             \
+  X(kPeerLost, "peer_lost", 0, "s")                            \
+  X(kOverruns, "overruns", 0, "cycles")                        \
+  X(kTxFailure, "tx_failure", 0, "frames")                     \
   X(kLearningDiverged, "learning_diverged", 1, "")
 
 enum class SafetyCause : std::uint8_t {
@@ -56,10 +56,10 @@ std::string_view safety_cause_unit(SafetyCause cause);
 StopCategory stop_category(SafetyCause cause);
 
 struct SafetyLimits {
-  int encoder_timeout_cycles = 3;         // safety.encoder_timeout_cycles
-  double following_error_limit = 1e-3;    // safety.following_error_limit [m]; ≤ 0: off
-  double following_error_warning = 0.0;   // safety.following_error_warning [m]; ≤ 0: off
-  double force_limit = 0.0;               // feedback.force_limit [N]; ≤ 0: off
+  int encoder_timeout_cycles = 3;        // safety.encoder_timeout_cycles
+  double following_error_limit = 1e-3;   // safety.following_error_limit [m]; ≤ 0: off
+  double following_error_warning = 0.0;  // safety.following_error_warning [m]; ≤ 0: off
+  double force_limit = 0.0;              // feedback.force_limit [N]; ≤ 0: off
   // The force trip waits this many consecutive saturated cycles (10 = 1 ms at 10 kHz) so that
   // one noise spike does not stop the stage, while a sustained saturation, which means the
   // loop has lost control, does.

@@ -81,8 +81,8 @@ struct DaemonSummary {
   double stop_begin_velocity = 0.0;
   bool stopped_controlled = false;
   double final_position = 0.0;
-  std::uint64_t hup_signals = 0;                 // SIGHUPs seen (logged and ignored)
-  std::string learning_fault;                    // the learning thread's failure, if any
+  std::uint64_t hup_signals = 0;  // SIGHUPs seen (logged and ignored)
+  std::string learning_fault;     // the learning thread's failure, if any
   std::uint64_t safety_trips = 0;
   std::int64_t safety_trip_cycle = -1;
   double safety_trip_value = 0.0;

@@ -37,29 +37,30 @@ namespace stagectl {
 
 // The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
 // daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
-#define STAGECTL_RT_COUNTERS(X)                                                      \
-  X(iterations)       /* loop iterations (ticks, or frames and timeouts) */          \
-  X(fresh_cycles)     /* cycles with a fresh encoder sample */                       \
-  X(closed_cycles)    /* servo cycles with a force sent, enabled */                  \
-  X(learning_samples) /* samples handed to the learning side (profile cycles) */     \
-  X(safe_cycles)      /* cycles with a fault latched */                              \
-  X(missed_cycles)    /* cycles without a fresh encoder sample (timer clock) */      \
-  X(lost_samples)     /* encoder samples lost in forward sequence jumps */           \
-  X(stale_frames)     /* valid encoder frames too old to use (timer clock) */        \
-  X(ignored_frames)   /* duplicates and frames behind the newest, not acted on */    \
-  X(retransmits)      /* actuator frames resent for a duplicate encoder frame */     \
-  X(tx_queue_full)    /* actuator frames refused by a full transmit queue */         \
-  X(tx_errors)        /* actuator frames that failed to send */                      \
-  X(overruns)         /* timer clock: cycles that ended after the next deadline */   \
-  X(skipped_periods)  /* timer clock: deadlines skipped after overruns */            \
-  X(host_stalls)      /* encoder clock: the loop itself was not running (not a fault) */ \
-  X(commands)         /* commands taken from the command queue */                    \
-  X(refused_commands) /* commands that did not apply in the machine's state */       \
-  X(shutdown_frames)  /* zero-force, enable = 0 frames sent at shutdown */           \
+#define STAGECTL_RT_COUNTERS(X)                                                           \
+  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */              \
+  X(fresh_cycles)      /* cycles with a fresh encoder sample */                           \
+  X(closed_cycles)     /* servo cycles with a force sent, enabled */                      \
+  X(learning_samples)  /* samples handed to the learning side (profile cycles) */         \
+  X(safe_cycles)       /* cycles with a fault latched */                                  \
+  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */          \
+  X(lost_samples)      /* encoder samples lost in forward sequence jumps */               \
+  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */            \
+  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */        \
+  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */         \
+  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */             \
+  X(tx_errors)         /* actuator frames that failed to send */                          \
+  X(overruns)          /* timer clock: cycles that ended after the next deadline */       \
+  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                \
+  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */ \
+  X(commands)          /* commands taken from the command queue */                        \
+  X(refused_commands)  /* commands that did not apply in the machine's state */           \
+  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */               \
   X(shutdown_failures) /* shutdown frames the transport refused */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
-// sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
+// sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution,
+// concurrency/histogram.hpp).
 #define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
   X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
   X(compute_ns, 100.0, 1e9)      /* cycle start → actuator frame sent */                        \
@@ -92,8 +93,8 @@ struct RtStats {
 #define STAGECTL_X(name, lo, hi) LogHistogram name{lo, hi};
   STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
 #undef STAGECTL_X
-  std::atomic<std::int64_t> last_cycle{-1};  // k of the last servo cycle
-  std::atomic<bool> safe_state{false};       // a fault is latched
+  std::atomic<std::int64_t> last_cycle{-1};    // k of the last servo cycle
+  std::atomic<bool> safe_state{false};         // a fault is latched
   std::atomic<std::uint8_t> machine_state{0};  // MachineState
   std::atomic<std::uint8_t> run_end{0};        // RunEnd, once finished
   std::atomic<std::uint8_t> link_state{0};     // LinkState of the transport
@@ -202,7 +203,7 @@ class RtLoop {
 
   EncoderMessage encoder_{};  // the frame this cycle uses
   std::int64_t encoder_rx_ns_ = 0;
-  int encoder_lost_ = 0;      // samples lost right before it
+  int encoder_lost_ = 0;  // samples lost right before it
   bool have_first_ = false;
   bool enable_requested_ = false;
   Sequence last_used_sequence_ = 0;

@@ -68,7 +68,7 @@ struct MachineSettings {
   // move from outside the travel; the profile itself was checked at load).
   double travel_min = -0.5;
   double travel_max = 0.5;
-  std::int64_t end_cycle = 0;   // SessionOptions::end_cycle
+  std::int64_t end_cycle = 0;  // SessionOptions::end_cycle
   bool has_profile = true;
 };
 MachineSettings session_machine_settings(const ControllerConfig& config,

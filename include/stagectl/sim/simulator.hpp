@@ -64,7 +64,7 @@ struct SimResult {
   // The session's machine, as in the daemon: the run is enabled at k = 0 (a commanded start)
   // and ends at the profile's end ("profile_done") or at a fault ("fault", which stops it).
   RunEnd run_end = RunEnd::kNone;
-  SafetyLatch fault{};  // the first fault (cause kNone: none)
+  SafetyLatch fault{};               // the first fault (cause kNone: none)
   std::int64_t approach_cycles = 0;  // cycles of the approach move before the profile began
   std::uint64_t end_stop_hits = 0;   // the plant's end stops (plant travel) were hit
 };
