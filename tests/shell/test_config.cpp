@@ -729,7 +729,7 @@ TEST(ConfigBad, NegativeAndOutOfRangeBounds) {
     const std::string t5 =
         replace(kController, "encoder_timeout_cycles: 5", "encoder_timeout_cycles: 0");
     expect_error(controller_error(t5), at("c.yaml", t5, "0, following"),
-                 "safety.encoder_timeout_cycles", "must be an integer in [1, 1000000]");
+                 "safety.encoder_timeout_cycles", "must be an integer in [1, 32767]");
     const std::string t6 = replace(kController, "time_scale_ratio: 0.25", "time_scale_ratio: 1.5");
     expect_error(controller_error(t6), at("c.yaml", t6, "1.5\n  trust"),
                  "learning.time_scale_ratio", "must be a finite number in (0, 1]");

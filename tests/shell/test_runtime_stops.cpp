@@ -188,6 +188,31 @@ TEST(RuntimeStops, BusOffTripsAndRecoveryComesBackDisabled) {
   EXPECT_FALSE(d.emulator->last_enable);
 }
 
+// The adapter going away (ENODEV) ends the process: the loop disables at once (category 0),
+// finishes, and the summary says device_lost (stagectld exits 4 on it).
+TEST(RuntimeStops, ADeviceThatGoesAwayEndsTheRun) {
+  DaemonOptions o = three_body_lockstep();
+  o.profile.reset();
+  o.run_forever = true;  // even a service ends: there is no bus to stay up on
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::thread unplug([&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    while (daemon.loop_stats().closed_cycles.load() < 500 &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(20)) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    VirtualBus::inject_link_state(daemon.loop_transport_for_test(), LinkState::kNoDevice);
+  });
+  const DaemonSummary d = daemon.run(stop);  // ends by itself
+  unplug.join();
+  EXPECT_EQ(d.stop_reason, "device_lost");
+  EXPECT_EQ(d.safety_cause, SafetyCause::kNoDevice);
+  EXPECT_EQ(d.machine_state, MachineState::kFinished);
+  ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_FALSE(d.emulator->last_enable);
+}
+
 // The child's stall lies inside the run when the run ends after fork + 0.8 s (the parent's
 // steady clock runs on while it is stopped) and the child exited normally.
 struct PacedRun {

@@ -64,8 +64,10 @@ template <class A, schema::Is<SafetyParams> P>
 void visit_fields(A& a, P& p) {
   // Cycle counts: at least one frame; 10⁶ (100 s at 10 kHz) only guards against typos.
   constexpr schema::IntRange kCycles{1, 1000000};
+  // Below half the 16-bit sequence's range (docs/protocol.md): a longer gap would read as a
+  // frame behind the newest instead of as lost samples.
   a.integer({"encoder_timeout_cycles", "cycles", "missing encoder frames before the trip"},
-            p.encoder_timeout_cycles, kCycles);
+            p.encoder_timeout_cycles, schema::IntRange{1, 32767});
   a.number({"following_error_limit", "m", "|e| above this trips (category 0: force off)"},
            p.following_error_limit, schema::positive());
   a.number({"following_error_warning", "m",

@@ -3,19 +3,20 @@
 //
 // What runs where:
 //   - from_rt (the loop thread, SCHED_FIFO): RtLoop::rt_* — receive the encoder frame, classify
-//     it, SessionLoop::rt_cycle (the servo step), SafetyMonitor::rt_update, encode and send the
-//     actuator frame, push the session's RtSample into the SPSC ring, read θ from the triple
-//     buffer, record the statistics. No allocation, lock, log, exception or system call other than
-//     the CAN socket (or the virtual bus's futex) and the clock.
+//     it, take one command from the command queue, SessionLoop::rt_step (the machine, the servo
+//     step, safety: stagectl/session/loop_machine.hpp), encode and send the actuator frame,
+//     push the session's RtSample into the SPSC ring, read θ from the triple buffer, record the
+//     statistics. No allocation, lock, log, exception or system call other than the CAN socket
+//     (or the virtual bus's futex) and the clock.
 //   - from_non_rt (the learning thread, LearningWorker): pops RtSamples into the session's
 //     learning side (SessionLearning), publishes θ into the triple buffer when it says so.
-//   - any thread: RtStats (relaxed atomics, lock-free histograms), RtLoop::status().
+//   - any thread: RtStats (relaxed atomics, lock-free histograms), RtLoop::request_fault.
 //
 // Cycle contract, the session's (stagectl/session/servo_session.hpp), which `stagectl sim`
 // drives too, so that the daemon in lockstep reproduces it: cycle k uses encoder sample k
-// (quantised in the frame), SessionLoop::rt_cycle(k, y_k) with θ_applied, sends
-// force_to_counts(cycle.force), and pushes SessionLoop::rt_sample(k, cycle); θ_applied is the
-// newest θ the learning thread published before the cycle started.
+// (quantised in the frame), SessionLoop::rt_step with θ_applied, sends the force and enable bit
+// it decides, and pushes the RtSample of every profile cycle; θ_applied is the newest θ the
+// learning thread published before the cycle started.
 
 #include <atomic>
 #include <cstdint>
