@@ -20,38 +20,14 @@
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/sim/simulator.hpp"
+#include "support/daemon_fixture.hpp"
 
 namespace stagectl {
 namespace {
 
-std::string source(const std::string& relative) {
-  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
-}
-
-DaemonOptions three_body_lockstep() {
-  DaemonOptions o;
-  o.config = load_controller_config(source("config/three-body.yaml"));
-  o.config.can.interface = "virtual";
-  o.config.loop.clock = LoopParams::Clock::kEncoder;
-  o.config.loop.priority = 0;  // shared CI machine: no SCHED_FIFO in unit tests
-  o.config.loop.cpu = -1;
-  // Lockstep runs as fast as the threads do; on a loaded 2-core machine a thread can be
-  // descheduled for milliseconds, which must not read as a dead drive here (the timeout
-  // itself is tested with an emulator that really stops).
-  o.config.safety.encoder_timeout_cycles = 2000;
-  o.config.start.enable = StartParams::Enable::kOnStart;
-  o.plant = load_plant_config(source("config/plant/three-body.yaml"));
-  o.apply_realtime = false;
-  o.systemd_notify = false;
-  return o;
-}
-
-// A short version of the three-body profile: 12 random moves, ~2 s.
-ProfileSpec short_profile() {
-  ProfileSpec p = load_profile(source("config/profiles/three-body.yaml"));
-  if (p.random) p.random->count = 12;
-  return p;
-}
+using test::short_profile;
+using test::source;
+using test::three_body_lockstep;
 
 std::uint64_t hold_cycles(const ControllerConfig& c) {
   return static_cast<std::uint64_t>(std::llround(c.stop.hold_s * c.loop.rate_hz));

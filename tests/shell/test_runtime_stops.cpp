@@ -26,36 +26,14 @@
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/trajectory/profile.hpp"
 #include "stagectl/trajectory/stop_profile.hpp"
+#include "support/daemon_fixture.hpp"
 
 namespace stagectl {
 namespace {
 
-std::string source(const std::string& relative) {
-  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
-}
-
-// As tests/shell/test_runtime.cpp.
-DaemonOptions three_body_lockstep() {
-  DaemonOptions o;
-  o.config = load_controller_config(source("config/three-body.yaml"));
-  o.config.can.interface = "virtual";
-  o.config.loop.clock = LoopParams::Clock::kEncoder;
-  o.config.loop.priority = 0;  // shared CI machine: no SCHED_FIFO in unit tests
-  o.config.loop.cpu = -1;
-  // A descheduled thread on a loaded machine must not read as a dead drive here.
-  o.config.safety.encoder_timeout_cycles = 2000;
-  o.config.start.enable = StartParams::Enable::kOnStart;
-  o.plant = load_plant_config(source("config/plant/three-body.yaml"));
-  o.apply_realtime = false;
-  o.systemd_notify = false;
-  return o;
-}
-
-ProfileSpec short_profile() {
-  ProfileSpec p = load_profile(source("config/profiles/three-body.yaml"));
-  if (p.random) p.random->count = 12;
-  return p;
-}
+using test::short_profile;
+using test::source;
+using test::three_body_lockstep;
 
 // One long move from 0 (where the plant starts): it cruises at v̄ = 1 m/s for ~0.35 s.
 ProfileSpec long_move() {

@@ -1,0 +1,42 @@
+#pragma once
+// The in-process daemon set-ups the runtime tests share: the repository's three-body case on
+// the virtual bus with the embedded emulator in lockstep, and a short version of its profile.
+
+#include <string>
+
+#include "stagectl/io/config_loader.hpp"
+#include "stagectl/runtime/daemon.hpp"
+
+namespace stagectl::test {
+
+inline std::string source(const std::string& relative) {
+  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
+}
+
+// The three-body case in lockstep (loop.clock: encoder), enabled at start, no SCHED_FIFO and
+// no systemd notification (a shared CI machine).
+inline DaemonOptions three_body_lockstep() {
+  DaemonOptions o;
+  o.config = load_controller_config(source("config/three-body.yaml"));
+  o.config.can.interface = "virtual";
+  o.config.loop.clock = LoopParams::Clock::kEncoder;
+  o.config.loop.priority = 0;
+  o.config.loop.cpu = -1;
+  // Lockstep counts missed cycles in the drive's samples; the generous timeout only guards the
+  // tests against a lost frame on a loaded machine (the timeout itself is tested elsewhere).
+  o.config.safety.encoder_timeout_cycles = 2000;
+  o.config.start.enable = StartParams::Enable::kOnStart;
+  o.plant = load_plant_config(source("config/plant/three-body.yaml"));
+  o.apply_realtime = false;
+  o.systemd_notify = false;
+  return o;
+}
+
+// A short version of the three-body profile: 12 random moves, ~2 s.
+inline ProfileSpec short_profile() {
+  ProfileSpec p = load_profile(source("config/profiles/three-body.yaml"));
+  if (p.random) p.random->count = 12;
+  return p;
+}
+
+}  // namespace stagectl::test
