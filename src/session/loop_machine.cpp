@@ -89,6 +89,20 @@ bool SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
   return true;
 }
 
+SetpointSample SessionLoop::rt_setpoint_at(std::int64_t k) const noexcept {
+  switch (source_) {
+    case Source::kHold:
+      break;
+    case Source::kProfile:
+      return servo_.schedule().sample(static_cast<double>(k - profile_k0_) * sample_time_);
+    case Source::kApproach:
+      return approach_.sample(static_cast<double>(k - approach_k0_) * sample_time_);
+    case Source::kStop:
+      return stop_.sample(static_cast<double>(k - stop_k0_) * sample_time_);
+  }
+  return rest_at(hold_position_);
+}
+
 void SessionLoop::rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept {
   stop_ = StopProfile::plan(state, machine_.stop_bounds);
   stop_k0_ = k;
@@ -120,13 +134,7 @@ bool SessionLoop::rt_apply_command(const LoopInput& in, LoopOutput& out) noexcep
       pending_enable_ = false;
       if (state_ == MachineState::kEnabled) {
         // From the set-point's state at t_k (this cycle's reference), before the cycle runs.
-        SetpointSample state = rest_at(hold_position_);
-        if (source_ == Source::kProfile) {
-          state = servo_.schedule().sample(static_cast<double>(k - profile_k0_) * sample_time_);
-        } else if (source_ == Source::kApproach) {
-          state = approach_.sample(static_cast<double>(k - approach_k0_) * sample_time_);
-        }
-        rt_begin_stop(k, state);
+        rt_begin_stop(k, rt_setpoint_at(k));
       } else if (state_ == MachineState::kDisabled ||
                  (state_ == MachineState::kFault && finish_requested_)) {
         if (finish_requested_) state_ = MachineState::kFinished;
@@ -242,7 +250,7 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
     if (stop_category(detected) == StopCategory::kImmediate || !powered(state_)) {
       if (state_ != MachineState::kFault) rt_enter_fault();
     } else if (state_ == MachineState::kEnabled) {
-      rt_begin_stop(k, out.closed ? out.cycle.reference : rest_at(hold_position_));
+      rt_begin_stop(k, out.closed ? out.cycle.reference : rt_setpoint_at(k));
     }
   }
 
@@ -258,8 +266,11 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
              !drive_enabled) {
     if (safety_.latched()) {
       rt_enter_fault();
+    } else if (finish_requested_ || machine_.end_cycle > 0) {
+      // A finite run whose profile was stopped cannot resume it: it is over.
+      state_ = MachineState::kFinished;
     } else {
-      state_ = finish_requested_ ? MachineState::kFinished : MachineState::kDisabled;
+      state_ = MachineState::kDisabled;
     }
   }
   if (state_ == MachineState::kFault) {

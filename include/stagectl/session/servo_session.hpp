@@ -166,6 +166,8 @@ class SessionLoop {
   enum class Source : std::uint8_t { kHold, kApproach, kProfile, kStop };
   bool rt_begin_enable(std::int64_t k, double y) noexcept;
   void rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept;
+  // The set-point of the current source at cycle k.
+  SetpointSample rt_setpoint_at(std::int64_t k) const noexcept;
   bool rt_apply_command(const LoopInput& input, LoopOutput& out) noexcept;
   ServoCycle rt_closed_cycle(std::int64_t k, double y) noexcept;
   void rt_enter_fault() noexcept;
