@@ -22,6 +22,12 @@ struct LoopParams {
   int priority = 80;  // SCHED_FIFO priority; 0: SCHED_OTHER
   int cpu = -1;       // CPU affinity; -1: none
   double rx_window_us = 30.0;
+  // Timer clock: how the deadline grid follows the drive. pll: phase-locked to the encoder
+  // frames' receive times (control/clock_pll.hpp); free: the host's CLOCK_MONOTONIC grid.
+  enum class ClockSync { kPll, kFree };
+  ClockSync clock_sync = ClockSync::kPll;
+  // Timer clock with the PLL: the loop's deadline this long after the encoder frame arrives.
+  double rx_phase_us = 20.0;
   bool require_realtime = false;
   double sample_time() const { return 1.0 / rate_hz; }
 };
@@ -32,6 +38,11 @@ struct CanParams {
   int node_id = 1;
   std::int64_t bitrate = 1000000;
   std::int64_t data_bitrate = 8000000;
+  bool brs = true;  // CAN FD bit-rate switch: the data phase at data_bitrate
+  // Optional: the encoder frames on rx_interface, the actuator frames on tx_interface (two
+  // buses for rates one bus cannot carry). Empty: `interface`.
+  std::string tx_interface;
+  std::string rx_interface;
 };
 
 struct EncoderParams {

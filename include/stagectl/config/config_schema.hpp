@@ -12,6 +12,7 @@
 namespace stagectl {
 
 inline constexpr std::array<std::string_view, 2> kClockWords = {"timer", "encoder"};
+inline constexpr std::array<std::string_view, 2> kClockSyncWords = {"pll", "free"};
 
 template <class A, schema::Is<LoopParams> P>
 void visit_fields(A& a, P& p) {
@@ -26,6 +27,12 @@ void visit_fields(A& a, P& p) {
   a.number({"rx_window_us", "µs", "wait for the encoder frame within a period", false,
             "< 1e6 / rate_hz"},
            p.rx_window_us, schema::nonnegative());
+  a.choice({"clock_sync", "",
+            "timer clock: pll: deadlines phase-locked to the encoder frames; free: host grid"},
+           p.clock_sync, kClockSyncWords);
+  a.number({"rx_phase_us", "µs", "timer clock, pll: deadline after the encoder frame's arrival",
+            false, "< 1e6 / rate_hz"},
+           p.rx_phase_us, schema::nonnegative());
   a.boolean({"require_realtime", "", "refuse to start without SCHED_FIFO and mlockall"},
             p.require_realtime);
 }
@@ -42,6 +49,9 @@ void visit_fields(A& a, P& p) {
   // CAN FD data phases run up to 8-12 Mbit/s in practice; 20 Mbit/s guards typos.
   a.integer({"data_bitrate", "bit/s", "CAN FD data-phase bit rate", false, ">= bitrate"},
             p.data_bitrate, schema::IntRange{1, 20000000});
+  a.boolean({"brs", "", "CAN FD bit-rate switch: data phase at data_bitrate"}, p.brs);
+  a.text({"tx_interface", "", "actuator frames' interface; empty: interface"}, p.tx_interface);
+  a.text({"rx_interface", "", "encoder frames' interface; empty: interface"}, p.rx_interface);
 }
 
 template <class A, schema::Is<EncoderParams> P>
