@@ -1,7 +1,11 @@
 #include "stagectl/config/derived.hpp"
 
-#include <algorithm>
 #include <cmath>
+#include <string>
+#include <utility>
+
+#include "stagectl/protocol/codec.hpp"
+#include "stagectl/schema/field.hpp"
 
 namespace stagectl {
 
@@ -12,6 +16,122 @@ SafetyLimits safety_limits_from_config(const ControllerConfig& config) {
   limits.following_error_warning = config.safety.following_error_warning;
   limits.force_limit = config.feedback.force_limit;
   return limits;
+}
+
+const std::string& rx_interface(const CanParams& can) {
+  return can.rx_interface.empty() ? can.interface : can.rx_interface;
+}
+
+const std::string& tx_interface(const CanParams& can) {
+  return can.tx_interface.empty() ? can.interface : can.tx_interface;
+}
+
+CanBusFormat can_bus_format(const CanParams& can) {
+  CanBusFormat f;
+  f.fd = can.fd;
+  f.brs = can.brs;
+  f.bitrate = static_cast<double>(can.bitrate);
+  f.data_bitrate = static_cast<double>(can.data_bitrate);
+  return f;
+}
+
+namespace {
+
+BusFrame bus_frame(const char* name, const CanBusFormat& format) {
+  BusFrame f;
+  f.name = name;
+  f.payload_bytes = kProtocolPayloadLength;
+  f.bits = frame_bits(format, f.payload_bytes, Stuffing::kNone);
+  f.bits_worst = frame_bits(format, f.payload_bytes, Stuffing::kWorstCase);
+  f.time_s = frame_time_s(format, f.bits);
+  f.time_worst_s = frame_time_s(format, f.bits_worst);
+  return f;
+}
+
+BusBudget budget(std::string interface, std::string key, std::vector<BusFrame> frames,
+                 double rate_hz) {
+  BusBudget b;
+  b.interface = std::move(interface);
+  b.key = std::move(key);
+  b.frames = std::move(frames);
+  for (const BusFrame& f : b.frames) {
+    b.load += f.time_s * rate_hz;
+    b.load_worst += f.time_worst_s * rate_hz;
+  }
+  return b;
+}
+
+std::string percent(double share) {
+  return schema::approx(std::round(share * 1.0e4) / 1.0e2) + " %";
+}
+
+std::string micros(double seconds) {
+  return schema::approx(seconds * 1.0e6) + " us";
+}
+
+}  // namespace
+
+std::vector<BusBudget> bus_budgets(const ControllerConfig& config) {
+  const CanParams& can = config.can;
+  const CanBusFormat format = can_bus_format(can);
+  const double rate = config.loop.rate_hz;
+  const BusFrame encoder = bus_frame("encoder", format);
+  const BusFrame actuator = bus_frame("actuator", format);
+  const std::string rx_key = can.rx_interface.empty() ? "can.interface" : "can.rx_interface";
+  const std::string tx_key = can.tx_interface.empty() ? "can.interface" : "can.tx_interface";
+  if (rx_interface(can) == tx_interface(can)) {
+    return {budget(rx_interface(can), rx_key, {encoder, actuator}, rate)};
+  }
+  return {budget(rx_interface(can), rx_key, {encoder}, rate),
+          budget(tx_interface(can), tx_key, {actuator}, rate)};
+}
+
+std::string describe_bus_load(const BusBudget& b, const ControllerConfig& config) {
+  const CanParams& can = config.can;
+  std::string frames;
+  for (const BusFrame& f : b.frames) {
+    if (!frames.empty()) frames += " + ";
+    frames += f.name + " frame (" + std::to_string(f.payload_bytes) + " bytes, " +
+              std::to_string(f.bits_worst.nominal) + " nominal + " +
+              std::to_string(f.bits_worst.data) + " data bits) " + micros(f.time_worst_s);
+  }
+  return "bus " + b.interface + " (" + b.key + ") needs " + percent(b.load_worst) + " of each " +
+         micros(config.loop.sample_time()) + " cycle in the worst case of bit stuffing (" +
+         percent(b.load) + " without): " + frames + " at can.fd " + (can.fd ? "true" : "false") +
+         ", can.brs " + (can.brs ? "true" : "false") + ", can.bitrate " +
+         std::to_string(can.bitrate) + " bit/s, can.data_bitrate " +
+         std::to_string(can.data_bitrate) + " bit/s, loop.rate_hz " +
+         schema::num(config.loop.rate_hz) + " Hz";
+}
+
+std::string bus_load_warning(const BusBudget& b, const ControllerConfig& config) {
+  if (!(b.load_worst > kBusLoadWarning)) return {};
+  return describe_bus_load(b, config) + "; above " + schema::num(kBusLoadWarning * 100.0) +
+         " % little is left for error frames, retransmissions and other traffic (docs/bus.md)";
+}
+
+bool zero_time_interface(const std::string& interface) {
+  return interface == "virtual" || interface.rfind("vcan", 0) == 0;
+}
+
+double transport_delay_s(const ControllerConfig& config) {
+  const CanParams& can = config.can;
+  const bool rx_zero = zero_time_interface(rx_interface(can));
+  const bool tx_zero = zero_time_interface(tx_interface(can));
+  if (rx_zero && tx_zero) return 0.0;
+  const CanBusFormat format = can_bus_format(can);
+  const auto worst_time = [&](bool zero) {
+    if (zero) return 0.0;
+    return frame_time_s(format, frame_bits(format, kProtocolPayloadLength, Stuffing::kWorstCase));
+  };
+  const double phase_s =
+      config.loop.clock == LoopParams::Clock::kTimer ? config.loop.rx_phase_us * 1.0e-6 : 0.0;
+  return worst_time(rx_zero) + phase_s + worst_time(tx_zero);
+}
+
+PlantParams with_transport_delay(PlantParams plant, const ControllerConfig& config) {
+  plant.delay_samples += transport_delay_s(config) * config.loop.rate_hz;
+  return plant;
 }
 
 }  // namespace stagectl

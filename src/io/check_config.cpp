@@ -89,6 +89,11 @@ void add_warnings(Warner& w, const ControllerConfig& config,
              ": the drive is enabled at every start, a restart included; a service uses "
              "command (the default)");
   }
+  // Refused above 100 % at loading (config_checks.cpp, check_bus_load), warned above 70 %.
+  for (const BusBudget& b : bus_budgets(config)) {
+    const std::string warning = bus_load_warning(b, config);
+    if (!warning.empty()) warn(w, b.key, warning);
+  }
   const LearningParams& l = config.learning;
   if (l.enabled && l.estimator == EstimatorKind::kLowpass && l.lowpass_gain.empty() &&
       config.run_profile.empty()) {

@@ -8,6 +8,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/learning/regressor.hpp"
 #include "stagectl/plant/chain_plant.hpp"
@@ -80,6 +81,30 @@ void check_can_interface(const CanParams& can, const ReadContext& ctx) {
               "must be a network interface name of 1 to 15 characters, or 'virtual' (got '" +
                   can.interface + "')");
   }
+  // Empty: the frames share can.interface.
+  const auto check = [&](const char* key, const std::string& name) {
+    if (name.size() > 15) {
+      ctx.blame(key,
+                "must be empty (can.interface) or a network interface name of 1 to 15 "
+                "characters, or 'virtual' (got '" +
+                    name + "')");
+    }
+  };
+  check("can.rx_interface", can.rx_interface);
+  check("can.tx_interface", can.tx_interface);
+  // The in-process bus connects the loop to the embedded emulator: both directions are on it
+  // or neither is, and it is can.interface's.
+  const bool rx_virtual = rx_interface(can) == "virtual";
+  const bool tx_virtual = tx_interface(can) == "virtual";
+  const bool virtual_bus = can.interface == "virtual";
+  if (rx_virtual != virtual_bus || tx_virtual != virtual_bus) {
+    const char* key = rx_virtual != virtual_bus ? "can.rx_interface" : "can.tx_interface";
+    ctx.blame(key, "mixes the in-process bus (virtual) with network interfaces (can.interface '" +
+                       can.interface + "', encoder frames on '" + rx_interface(can) +
+                       "', actuator frames on '" + tx_interface(can) +
+                       "'); virtual is for can.interface alone, with rx_interface and "
+                       "tx_interface empty or virtual");
+  }
 }
 
 void check_data_bitrate(const CanParams& can, const ReadContext& ctx) {
@@ -91,6 +116,20 @@ void check_data_bitrate(const CanParams& can, const ReadContext& ctx) {
   ctx.blame("can.data_bitrate",
             "the default data_bitrate (" + std::to_string(can.data_bitrate) +
                 ") is below bitrate; set data_bitrate to an integer >= bitrate");
+}
+
+// A bus must carry one cycle's frames within the cycle, in the worst case of bit stuffing
+// (docs/bus.md); the 70 % warning is check_config's and the daemon's. Blames the key that
+// names the bus.
+void check_bus_load(const ControllerConfig& config, const ReadContext& ctx) {
+  for (const BusBudget& b : bus_budgets(config)) {
+    if (b.load_worst <= kBusLoadLimit) continue;
+    ctx.blame(b.key, describe_bus_load(b, config) +
+                         "; more than 100 % cannot be carried: raise can.bitrate or "
+                         "can.data_bitrate, use CAN FD with the bit-rate switch (can.fd, "
+                         "can.brs), lower loop.rate_hz, or give each direction its own bus "
+                         "(can.rx_interface, can.tx_interface)");
+  }
 }
 
 void check_rx_window(const LoopParams& loop, const ReadContext& ctx) {
@@ -336,6 +375,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   check_filters_below_nyquist(config, ctx);
   check_can_interface(config.can, ctx);
   check_data_bitrate(config.can, ctx);
+  check_bus_load(config, ctx);
   check_force_fits_actuator_field(config, ctx);
   check_travel_fits_position_field(config, ctx);
   check_following_error_warning(config.safety, ctx);

@@ -13,6 +13,8 @@ using config_yaml::ReadContext;
 void check_pid_form(PidParams& pid, const std::string& path, const ReadContext& ctx);
 void check_can_interface(const CanParams& can, const ReadContext& ctx);
 void check_data_bitrate(const CanParams& can, const ReadContext& ctx);
+// No bus above 100 % of the loop period in the worst case (config/derived.hpp, bus_budgets).
+void check_bus_load(const ControllerConfig& config, const ReadContext& ctx);
 void check_rx_window(const LoopParams& loop, const ReadContext& ctx);
 void check_filters_below_nyquist(const ControllerConfig& config, const ReadContext& ctx);
 void check_force_fits_actuator_field(const ControllerConfig& config, const ReadContext& ctx);

@@ -65,11 +65,12 @@ expect_same() {  # description, then two commands separated by --: same status a
 }
 
 # --help per command, --version.
-expect_help "$stagectl" -- plan analyze sim check-config --version
+expect_help "$stagectl" -- plan analyze sim busload check-config --version
 expect_help "$stagectl" plan -- --config --distance --csv
 expect_help "$stagectl" analyze -- --config --plant
 expect_help "$stagectl" sim -- --config --plant --profile --json --trace --trace-decimation \
   --duration --no-learning --theta-optimal --estimator
+expect_help "$stagectl" busload -- --config --json
 expect_help "$stagectl" check-config -- FILE
 expect_help "$stagectld" -- --config --profile --plant --run-forever --no-realtime --tail \
   --fault-after-cycles --fault --version
@@ -83,6 +84,8 @@ expect_same "stagectl plan --opt=value" "$stagectl" plan --config "$cfg" --dista
   "$stagectl" plan --config="$cfg" --distance=0.05
 expect_same "stagectl analyze --opt=value" "$stagectl" analyze --config "$cfg" --plant "$plant" -- \
   "$stagectl" analyze --config="$cfg" --plant="$plant"
+expect_same "stagectl busload --opt=value" "$stagectl" busload --config "$cfg" -- \
+  "$stagectl" busload --config="$cfg"
 # stagectld and stagectl-emu: the value is taken (and refused) the same way in both forms.
 expect "--tail: '-3'" "$stagectld" --config="$demo" --tail=-3
 expect "--cycles: '0'" "$emu" --plant="$plant" --cycles=0
@@ -121,6 +124,10 @@ expect "edge.yaml: move 0 (to 0.499 m): a controlled stop begun" \
   "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$travel_dir/edge.yaml"
 expect "outside limits.position [-0.5, 0.5] ($cfg (limits.position: default))" \
   "$stagectl" sim --config "$cfg" --plant "$plant" --profile "$travel_dir/edge.yaml"
+expect "--config is required" "$stagectl" busload
+expect "--config: 1 required" "$stagectl" busload --config
+expect "not expected: --bogus" "$stagectl" busload --config "$cfg" --bogus
+expect "cannot open" "$stagectl" busload --config /nonexistent.yaml
 expect "FILE is required" "$stagectl" check-config
 expect "not expected: extra.yaml" "$stagectl" check-config "$cfg" extra.yaml
 

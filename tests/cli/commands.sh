@@ -25,10 +25,14 @@ for k in sys.argv[2].split('.'): v=v[k]
 print(v)" "$1" "$2"
 }
 
-# --- check-config: a good file exits 0; a broken one exits 2 naming file:line:col.
+# --- check-config: a good file exits 0, or 1 with no warning but the bus load of the CAN
+# defaults on one bus (96 % of each cycle, docs/bus.md); a broken one exits 2 naming
+# file:line:col.
 for good in three-body wafer-stage demo; do
   out=$("$stagectl" check-config "$src/config/$good.yaml" 2>&1); status=$?
-  check "check-config $good.yaml: status $status, output: $out" [ "$status" -eq 0 ]
+  others=$(grep -v -e ': OK$' -e ': can.interface: bus .* above 70 %' -e 'error(s),' <<<"$out")
+  check "check-config $good.yaml: status $status, output: $out" \
+    [ "$status" -le 1 -a -z "$others" ]
 done
 sed 's/jerk: 2000.0/jerk: -2000.0/' "$cfg" >"$work/bad.yaml"
 line=$(grep -n 'jerk: -2000.0' "$work/bad.yaml" | head -n 1 | cut -d: -f1)
@@ -81,6 +85,79 @@ for name, key in (("velocity", "velocity_m_per_s"), ("acceleration", "accelerati
     top = max(abs(float(r[name])) for r in rows)
     assert top <= j["peak"][key] * (1 + 1e-9), (name, top)
 assert abs(float(rows[-1]["position"]) - 0.1) <= 1e-12
+PY
+
+# --- busload: config/three-body.yaml has the CAN defaults (CAN FD, 1/8 Mbit/s) on vcan0 at
+# 10 kHz: per 8-byte frame 30 nominal + 96 data bits, worst case 34 + 113 (docs/bus.md).
+"$stagectl" busload --config "$cfg" --json >"$work/bus.json"; status=$?
+check "busload --json: status $status" [ "$status" -eq 0 ]
+pycheck "busload: the defaults on one bus" "$work/bus.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["schema_version"] == 1 and j["rate_hz"] == 10000, j
+assert (j["warning_load"], j["limit_load"]) == (0.7, 1.0), j
+(bus,) = j["buses"]
+assert bus["interface"] == "vcan0" and bus["key"] == "can.interface" and bus["zero_time"], bus
+assert [f["name"] for f in bus["frames"]] == ["encoder", "actuator"], bus
+for f in bus["frames"]:
+    assert f["payload_bytes"] == 8, f
+    assert (f["nominal_bits"], f["data_bits"]) == (30, 96), f
+    w = f["worst_case"]
+    assert (w["nominal_bits"], w["data_bits"]) == (34, 113), f
+    for k in (f, w):
+        assert abs(k["time_s"] - (k["nominal_bits"] / 1e6 + k["data_bits"] / 8e6)) < 1e-15, k
+load = sum(f["time_s"] for f in bus["frames"]) * 1e4
+worst = sum(f["worst_case"]["time_s"] for f in bus["frames"]) * 1e4
+assert abs(bus["load"] - load) < 1e-12 and abs(bus["load_worst_case"] - worst) < 1e-12, bus
+assert abs(worst - 0.9625) < 1e-12 and bus["verdict"] == "warning", bus
+assert j["transport_delay_s"] == 0, j  # vcan carries frames in zero time
+PY
+out=$("$stagectl" busload --config "$cfg" 2>&1); status=$?
+check "busload table: status $status, names the bus and its load: $out" \
+  grep -q "96.25 % worst case: warning" <<<"$out"
+# Two buses on can0/can1: one frame each, and the transport delay of a real bus:
+# 48.125 us + loop.rx_phase_us 20 us (timer clock) + 48.125 us.
+sed 's/^loop: {rate_hz: 10000}$/loop: {rate_hz: 10000}\ncan: {interface: can0, tx_interface: can1}/' \
+  "$cfg" >"$work/two.yaml"
+"$stagectl" busload --config "$work/two.yaml" --json >"$work/two.json"; status=$?
+check "busload two buses: status $status" [ "$status" -eq 0 ]
+pycheck "busload: two buses" "$work/two.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert [(b["interface"], b["key"], [f["name"] for f in b["frames"]]) for b in j["buses"]] == [
+    ("can0", "can.interface", ["encoder"]), ("can1", "can.tx_interface", ["actuator"])], j
+assert all(b["verdict"] == "ok" and abs(b["load_worst_case"] - 0.48125) < 1e-12 for b in j["buses"])
+assert abs(j["transport_delay_s"] - 116.25e-6) < 1e-15, j
+PY
+# A bus that cannot carry the cycle: loading refuses it (status 2), naming the numbers.
+sed 's/^loop: {rate_hz: 10000}$/loop: {rate_hz: 10000}\ncan: {interface: can0, fd: false, bitrate: 125000}/' \
+  "$cfg" >"$work/slow.yaml"
+"$stagectl" busload --config "$work/slow.yaml" >/dev/null 2>"$work/err"; status=$?
+check "busload of an overloaded bus: status $status (want 2)" [ "$status" -eq 2 ]
+check "the refusal names the key and the load: $(cat "$work/err")" \
+  grep -q "slow.yaml:5:[0-9]*: can.interface: bus can0 (can.interface) needs 2160 %" "$work/err"
+
+# --- analyze: with the transport delay of a real bus, the second analysis loses phase.
+plant=$src/config/plant/three-body.yaml
+"$stagectl" analyze --config "$work/two.yaml" --plant "$plant" >"$work/an.json"; status=$?
+check "analyze on can0: status $status" [ "$status" -eq 0 ]
+pycheck "analyze: the transport delay's margins" "$work/an.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+d = j["with_transport_delay"]
+assert abs(j["transport_delay_s"] - 116.25e-6) < 1e-15, j
+assert abs(j["transport_delay_samples"] - 1.1625) < 1e-9, j
+assert d["phase_margin_deg"] < j["phase_margin_deg"], j
+assert d["modulus_margin"] < j["modulus_margin"], j
+assert abs(d["gain_crossover_hz"] - j["gain_crossover_hz"]) < 0.01 * j["gain_crossover_hz"], j
+PY
+"$stagectl" analyze --config "$cfg" --plant "$plant" >"$work/an0.json"
+pycheck "analyze on vcan0: no transport delay, the same margins twice" "$work/an0.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["transport_delay_s"] == 0, j
+for k, v in j["with_transport_delay"].items():
+    assert j[k] == v, (k, j[k], v)
 PY
 
 # --- Logging: stderr normally; the journal when JOURNAL_STREAM names stderr's file. There is

@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <unsupported/Eigen/MatrixFunctions>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/feedback.hpp"
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/plant/chain_plant.hpp"
@@ -183,6 +184,43 @@ TEST(AnalyzeLoop, ThreeBodyCaseStudy) {
   const LoopAnalysis r = analyze_loop(c, rigid_body_plant(4.08, 0.0, kTs));
   EXPECT_TRUE(r.stable);
   EXPECT_NEAR(r.bandwidth_hz, a.bandwidth_hz, 0.1 * a.bandwidth_hz);
+}
+
+// The transport delay of the bus (config/derived.hpp), added to the plant's actuator delay
+// as `stagectl analyze` does: a delay τ leaves |L| and so the crossover where it is and takes
+// ω_c τ of phase there. The fractional delay's sampled model is e^{-jωτ} P only up to the
+// aliasing of the ZOH, negligible at ω_c far below Nyquist: hence the tolerances.
+TEST(AnalyzeLoop, TransportDelayCostsOmegaTauOfPhase) {
+  ControllerConfig config;
+  config.loop.rate_hz = 1.0 / kTs;
+  config.loop.clock = LoopParams::Clock::kTimer;
+  config.can.interface = "can0";  // a real bus at the CAN defaults: τ = 116.25 µs
+  config.feedback = three_body_feedback();
+  const double tau = transport_delay_s(config);
+  ASSERT_GT(tau, kTs);
+  const FeedbackController c(config.feedback, kTs);
+  const PlantParams p = three_body_plant();
+  const LoopAnalysis a = analyze_loop(c, ChainPlant(p, kTs).delayed_discrete_state_space(), 0);
+  const PlantParams delayed = with_transport_delay(p, config);
+  EXPECT_NEAR(delayed.delay_samples, tau / kTs, 1e-12);
+  const LoopAnalysis b =
+      analyze_loop(c, ChainPlant(delayed, kTs).delayed_discrete_state_space(), 0);
+  const double expected_deg = 360.0 * a.gain_crossover_hz * tau;
+  std::printf(
+      "transport delay %.3f us: PM %.3f -> %.3f deg (expected -%.3f), crossover %.3f -> "
+      "%.3f Hz, modulus margin %.4f -> %.4f, GM %.3f -> %.3f dB\n",
+      tau * 1e6, a.phase_margin_deg, b.phase_margin_deg, expected_deg, a.gain_crossover_hz,
+      b.gain_crossover_hz, a.modulus_margin, b.modulus_margin, a.gain_margin_db, b.gain_margin_db);
+  EXPECT_TRUE(b.stable);
+  EXPECT_NEAR(b.gain_crossover_hz, a.gain_crossover_hz, 1e-3 * a.gain_crossover_hz);
+  EXPECT_NEAR(a.phase_margin_deg - b.phase_margin_deg, expected_deg, 0.02 * expected_deg);
+  EXPECT_LT(b.modulus_margin, a.modulus_margin);
+  EXPECT_LT(b.gain_margin_db, a.gain_margin_db);
+  // Twice the delay costs twice the phase: the margin is not a fixed offset.
+  PlantParams twice = p;
+  twice.delay_samples = 2.0 * tau / kTs;
+  const LoopAnalysis d = analyze_loop(c, ChainPlant(twice, kTs).delayed_discrete_state_space(), 0);
+  EXPECT_NEAR(a.phase_margin_deg - d.phase_margin_deg, 2.0 * expected_deg, 0.04 * expected_deg);
 }
 
 // The gain margins from the frequency sweep agree with the poles: scaling the PID gains (C is

@@ -55,7 +55,7 @@ learning:
   divergence_factor: 3.0
   publish_hz: 500
   thread: {priority: 10, ring_capacity: 4096}
-can: {interface: vcan1, fd: false, node_id: 5, bitrate: 500000, data_bitrate: 2000000}
+can: {interface: vcan1, node_id: 5, bitrate: 500000, data_bitrate: 10000000, brs: true, tx_interface: vcan2, rx_interface: vcan3}
 encoder: {counts_per_meter: 1.0e9}
 actuator: {newton_per_count: 1.0e-5}
 safety: {encoder_timeout_cycles: 5, following_error_limit: 2.0e-3, following_error_warning: 1.5e-3, enable_confirm_cycles: 30, disable_confirm_cycles: 40, max_consecutive_overruns: 7, max_frame_age_periods: 0.75, peer_timeout_s: 2.5, on_learning_divergence: stop}
@@ -423,10 +423,13 @@ TEST(ConfigValid, FullControllerRoundTrip) {
   EXPECT_EQ(c.learning_thread.ring_capacity, 4096);
 
   EXPECT_EQ(c.can.interface, "vcan1");
-  EXPECT_FALSE(c.can.fd);
+  EXPECT_TRUE(c.can.fd);
   EXPECT_EQ(c.can.node_id, 5);
   EXPECT_EQ(c.can.bitrate, 500000);
-  EXPECT_EQ(c.can.data_bitrate, 2000000);
+  EXPECT_EQ(c.can.data_bitrate, 10000000);
+  EXPECT_TRUE(c.can.brs);
+  EXPECT_EQ(c.can.tx_interface, "vcan2");
+  EXPECT_EQ(c.can.rx_interface, "vcan3");
   EXPECT_DOUBLE_EQ(c.encoder.counts_per_meter, 1.0e9);
   EXPECT_DOUBLE_EQ(c.actuator.newton_per_count, 1.0e-5);
   EXPECT_EQ(c.safety.encoder_timeout_cycles, 5);
@@ -897,8 +900,10 @@ TEST(ConfigBad, NotchAboveNyquist) {
   const std::string t = replace(kController, "frequency_hz: 1420", "frequency_hz: 5000");
   expect_error(controller_error(t), at("c.yaml", t, "5000"), "feedback.notches[1].frequency_hz",
                "must be a finite number in (0, 5000)");
-  // The same notch is fine at 20 kHz, whose Nyquist frequency is 10 kHz.
-  const std::string fast = replace(t, "rate_hz: 10000", "rate_hz: 20000");
+  // The same notch is fine at 20 kHz, whose Nyquist frequency is 10 kHz (on buses that carry
+  // 20 kHz: 34 bits at 1 Mbit/s + 113 at 10 Mbit/s is 90.6 % of the cycle, docs/bus.md).
+  const std::string fast = replace(replace(t, "rate_hz: 10000", "rate_hz: 20000"),
+                                   "bitrate: 500000", "bitrate: 1000000");
   EXPECT_NO_THROW(parse_controller_config(fast));
 }
 

@@ -161,7 +161,10 @@ TEST(ConfigSchema, CheckConfigExitCodes) {
     EXPECT_FALSE(r.has_errors()) << file << ": "
                                  << (r.diagnostics.empty() ? "" : r.diagnostics[0].message);
   }
-  const std::string base = read(kRoot + "/config/three-body.yaml");
+  // On one bus the defaults (CAN FD at 1/8 Mbit/s) need 96 % of each cycle and warn
+  // (docs/bus.md); with a bus per direction the file is clean.
+  const std::string base =
+      read(kRoot + "/config/three-body.yaml") + "can: {rx_interface: vcan1, tx_interface: vcan2}\n";
   const ConfigCheckReport clean = check_config_file(write("cc_clean.yaml", base));
   EXPECT_EQ(clean.exit_code(), 0) << (clean.diagnostics.empty() ? ""
                                                                 : clean.diagnostics[0].message);
@@ -213,9 +216,12 @@ TEST(ConfigSchema, CheckConfigChecksTheRunProfileAgainstTheTravel) {
                    "/cc_edge.yaml:" + limits_line + ":20)"),
             std::string::npos)
       << m;
-  // The same profile with room to stop passes.
+  // The same profile with room to stop passes (clean with a bus per direction: on one bus
+  // the CAN defaults warn, docs/bus.md).
   const std::string roomy =
-      base + "limits: {position: [-0.5, 0.6]}\nrun: {profile: cc_edge_profile.yaml}\n";
+      base +
+      "limits: {position: [-0.5, 0.6]}\nrun: {profile: cc_edge_profile.yaml}\n"
+      "can: {rx_interface: vcan1, tx_interface: vcan2}\n";
   EXPECT_EQ(check_config_file(write("cc_roomy.yaml", roomy)).exit_code(), 0);
 }
 

@@ -57,8 +57,9 @@ TEST(RepoConfigs, DemoRunSectionResolvesNextToTheConfig) {
 }
 
 // The demo and the lockstep configs play a profile on their own: they enable the drive at
-// start. check-config passes them clean (exit 0), and their profiles, stops included, stay
-// inside the travel.
+// start. check-config passes them with no warning but the bus load of the CAN defaults on one
+// bus (96 % of each cycle, docs/bus.md), and their profiles, stops included, stay inside the
+// travel.
 TEST(RepoConfigs, ProfileConfigsEnableOnStartAndStayInsideTheTravel) {
   const std::vector<std::pair<std::string, std::string>> runs = {
       {"demo", ""}, {"wafer-stage", ""}, {"three-body", "profiles/three-body.yaml"}};
@@ -66,7 +67,12 @@ TEST(RepoConfigs, ProfileConfigsEnableOnStartAndStayInsideTheTravel) {
     const std::string path = (kConfig / (name + ".yaml")).string();
     const ControllerConfig c = load_controller_config(path);
     EXPECT_EQ(c.start.enable, StartParams::Enable::kOnStart) << name;
-    EXPECT_EQ(check_config_file(path).exit_code(), 0) << name;
+    const ConfigCheckReport report = check_config_file(path);
+    EXPECT_FALSE(report.has_errors()) << name;
+    for (const ConfigDiagnostic& d : report.diagnostics) {
+      EXPECT_NE(d.message.find("can.interface: bus "), std::string::npos)
+          << name << ": " << d.message;
+    }
     const std::string profile_path = profile.empty() ? c.run_profile : (kConfig / profile).string();
     ASSERT_FALSE(profile_path.empty()) << name;
     const SetpointSchedule schedule(load_profile(profile_path), c.trajectory);

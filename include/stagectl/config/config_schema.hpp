@@ -41,17 +41,29 @@ template <class A, schema::Is<CanParams> P>
 void visit_fields(A& a, P& p) {
   a.text({"interface", "", "network interface (1..15 characters), or virtual (in-process bus)"},
          p.interface);
-  a.boolean({"fd", "", "CAN FD frames"}, p.fd);
+  // The bus-load check (docs/bus.md): every bus must carry its frames of one cycle within
+  // the cycle at these rates, in the worst case of bit stuffing.
+  a.boolean({"fd", "", "CAN FD frames; false: classic CAN (too slow for 10 kHz, docs/bus.md)"},
+            p.fd);
   // 0x180 + node_id and 0x200 + node_id must be 11-bit identifiers; CANopen node ids are
   // 0..127 (0x200 + 127 = 0x27F < 0x800).
   a.integer({"node_id", "", "node id of the drive"}, p.node_id, schema::IntRange{0, 127});
-  a.integer({"bitrate", "bit/s", "nominal bit rate"}, p.bitrate, schema::IntRange{1, 1000000});
+  // ISO 11898-1 nominal bit rates go up to 1 Mbit/s.
+  a.integer({"bitrate", "bit/s",
+             "nominal bit rate, as the interface is set up (the daemon never sets it)", false,
+             "bus load ≤ 100 % (docs/bus.md)"},
+            p.bitrate, schema::IntRange{1, 1000000});
   // CAN FD data phases run up to 8-12 Mbit/s in practice; 20 Mbit/s guards typos.
-  a.integer({"data_bitrate", "bit/s", "CAN FD data-phase bit rate", false, ">= bitrate"},
+  a.integer({"data_bitrate", "bit/s", "CAN FD data-phase bit rate, as the interface is set up",
+             false, ">= bitrate; bus load ≤ 100 % (docs/bus.md)"},
             p.data_bitrate, schema::IntRange{1, 20000000});
-  a.boolean({"brs", "", "CAN FD bit-rate switch: data phase at data_bitrate"}, p.brs);
-  a.text({"tx_interface", "", "actuator frames' interface; empty: interface"}, p.tx_interface);
-  a.text({"rx_interface", "", "encoder frames' interface; empty: interface"}, p.rx_interface);
+  a.boolean(
+      {"brs", "", "CAN FD bit-rate switch: the data phase at data_bitrate; false: all at bitrate"},
+      p.brs);
+  a.text({"tx_interface", "", "actuator frames' interface (a second bus); empty: interface"},
+         p.tx_interface);
+  a.text({"rx_interface", "", "encoder frames' interface (a second bus); empty: interface"},
+         p.rx_interface);
 }
 
 template <class A, schema::Is<EncoderParams> P>

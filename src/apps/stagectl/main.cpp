@@ -7,8 +7,10 @@
 //                         (refuses a profile whose targets or controlled stops leave
 //                         limits.position)
 //   stagectl check-config FILE
+//   stagectl busload      --config C.yaml [--json]
 //   stagectl [COMMAND] --help, stagectl --version
-// Exit status: 0 success, 1 unstable loop (analyze) or warnings only (check-config), 2 bad
+// Exit status: 0 success, 1 unstable loop (analyze, with or without the transport delay) or
+// warnings only (check-config), 2 bad
 // input (arguments or files; check-config: errors). Results go to stdout, diagnostics to the
 // log (stderr, or the journal under systemd).
 
@@ -25,7 +27,9 @@
 #include <string>
 #include <string_view>
 #include <utility>
+#include <vector>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/feedback.hpp"
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/io/check_config.hpp"
@@ -42,7 +46,8 @@ namespace {
 using namespace stagectl;
 using Json = nlohmann::ordered_json;
 
-// Version of the JSON that plan and analyze print; raised when a key changes meaning or goes.
+// Version of the JSON that plan, analyze and busload print; raised when a key changes meaning
+// or goes (analyze's transport-delay keys are additions).
 constexpr int kJsonSchemaVersion = 1;
 
 struct PlanArgs {
@@ -104,6 +109,19 @@ struct AnalyzeArgs {
   std::string plant;
 };
 
+// The margins of one analysis. JSON has no inf or NaN (an absent crossover, an infinite
+// margin): those print as null.
+Json margins_json(const LoopAnalysis& a) {
+  return {{"stable", a.stable},
+          {"max_pole_magnitude", a.max_pole_magnitude},
+          {"bandwidth_hz", a.bandwidth_hz},
+          {"modulus_margin", a.modulus_margin},
+          {"gain_margin_db", a.gain_margin_db},
+          {"phase_margin_deg", a.phase_margin_deg},
+          {"gain_crossover_hz", a.gain_crossover_hz},
+          {"phase_crossover_hz", a.phase_crossover_hz}};
+}
+
 int cmd_analyze(const AnalyzeArgs& args) {
   // Loading checks stability against the controller's own rigid-body model; here the
   // question is the real plant, so the plant check reports instead of refusing.
@@ -111,16 +129,19 @@ int cmd_analyze(const AnalyzeArgs& args) {
   const PlantParams plant_params = load_plant_config(args.plant);
   const double ts = config.loop.sample_time();
   const FeedbackController controller(config.feedback, ts);
+  // The plant's fractional actuator delay is part of its exact sampled model; the second
+  // analysis adds the bus's transport delay to it (config/derived.hpp, docs/bus.md).
   const ChainPlant plant(plant_params, ts);
-  // The plant's fractional actuator delay is part of its exact sampled model.
   const LoopAnalysis a = analyze_loop(controller, plant.delayed_discrete_state_space(), 0);
-  // JSON has no inf or NaN (an absent crossover, an infinite margin): those print as null.
-  const Json json = {
-      {"schema_version", kJsonSchemaVersion},       {"stable", a.stable},
-      {"max_pole_magnitude", a.max_pole_magnitude}, {"bandwidth_hz", a.bandwidth_hz},
-      {"modulus_margin", a.modulus_margin},         {"gain_margin_db", a.gain_margin_db},
-      {"phase_margin_deg", a.phase_margin_deg},     {"gain_crossover_hz", a.gain_crossover_hz},
-      {"phase_crossover_hz", a.phase_crossover_hz}};
+  const double transport_delay = transport_delay_s(config);
+  const ChainPlant delayed(with_transport_delay(plant_params, config), ts);
+  const LoopAnalysis b = analyze_loop(controller, delayed.delayed_discrete_state_space(), 0);
+  // The top-level margins are those without the transport delay.
+  Json json = {{"schema_version", kJsonSchemaVersion}};
+  json.update(margins_json(a));
+  json["transport_delay_s"] = transport_delay;
+  json["transport_delay_samples"] = transport_delay / ts;
+  json["with_transport_delay"] = margins_json(b);
   std::cout << json.dump(2) << '\n';
   if (!a.stable) {
     spdlog::error(
@@ -128,6 +149,102 @@ int cmd_analyze(const AnalyzeArgs& args) {
         a.max_pole_magnitude);
     return 1;
   }
+  if (!b.stable) {
+    spdlog::error(
+        "analyze: the closed loop is UNSTABLE with the transport delay of {} us over {} (largest "
+        "pole magnitude {} >= 1)",
+        transport_delay * 1e6, rx_interface(config.can), b.max_pole_magnitude);
+    return 1;
+  }
+  return 0;
+}
+
+struct BusloadArgs {
+  std::string config;
+  bool json = false;
+};
+
+const char* verdict(const BusBudget& b) {
+  if (b.load_worst > kBusLoadLimit) return "refused";
+  return b.load_worst > kBusLoadWarning ? "warning" : "ok";
+}
+
+Json bits_json(const FrameBits& bits, double time_s) {
+  return {{"nominal_bits", bits.nominal}, {"data_bits", bits.data}, {"time_s", time_s}};
+}
+
+void print_busload_text(const ControllerConfig& config, const std::vector<BusBudget>& buses,
+                        double transport_delay) {
+  const CanParams& can = config.can;
+  std::printf("stagectl busload: %s\n", config.source.c_str());
+  std::printf(
+      "  loop.rate_hz %g Hz (cycle %g us); can.fd %s, can.brs %s, can.bitrate %lld bit/s, "
+      "can.data_bitrate %lld bit/s\n",
+      config.loop.rate_hz, config.loop.sample_time() * 1e6, can.fd ? "true" : "false",
+      can.brs ? "true" : "false", static_cast<long long>(can.bitrate),
+      static_cast<long long>(can.data_bitrate));
+  std::printf("  worst-case load: warning above %g %%, refused above %g %%\n",
+              kBusLoadWarning * 100.0, kBusLoadLimit * 100.0);
+  for (const BusBudget& b : buses) {
+    std::printf(
+        "  bus %s (%s)%s\n", b.interface.c_str(), b.key.c_str(),
+        zero_time_interface(b.interface) ? ": zero-time interface, no transport delay" : "");
+    std::printf("    %-9s %7s  %-10s %12s %9s %10s\n", "frame", "payload", "stuffing",
+                "nominal bits", "data bits", "time [us]");
+    for (const BusFrame& f : b.frames) {
+      std::printf("    %-9s %5d B  %-10s %12d %9d %10.3f\n", f.name.c_str(), f.payload_bytes,
+                  "none", f.bits.nominal, f.bits.data, f.time_s * 1e6);
+      std::printf("    %-9s %5d B  %-10s %12d %9d %10.3f\n", f.name.c_str(), f.payload_bytes,
+                  "worst case", f.bits_worst.nominal, f.bits_worst.data, f.time_worst_s * 1e6);
+    }
+    std::printf("    load per cycle: %.2f %% without stuffing, %.2f %% worst case: %s\n",
+                b.load * 100.0, b.load_worst * 100.0, verdict(b));
+  }
+  std::printf(
+      "  transport delay (encoder frame + loop.rx_phase_us on the timer clock + actuator "
+      "frame, worst case): %.3f us = %.4f samples\n",
+      transport_delay * 1e6, transport_delay * config.loop.rate_hz);
+}
+
+// Loading refuses a bus above 100 % with the same numbers in its message; a config that
+// loads gets the table.
+int cmd_busload(const BusloadArgs& args) {
+  const ControllerConfig config = load_controller_config(args.config);
+  const std::vector<BusBudget> buses = bus_budgets(config);
+  const double transport_delay = transport_delay_s(config);
+  if (!args.json) {
+    print_busload_text(config, buses, transport_delay);
+    return 0;
+  }
+  Json list = Json::array();
+  for (const BusBudget& b : buses) {
+    Json frames = Json::array();
+    for (const BusFrame& f : b.frames) {
+      Json frame = {{"name", f.name}, {"payload_bytes", f.payload_bytes}};
+      frame.update(bits_json(f.bits, f.time_s));
+      frame["worst_case"] = bits_json(f.bits_worst, f.time_worst_s);
+      frames.push_back(frame);
+    }
+    list.push_back({{"interface", b.interface},
+                    {"key", b.key},
+                    {"zero_time", zero_time_interface(b.interface)},
+                    {"frames", frames},
+                    {"load", b.load},
+                    {"load_worst_case", b.load_worst},
+                    {"verdict", verdict(b)}});
+  }
+  const Json json = {{"schema_version", kJsonSchemaVersion},
+                     {"config", config.source},
+                     {"rate_hz", config.loop.rate_hz},
+                     {"fd", config.can.fd},
+                     {"brs", config.can.brs},
+                     {"bitrate", config.can.bitrate},
+                     {"data_bitrate", config.can.data_bitrate},
+                     {"warning_load", kBusLoadWarning},
+                     {"limit_load", kBusLoadLimit},
+                     {"buses", list},
+                     {"transport_delay_s", transport_delay}};
+  std::cout << json.dump(2) << '\n';
   return 0;
 }
 
@@ -288,6 +405,13 @@ int main(int argc, char** argv) {
   sim->add_option("--estimator", sim_args.estimator, "Override learning.estimator")
       ->check(CLI::IsMember({"window", "lowpass"}));
 
+  BusloadArgs busload_args;
+  CLI::App* busload = app.add_subcommand(
+      "busload", "The CAN bus load per loop cycle, per bus and frame, and the transport delay");
+  busload->add_option("--config", busload_args.config, "Controller configuration (YAML)")
+      ->required();
+  busload->add_flag("--json", busload_args.json, "Print the table as JSON");
+
   std::string check_path;
   CLI::App* check = app.add_subcommand(
       "check-config", "Check a controller configuration (and the plant and profile it names)");
@@ -314,6 +438,7 @@ int main(int argc, char** argv) {
     if (*plan) return cmd_plan(plan_args);
     if (*analyze) return cmd_analyze(analyze_args);
     if (*sim) return cmd_sim(sim_args);
+    if (*busload) return cmd_busload(busload_args);
     return cmd_check_config(check_path);
   } catch (const CliUsageError& e) {
     spdlog::error("{}: {} (run 'stagectl {} --help' for the options)", command, e.what(), command);

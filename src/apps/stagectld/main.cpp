@@ -28,6 +28,7 @@
 #include <memory>
 #include <string>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/os/logging.hpp"
@@ -112,6 +113,11 @@ int main(int argc, char** argv) {
   std::unique_ptr<Daemon> daemon;
   try {
     options.config = load_controller_config(config_path);
+    // Loading refused a bus above 100 %; check-config's 70 % warning is logged at every start.
+    for (const BusBudget& b : bus_budgets(options.config)) {
+      const std::string warning = bus_load_warning(b, options.config);
+      if (!warning.empty()) spdlog::warn("{}: {}", options.config.source, warning);
+    }
     // The command line wins over the config's run: section.
     if (!profile_path.empty()) {
       options.profile = load_profile(profile_path);
