@@ -87,7 +87,7 @@ std::string sim_summary_json(const SimResult& r, const ControllerConfig& config,
                  {"trip_value_unit", safety_cause_unit(r.fault.cause)},
                  {"category", static_cast<int>(stop_category(r.fault.cause))}};
   j["approach_cycles"] = r.approach_cycles;
-  j["plant"] = {{"end_stop_hits", r.end_stop_hits}};
+  j["plant"] = {{"end_stop_hits", r.end_stop_hits}, {"transport_delay_s", r.transport_delay_s}};
   return j.dump(2);
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/protocol/messages.hpp"
 #include "stagectl/protocol/scaling.hpp"
 
@@ -39,8 +40,10 @@ double convergence_time(const std::vector<ThetaEvent>& history, const Theta& ini
   return last_outside < 0.0 ? 0.0 : last_outside;
 }
 
-SimResult simulate(const ControllerConfig& config, const PlantParams& plant_params,
+SimResult simulate(const ControllerConfig& config, const PlantParams& plant_model,
                    const ProfileSpec& profile, const SimOptions& options) {
+  const PlantParams plant_params =
+      options.transport_delay ? with_transport_delay(plant_model, config) : plant_model;
   const double ts = config.loop.sample_time();
   const double ts_for_end = config.loop.sample_time();
   const double duration_for_end =
@@ -57,6 +60,8 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_para
   ChainPlant plant(plant_params, ts);
 
   SimResult result;
+  result.transport_delay_s =
+      (plant_params.delay_samples - plant_model.delay_samples) * config.loop.sample_time();
   result.theta_optimal =
       theta_optimal(plant_params, config.feedforward.mass, config.feedforward.damping, ts);
   result.theta_initial = session.plan().theta_initial;

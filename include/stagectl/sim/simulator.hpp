@@ -36,6 +36,11 @@ struct SimOptions {
   double tail = 0.05;
   // Quantise position and force exactly as the frames do (encoder/actuator config).
   bool frame_quantization = true;
+  // Add the bus's transport delay (transport_delay_s, stagectl/config/derived.hpp: the encoder
+  // frame, the receive phase, the actuator frame; 0 on vcan and the in-process bus) to the
+  // plant's actuator delay, as the emulator does, so that a run for a real bus sees the delay
+  // the bus will add. The regressors ignore it, as the papers' do (docs/bus.md).
+  bool transport_delay = true;
   // Override of the learning's enable flag (e.g. fixed-feedforward baselines).
   std::optional<bool> learning_enabled;
   // Fixed θ for the loop (overrides feedforward.theta and disables learning when set).
@@ -52,7 +57,8 @@ struct SimResult {
   std::vector<MoveRecord> moves;
   Theta theta_initial{};
   Theta theta_final{};
-  Theta theta_optimal{};
+  Theta theta_optimal{};           // of the plant the run used (its transport delay included)
+  double transport_delay_s = 0.0;  // added to the plant's actuator delay
   std::vector<ThetaEvent> theta_history;  // sampled every 10 ms of simulated time
   std::vector<LearningEventRecord> learning_events;
   LearnerStatus learner_status{};

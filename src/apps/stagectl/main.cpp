@@ -2,7 +2,7 @@
 //   stagectl plan         --config C.yaml --distance D [--csv FILE]
 //   stagectl analyze      --config C.yaml --plant P.yaml
 //   stagectl sim          --config C.yaml --plant P.yaml --profile PROFILE.yaml [--trace out.csv]
-//                         [--json] [--no-learning] [--theta-optimal]
+//                         [--json] [--no-learning] [--theta-optimal] [--no-transport-delay]
 //                         [--estimator window|lowpass] [--duration S] [--trace-decimation N]
 //                         (refuses a profile whose targets or controlled stops leave
 //                         limits.position)
@@ -259,10 +259,15 @@ struct SimArgs {
   bool json = false;
   bool no_learning = false;
   bool theta_optimal = false;
+  bool no_transport_delay = false;
 };
 
 void print_sim_text(const SimResult& r, const ControllerConfig& config, double wall) {
   std::printf("stagectl sim: %s\n", config.source.c_str());
+  if (r.transport_delay_s > 0.0) {
+    std::printf("  transport delay %.2f µs added to the plant's actuator delay\n",
+                r.transport_delay_s * 1e6);
+  }
   std::printf("  simulated %.3f s in %.3f s wall (%.0fx real time), %d moves\n", r.simulated_s,
               wall, wall > 0 ? r.simulated_s / wall : 0.0, r.metrics.moves);
   std::printf("  %-26s %14s %14s\n", "true error during moves", "RMS [m]", "peak [m]");
@@ -307,9 +312,12 @@ int cmd_sim(const SimArgs& args) {
 
   SimOptions options;
   options.duration = args.duration;
+  options.transport_delay = !args.no_transport_delay;
   if (args.no_learning) options.learning_enabled = false;
   if (args.theta_optimal) {
-    options.fixed_theta = theta_optimal(plant, config.feedforward.mass, config.feedforward.damping,
+    // θ* of the plant the run sees: its transport delay included.
+    const PlantParams seen = options.transport_delay ? with_transport_delay(plant, config) : plant;
+    options.fixed_theta = theta_optimal(seen, config.feedforward.mass, config.feedforward.damping,
                                         config.loop.sample_time());
   }
   std::ofstream trace;
@@ -400,6 +408,8 @@ int main(int argc, char** argv) {
                   "Simulated time [s]; 0: the profile's duration plus a settling tail")
       ->transform(cli_number(0.0, 1e7));
   sim->add_flag("--no-learning", sim_args.no_learning, "Fixed feedforward: learning disabled");
+  sim->add_flag("--no-transport-delay", sim_args.no_transport_delay,
+                "Leave out the bus's transport delay (the papers' loop; docs/bus.md)");
   sim->add_flag("--theta-optimal", sim_args.theta_optimal,
                 "Feedforward fixed at the plant model's optimal θ*");
   sim->add_option("--estimator", sim_args.estimator, "Override learning.estimator")
