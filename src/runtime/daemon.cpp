@@ -11,7 +11,9 @@
 #include <stdexcept>
 #include <thread>
 
+#include "stagectl/can/linux/link_info.hpp"
 #include "stagectl/can/linux/socketcan.hpp"
+#include "stagectl/can/linux/split_transport.hpp"
 #include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/config/derived.hpp"
 #include "stagectl/io/summary_json.hpp"
@@ -29,6 +31,7 @@ struct Daemon::Impl {
   std::unique_ptr<TripleBuffer<Theta>> theta;
   std::unique_ptr<RtStats> stats;
   std::unique_ptr<VirtualBus> bus;
+  std::unique_ptr<VirtualBus> bus_rx;  // virtual_two_buses: the encoder frames' bus
   std::unique_ptr<CanTransport> transport;
   std::unique_ptr<CanTransport> emulator_transport;
   std::unique_ptr<EmulatorCore> emulator_core;
@@ -36,7 +39,24 @@ struct Daemon::Impl {
   std::unique_ptr<LearningWorker> worker;
   std::unique_ptr<RtLoop> loop;
   bool virtual_bus = false;
+  std::string tx_interface;  // resolved (can.tx_interface, else can.interface)
+  std::string rx_interface;
+  SplitTransport* split = nullptr;  // == transport when the two directions use two buses
 };
+
+namespace {
+
+// The interface each direction uses and the config key that chose it.
+CanLinkUse tx_link(const CanParams& can) {
+  if (can.tx_interface.empty()) return {"can.interface", can.interface};
+  return {"can.tx_interface", can.tx_interface};
+}
+CanLinkUse rx_link(const CanParams& can) {
+  if (can.rx_interface.empty()) return {"can.interface", can.interface};
+  return {"can.rx_interface", can.rx_interface};
+}
+
+}  // namespace
 
 Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   Impl& d = *impl_;
@@ -44,6 +64,26 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   const ControllerConfig& config = d.options.config;
   const double ts = config.loop.sample_time();
   d.virtual_bus = config.can.interface == "virtual";
+  const CanLinkUse tx = tx_link(config.can);
+  const CanLinkUse rx = rx_link(config.can);
+  d.tx_interface = tx.interface;
+  d.rx_interface = rx.interface;
+  // The in-process bus carries both directions or neither: a real interface cannot reach the
+  // embedded emulator.
+  for (const CanLinkUse& use : {tx, rx}) {
+    if ((use.interface == "virtual") != d.virtual_bus) {
+      throw std::invalid_argument(use.key + " is '" + use.interface + "' but can.interface is '" +
+                                  config.can.interface +
+                                  "': the in-process bus (virtual) carries both directions or "
+                                  "neither; leave " +
+                                  use.key +
+                                  " empty or set both to real "
+                                  "interfaces");
+    }
+  }
+  if (d.options.virtual_two_buses && !d.virtual_bus) {
+    throw std::invalid_argument("virtual_two_buses is a test mode of can.interface: virtual");
+  }
   if (d.virtual_bus && !d.options.plant) {
     throw std::invalid_argument(
         "can.interface is 'virtual': the embedded emulator needs a plant (--plant P.yaml)");
@@ -78,8 +118,22 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
 
   if (d.virtual_bus) {
     d.bus = std::make_unique<VirtualBus>();
-    d.transport = d.bus->open_endpoint({encoder_id(node)}, 1024);
-    d.emulator_transport = d.bus->open_endpoint({actuator_id(node)}, 1024);
+    if (d.options.virtual_two_buses) {
+      // Actuator frames on `bus`, encoder frames on `bus_rx`. Each side's tx endpoint filters
+      // on its own identifier, which it never receives back: only error frames reach it.
+      d.bus_rx = std::make_unique<VirtualBus>();
+      auto split = std::make_unique<SplitTransport>(d.bus->open_endpoint({actuator_id(node)}),
+                                                    d.bus_rx->open_endpoint({encoder_id(node)}));
+      d.split = split.get();
+      d.transport = std::move(split);
+      d.emulator_transport = std::make_unique<SplitTransport>(
+          d.bus_rx->open_endpoint({encoder_id(node)}), d.bus->open_endpoint({actuator_id(node)}));
+      d.tx_interface = "virtual (actuator bus)";
+      d.rx_interface = "virtual (encoder bus)";
+    } else {
+      d.transport = d.bus->open_endpoint({encoder_id(node)}, 1024);
+      d.emulator_transport = d.bus->open_endpoint({actuator_id(node)}, 1024);
+    }
     EmulatorSettings es;
     es.node_id = config.can.node_id;
     es.fd = config.can.fd;
@@ -98,11 +152,37 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     d.emulator_core = std::make_unique<EmulatorCore>(*d.options.plant, es);
     d.emulator_runner = std::make_unique<EmulatorRunner>(*d.emulator_core, *d.emulator_transport);
   } else {
+    // The bit timing first: a socket on a bus at the wrong rate opens fine and then sees only
+    // error frames. The daemon checks, it never sets (docs/service.md, "Bit rates").
+    CanTimingConfig timing;
+    timing.bitrate = config.can.bitrate;
+    timing.data_bitrate = config.can.data_bitrate;
+    timing.fd = config.can.fd;
+    timing.brs = config.can.brs;
+    verify_can_links(
+        timing, {tx, rx}, [](const std::string& line) { spdlog::info("CAN link: {}", line); },
+        d.options.link_query);
     SocketCanOptions so;
-    so.interface = config.can.interface;
+    so.interface = rx.interface;
     so.fd = config.can.fd;
     so.receive_ids = {encoder_id(node)};
-    d.transport = std::make_unique<SocketCanTransport>(so);
+    if (tx.interface == rx.interface) {
+      d.transport = std::make_unique<SocketCanTransport>(so);
+    } else {
+      SocketCanOptions tx_options = so;
+      tx_options.interface = tx.interface;
+      // The tx socket is read only for the tx bus's error frames (SplitTransport::rt_send);
+      // filtering on our own actuator identifier, which a raw socket never receives back,
+      // keeps the encoder frames (and anything else) away from it.
+      tx_options.receive_ids = {actuator_id(node)};
+      auto split =
+          std::make_unique<SplitTransport>(std::make_unique<SocketCanTransport>(tx_options),
+                                           std::make_unique<SocketCanTransport>(so));
+      d.split = split.get();
+      d.transport = std::move(split);
+      spdlog::info("two buses: actuator frames on {} ({}), encoder frames on {} ({})", tx.interface,
+                   tx.key, rx.interface, rx.key);
+    }
   }
 
   RtLoopSettings ls = rt_loop_settings(config);
@@ -314,6 +394,12 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.encoder_frames = d.loop->classifier().counters();
   summary.transport = d.transport->counters();
   summary.link_state = d.transport->rt_link_state();
+  if (d.split != nullptr) {
+    summary.transport_tx =
+        DaemonSummary::BusSide{d.tx_interface, d.split->tx_counters(), d.split->tx_link_state()};
+    summary.transport_rx =
+        DaemonSummary::BusSide{d.rx_interface, d.split->rx_counters(), d.split->rx_link_state()};
+  }
   summary.final_position = d.loop->last_measured_position();
   summary.safe_state = loop_side.safety().latched();
   summary.safety_cause = loop_side.safety().last_trip().cause;
@@ -345,6 +431,10 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   j["stop_reason"] = s.stop_reason;
   j["machine_state"] = machine_state_name(s.machine_state);
   j["interface"] = config.can.interface;
+  j["tx_interface"] =
+      config.can.tx_interface.empty() ? config.can.interface : config.can.tx_interface;
+  j["rx_interface"] =
+      config.can.rx_interface.empty() ? config.can.interface : config.can.rx_interface;
   j["clock"] = config.loop.clock == LoopParams::Clock::kEncoder ? "encoder" : "timer";
   j["last_cycle"] = s.last_cycle;
   put_metrics_json(j, s.metrics);  // from the measured error r − y_measured
@@ -376,6 +466,16 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   nlohmann::ordered_json& transport = frames["transport"] = nlohmann::ordered_json::object();
   s.transport.visit([&](const char* key, const auto& value) { transport[key] = value; });
   transport["link_state"] = link_state_name(s.link_state);
+  // Two buses: each side alone (the transport object above is their sum).
+  auto put_side = [&](const char* key, const std::optional<DaemonSummary::BusSide>& side) {
+    if (!side) return;
+    nlohmann::ordered_json& o = frames[key] = nlohmann::ordered_json::object();
+    o["interface"] = side->interface;
+    side->counters.visit([&](const char* name, const auto& value) { o[name] = value; });
+    o["link_state"] = link_state_name(side->link_state);
+  };
+  put_side("transport_tx", s.transport_tx);
+  put_side("transport_rx", s.transport_rx);
   j["safety"] = {{"state", s.safe_state ? "safe" : "operational"},
                  {"cause", safety_cause_name(s.safety_cause)},
                  {"trips", s.safety_trips},

@@ -25,10 +25,12 @@ endif()
 # actuator frame has enable = 0 and zero force; stop_at_speed: SIGTERM at 1 m/s, the stop's
 # begin velocity, rest position and the stage there; drive_watchdog: a SIGKILLed daemon, the
 # drive disables itself after --command-timeout-cycles; fault_exit: a drive fault disables in
-# the detection cycle and ends the run (exit 3).
+# the detection cycle and ends the run (exit 3); two_buses: actuator frames on vcan1, encoder
+# frames on vcan0 (can.tx_interface / can.rx_interface), learning as in the learning test.
 # The learning test is the long one (UML delivers frames on its 1 ms tick: ~8 min here).
 if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
-  foreach(t learning emulator_killed garbage sigterm stop_at_speed drive_watchdog fault_exit)
+  foreach(t learning emulator_killed garbage sigterm stop_at_speed drive_watchdog fault_exit
+            two_buses)
     add_test(NAME vcan_daemon_${t}
              COMMAND ${STAGECTL_UML_RUN} --timeout 2400 --
                      ${CMAKE_CURRENT_SOURCE_DIR}/test_daemon_${t}.sh $<TARGET_FILE:stagectld>

@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "stagectl/can/linux/link_info.hpp"
 #include "stagectl/config/config.hpp"
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/os/realtime.hpp"
@@ -50,6 +51,14 @@ struct DaemonOptions {
   // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
   // sim` publishes it. The RT loop never waits either way.
   bool pace_emulator_by_learner = false;
+  // Test mode (virtual only): two in-process buses instead of one, as with can.tx_interface and
+  // can.rx_interface on two real interfaces: the loop sends actuator frames on the first and
+  // receives encoder frames from the second (a SplitTransport), the embedded drive the other
+  // way round.
+  bool virtual_two_buses = false;
+  // Test hook: how the start-up check reads an interface's link (default query_link_info,
+  // rtnetlink). Not used for can.interface: virtual.
+  std::function<LinkInfo(const std::string&)> link_query;
   // Real-time set-up (tests may switch it off to stay polite on shared machines).
   bool apply_realtime = true;
   bool systemd_notify = true;
@@ -70,8 +79,16 @@ struct DaemonSummary {
   std::int64_t last_cycle = -1;
   std::vector<HistogramReport> histograms;
   FrameCounters encoder_frames{};
-  TransportCounters transport{};
-  LinkState link_state = LinkState::kOk;
+  TransportCounters transport{};          // both directions (summed over the two buses when split)
+  LinkState link_state = LinkState::kOk;  // the worse of the two when split
+  // Two buses (can.tx_interface ≠ can.rx_interface, or virtual_two_buses): each side alone.
+  struct BusSide {
+    std::string interface;
+    TransportCounters counters{};
+    LinkState link_state = LinkState::kOk;
+  };
+  std::optional<BusSide> transport_tx;
+  std::optional<BusSide> transport_rx;
   bool safe_state = false;
   SafetyCause safety_cause = SafetyCause::kNone;  // the last trip's cause
   // Where the last controlled stop began and where its set-point came to rest [m], and where
@@ -104,7 +121,8 @@ struct DaemonSummary {
 class Daemon {
  public:
   // Builds and preallocates everything. Throws std::invalid_argument / std::runtime_error
-  // (bad config, no plant for virtual, CAN interface unusable) with a clear message.
+  // (bad config, no plant for virtual, CAN interface unusable, the interface's bit timing not
+  // the configured one: verify_can_links, docs/service.md "Bit rates") with a clear message.
   explicit Daemon(DaemonOptions options);
   ~Daemon();
   Daemon(const Daemon&) = delete;

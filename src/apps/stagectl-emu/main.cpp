@@ -1,12 +1,17 @@
 // stagectl-emu: the plant emulator on the frame protocol over SocketCAN (docs/daemon.md).
-//   stagectl-emu --plant P.yaml [--interface vcan0] [--lockstep] [--config C.yaml]
+//   stagectl-emu --plant P.yaml [--interface vcan0] [--tx-interface IF --rx-interface IF]
+//                [--lockstep] [--config C.yaml]
 //                [--node-id N] [--classic] [--counts-per-meter X] [--newton-per-count X]
 //                [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]
 //                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
 //                [--command-timeout-cycles N]
 // --config takes node ID, FD mode, scaling and rate from a controller configuration; explicit
-// options override it. SIGUSR1 injects the configured fault (stop by default) at once;
-// SIGTERM/SIGINT stop. At exit a JSON summary goes to stdout; diagnostics go to the log.
+// options override it. Two buses: named from the emulator's side, --tx-interface is where it
+// sends encoder frames (the controller's can.rx_interface) and --rx-interface where it receives
+// actuator frames (the controller's can.tx_interface); --config supplies both that way round.
+// The emulator does not check bit timing (a test drive; the daemon does). SIGUSR1 injects the
+// configured fault (stop by default) at once; SIGTERM/SIGINT stop. At exit a JSON summary goes to
+// stdout; diagnostics go to the log.
 //   stagectl-emu --help, stagectl-emu --version
 // Exit status: 0 done, 2 bad arguments, files or CAN interface.
 
@@ -24,6 +29,7 @@
 #include <thread>
 
 #include "stagectl/can/linux/socketcan.hpp"
+#include "stagectl/can/linux/split_transport.hpp"
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
@@ -54,6 +60,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", STAGECTL_VERSION);
   std::string plant_path;
   std::string interface = "vcan0";
+  std::string tx_interface;
+  std::string rx_interface;
   std::string config_path;
   int node_id = 0;
   double counts_per_meter = 0.0;
@@ -71,6 +79,12 @@ int main(int argc, char** argv) {
   app.add_option("--plant", plant_path, "Plant model (YAML)")->required();
   CLI::Option* interface_opt =
       app.add_option("--interface", interface, "SocketCAN interface (default vcan0)");
+  app.add_option("--tx-interface", tx_interface,
+                 "Two buses: where the emulator sends encoder frames (the controller's "
+                 "can.rx_interface; default --interface)");
+  app.add_option("--rx-interface", rx_interface,
+                 "Two buses: where the emulator receives actuator frames (the controller's "
+                 "can.tx_interface; default --interface)");
   app.add_option("--config", config_path,
                  "Controller configuration: node ID, FD mode, scaling, rate and interface "
                  "(explicit options override it)");
@@ -111,12 +125,14 @@ int main(int argc, char** argv) {
 
   PlantParams plant;
   EmulatorSettings settings;
-  std::unique_ptr<SocketCanTransport> transport;
+  std::unique_ptr<CanTransport> transport;
   std::unique_ptr<EmulatorCore> core;
   try {
     plant = load_plant_config(plant_path);
     double sample_rate_hz = 10000.0;
     std::string config_interface;
+    std::string config_tx;  // the emulator's: the controller's rx side
+    std::string config_rx;
     if (!config_path.empty()) {
       const ControllerConfig c = load_controller_config(config_path);
       settings.node_id = c.can.node_id;
@@ -125,8 +141,12 @@ int main(int argc, char** argv) {
       sample_rate_hz = c.loop.rate_hz;
       settings.command_timeout_cycles = c.drive.command_timeout_cycles;
       if (c.can.interface != "virtual") config_interface = c.can.interface;
+      config_tx = c.can.rx_interface;
+      config_rx = c.can.tx_interface;
     }
     if (interface_opt->count() == 0 && !config_interface.empty()) interface = config_interface;
+    if (tx_interface.empty()) tx_interface = config_tx.empty() ? interface : config_tx;
+    if (rx_interface.empty()) rx_interface = config_rx.empty() ? interface : config_rx;
     if (node_id_opt->count() > 0) settings.node_id = node_id;
     if (classic) settings.fd = false;
     if (cpm->count() > 0) settings.scaling.counts_per_meter = counts_per_meter;
@@ -147,15 +167,27 @@ int main(int argc, char** argv) {
 
     core = std::make_unique<EmulatorCore>(plant, settings);
     SocketCanOptions so;
-    so.interface = interface;
+    so.interface = rx_interface;
     so.fd = settings.fd;
     so.receive_ids = {actuator_id(checked_node_id(settings.node_id))};
-    transport = std::make_unique<SocketCanTransport>(so);
+    if (tx_interface == rx_interface) {
+      transport = std::make_unique<SocketCanTransport>(so);
+    } else {
+      SocketCanOptions tx_options = so;
+      tx_options.interface = tx_interface;
+      // Read only for error frames: its own identifier never comes back to it.
+      tx_options.receive_ids = {encoder_id(checked_node_id(settings.node_id))};
+      transport = std::make_unique<SplitTransport>(std::make_unique<SocketCanTransport>(tx_options),
+                                                   std::make_unique<SocketCanTransport>(so));
+    }
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return kExitBadInput;
   }
-  spdlog::info("version {}: plant {} on {}, node {}, {}", STAGECTL_VERSION, plant_path, interface,
+  spdlog::info("version {}: plant {} on {}, node {}, {}", STAGECTL_VERSION, plant_path,
+               tx_interface == rx_interface ? tx_interface
+                                            : "encoder frames out on " + tx_interface +
+                                                  ", actuator frames in on " + rx_interface,
                settings.node_id, settings.lockstep ? "lockstep" : "real time");
 
   install_signal_handlers();
@@ -184,6 +216,8 @@ int main(int argc, char** argv) {
   const TransportCounters t = transport->counters();
   nlohmann::ordered_json json = {
       {"interface", interface},
+      {"tx_interface", tx_interface},
+      {"rx_interface", rx_interface},
       {"lockstep", settings.lockstep},
       {"simulated_s", static_cast<double>(c.cycles) * settings.sample_time},
       {"position", core->plant().true_position()},
