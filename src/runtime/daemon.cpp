@@ -72,13 +72,12 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   // embedded emulator.
   for (const CanLinkUse& use : {tx, rx}) {
     if ((use.interface == "virtual") != d.virtual_bus) {
+      const std::string fix =
+          "the in-process bus (virtual) carries both directions or neither; "
+          "leave " +
+          use.key + " empty or name real interfaces only";
       throw std::invalid_argument(use.key + " is '" + use.interface + "' but can.interface is '" +
-                                  config.can.interface +
-                                  "': the in-process bus (virtual) carries both directions or "
-                                  "neither; leave " +
-                                  use.key +
-                                  " empty or set both to real "
-                                  "interfaces");
+                                  config.can.interface + "': " + fix);
     }
   }
   if (d.options.virtual_two_buses && !d.virtual_bus) {

@@ -25,9 +25,11 @@ profile=$source_dir/config/profiles/three-body.yaml
 
 # Frames on the wrong bus: actuator frames (0x201) on vcan0, encoder frames (0x181) on vcan1.
 stdbuf -oL candump -L "vcan0,201:7FF" >"$work/wrong_vcan0.log" 2>"$work/candump0.err" &
-pids+=($!)
+dump0_pid=$!
+pids+=("$dump0_pid")
 stdbuf -oL candump -L "vcan1,181:7FF" >"$work/wrong_vcan1.log" 2>"$work/candump1.err" &
-pids+=($!)
+dump1_pid=$!
+pids+=("$dump1_pid")
 sleep 0.2
 
 "$stagectl_emu" --plant "$plant" --config "$two_bus" --tx-interface vcan0 --rx-interface vcan1 \
@@ -45,6 +47,9 @@ grep -q "can.tx_interface: vcan1 is a virtual CAN interface (kind vcan)" "$work/
   fail "the start-up check did not report vcan1"
 grep -q "can.rx_interface: vcan0 is a virtual CAN interface (kind vcan)" "$work/daemon.log" ||
   fail "the start-up check did not report vcan0"
+# An empty dump proves something only from a candump that ran all along.
+kill -0 "$dump0_pid" 2>/dev/null || fail "candump on vcan0 is not running: $(cat "$work/candump0.err")"
+kill -0 "$dump1_pid" 2>/dev/null || fail "candump on vcan1 is not running: $(cat "$work/candump1.err")"
 [ ! -s "$work/wrong_vcan0.log" ] || fail "actuator frames on vcan0: $(head -n 3 "$work/wrong_vcan0.log")"
 [ ! -s "$work/wrong_vcan1.log" ] || fail "encoder frames on vcan1: $(head -n 3 "$work/wrong_vcan1.log")"
 
