@@ -226,10 +226,16 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
       }
       ++tx_failures_;
     }
+    // One clock reading per cycle in the usual case (the answer is the first frame in): each
+    // is a system call, trapped under User-Mode Linux (docs/vcan-harness.md). The first wait
+    // starts right after it; only a second one reads the clock again.
     std::int64_t sent_at = monotonic_ns();
+    std::int64_t now = sent_at;
     bool answered = false;
+    bool waited = false;
     while (!answered && !drive_stopping(external_stop)) {
-      const std::int64_t now = monotonic_ns();
+      if (waited) now = monotonic_ns();
+      waited = true;
       if (now - sent_at >= resend_ns) {
         // No answer within the timeout: one missed watchdog period. The plant does not
         // advance while waiting, but a killed controller still leaves the drive disabled.
@@ -237,6 +243,8 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
         ++resends_;
         drive_send_encoder();
         sent_at = monotonic_ns();
+        now = sent_at;
+        waited = false;
         continue;
       }
       CanFrame frame;

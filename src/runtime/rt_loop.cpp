@@ -131,15 +131,19 @@ RtLoop::Accept RtLoop::rt_accept(const CanFrame& frame, std::int64_t rx_ns,
   return Accept::kFresh;
 }
 
-bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
+bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age, std::int64_t now_ns) noexcept {
+  // now_ns: the caller's clock reading from right before, when it has one (a system call less
+  // per cycle; under User-Mode Linux each is trapped, docs/vcan-harness.md); < 0: read it here.
+  std::int64_t now = now_ns >= 0 ? now_ns : monotonic_ns();
   while (true) {
-    const std::int64_t remaining = std::max<std::int64_t>(0, deadline_ns - monotonic_ns());
+    const std::int64_t remaining = std::max<std::int64_t>(0, deadline_ns - now);
     CanFrame frame;
     std::int64_t rx_ns = 0;
     const RxStatus status = transport_.rt_receive(frame, remaining, &rx_ns);
     if (status != RxStatus::kFrame) return false;  // timeout, or an error (counted inside)
     if (rt_accept(frame, rx_ns, check_age) == Accept::kFresh) return true;
     if (remaining == 0) return false;
+    now = monotonic_ns();
   }
 }
 
@@ -150,18 +154,23 @@ bool RtLoop::rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept {
 // silent for peer_timeout_s of the loop's own running time is peer_lost.
 bool RtLoop::rt_cycle_encoder_clock() noexcept {
   constexpr std::int64_t kWaitSliceNs = 20'000'000;  // latency of the stop flag and commands
-  // Longer than this, the loop itself was not running (descheduled, SIGSTOP): between its
-  // cycles, or past the deadline of its wait. That time is left out of the peer's silence (the
-  // peer had no chance to be heard), the rest of the time adds up.
+  // Longer than this, the loop itself was not running (descheduled, SIGSTOP): past the deadline
+  // of its wait. That time is left out of the peer's silence (the peer had no chance to be
+  // heard), the rest of the time adds up.
   constexpr std::int64_t kStallNs = 10'000'000;
-  const std::int64_t before = monotonic_ns();
-  std::int64_t stalled = std::max<std::int64_t>(0, before - last_active_ns_ - kStallNs);
+  // One clock reading per cycle here, `start`: each is a system call, trapped under User-Mode
+  // Linux (docs/vcan-harness.md). The wait follows the previous cycle's control step at once,
+  // so its slice counts from that cycle's start (last_active_ns_), and the loop's running time
+  // goes from start to start: a stall anywhere in the cycle, the control step included, shows
+  // as a wait that ended more than kStallNs past its deadline.
+  const std::int64_t before = last_active_ns_;
   const std::int64_t deadline = before + kWaitSliceNs;
-  const bool fresh = rt_wait_frame(deadline, false);
+  const bool fresh = rt_wait_frame(deadline, false, before);
   const std::int64_t start = monotonic_ns();
-  stalled += std::max<std::int64_t>(0, start - deadline - kStallNs);
+  const std::int64_t stalled = std::max<std::int64_t>(0, start - deadline - kStallNs);
   if (stalled > 0) stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);
   peer_silent_ns_ += std::max<std::int64_t>(0, start - last_active_ns_ - stalled);
+  last_active_ns_ = start;
   if (peer_heard_) peer_silent_ns_ = 0;  // a valid frame from the drive during this wait
   peer_heard_ = false;
   LoopInput input;
@@ -183,9 +192,7 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
     input.shell_fault_value = static_cast<double>(peer_silent_ns_) * 1e-9;
   }
   input.cycle = k_;
-  const bool more = rt_control(input, start);
-  last_active_ns_ = monotonic_ns();
-  return more;
+  return rt_control(input, start);
 }
 
 // loop.clock timer: our own absolute deadlines; then the newest encoder frame, waiting at most

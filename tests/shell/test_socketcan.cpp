@@ -369,6 +369,57 @@ TEST(SocketCan, ReceiveTimeout) {
   EXPECT_LT(t2 - t1, 500000000);
 }
 
+// An error frame in the middle of a wait is counted and the wait goes on to its original end:
+// the time left carries over (it does not start again, and the wait does not end early).
+TEST(SocketCan, AnErrorFrameDuringAWaitKeepsItsDeadline) {
+  REQUIRE_VCAN();
+  SocketCanTransport tx(options({0x7ff}));
+  SocketCanTransport rx(options({encoder_id(9)}));
+  constexpr std::int64_t kTimeout = 400'000'000;
+  constexpr std::int64_t kErrorAt = 200'000'000;
+  std::thread sender([&] {
+    std::this_thread::sleep_for(std::chrono::nanoseconds(kErrorAt));
+    CanFrame restarted;
+    restarted.error = true;
+    restarted.length = 8;
+    restarted.id = CanErrorClass::kRestarted;
+    EXPECT_EQ(tx.rt_send(restarted), TxStatus::kOk);
+  });
+  CanFrame f;
+  const std::int64_t t0 = mono_ns();
+  EXPECT_EQ(rx.rt_receive(f, kTimeout), RxStatus::kTimeout);
+  const std::int64_t waited = mono_ns() - t0;
+  sender.join();
+  EXPECT_EQ(rx.counters().restarts, 1u);  // read during the wait, not returned
+  EXPECT_GE(waited, kTimeout);
+  // A wait that started over at the error frame would take kErrorAt + kTimeout.
+  EXPECT_LT(waited, kTimeout + kErrorAt * 3 / 4);
+}
+
+// The RX stamps stay on CLOCK_MONOTONIC over many frames: the realtime→monotonic offset is
+// cached and read again every 10 ms of stamps (the loop spans several refreshes).
+TEST(SocketCan, TimestampsStayMonotonicAcrossOffsetRefreshes) {
+  REQUIRE_VCAN();
+  SocketCanTransport tx(options({0x7ff}));
+  SocketCanTransport rx(options({encoder_id(1)}));
+  std::int64_t last = 0;
+  for (int i = 0; i < 40; ++i) {
+    const std::int64_t before = mono_ns();
+    ASSERT_EQ(tx.rt_send(encode_encoder({i, static_cast<std::uint16_t>(i), 0}, 1, true)),
+              TxStatus::kOk);
+    CanFrame got;
+    std::int64_t stamp = 0;
+    ASSERT_EQ(rx.rt_receive(got, kWait, &stamp), RxStatus::kFrame);
+    const std::int64_t after = mono_ns();
+    // 1 ms slack, as in FdRoundTripWithTimestamp, for the offset's reading.
+    EXPECT_GE(stamp, before - 1000000) << "frame " << i;
+    EXPECT_LE(stamp, after + 1000000) << "frame " << i;
+    EXPECT_GE(stamp, last - 1000000) << "frame " << i;
+    last = stamp;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+}
+
 TEST(SocketCan, InvalidFramesAreErrorsNotCrashes) {
   REQUIRE_VCAN();
   SocketCanTransport tx(options({0x7ff}));

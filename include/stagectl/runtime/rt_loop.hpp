@@ -180,7 +180,7 @@ class RtLoop {
   using Sequence = decltype(EncoderMessage::sequence);
   enum class Accept : std::uint8_t { kNone, kFresh, kRetransmit };
   Accept rt_accept(const CanFrame& frame, std::int64_t rx_ns, bool check_age) noexcept;
-  bool rt_wait_frame(std::int64_t deadline_ns, bool check_age) noexcept;
+  bool rt_wait_frame(std::int64_t deadline_ns, bool check_age, std::int64_t now_ns = -1) noexcept;
   bool rt_cycle_encoder_clock() noexcept;
   bool rt_cycle_timer_clock(LoopInput& input) noexcept;
   // The cycle proper: the session's step, the frame, the statistics. False once finished.
@@ -219,7 +219,7 @@ class RtLoop {
   // Encoder clock: when the peer was last heard of, and when the loop last ran (stalls).
   std::int64_t peer_silent_ns_ = 0;  // the loop's running time since the drive was last heard
   bool peer_heard_ = false;          // a valid frame arrived in the current wait
-  std::int64_t last_active_ns_ = 0;
+  std::int64_t last_active_ns_ = 0;  // the start of the last cycle (rt_start before the first)
   int consecutive_tx_failures_ = 0;
   LinkState link_state_ = LinkState::kOk;
 };

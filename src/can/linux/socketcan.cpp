@@ -3,10 +3,12 @@
 #include <linux/can.h>
 #include <linux/can/error.h>
 #include <linux/can/raw.h>
+#include <linux/time_types.h>
 #include <net/if.h>
 #include <poll.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -106,6 +108,18 @@ std::int64_t now_ns(clockid_t clock) noexcept {
   timespec ts{};
   clock_gettime(clock, &ts);
   return to_ns(ts);
+}
+
+// ppoll(2) as the kernel implements it: it writes the time left back into *left, so a wait
+// that resumes (after an error frame, EINTR) keeps its original deadline without reading the
+// clock. glibc's ppoll() copies the timeout and hides that, hence the raw call.
+int ppoll_time_left(pollfd* p, __kernel_timespec* left) noexcept {
+#if defined(SYS_ppoll_time64)
+  return static_cast<int>(syscall(SYS_ppoll_time64, p, 1, left, nullptr, 0));
+#else
+  static_assert(sizeof(timespec) == sizeof(__kernel_timespec));
+  return static_cast<int>(syscall(SYS_ppoll, p, 1, left, nullptr, 0));
+#endif
 }
 
 void bump(std::atomic<std::uint64_t>& c) noexcept {
@@ -358,56 +372,88 @@ RxStatus SocketCanTransport::read_one(CanFrame& frame, std::int64_t* rx_timestam
   set_link_state(link_state_after_success(link_state_.load(std::memory_order_relaxed)));
 
   if (rx_timestamp_ns != nullptr) {
-    if (stamp_realtime != 0) {
-      // SO_TIMESTAMPNS is CLOCK_REALTIME; shift it onto CLOCK_MONOTONIC by the current offset
-      // (read fresh each time, so a clock step does not linger).
-      const std::int64_t offset = now_ns(CLOCK_REALTIME) - now_ns(CLOCK_MONOTONIC);
-      *rx_timestamp_ns = stamp_realtime - offset;
-    } else {
-      *rx_timestamp_ns = 0;
-    }
+    *rx_timestamp_ns = stamp_realtime != 0 ? stamp_realtime - realtime_offset(stamp_realtime) : 0;
   }
   return RxStatus::kFrame;
 }
 
+std::int64_t SocketCanTransport::realtime_offset(std::int64_t stamp_realtime) noexcept {
+  // The offset moves only when CLOCK_REALTIME is stepped or slewed (NTP slews at most 500 ppm:
+  // 5 µs per kOffsetRefreshNs). A step shows as stamps outside the window and is picked up at
+  // the next frame; a smaller forward step lingers at most kOffsetRefreshNs.
+  if (offset_stamp_ns_ == 0 || stamp_realtime < offset_stamp_ns_ ||
+      stamp_realtime - offset_stamp_ns_ >= kOffsetRefreshNs) {
+    // Monotonic on both sides of the realtime read, the midpoint against it: the reads are a
+    // system call each (~70 µs apiece under User-Mode Linux), so one-sided pairs would be off
+    // by that much.
+    const std::int64_t mono_before = now_ns(CLOCK_MONOTONIC);
+    const std::int64_t real = now_ns(CLOCK_REALTIME);
+    const std::int64_t mono_after = now_ns(CLOCK_MONOTONIC);
+    realtime_offset_ns_ = real - (mono_before + (mono_after - mono_before) / 2);
+    offset_stamp_ns_ = stamp_realtime;
+  }
+  return realtime_offset_ns_;
+}
+
 RxStatus SocketCanTransport::rt_receive(CanFrame& frame, std::int64_t timeout_ns,
                                         std::int64_t* rx_timestamp_ns) noexcept {
-  std::int64_t deadline = 0;
+  // Every guest system call counts under User-Mode Linux (docs/vcan-harness.md, "Where a
+  // lockstep cycle's time goes"). A receive with a timeout either reads first (1 call when a
+  // frame is queued, 3 when not: EAGAIN, ppoll, recvmsg) or waits first (2 either way). Which
+  // is cheaper depends on the caller's rhythm, and that repeats: the lockstep drive always waits
+  // for the answer to the frame it just sent, while the loop on the other end usually finds the
+  // next sample queued. So each receive does what would have been right for the previous one.
+  __kernel_timespec left{};
+  left.tv_sec = timeout_ns > 0 ? timeout_ns / 1000000000 : 0;
+  left.tv_nsec = timeout_ns > 0 ? timeout_ns % 1000000000 : 0;
+  bool wait = timeout_ns > 0 && !read_first_;
+  bool first = true;
   for (;;) {
-    const RxStatus status = read_one(frame, rx_timestamp_ns);
-    if (status != RxStatus::kFrame && status != RxStatus::kTimeout) return status;
-    if (status == RxStatus::kFrame) {
-      if (!frame.error) {
-        bump(rx_frames_);
-        return RxStatus::kFrame;
+    if (wait) {
+      pollfd p{fd_, POLLIN, 0};
+      const int r = ppoll_time_left(&p, &left);
+      if (r < 0 && errno != EINTR) {
+        bump(rx_errors_);
+        return RxStatus::kError;
       }
-      const CanErrorInfo info = decode_error_frame(frame);
-      bump(error_frames_);
-      if (info.bus_off) bump(bus_off_);
-      if (info.error_passive) bump(error_passive_);
-      if (info.controller_problem) bump(controller_problems_);
-      if (info.restarted) bump(restarts_);
-      set_link_state(
-          link_state_after_error_frame(link_state_.load(std::memory_order_relaxed), info));
-      continue;  // error frames are counted, never returned
+      if (r == 0) return RxStatus::kTimeout;
+      if (r < 0) continue;  // EINTR: the rest of the time, `left`
+      // POLLERR: a pending socket error (ENETDOWN, ENODEV) that the recvmsg returns.
+      if (first) {
+        // Ready without having waited (only this call's own kernel time went by): a read
+        // first would have done.
+        const std::int64_t waited =
+            timeout_ns - (static_cast<std::int64_t>(left.tv_sec) * 1000000000 + left.tv_nsec);
+        read_first_ = waited < kImmediateNs;
+      }
+    } else if (first && timeout_ns > 0) {
+      read_first_ = true;  // tentatively; an EAGAIN below says otherwise
     }
-    // Nothing queued.
-    if (timeout_ns <= 0) return RxStatus::kTimeout;
-    const std::int64_t now = now_ns(CLOCK_MONOTONIC);
-    if (deadline == 0) deadline = now + timeout_ns;
-    const std::int64_t remaining = deadline - now;
-    if (remaining <= 0) return RxStatus::kTimeout;
-    timespec ts{};
-    ts.tv_sec = static_cast<time_t>(remaining / 1000000000);
-    ts.tv_nsec = static_cast<long>(remaining % 1000000000);
-    pollfd p{fd_, POLLIN, 0};
-    const int r = ppoll(&p, 1, &ts, nullptr);
-    if (r < 0 && errno != EINTR) {
-      bump(rx_errors_);
-      return RxStatus::kError;
+    const bool read_before_waiting = first && !wait;
+    first = false;
+    const RxStatus status = read_one(frame, rx_timestamp_ns);
+    if (status == RxStatus::kTimeout) {
+      if (read_before_waiting && timeout_ns > 0) read_first_ = false;
+      // Nothing queued (after a wake-up: the frame went to another reader, or a spurious one).
+      if (timeout_ns <= 0 || (left.tv_sec == 0 && left.tv_nsec == 0)) return status;
+      wait = true;
+      continue;
     }
-    if (r == 0) return RxStatus::kTimeout;
-    // POLLERR: a pending socket error (ENETDOWN, ENODEV) that the next recvmsg returns.
+    if (status != RxStatus::kFrame) return status;
+    if (!frame.error) {
+      bump(rx_frames_);
+      return RxStatus::kFrame;
+    }
+    const CanErrorInfo info = decode_error_frame(frame);
+    bump(error_frames_);
+    if (info.bus_off) bump(bus_off_);
+    if (info.error_passive) bump(error_passive_);
+    if (info.controller_problem) bump(controller_problems_);
+    if (info.restarted) bump(restarts_);
+    set_link_state(link_state_after_error_frame(link_state_.load(std::memory_order_relaxed), info));
+    // Error frames are counted, never returned: read on (what else is queued first), then wait
+    // the rest of the time.
+    wait = false;
   }
 }
 

@@ -13,7 +13,8 @@
 // - errno: ENETDOWN (interface down) and ENODEV/ENXIO (interface gone) move rt_link_state()
 //   (link_state_after_errno) and come back as TxStatus/RxStatus kNetDown / kNoDevice.
 // - SO_RXQ_OVFL: rx_dropped is the kernel's count of frames dropped on this socket's receive
-//   queue. SO_TIMESTAMPNS: the kernel RX time, converted to CLOCK_MONOTONIC.
+//   queue. SO_TIMESTAMPNS: the kernel RX time, converted to CLOCK_MONOTONIC (the offset is
+//   read again every 10 ms of stamps, or at once when they jump back or ahead).
 // - The smallest SO_SNDBUF on a non-blocking socket: a full TX queue shows up as EAGAIN (or
 //   ENOBUFS from the device queue), counted as tx_queue_full and returned as kQueueFull; never
 //   blocks. Few frames can wait in the kernel, so few stale ones can go out after a bus-off
@@ -102,6 +103,9 @@ class SocketCanTransport final : public CanTransport {
 
  private:
   RxStatus read_one(CanFrame& frame, std::int64_t* rx_timestamp_ns) noexcept;
+  // CLOCK_REALTIME − CLOCK_MONOTONIC for a frame stamped at stamp_realtime: read afresh when the
+  // stamps leave a kOffsetRefreshNs window (or go back), else the last reading.
+  std::int64_t realtime_offset(std::int64_t stamp_realtime) noexcept;
   void set_link_state(LinkState next) noexcept;
 
   SocketCanOptions options_;
@@ -112,6 +116,16 @@ class SocketCanTransport final : public CanTransport {
   // supervisor may peek at it too.
   std::atomic<LinkState> link_state_{LinkState::kOk};
   std::uint32_t last_kernel_drops_ = 0;
+  // rt_receive with a timeout: read before waiting (the last such receive found a frame queued)
+  // or wait first. Only the order of the system calls depends on it, never the result.
+  bool read_first_ = true;
+  // A ppoll that returns sooner than this after its call did not wait for the frame (its own
+  // kernel time is a few µs, any real wait includes the peer's turn).
+  static constexpr std::int64_t kImmediateNs = 20'000;
+  // The realtime→monotonic offset (realtime_offset) and the stamp it was read at.
+  static constexpr std::int64_t kOffsetRefreshNs = 10'000'000;
+  std::int64_t realtime_offset_ns_ = 0;
+  std::int64_t offset_stamp_ns_ = 0;
 
   // recvmsg buffers, preallocated (rt_receive allocates nothing).
   alignas(8) unsigned char frame_buffer_[72] = {};
