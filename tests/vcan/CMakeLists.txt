@@ -26,13 +26,21 @@ endif()
 # begin velocity, rest position and the stage there; drive_watchdog: a SIGKILLed daemon, the
 # drive disables itself after --command-timeout-cycles; fault_exit: a drive fault disables in
 # the detection cycle and ends the run (exit 3).
-# The learning test is the long one (UML delivers frames on its 1 ms tick: ~8 min here).
+# The learning test is the long one: 230 000 lockstep cycles at 700–1600 cycles/s under UML
+# here (docs/vcan-harness.md, "Where a lockstep cycle's time goes"), 2.5–6 min; the others take
+# 0.5–2 min. The limits leave a factor of 3 or more for a loaded machine.
 if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
   foreach(t learning emulator_killed garbage sigterm stop_at_speed drive_watchdog fault_exit)
+    if(t STREQUAL "learning")
+      set(uml_timeout 1200)
+    else()
+      set(uml_timeout 600)
+    endif()
+    math(EXPR ctest_timeout "${uml_timeout} + 100")
     add_test(NAME vcan_daemon_${t}
-             COMMAND ${STAGECTL_UML_RUN} --timeout 2400 --
+             COMMAND ${STAGECTL_UML_RUN} --timeout ${uml_timeout} --
                      ${CMAKE_CURRENT_SOURCE_DIR}/test_daemon_${t}.sh $<TARGET_FILE:stagectld>
                      $<TARGET_FILE:stagectl-emu> $<TARGET_FILE:stagectl> ${CMAKE_SOURCE_DIR})
-    set_tests_properties(vcan_daemon_${t} PROPERTIES LABELS vcan TIMEOUT 2500)
+    set_tests_properties(vcan_daemon_${t} PROPERTIES LABELS vcan TIMEOUT ${ctest_timeout})
   endforeach()
 endif()

@@ -9,14 +9,16 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 # timeout is daemon_lib.sh's 5 s (test_daemon_emulator_killed.sh tests it).
 source "$here/daemon_lib.sh"
 
-# Three short moves and a 2 s dwell (2.3 s simulated): lockstep under User-Mode Linux runs at
-# only ~600 cycles/s, and the garbage must arrive while the loop runs (checked by the counts).
+# Three short moves and a 1.5 s dwell (1.8 s simulated, 18 000 cycles): the garbage must
+# arrive while the loop runs (checked by the counts). It is all out about 6 s after the daemon
+# starts (3 s wait, 20 cansend processes, the flood), and lockstep under User-Mode Linux runs
+# at 700–1600 cycles/s (docs/vcan-harness.md), so the loop runs for 11–26 s.
 profile=$work/profile.yaml
 cat >"$profile" <<'YAML'
 moves:
   - {to: 0.005, dwell: 0.02}
   - {to: -0.002, dwell: 0.02}
-  - {to: 0.0, dwell: 2.0}
+  - {to: 0.0, dwell: 1.5}
 YAML
 "$stagectl" sim --config "$config" --plant "$plant" --profile "$profile" --json \
   >"$work/sim.json" 2>"$work/sim.log" || fail "stagectl sim failed"
@@ -26,7 +28,7 @@ daemon_pid=$!
 pids+=("$daemon_pid")
 # The daemon must have its socket open before the garbage goes out, or the kernel has no one
 # to deliver it to. Start-up under UML takes up to a second or two; the profile runs for
-# about a minute there, so a 3 s wait costs nothing.
+# 11 s or more there, so a 3 s wait costs nothing.
 sleep 3
 # On our encoder ID: wrong lengths (classic and FD), an RTR frame, an extended-ID frame.
 for i in $(seq 1 5); do

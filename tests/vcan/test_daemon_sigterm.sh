@@ -13,7 +13,7 @@ start_emu
 daemon_pid=$!
 pids+=("$daemon_pid")
 # Mid-move: wait until the loop has closed some cycles (the first move lasts ~1000 cycles; UML
-# runs ~200 cycles/s, much less on a loaded machine), rather than a fixed time that a slow
+# runs 700–1600 cycles/s, less on a loaded machine), rather than a fixed time that a slow
 # User-Mode Linux may not fill.
 for _ in $(seq 1 600); do
   (($(grep -c ' vcan0 201#' "$work/candump.log" || true) > 200)) && break
