@@ -27,14 +27,23 @@ endif()
 # drive disables itself after --command-timeout-cycles; fault_exit: a drive fault disables in
 # the detection cycle and ends the run (exit 3); two_buses: actuator frames on vcan1, encoder
 # frames on vcan0 (can.tx_interface / can.rx_interface), learning as in the learning test.
-# The learning test is the long one (UML delivers frames on its 1 ms tick: ~8 min here).
+# The learning tests are the long ones: 230 000 (learning) and 115 000 (two_buses) lockstep
+# cycles at 700–1600 cycles/s under UML here (docs/vcan-harness.md, "Where a lockstep cycle's
+# time goes"), 2.5–6 min; the others take 0.5–2 min. The limits leave a factor of 3 or more
+# for a loaded machine.
 if(TARGET stagectld AND TARGET stagectl-emu AND TARGET stagectl)
   foreach(t learning emulator_killed garbage sigterm stop_at_speed drive_watchdog fault_exit
             two_buses)
+    if(t STREQUAL "learning" OR t STREQUAL "two_buses")
+      set(uml_timeout 1200)
+    else()
+      set(uml_timeout 600)
+    endif()
+    math(EXPR ctest_timeout "${uml_timeout} + 100")
     add_test(NAME vcan_daemon_${t}
-             COMMAND ${STAGECTL_UML_RUN} --timeout 2400 --
+             COMMAND ${STAGECTL_UML_RUN} --timeout ${uml_timeout} --
                      ${CMAKE_CURRENT_SOURCE_DIR}/test_daemon_${t}.sh $<TARGET_FILE:stagectld>
                      $<TARGET_FILE:stagectl-emu> $<TARGET_FILE:stagectl> ${CMAKE_SOURCE_DIR})
-    set_tests_properties(vcan_daemon_${t} PROPERTIES LABELS vcan TIMEOUT 2500)
+    set_tests_properties(vcan_daemon_${t} PROPERTIES LABELS vcan TIMEOUT ${ctest_timeout})
   endforeach()
 endif()
