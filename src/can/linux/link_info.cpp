@@ -396,7 +396,7 @@ LinkCheck check_link(const LinkInfo& link, const CanTimingConfig& can,
       mismatch("can.fd", "true", "FD mode off",
                "can.fd: configured true, interface " + link.name +
                    " has CAN FD mode off (it would refuse FD frames) — " + fix +
-                   "; or set can.fd: false");
+                   "; or set can.fd: false (classic CAN: check the bus load, stagectl busload)");
     } else if (can.brs) {
       if (!link.data_bittiming || link.data_bittiming->bitrate == 0) {
         mismatch("can.data_bitrate", std::to_string(can.data_bitrate), "not set",

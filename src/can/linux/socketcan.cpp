@@ -165,13 +165,14 @@ int open_bound_socket(const std::string& name, bool fd) {
     if (ioctl(s, SIOCGIFMTU, &ifr) == 0 && ifr.ifr_mtu != CANFD_MTU) {
       fail("CAN interface '" + name + "' has MTU " + std::to_string(ifr.ifr_mtu) +
            ", CAN FD needs 72 — set it with: ip link set " + name + " down && ip link set " + name +
-           " mtu 72 up, or set can.fd: false");
+           " mtu 72 up, or set can.fd: false (classic CAN: check the bus load, stagectl busload)");
     }
     const int on = 1;
     if (setsockopt(s, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &on, sizeof on) < 0) {
       const int err = errno;
       fail("setsockopt(CAN_RAW_FD_FRAMES) failed: " + errno_text(err) +
-           " — the kernel lacks CAN FD support; set can.fd: false");
+           " — the kernel lacks CAN FD support; set can.fd: false (classic CAN: check the bus "
+           "load, stagectl busload)");
     }
   }
   sockaddr_can addr{};
