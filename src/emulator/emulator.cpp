@@ -46,6 +46,10 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
     throw std::invalid_argument("emulator: sample time must be > 0");
   }
   if (settings.jitter_us < 0.0) throw std::invalid_argument("emulator: jitter_us must be ≥ 0");
+  // ±10 % is far beyond any clock; it guards the period against nonsense.
+  if (!(std::fabs(settings.clock_ppm) <= 1e5)) {
+    throw std::invalid_argument("emulator: clock_ppm must be within ±100000");
+  }
   if (settings.command_timeout_cycles < 1 || settings.command_timeout_cycles > 1000000) {
     throw std::invalid_argument("emulator: command_timeout_cycles must be in 1..1000000, got " +
                                 std::to_string(settings.command_timeout_cycles));
@@ -250,8 +254,9 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
   }
 }
 
-// Real-time mode: on its own clock (phased to the daemon's grid), send the current sample,
-// wait a bounded time for the force answering it, step with the newest force received.
+// Real-time mode: on its own clock (clock_ppm 0: phased to the daemon's grid; otherwise its own
+// period and phase), send the current sample, wait a bounded time for the force answering it,
+// step with the newest force received.
 void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) noexcept {
   const auto period_ns =
       static_cast<std::int64_t>(std::llround(core_.settings().sample_time * 1e9));
@@ -259,15 +264,38 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
       static_cast<std::int64_t>(std::llround(core_.settings().phase_offset_s * 1e9));
   const auto window_ns = static_cast<std::int64_t>(core_.settings().answer_window_fraction *
                                                    static_cast<double>(period_ns));
+  const double ppm = core_.settings().clock_ppm;
   PeriodicTimer timer(period_ns);
   timer.start(next_grid_deadline(monotonic_ns() + period_ns, period_ns, offset_ns));
+  // The drive's own clock: tick n at origin + n·period, the period kept to a fraction of a
+  // nanosecond (an integer period would be off by up to 5 ppm at 10 kHz).
+  const double own_period_ns = static_cast<double>(period_ns) / (1.0 + ppm * 1e-6);
+  std::int64_t origin_ns = monotonic_ns() + period_ns;
+  std::int64_t tick_count = 0;
+  // Behind by more than this, the process was stopped (SIGSTOP, a debugger): start over from
+  // now rather than send a second of samples in a burst.
+  const std::int64_t max_behind_ns = 1'000'000'000;
   while (!drive_stopping(external_stop)) {
-    const TimerTick tick = timer.wait_next();
+    std::int64_t tick_ns = 0;
+    if (ppm == 0.0) {
+      tick_ns = timer.wait_next().deadline_ns;
+    } else {
+      tick_ns = origin_ns + static_cast<std::int64_t>(
+                                std::llround(static_cast<double>(tick_count) * own_period_ns));
+      const std::int64_t now = monotonic_ns();
+      if (now - tick_ns > max_behind_ns) {
+        origin_ns = now;
+        tick_count = 0;
+        tick_ns = now;
+      }
+      ++tick_count;
+      sleep_until_ns(tick_ns);
+    }
     drive_poll_fault_request();
     if (!drive_send_encoder() && core_.active_fault() != EmulatorFault::kStop) ++tx_failures_;
     CanFrame frame;
     bool answered = false;
-    const std::int64_t deadline = tick.deadline_ns + window_ns;
+    const std::int64_t deadline = tick_ns + window_ns;
     while (!answered) {
       const std::int64_t remaining = deadline - monotonic_ns();
       if (remaining <= 0) break;

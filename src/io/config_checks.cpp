@@ -105,6 +105,36 @@ void check_rx_window(const LoopParams& loop, const ReadContext& ctx) {
                                      " us; set rx_window_us to " + window.describe());
 }
 
+// The PLL's deadline comes rx_phase_us after the frame, within the period (the phase error is
+// wrapped into half periods: a phase of a period or more is another frame's phase). A cycle
+// without the frame by then waits rx_window_us more: phase + window must end before the next
+// frame's deadline, or every late frame would push the loop past its next deadline. Only the
+// timer clock with clock_sync pll uses the phase; the range check applies always, like
+// rx_window_us's, so that a configuration does not become wrong by switching clocks.
+void check_rx_phase(const LoopParams& loop, const ReadContext& ctx) {
+  const double period_us = 1.0e6 / loop.rate_hz;
+  const Range phase = schema::from_below(0.0, period_us);
+  if (!phase.contains(loop.rx_phase_us)) {
+    if (ctx.has("loop.rx_phase_us")) {
+      ctx.blame("loop.rx_phase_us", schema::out_of_range(phase, loop.rx_phase_us));
+    }
+    ctx.blame("loop.rx_phase_us", "the default rx_phase_us (" + num(loop.rx_phase_us) +
+                                      " us) does not fit in the loop period of " + num(period_us) +
+                                      " us; set rx_phase_us to " + phase.describe());
+  }
+  if (loop.clock != LoopParams::Clock::kTimer || loop.clock_sync != LoopParams::ClockSync::kPll) {
+    return;
+  }
+  if (loop.rx_phase_us + loop.rx_window_us < period_us) return;
+  const std::string path = ctx.has("loop.rx_phase_us") || !ctx.has("loop.rx_window_us")
+                               ? "loop.rx_phase_us"
+                               : "loop.rx_window_us";
+  ctx.blame(path, "rx_phase_us + rx_window_us = " + num(loop.rx_phase_us + loop.rx_window_us) +
+                      " us must be below the loop period of " + num(period_us) +
+                      " us (clock: timer, clock_sync: pll): the wait for a late frame would run "
+                      "into the next frame's deadline");
+}
+
 void check_filters_below_nyquist(const ControllerConfig& config, const ReadContext& ctx) {
   const Range r = below_nyquist(config.loop.rate_hz);
   const auto check = [&](const std::string& path, double f) {
@@ -332,6 +362,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   resolve(config.run_plant);
   resolve(config.run_profile);
   check_rx_window(config.loop, ctx);
+  check_rx_phase(config.loop, ctx);
   check_pid_form(config.feedback.pid, "feedback.pid", ctx);
   check_filters_below_nyquist(config, ctx);
   check_can_interface(config.can, ctx);

@@ -3,6 +3,7 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/mman.h>
+#include <sys/prctl.h>
 #include <sys/resource.h>
 #include <time.h>
 
@@ -129,6 +130,17 @@ RealtimeReport apply_thread_realtime(const ThreadRealtimeRequest& request) {
                      : "allow real-time priority: LimitRTPRIO=" + std::to_string(request.priority) +
                            " in the systemd unit, an rtprio line in /etc/security/limits.conf, "
                            "or CAP_SYS_NICE; or set loop.priority: 0 for SCHED_OTHER";
+    }
+    report.steps.push_back(step);
+  }
+  if (request.priority <= 0 && request.timer_slack_ns > 0) {
+    RealtimeStep step;
+    step.what = "timer slack " + std::to_string(request.timer_slack_ns) + " ns";
+    step.ok = prctl(PR_SET_TIMERSLACK, request.timer_slack_ns, 0, 0, 0) == 0;
+    if (!step.ok) {
+      step.error = errno;
+      step.message = errno_text(step.error);
+      step.fix = "none needed: the thread wakes with the default slack (up to 50 us late)";
     }
     report.steps.push_back(step);
   }

@@ -91,6 +91,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     es.fault = d.options.emulator_fault;
     es.resend_timeout_s = d.options.emulator_resend_timeout_s;
     es.command_timeout_cycles = config.drive.command_timeout_cycles;
+    es.clock_ppm = d.options.emulator_clock_ppm;
     if (d.options.pace_emulator_by_learner) {
       es.pace_consumed = &d.worker->consumed();
       es.pace_produced = &d.stats->learning_samples;
@@ -157,6 +158,10 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       if (d.options.apply_realtime) {
         report = apply_thread_realtime(ThreadRealtimeRequest{config.loop.priority, config.loop.cpu,
                                                              256 * 1024, "stagectl-rt"});
+      } else {
+        // Name and a 1 ns timer slack only (the deadlines of a SCHED_OTHER loop would otherwise
+        // be served up to 50 µs late); nothing to report.
+        apply_thread_realtime(ThreadRealtimeRequest{0, -1, 0, "stagectl-rt"});
       }
       rt_report_promise.set_value(report);
       while (!go.load(std::memory_order_acquire) && !abort.load(std::memory_order_acquire)) {
@@ -214,6 +219,29 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   auto last_ping = std::chrono::steady_clock::now();
   bool reported_safe = false;
   std::uint64_t logged_trips = 0;
+  // The PLL's lock and loss edges, logged here from the loop's counters (never on the loop).
+  const bool pll = config.loop.clock == LoopParams::Clock::kTimer &&
+                   config.loop.clock_sync == LoopParams::ClockSync::kPll;
+  std::uint64_t logged_locks = 0;
+  std::uint64_t logged_losses = 0;
+  auto log_pll_edges = [&] {
+    if (!pll) return;
+    const std::uint64_t locks = d.stats->pll_locks.load(std::memory_order_relaxed);
+    const std::uint64_t losses = d.stats->pll_losses.load(std::memory_order_relaxed);
+    const auto error = d.stats->pll_phase_error_ns.load(std::memory_order_relaxed);
+    const double ppm = d.stats->pll_period_ppm.load(std::memory_order_relaxed);
+    if (losses != logged_losses) {
+      logged_losses = losses;
+      spdlog::warn(
+          "clock sync: lost the drive's clock (loss {}); holding over at period {:+.1f} ppm",
+          losses, ppm);
+    }
+    if (locks != logged_locks) {
+      logged_locks = locks;
+      spdlog::info("clock sync: {} to the drive (lock {}): phase error {} ns, period {:+.1f} ppm",
+                   locks == 1 ? "locked" : "re-locked", locks, error, ppm);
+    }
+  };
   // A trip is one log record, written here (never on the loop thread) when it is first seen.
   auto log_new_trip = [&] {
     const std::uint64_t trips = d.stats->safety_trips.load(std::memory_order_acquire);
@@ -274,6 +302,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       last_ping = now;
     }
     log_new_trip();
+    log_pll_edges();
     const bool safe = d.stats->safe_state.load(std::memory_order_relaxed);
     if (d.options.systemd_notify && safe != reported_safe) {
       sd_notify(0,
@@ -308,6 +337,9 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     summary.stop_rest_position = stop_profile.rest_position();
   }
   summary.loop = s.counters();
+  summary.pll_state = static_cast<PllState>(s.pll_state.load());
+  summary.pll_phase_error_ns = s.pll_phase_error_ns.load();
+  summary.pll_period_ppm = s.pll_period_ppm.load();
   summary.last_cycle = s.last_cycle.load();
   summary.simulated_s = static_cast<double>(summary.last_cycle + 1) * config.loop.sample_time();
   summary.histograms = s.histograms();
@@ -364,6 +396,19 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
 
   nlohmann::ordered_json& loop = j["loop"] = nlohmann::ordered_json::object();
   s.loop.visit([&](const char* key, std::uint64_t value) { loop[key] = value; });
+  {
+    const bool timer = config.loop.clock == LoopParams::Clock::kTimer;
+    const bool pll = timer && config.loop.clock_sync == LoopParams::ClockSync::kPll;
+    j["clock_sync"] = {{"mode", !timer ? "encoder"
+                                : pll  ? "pll"
+                                       : "free"},
+                       {"state", pll ? pll_state_name(s.pll_state) : std::string_view("off")},
+                       {"locks", s.loop.pll_locks},
+                       {"losses", s.loop.pll_losses},
+                       {"phase_error_ns", s.pll_phase_error_ns},
+                       {"period_ppm", s.pll_period_ppm},
+                       {"sample_slips", s.loop.sample_slips}};
+  }
   nlohmann::ordered_json& histograms = j["histograms"] = nlohmann::ordered_json::object();
   for (const auto& h : s.histograms) {
     histograms[h.name] = {{"count", h.summary.count}, {"mean", h.summary.mean},

@@ -26,6 +26,9 @@ RtLoopSettings rt_loop_settings(const ControllerConfig& config) {
   s.clock = config.loop.clock;
   s.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config.loop.rate_hz));
   s.rx_window_ns = static_cast<std::int64_t>(std::llround(config.loop.rx_window_us * 1e3));
+  s.clock_sync = config.loop.clock_sync;
+  s.pll = clock_pll_params(s.period_ns,
+                           static_cast<std::int64_t>(std::llround(config.loop.rx_phase_us * 1e3)));
   s.node_id = config.can.node_id;
   s.fd = config.can.fd;
   s.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
@@ -60,11 +63,15 @@ RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTranspor
       stats_(stats),
       classifier_(settings.node_id),
       node_id_(checked_node_id(settings.node_id)),
-      timer_(settings.period_ns) {}
+      timer_(settings.period_ns),
+      pll_(settings.pll) {}
 
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
+  // With the PLL the grid only serves until the first frame sets the phase.
   timer_.start(next_grid_deadline(monotonic_ns() + settings_.period_ns, settings_.period_ns, 0));
+  pll_.rt_reset();
+  slip_reference_ = false;
   const std::int64_t now = monotonic_ns();
   last_active_ns_ = now;
   stats_.running.store(true, std::memory_order_relaxed);
@@ -211,6 +218,8 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
     fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
     if (fresh) lost = encoder_lost_;
   }
+  if (fresh) rt_count_slips(tick.index);
+  if (settings_.clock_sync == LoopParams::ClockSync::kPll) rt_follow_drive(tick, fresh);
   if (!have_first_ && fresh) tick_origin_ = tick.index;
   k_ = tick.index - tick_origin_;
   input.cycle = k_;
@@ -229,6 +238,38 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
     input.shell_fault_value = consecutive_overruns_;
   }
   return rt_control(input, tick.wake_ns);
+}
+
+// A slip: the drive's samples since the last fresh cycle (the sequence difference: samples used
+// or superseded by a newer one in the same cycle, and samples lost on the bus, which the drive
+// did sample) differ from the loop periods elapsed. A frame late for its cycle and taken with
+// its successor in the next is no slip (2 samples, 2 periods); a drift slip is (2 in 1, or 0
+// in 1 followed by 1 in 2 ...).
+void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
+  if (slip_reference_) {
+    const auto samples =
+        static_cast<std::int64_t>(static_cast<Sequence>(encoder_.sequence - last_fresh_sequence_));
+    const std::int64_t periods = tick_index - last_fresh_tick_;
+    const std::int64_t slips = samples > periods ? samples - periods : periods - samples;
+    if (slips > 0) {
+      stats_.sample_slips.fetch_add(static_cast<std::uint64_t>(slips), std::memory_order_relaxed);
+    }
+  }
+  slip_reference_ = true;
+  last_fresh_sequence_ = encoder_.sequence;
+  last_fresh_tick_ = tick_index;
+}
+
+// loop.clock_sync pll: the next deadline from the PLL on this cycle's frame (the newest used,
+// by its receive time); a cycle without one, or a transport without receive times, holds over.
+void RtLoop::rt_follow_drive(const TimerTick& tick, bool fresh) noexcept {
+  const bool measured = fresh && encoder_rx_ns_ > 0;
+  timer_.set_next_deadline(pll_.rt_update(tick.deadline_ns, measured, encoder_rx_ns_));
+  stats_.pll_state.store(static_cast<std::uint8_t>(pll_.state()), std::memory_order_relaxed);
+  stats_.pll_phase_error_ns.store(pll_.phase_error_ns(), std::memory_order_relaxed);
+  stats_.pll_period_ppm.store(pll_.period_ppm(), std::memory_order_relaxed);
+  stats_.pll_locks.store(pll_.locks(), std::memory_order_relaxed);
+  stats_.pll_losses.store(pll_.losses(), std::memory_order_relaxed);
 }
 
 bool RtLoop::rt_cycle() noexcept {
@@ -333,6 +374,9 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
     // Counted before the force goes out, so that whoever sees the force also sees the count.
     if (out.enable) stats_.closed_cycles.fetch_add(1, std::memory_order_release);
     rt_send_actuator(out.force, out.enable);
+    if (fresh && encoder_rx_ns_ > 0) {
+      stats_.encoder_to_actuator_ns.record(static_cast<double>(monotonic_ns() - encoder_rx_ns_));
+    }
   }
   if (out.safety.latched) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
 

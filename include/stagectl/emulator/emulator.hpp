@@ -60,6 +60,12 @@ struct EmulatorSettings {
   // answers the sample it just sent before stepping with the newest force it has.
   double phase_offset_s = -0.25e-4;
   double answer_window_fraction = 0.75;
+  // Real-time mode: the drive's clock error [ppm], as a real drive's crystal is off the host's
+  // (lockstep ignores it). 0: the ticks above, on the host's grid. Otherwise the drive runs its
+  // own period sample_time / (1 + clock_ppm·1e-6) of CLOCK_MONOTONIC (+100: a fast clock) from
+  // a phase of its own (its start), and never skips a sample: a tick it was late for is served
+  // at once, as a drive whose clock does not stop when the host process is descheduled.
+  double clock_ppm = 0.0;
   // Test pacing (lockstep, in-process only): before sending sample k the drive waits until
   // *pace_consumed ≥ *pace_produced, i.e. the learning thread has consumed every sample the loop
   // produced. The loop itself never waits; this makes the daemon's θ-publication timing equal to

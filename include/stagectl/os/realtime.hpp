@@ -41,6 +41,10 @@ struct ThreadRealtimeRequest {
   int cpu = -1;      // -1: no affinity
   std::size_t prefault_stack_bytes = 256 * 1024;
   std::string name;  // thread name (pthread_setname_np, ≤ 15 chars)
+  // prctl(PR_SET_TIMERSLACK) for a SCHED_OTHER thread [ns]; 0: leave it. The kernel's default
+  // slack of 50 µs lets a SCHED_OTHER clock_nanosleep wake up to 50 µs late, half a 10 kHz
+  // period (SCHED_FIFO threads have no slack, so it is not set for them).
+  unsigned long timer_slack_ns = 1;
 };
 
 // For the calling thread: name, affinity, scheduling policy, stack prefault. Never throws; each
@@ -74,6 +78,11 @@ class PeriodicTimer {
   explicit PeriodicTimer(std::int64_t period_ns);
   void start(std::int64_t first_deadline_ns) noexcept;
   TimerTick wait_next() noexcept;
+  // The next deadline, absolute, instead of the last one plus the period (a phase-locked
+  // loop's deadlines, control/clock_pll.hpp). Called between wait_next calls; the overrun and
+  // skip accounting of the next wait_next applies to it (skips in whole periods).
+  void set_next_deadline(std::int64_t deadline_ns) noexcept { next_deadline_ns_ = deadline_ns; }
+  std::int64_t next_deadline_ns() const noexcept { return next_deadline_ns_; }
   std::int64_t period_ns() const noexcept { return period_ns_; }
   // Cycles that ended after the next deadline; the periods skipped because of them.
   std::uint64_t overruns() const noexcept { return overruns_; }

@@ -46,6 +46,9 @@ struct DaemonOptions {
   std::int64_t emulator_fault_after_cycles = -1;
   EmulatorFault emulator_fault = EmulatorFault::kNone;
   double emulator_resend_timeout_s = 0.02;
+  // Embedded emulator in real time (loop.clock timer): its clock error (EmulatorSettings::
+  // clock_ppm; 0: on the host's grid).
+  double emulator_clock_ppm = 0.0;
   // Test mode (virtual lockstep only): the embedded drive waits for the learning thread before
   // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
   // sim` publishes it. The RT loop never waits either way.
@@ -67,6 +70,10 @@ struct DaemonSummary {
   double wall_s = 0.0;
   double simulated_s = 0.0;
   RtCounters loop{};  // the RT loop's counters (STAGECTL_RT_COUNTERS)
+  // Timer clock with loop.clock_sync pll: the PLL at the end (locks and losses: loop counters).
+  PllState pll_state = PllState::kAcquiring;
+  std::int64_t pll_phase_error_ns = 0;
+  double pll_period_ppm = 0.0;
   std::int64_t last_cycle = -1;
   std::vector<HistogramReport> histograms;
   FrameCounters encoder_frames{};

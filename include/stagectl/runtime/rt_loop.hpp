@@ -28,6 +28,7 @@
 #include "stagectl/concurrency/spsc_ring.hpp"
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/config/config.hpp"
+#include "stagectl/control/clock_pll.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/os/realtime.hpp"
 #include "stagectl/protocol/codec.hpp"
@@ -38,25 +39,28 @@ namespace stagectl {
 
 // The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
 // daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
-#define STAGECTL_RT_COUNTERS(X)                                                           \
-  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */              \
-  X(fresh_cycles)      /* cycles with a fresh encoder sample */                           \
-  X(closed_cycles)     /* servo cycles with a force sent, enabled */                      \
-  X(learning_samples)  /* samples handed to the learning side (profile cycles) */         \
-  X(safe_cycles)       /* cycles with a fault latched */                                  \
-  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */          \
-  X(lost_samples)      /* encoder samples lost in forward sequence jumps */               \
-  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */            \
-  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */        \
-  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */         \
-  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */             \
-  X(tx_errors)         /* actuator frames that failed to send */                          \
-  X(overruns)          /* timer clock: cycles that ended after the next deadline */       \
-  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                \
-  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */ \
-  X(commands)          /* commands taken from the command queue */                        \
-  X(refused_commands)  /* commands that did not apply in the machine's state */           \
-  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */               \
+#define STAGECTL_RT_COUNTERS(X)                                                                 \
+  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */                    \
+  X(fresh_cycles)      /* cycles with a fresh encoder sample */                                 \
+  X(closed_cycles)     /* servo cycles with a force sent, enabled */                            \
+  X(learning_samples)  /* samples handed to the learning side (profile cycles) */               \
+  X(safe_cycles)       /* cycles with a fault latched */                                        \
+  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */                \
+  X(lost_samples)      /* encoder samples lost in forward sequence jumps */                     \
+  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */                  \
+  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */              \
+  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */               \
+  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */                   \
+  X(tx_errors)         /* actuator frames that failed to send */                                \
+  X(overruns)          /* timer clock: cycles that ended after the next deadline */             \
+  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                      \
+  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */       \
+  X(sample_slips)      /* timer clock: |drive samples − loop periods| between fresh cycles */ \
+  X(pll_locks)         /* timer clock, pll: the PLL locked (first lock and re-locks) */         \
+  X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                            \
+  X(commands)          /* commands taken from the command queue */                              \
+  X(refused_commands)  /* commands that did not apply in the machine's state */                 \
+  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                     \
   X(shutdown_failures) /* shutdown frames the transport refused */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
@@ -66,7 +70,8 @@ namespace stagectl {
   X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
   X(compute_ns, 100.0, 1e9)      /* cycle start → actuator frame sent */                        \
   X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
-  X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */
+  X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */    \
+  X(encoder_to_actuator_ns, 100.0, 1e9) /* frame RX time → the actuator frame answering it sent */
 
 struct RtCounters {
 #define STAGECTL_X(name) std::uint64_t name = 0;
@@ -107,6 +112,12 @@ struct RtStats {
   std::atomic<std::uint64_t> safety_trips{0};  // the monitor's count (the summary's "safety")
   std::atomic<bool> running{false};
   std::atomic<bool> finished{false};
+  // Timer clock with loop.clock_sync pll: the PLL's state (PllState), its last phase error and
+  // its period estimate (ClockPll::period_ppm), stored every cycle; pll_locks / pll_losses count
+  // the edges (the supervisor logs them).
+  std::atomic<std::uint8_t> pll_state{0};
+  std::atomic<std::int64_t> pll_phase_error_ns{0};
+  std::atomic<double> pll_period_ppm{0.0};
 
   RtCounters counters() const noexcept;             // relaxed snapshot
   std::vector<HistogramReport> histograms() const;  // allocates: not for the loop thread
@@ -116,6 +127,10 @@ struct RtLoopSettings {
   LoopParams::Clock clock = LoopParams::Clock::kTimer;
   std::int64_t period_ns = 100'000;
   std::int64_t rx_window_ns = 30'000;
+  // Timer clock: the deadlines phase-locked to the encoder frames (kPll) or on the host's grid.
+  LoopParams::ClockSync clock_sync = LoopParams::ClockSync::kPll;
+  // The PLL (clock_pll_params(period_ns, rx_phase_us) by default): loop.rx_phase_us.
+  ClockPllParams pll{};
   int node_id = 1;
   bool fd = true;
   FrameScaling scaling{};
@@ -173,6 +188,7 @@ class RtLoop {
     return counts_to_position(encoder_.position_counts, settings_.scaling);
   }
   const EncoderFrameClassifier& classifier() const noexcept { return classifier_; }
+  const ClockPll& pll() const noexcept { return pll_; }
   const SessionLoop& session() const noexcept { return session_; }
   const RtLoopSettings& settings() const noexcept { return settings_; }
 
@@ -186,6 +202,9 @@ class RtLoop {
   // The cycle proper: the session's step, the frame, the statistics. False once finished.
   bool rt_control(LoopInput& input, std::int64_t start_ns) noexcept;
   void rt_send_actuator(double force, bool enable) noexcept;
+  // Timer clock: sample slips on a fresh cycle; the PLL's next deadline.
+  void rt_count_slips(std::int64_t tick_index) noexcept;
+  void rt_follow_drive(const TimerTick& tick, bool fresh) noexcept;
   SafetyCause rt_shell_fault() noexcept;
 
   RtLoopSettings settings_;
@@ -198,6 +217,7 @@ class RtLoop {
   EncoderFrameClassifier classifier_;
   std::uint32_t node_id_;
   PeriodicTimer timer_;
+  ClockPll pll_;
   std::atomic<std::uint8_t> requested_fault_{0};
   const std::atomic<bool>* stop_ = nullptr;
   bool finish_sent_ = false;
@@ -213,8 +233,11 @@ class RtLoop {
   ActuatorMessage last_sent_{};
   std::int64_t tick_origin_ = 0;  // timer clock: the tick index of k = 0
   std::int64_t k_ = 0;
-  // Timer clock: periods since the last fresh sample; overruns in a row.
+  // Timer clock: the tick index and sequence of the last fresh cycle (sample slips); overruns
+  // in a row.
   std::int64_t last_fresh_tick_ = 0;
+  Sequence last_fresh_sequence_ = 0;
+  bool slip_reference_ = false;
   int consecutive_overruns_ = 0;
   // Encoder clock: when the peer was last heard of, and when the loop last ran (stalls).
   std::int64_t peer_silent_ns_ = 0;  // the loop's running time since the drive was last heard

@@ -3,7 +3,7 @@
 //                [--node-id N] [--classic] [--counts-per-meter X] [--newton-per-count X]
 //                [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]
 //                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
-//                [--command-timeout-cycles N]
+//                [--command-timeout-cycles N] [--clock-ppm X]
 // --config takes node ID, FD mode, scaling and rate from a controller configuration; explicit
 // options override it. SIGUSR1 injects the configured fault (stop by default) at once;
 // SIGTERM/SIGINT stop. At exit a JSON summary goes to stdout; diagnostics go to the log.
@@ -65,6 +65,7 @@ int main(int argc, char** argv) {
   std::string fault;
   double jitter_us = 0.0;
   double max_rate_hz = 0.0;
+  double clock_ppm = 0.0;
   int command_timeout_cycles = 3;
   bool lockstep = false;
   bool classic = false;
@@ -98,6 +99,11 @@ int main(int argc, char** argv) {
           ->check(CLI::Validator(check_fault_name, "FAULT"));
   CLI::Option* jitter = app.add_option("--jitter-us", jitter_us, "Jitter fault amplitude [µs]")
                             ->transform(cli_number(0.0, 1e6));
+  CLI::Option* clock_ppm_opt =
+      app.add_option("--clock-ppm", clock_ppm,
+                     "Real time: the drive's clock error [ppm] (its own period Ts / (1 + X·1e-6) "
+                     "and phase, off the host's grid; default 0: on the host's grid)")
+          ->transform(cli_number(-1e5, 1e5));
   CLI::Option* max_rate =
       app.add_option("--max-rate-hz", max_rate_hz,
                      "Lockstep: at most R samples per second of wall time (0: unpaced)")
@@ -143,6 +149,7 @@ int main(int argc, char** argv) {
     if (fault_kind->count() > 0) settings.fault = parse_emulator_fault(fault);
     if (jitter->count() > 0) settings.jitter_us = jitter_us;
     if (max_rate->count() > 0) settings.lockstep_max_rate_hz = max_rate_hz;
+    if (clock_ppm_opt->count() > 0) settings.clock_ppm = clock_ppm;
     if (command_timeout->count() > 0) settings.command_timeout_cycles = command_timeout_cycles;
 
     core = std::make_unique<EmulatorCore>(plant, settings);
@@ -165,6 +172,8 @@ int main(int argc, char** argv) {
   {
     SignalBlock block;  // signals land on this thread, which forwards them
     worker = std::thread([&] {
+      // SCHED_OTHER: a 1 ns timer slack, so that the drive's ticks are not 50 µs late.
+      apply_thread_realtime(ThreadRealtimeRequest{0, -1, 64 * 1024, "stagectl-emu"});
       runner.run(&stop_flag());
       done.store(true, std::memory_order_release);
     });
@@ -185,6 +194,7 @@ int main(int argc, char** argv) {
   nlohmann::ordered_json json = {
       {"interface", interface},
       {"lockstep", settings.lockstep},
+      {"clock_ppm", settings.clock_ppm},
       {"simulated_s", static_cast<double>(c.cycles) * settings.sample_time},
       {"position", core->plant().true_position()},
       {"active_fault", emulator_fault_name(core->active_fault())}};

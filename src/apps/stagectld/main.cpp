@@ -106,6 +106,11 @@ int main(int argc, char** argv) {
   CLI::Option* fault_kind =
       app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit or jitter")
           ->check(CLI::Validator(check_fault_name, "FAULT"));
+  double emulator_clock_ppm = 0.0;
+  CLI::Option* clock_ppm =
+      app.add_option("--emulator-clock-ppm", emulator_clock_ppm,
+                     "Embedded emulator, timer clock: the drive's clock error [ppm]")
+          ->transform(cli_number(-1e5, 1e5));
   if (auto status = cli_parse(app, argc, argv)) return *status;
 
   DaemonOptions options;
@@ -137,6 +142,7 @@ int main(int argc, char** argv) {
       options.emulator_fault = EmulatorFault::kStop;
     }
     if (fault_kind->count() > 0) options.emulator_fault = parse_emulator_fault(fault);
+    if (clock_ppm->count() > 0) options.emulator_clock_ppm = emulator_clock_ppm;
     options.run_forever = run_forever;
     options.apply_realtime = !no_realtime;
     options.on_realtime_report = log_realtime_report;

@@ -1,0 +1,121 @@
+// The acceptance test of loop.clock_sync (docs/clock_sync.md): the in-process daemon (timer
+// clock, SCHED_OTHER) over the VirtualBus against the embedded real-time emulator whose clock
+// runs ±100 ppm off the host's, 20 s of real time each, holding the three-body stage.
+//   - pll: no sample slip, the PLL locked, and the encoder-to-actuator latency (frame RX →
+//     actuator frame sent) centred on loop.rx_phase_us;
+//   - free (the host's grid): the slips the clock offset predicts, 20 s · 100e-6 / Ts = 20.
+// Each run prints slips, missed cycles and latency p50/p99 (and records them as properties).
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <thread>
+
+#include "stagectl/runtime/daemon.hpp"
+#include "support/daemon_fixture.hpp"
+
+namespace stagectl {
+namespace {
+
+constexpr double kRunSeconds = 20.0;
+
+const HistogramSummary& histogram(const DaemonSummary& d, const std::string& name) {
+  for (const auto& h : d.histograms) {
+    if (h.name == name) return h.summary;
+  }
+  ADD_FAILURE() << "no histogram " << name;
+  static const HistogramSummary none{};
+  return none;
+}
+
+DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* label) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.config.loop.clock = LoopParams::Clock::kTimer;
+  o.config.loop.clock_sync = sync;
+  o.config.learning.enabled = false;
+  // SCHED_OTHER on a shared machine: a descheduled thread misses cycles; that must not end the
+  // run (the count of slips is what is measured), so the encoder timeout is generous (0.2 s).
+  o.config.safety.encoder_timeout_cycles = 2000;
+  o.profile.reset();  // hold the start position until stopped
+  o.run_forever = true;
+  o.emulator_clock_ppm = ppm;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  std::thread stopper([&] {
+    std::this_thread::sleep_for(std::chrono::duration<double>(kRunSeconds));
+    stop = true;
+  });
+  const DaemonSummary d = daemon.run(stop);
+  stopper.join();
+  const HistogramSummary& latency = histogram(d, "encoder_to_actuator_ns");
+  const HistogramSummary& wake = histogram(d, "wake_latency_ns");
+  std::printf(
+      "%s: slips %llu, missed %llu, lost %llu, fresh %llu, overruns %llu; latency p50 %.1f us "
+      "p99 %.1f us; wake p50 %.1f us p99 %.1f us; pll %s locks %llu losses %llu period %+.1f "
+      "ppm\n",
+      label, static_cast<unsigned long long>(d.loop.sample_slips),
+      static_cast<unsigned long long>(d.loop.missed_cycles),
+      static_cast<unsigned long long>(d.loop.lost_samples),
+      static_cast<unsigned long long>(d.loop.fresh_cycles),
+      static_cast<unsigned long long>(d.loop.overruns), latency.p50 * 1e-3, latency.p99 * 1e-3,
+      wake.p50 * 1e-3, wake.p99 * 1e-3, std::string(pll_state_name(d.pll_state)).c_str(),
+      static_cast<unsigned long long>(d.loop.pll_locks),
+      static_cast<unsigned long long>(d.loop.pll_losses), d.pll_period_ppm);
+  ::testing::Test::RecordProperty("sample_slips", std::to_string(d.loop.sample_slips));
+  ::testing::Test::RecordProperty("missed_cycles", std::to_string(d.loop.missed_cycles));
+  ::testing::Test::RecordProperty("latency_p50_ns", std::to_string(latency.p50));
+  ::testing::Test::RecordProperty("latency_p99_ns", std::to_string(latency.p99));
+  // The drive ran for the whole time (a run that never started would pass the slip check).
+  EXPECT_GT(d.loop.fresh_cycles,
+            static_cast<std::uint64_t>(0.5 * kRunSeconds * o.config.loop.rate_hz));
+  return d;
+}
+
+void expect_locked(double ppm, const char* label) {
+  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label);
+  EXPECT_EQ(d.loop.sample_slips, 0u);
+  EXPECT_GE(d.loop.pll_locks, 1u);
+  // The PLL's period follows the drive's: T / (1 + ppm·1e-6) is −ppm in the loop's period.
+  // Its estimate moves with the receive jitter (docs/clock_sync.md: ~13 ppm RMS at 3 µs); the
+  // last value is one sample of that, so the bound is wide.
+  EXPECT_NEAR(d.pll_period_ppm, -ppm, 60.0);
+  // Latency = rx_phase + the loop's wake-up latency + the cycle's compute time. Centred on
+  // rx_phase: the median is at least rx_phase less one histogram bin (12 %, the frame may come
+  // a little late and be taken at once), and above it by no more than the loop's own median
+  // wake-up latency and compute time (measured in the same run) plus two bins.
+  const double rx_phase_ns = 20'000.0;
+  const HistogramSummary& latency = histogram(d, "encoder_to_actuator_ns");
+  const HistogramSummary& wake = histogram(d, "wake_latency_ns");
+  const HistogramSummary& compute = histogram(d, "compute_ns");
+  EXPECT_GE(latency.p50, 0.88 * rx_phase_ns);
+  EXPECT_LE(latency.p50, (rx_phase_ns + std::max(0.0, wake.p50) + compute.p50) * 1.25);
+}
+
+void expect_slipping(double ppm, const char* label) {
+  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kFree, ppm, label);
+  // One slip per 1 / (ppm·1e-6) periods: 20 in 20 s at 100 ppm. At least half of them (a
+  // descheduled thread can hide a slip in a burst of missed cycles; it cannot undo drift).
+  const double expected = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
+  EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
+  EXPECT_EQ(d.loop.pll_locks, 0u);
+}
+
+TEST(ClockDrift, PllFastDriveNoSlips) {
+  expect_locked(+100.0, "pll +100 ppm");
+}
+TEST(ClockDrift, PllSlowDriveNoSlips) {
+  expect_locked(-100.0, "pll -100 ppm");
+}
+TEST(ClockDrift, FreeGridFastDriveSlips) {
+  expect_slipping(+100.0, "free +100 ppm");
+}
+TEST(ClockDrift, FreeGridSlowDriveSlips) {
+  expect_slipping(-100.0, "free -100 ppm");
+}
+
+}  // namespace
+}  // namespace stagectl
