@@ -72,6 +72,7 @@ void RtLoop::rt_start() noexcept {
   timer_.start(next_grid_deadline(monotonic_ns() + settings_.period_ns, settings_.period_ns, 0));
   pll_.rt_reset();
   slip_reference_ = false;
+  pending_ = false;
   const std::int64_t now = monotonic_ns();
   last_active_ns_ = now;
   stats_.running.store(true, std::memory_order_relaxed);
@@ -208,13 +209,32 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
   CanFrame frame;
   std::int64_t rx_ns = 0;
   int lost = 0;
+  // Locked to the drive, a frame received after this deadline's receive window is the next
+  // period's sample (this cycle woke late): it is kept for the next cycle, so that a late
+  // wake-up does not take two samples in one period and none in the next.
+  const bool hold_next = settings_.clock_sync == LoopParams::ClockSync::kPll && pll_.locked();
+  const std::int64_t horizon_ns = tick.deadline_ns + settings_.rx_window_ns;
+  bool held = false;
+  if (pending_) {
+    pending_ = false;
+    if (rt_accept(pending_frame_, pending_rx_ns_, true) == Accept::kFresh) {
+      lost += encoder_lost_;
+      fresh = true;
+    }
+  }
   while (transport_.rt_receive(frame, 0, &rx_ns) == RxStatus::kFrame) {
+    if (hold_next && rx_ns > horizon_ns) {
+      pending_frame_ = frame;
+      pending_rx_ns_ = rx_ns;
+      pending_ = held = true;
+      break;
+    }
     if (rt_accept(frame, rx_ns, true) == Accept::kFresh) {
       lost += encoder_lost_;  // keep the newest; the older ones are counted, not lost
       fresh = true;
     }
   }
-  if (!fresh) {
+  if (!fresh && !held) {
     fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
     if (fresh) lost = encoder_lost_;
   }

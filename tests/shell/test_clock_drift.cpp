@@ -53,22 +53,26 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
   stopper.join();
   const HistogramSummary& latency = histogram(d, "encoder_to_actuator_ns");
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
+  const HistogramSummary& compute = histogram(d, "compute_ns");
   std::printf(
       "%s: slips %llu, missed %llu, lost %llu, fresh %llu, overruns %llu; latency p50 %.1f us "
-      "p99 %.1f us; wake p50 %.1f us p99 %.1f us; pll %s locks %llu losses %llu period %+.1f "
+      "p99 %.1f us; wake p50 %.1f us p99 %.1f us; compute p50 %.1f us p99 %.1f us; pll %s locks "
+      "%llu losses %llu period %+.1f "
       "ppm\n",
       label, static_cast<unsigned long long>(d.loop.sample_slips),
       static_cast<unsigned long long>(d.loop.missed_cycles),
       static_cast<unsigned long long>(d.loop.lost_samples),
       static_cast<unsigned long long>(d.loop.fresh_cycles),
       static_cast<unsigned long long>(d.loop.overruns), latency.p50 * 1e-3, latency.p99 * 1e-3,
-      wake.p50 * 1e-3, wake.p99 * 1e-3, std::string(pll_state_name(d.pll_state)).c_str(),
+      wake.p50 * 1e-3, wake.p99 * 1e-3, compute.p50 * 1e-3, compute.p99 * 1e-3,
+      std::string(pll_state_name(d.pll_state)).c_str(),
       static_cast<unsigned long long>(d.loop.pll_locks),
       static_cast<unsigned long long>(d.loop.pll_losses), d.pll_period_ppm);
   ::testing::Test::RecordProperty("sample_slips", std::to_string(d.loop.sample_slips));
   ::testing::Test::RecordProperty("missed_cycles", std::to_string(d.loop.missed_cycles));
   ::testing::Test::RecordProperty("latency_p50_ns", std::to_string(latency.p50));
   ::testing::Test::RecordProperty("latency_p99_ns", std::to_string(latency.p99));
+  ::testing::Test::RecordProperty("compute_p99_ns", std::to_string(compute.p99));
   // The drive ran for the whole time (a run that never started would pass the slip check).
   EXPECT_GT(d.loop.fresh_cycles,
             static_cast<std::uint64_t>(0.5 * kRunSeconds * o.config.loop.rate_hz));

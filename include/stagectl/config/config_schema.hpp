@@ -24,14 +24,25 @@ void visit_fields(A& a, P& p) {
   a.integer({"priority", "", "SCHED_FIFO priority of the loop thread; 0: SCHED_OTHER"}, p.priority,
             schema::IntRange{0, 99});
   a.integer({"cpu", "", "CPU affinity; -1: none"}, p.cpu, schema::IntRange{-1, 4095});
-  a.number({"rx_window_us", "µs", "wait for the encoder frame within a period", false,
+  // Timer clock: a cycle whose frame is not in yet waits this long for it (the frame is then
+  // used at once). config_checks.cpp: below the period, and with the PLL rx_phase_us +
+  // rx_window_us below it too.
+  a.number({"rx_window_us", "µs", "timer clock: wait this long for a late encoder frame", false,
             "< 1e6 / rate_hz"},
            p.rx_window_us, schema::nonnegative());
+  // docs/clock_sync.md. pll: a second-order DPLL (control/clock_pll.hpp, 10 Hz, ζ 0.707) on the
+  // frames' receive times; free: the host's grid n·T, which slips one period against a drive
+  // ε ppm off every 1 / (ε·1e-6) periods.
   a.choice({"clock_sync", "",
-            "timer clock: pll: deadlines phase-locked to the encoder frames; free: host grid"},
+            "timer clock: pll: deadlines phase-locked to the encoder frames (no sample slips "
+            "against a drive whose clock is off the host's); free: the host's grid"},
            p.clock_sync, kClockSyncWords);
-  a.number({"rx_phase_us", "µs", "timer clock, pll: deadline after the encoder frame's arrival",
-            false, "< 1e6 / rate_hz"},
+  // The encoder→actuator latency is rx_phase_us + the loop's wake-up latency + its compute
+  // time, and must end inside the drive's answer window (the emulator's 0.75 T = 75 µs at
+  // 10 kHz). The default, 20 µs: RX_PHASE_MEASUREMENT
+  a.number({"rx_phase_us", "µs",
+            "timer clock, pll: the loop's deadline this long after the encoder frame's arrival",
+            false, "< 1e6 / rate_hz; + rx_window_us < 1e6 / rate_hz"},
            p.rx_phase_us, schema::nonnegative());
   a.boolean({"require_realtime", "", "refuse to start without SCHED_FIFO and mlockall"},
             p.require_realtime);

@@ -238,6 +238,10 @@ class RtLoop {
   std::int64_t last_fresh_tick_ = 0;
   Sequence last_fresh_sequence_ = 0;
   bool slip_reference_ = false;
+  // Timer clock, PLL locked: the next period's frame, received by a cycle that woke late.
+  CanFrame pending_frame_{};
+  std::int64_t pending_rx_ns_ = 0;
+  bool pending_ = false;
   int consecutive_overruns_ = 0;
   // Encoder clock: when the peer was last heard of, and when the loop last ran (stalls).
   std::int64_t peer_silent_ns_ = 0;  // the loop's running time since the drive was last heard
