@@ -230,6 +230,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     const std::uint64_t losses = d.stats->pll_losses.load(std::memory_order_relaxed);
     const auto error = d.stats->pll_phase_error_ns.load(std::memory_order_relaxed);
     const double ppm = d.stats->pll_period_ppm.load(std::memory_order_relaxed);
+    // systemd's STATUS= shows the clock sync too (the safe state's STATUS= replaces it).
+    const bool edge = losses != logged_losses || locks != logged_locks;
     if (losses != logged_losses) {
       logged_losses = losses;
       spdlog::warn(
@@ -240,6 +242,11 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       logged_locks = locks;
       spdlog::info("clock sync: {} to the drive (lock {}): phase error {} ns, period {:+.1f} ppm",
                    locks == 1 ? "locked" : "re-locked", locks, error, ppm);
+    }
+    if (edge && d.options.systemd_notify && !d.stats->safe_state.load(std::memory_order_relaxed)) {
+      const auto state = static_cast<PllState>(d.stats->pll_state.load(std::memory_order_relaxed));
+      sd_notify(0, state == PllState::kLocked ? "STATUS=loop running, clock sync locked"
+                                              : "STATUS=loop running, clock sync lost");
     }
   };
   // A trip is one log record, written here (never on the loop thread) when it is first seen.
