@@ -82,7 +82,9 @@ ClockPll::ClockPll(const ClockPllParams& params)
                              static_cast<double>(params.period_ns) * 1e-9)),
       min_period_ns_(static_cast<double>(params.period_ns) * (1.0 - params.max_ppm * 1e-6)),
       max_period_ns_(static_cast<double>(params.period_ns) * (1.0 + params.max_ppm * 1e-6)),
-      period_ns_(static_cast<double>(params.period_ns)) {
+      period_ns_(static_cast<double>(params.period_ns)),
+      mean_period_ns_(period_ns_),
+      mean_alpha_(std::min(1.0, static_cast<double>(params.period_ns) * 1e-9)) {
   if (params.period_ns <= 0) throw std::invalid_argument("clock PLL: period must be > 0");
   if (params.rx_phase_ns < 0 || params.rx_phase_ns >= params.period_ns) {
     throw std::invalid_argument("clock PLL: rx_phase must be in [0, period)");
@@ -101,6 +103,7 @@ void ClockPll::rt_reset() noexcept {
   state_ = PllState::kAcquiring;
   phase_set_ = false;
   period_ns_ = static_cast<double>(params_.period_ns);
+  mean_period_ns_ = period_ns_;
   fraction_ns_ = 0.0;
   last_error_ns_ = 0;
   good_cycles_ = 0;
@@ -110,6 +113,10 @@ void ClockPll::rt_reset() noexcept {
 
 double ClockPll::period_ppm() const noexcept {
   return (period_ns_ / static_cast<double>(params_.period_ns) - 1.0) * 1e6;
+}
+
+double ClockPll::mean_period_ppm() const noexcept {
+  return (mean_period_ns_ / static_cast<double>(params_.period_ns) - 1.0) * 1e6;
 }
 
 std::int64_t ClockPll::rt_advance(std::int64_t deadline_ns, double correction_ns) noexcept {
@@ -155,6 +162,7 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
   ++since_phase_set_;
   const double e = static_cast<double>(error);
   period_ns_ = std::clamp(period_ns_ - gains_.ki * e, min_period_ns_, max_period_ns_);
+  mean_period_ns_ += mean_alpha_ * (period_ns_ - mean_period_ns_);
   const std::int64_t magnitude = error < 0 ? -error : error;
   good_cycles_ = magnitude < params_.lock_threshold_ns ? good_cycles_ + 1 : 0;
   bad_cycles_ = magnitude > params_.loss_threshold_ns ? bad_cycles_ + 1 : 0;

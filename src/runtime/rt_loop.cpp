@@ -287,7 +287,7 @@ void RtLoop::rt_follow_drive(const TimerTick& tick, bool fresh) noexcept {
   timer_.set_next_deadline(pll_.rt_update(tick.deadline_ns, measured, encoder_rx_ns_));
   stats_.pll_state.store(static_cast<std::uint8_t>(pll_.state()), std::memory_order_relaxed);
   stats_.pll_phase_error_ns.store(pll_.phase_error_ns(), std::memory_order_relaxed);
-  stats_.pll_period_ppm.store(pll_.period_ppm(), std::memory_order_relaxed);
+  stats_.pll_period_ppm.store(pll_.mean_period_ppm(), std::memory_order_relaxed);
   stats_.pll_locks.store(pll_.locks(), std::memory_order_relaxed);
   stats_.pll_losses.store(pll_.losses(), std::memory_order_relaxed);
 }

@@ -110,6 +110,7 @@ struct Run {
   double mean_error = 0.0;  // steady state (after 5 settling times)
   double rms_error = 0.0;
   double mean_ppm = 0.0;          // period estimate, steady state
+  double last_mean_ppm = 0.0;     // ClockPll::mean_period_ppm at the end (the 1 s average)
   std::int64_t double_takes = 0;  // fresh cycles whose sample gap was > 1 (lost aside)
 };
 
@@ -155,6 +156,7 @@ Run run_locked(double ppm, std::uint64_t seed, std::int64_t cycles) {
   run.mean_error = sum / static_cast<double>(n);
   run.rms_error = std::sqrt(sum2 / static_cast<double>(n));
   run.mean_ppm = sum_ppm / static_cast<double>(n);
+  run.last_mean_ppm = pll.mean_period_ppm();
   return run;
 }
 
@@ -203,6 +205,7 @@ void expect_locked_run(double ppm, std::uint64_t seed) {
   // noise is Ki·σ integrated over ~1/(ζω_n T) cycles ≈ 1.3 ns = 13 ppm RMS; its mean over the
   // steady state is much tighter.
   EXPECT_NEAR(run.mean_ppm, -ppm, 3.0) << "ppm " << ppm;
+  EXPECT_NEAR(run.last_mean_ppm, -ppm, 3.0) << "ppm " << ppm;  // the 1 s average
   // Never a slip once locked (lost frames are sequence gaps the periods match).
   EXPECT_EQ(run.slips_after_lock, 0) << "ppm " << ppm;
   std::printf(

@@ -12,9 +12,12 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
+#include <sstream>
 #include <string>
 #include <thread>
 
+#include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "support/daemon_fixture.hpp"
 
@@ -84,9 +87,10 @@ void expect_locked(double ppm, const char* label) {
   EXPECT_EQ(d.loop.sample_slips, 0u);
   EXPECT_GE(d.loop.pll_locks, 1u);
   // The PLL's period follows the drive's: T / (1 + ppm·1e-6) is −ppm in the loop's period.
-  // Its estimate moves with the receive jitter (docs/clock_sync.md: ~13 ppm RMS at 3 µs); the
-  // last value is one sample of that, so the bound is wide.
-  EXPECT_NEAR(d.pll_period_ppm, -ppm, 60.0);
+  // The reported value is the estimate averaged over 1 s (ClockPll::mean_period_ppm); the
+  // estimate moves by ~13 ppm RMS per 3 µs of receive jitter, which the average takes down by
+  // √(1 s · ζω_n) ≈ 7; on SCHED_OTHER the jitter is tens of µs, so 20 ppm.
+  EXPECT_NEAR(d.pll_period_ppm, -ppm, 20.0);
   // Latency = rx_phase + the loop's wake-up latency + the cycle's compute time. Centred on
   // rx_phase: the median is at least rx_phase less one histogram bin (12 %, the frame may come
   // a little late and be taken at once), and above it by no more than the loop's own median
@@ -106,6 +110,34 @@ void expect_slipping(double ppm, const char* label) {
   const double expected = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
   EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
   EXPECT_EQ(d.loop.pll_locks, 0u);
+}
+
+// loop.rx_phase_us below the period, and with the PLL rx_phase_us + rx_window_us too
+// (src/io/config_checks.cpp).
+TEST(ClockDrift, RxPhaseMustFitInThePeriod) {
+  std::ifstream in(test::source("config/three-body.yaml"));
+  std::stringstream text;
+  text << in.rdbuf();
+  const std::string base = text.str();
+  const std::string line = "loop: {rate_hz: 10000}";
+  ASSERT_NE(base.find(line), std::string::npos);
+  auto error_of = [&](const std::string& loop) -> std::string {
+    std::string t = base;
+    t.replace(t.find(line), line.size(), "loop: {rate_hz: 10000, " + loop + "}");
+    try {
+      parse_controller_config(t, "c.yaml");
+    } catch (const std::exception& e) {
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_EQ(error_of("rx_phase_us: 60"), "");  // 60 + 30 < 100
+  EXPECT_NE(error_of("rx_phase_us: 100").find("loop.rx_phase_us"), std::string::npos);
+  EXPECT_NE(error_of("rx_phase_us: 70").find("rx_phase_us + rx_window_us"), std::string::npos);
+  EXPECT_NE(error_of("rx_window_us: 80").find("loop.rx_window_us"), std::string::npos);
+  // Without the PLL the window alone counts.
+  EXPECT_EQ(error_of("rx_phase_us: 70, clock_sync: free"), "");
+  EXPECT_EQ(error_of("rx_phase_us: 70, clock: encoder"), "");
 }
 
 TEST(ClockDrift, PllFastDriveNoSlips) {

@@ -85,6 +85,10 @@ class ClockPll {
   double period_estimate_ns() const noexcept { return period_ns_; }
   // (P / T − 1) · 1e6: a drive whose clock runs +100 ppm fast gives ≈ −100.
   double period_ppm() const noexcept;
+  // The period estimate averaged over about a second (a first-order low-pass, τ = 1 s): the
+  // estimate itself moves with the receive jitter (≈ 13 ppm RMS at σ = 3 µs, 10 Hz), the
+  // average is the drive's clock to a ppm. In ppm like period_ppm.
+  double mean_period_ppm() const noexcept;
   // Cycles from the phase being set (first frame, or relocking) to the last lock.
   std::int64_t last_lock_cycles() const noexcept { return last_lock_cycles_; }
   const ClockPllParams& params() const noexcept { return params_; }
@@ -100,7 +104,9 @@ class ClockPll {
   PllState state_ = PllState::kAcquiring;
   bool phase_set_ = false;
   double period_ns_;
-  double fraction_ns_ = 0.0;  // the part of a nanosecond the deadlines have not taken yet
+  double fraction_ns_ = 0.0;
+  double mean_period_ns_;
+  double mean_alpha_;  // T / 1 s  // the part of a nanosecond the deadlines have not taken yet
   std::int64_t last_error_ns_ = 0;
   int good_cycles_ = 0;  // |e| < lock threshold, in a row
   int bad_cycles_ = 0;   // no frame or |e| > loss threshold, in a row

@@ -113,8 +113,8 @@ struct RtStats {
   std::atomic<bool> running{false};
   std::atomic<bool> finished{false};
   // Timer clock with loop.clock_sync pll: the PLL's state (PllState), its last phase error and
-  // its period estimate (ClockPll::period_ppm), stored every cycle; pll_locks / pll_losses count
-  // the edges (the supervisor logs them).
+  // its period estimate averaged over a second (ClockPll::mean_period_ppm), stored every cycle;
+  // pll_locks / pll_losses count the edges (the supervisor logs them).
   std::atomic<std::uint8_t> pll_state{0};
   std::atomic<std::int64_t> pll_phase_error_ns{0};
   std::atomic<double> pll_period_ppm{0.0};
