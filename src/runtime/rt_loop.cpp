@@ -266,7 +266,9 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
 // its successor in the next is no slip (2 samples, 2 periods); a drift slip is (2 in 1, or 0
 // in 1 followed by 1 in 2 ...).
 void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
-  if (slip_reference_) {
+  // Beyond half the 16-bit sequence range the sample count is ambiguous: start over (3 s of
+  // silence at 10 kHz is an encoder timeout anyway).
+  if (slip_reference_ && tick_index - last_fresh_tick_ < 32768) {
     const auto samples =
         static_cast<std::int64_t>(static_cast<Sequence>(encoder_.sequence - last_fresh_sequence_));
     const std::int64_t periods = tick_index - last_fresh_tick_;
