@@ -160,7 +160,12 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
     return rt_advance(deadline_ns, static_cast<double>(error));
   }
   ++since_phase_set_;
-  const double e = static_cast<double>(error);
+  // The law sees e clipped to ±lock_threshold: receive delays (a descheduled sender, a late
+  // wake-up) are one-sided and heavy-tailed, and one 100 µs outlier must not move the deadlines
+  // more than a normal sample. Gaussian jitter of σ ≪ the threshold is not affected (at 3.3σ
+  // the bias is ~1e-4 σ); a skewed distribution is tracked near its bulk instead of its mean.
+  const auto threshold = static_cast<double>(params_.lock_threshold_ns);
+  const double e = std::clamp(static_cast<double>(error), -threshold, threshold);
   period_ns_ = std::clamp(period_ns_ - gains_.ki * e, min_period_ns_, max_period_ns_);
   mean_period_ns_ += mean_alpha_ * (period_ns_ - mean_period_ns_);
   const std::int64_t magnitude = error < 0 ? -error : error;

@@ -209,10 +209,11 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
   CanFrame frame;
   std::int64_t rx_ns = 0;
   int lost = 0;
-  // Locked to the drive, a frame received after this deadline's receive window is the next
-  // period's sample (this cycle woke late): it is kept for the next cycle, so that a late
+  // Following the drive's phase, a frame received after this deadline's receive window is the
+  // next period's sample (this cycle woke late): it is kept for the next cycle, so that a late
   // wake-up does not take two samples in one period and none in the next.
-  const bool hold_next = settings_.clock_sync == LoopParams::ClockSync::kPll && pll_.locked();
+  const bool pll = settings_.clock_sync == LoopParams::ClockSync::kPll;
+  const bool hold_next = pll && pll_.phase_set();
   const std::int64_t horizon_ns = tick.deadline_ns + settings_.rx_window_ns;
   bool held = false;
   if (pending_) {
@@ -222,21 +223,31 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
       fresh = true;
     }
   }
-  while (transport_.rt_receive(frame, 0, &rx_ns) == RxStatus::kFrame) {
-    if (hold_next && rx_ns > horizon_ns) {
-      pending_frame_ = frame;
-      pending_rx_ns_ = rx_ns;
-      pending_ = held = true;
-      break;
+  auto drain = [&] {
+    while (transport_.rt_receive(frame, 0, &rx_ns) == RxStatus::kFrame) {
+      if (hold_next && rx_ns > horizon_ns) {
+        pending_frame_ = frame;
+        pending_rx_ns_ = rx_ns;
+        pending_ = held = true;
+        return;
+      }
+      if (rt_accept(frame, rx_ns, true) == Accept::kFresh) {
+        lost += encoder_lost_;  // keep the newest; the older ones are counted, not lost
+        fresh = true;
+      }
     }
-    if (rt_accept(frame, rx_ns, true) == Accept::kFresh) {
-      lost += encoder_lost_;  // keep the newest; the older ones are counted, not lost
-      fresh = true;
-    }
-  }
+  };
+  drain();
   if (!fresh && !held) {
-    fresh = rt_wait_frame(tick.wake_ns + settings_.rx_window_ns, true);
+    // Following the drive, the window ends rx_window_us after the deadline, however late this
+    // cycle woke: a frame after that is the next period's.
+    fresh =
+        rt_wait_frame((hold_next ? tick.deadline_ns : tick.wake_ns) + settings_.rx_window_ns, true);
     if (fresh) lost = encoder_lost_;
+    // PLL: a drive that was late sends the samples it owes back to back; the ones already
+    // queued behind the late frame are this cycle's too (taking the late one alone and its
+    // successors next cycle would count two slips for one late drive).
+    if (fresh && pll) drain();
   }
   if (fresh) rt_count_slips(tick.index);
   if (settings_.clock_sync == LoopParams::ClockSync::kPll) rt_follow_drive(tick, fresh);
@@ -272,9 +283,14 @@ void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
     const auto samples =
         static_cast<std::int64_t>(static_cast<Sequence>(encoder_.sequence - last_fresh_sequence_));
     const std::int64_t periods = tick_index - last_fresh_tick_;
+    // Ahead and behind apart: a late frame or a late wake-up makes one of each (the difference
+    // returns to zero), a drift between the clocks only one kind (samples_ahead −
+    // samples_behind is the drive's samples minus the loop's periods over the run).
     const std::int64_t slips = samples > periods ? samples - periods : periods - samples;
     if (slips > 0) {
       stats_.sample_slips.fetch_add(static_cast<std::uint64_t>(slips), std::memory_order_relaxed);
+      auto& side = samples > periods ? stats_.samples_ahead : stats_.samples_behind;
+      side.fetch_add(static_cast<std::uint64_t>(slips), std::memory_order_relaxed);
     }
   }
   slip_reference_ = true;

@@ -35,6 +35,13 @@ const HistogramSummary& histogram(const DaemonSummary& d, const std::string& nam
   return none;
 }
 
+// The drive's samples minus the loop's periods over the run: the drift slips. Host jitter (a
+// late frame, a late wake-up, a descheduled drive) adds as many ahead as behind.
+long long net_slips(const DaemonSummary& d) {
+  return static_cast<long long>(d.loop.samples_ahead) -
+         static_cast<long long>(d.loop.samples_behind);
+}
+
 DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* label) {
   DaemonOptions o = test::three_body_lockstep();
   o.config.loop.clock = LoopParams::Clock::kTimer;
@@ -58,11 +65,14 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
   const HistogramSummary& compute = histogram(d, "compute_ns");
   std::printf(
-      "%s: slips %llu, missed %llu, lost %llu, fresh %llu, overruns %llu; latency p50 %.1f us "
+      "%s: slips %llu (ahead %llu, behind %llu, net %+lld), missed %llu, lost %llu, fresh %llu, "
+      "overruns %llu; latency p50 %.1f us "
       "p99 %.1f us; wake p50 %.1f us p99 %.1f us; compute p50 %.1f us p99 %.1f us; pll %s locks "
       "%llu losses %llu period %+.1f "
       "ppm\n",
       label, static_cast<unsigned long long>(d.loop.sample_slips),
+      static_cast<unsigned long long>(d.loop.samples_ahead),
+      static_cast<unsigned long long>(d.loop.samples_behind), net_slips(d),
       static_cast<unsigned long long>(d.loop.missed_cycles),
       static_cast<unsigned long long>(d.loop.lost_samples),
       static_cast<unsigned long long>(d.loop.fresh_cycles),
@@ -72,6 +82,7 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
       static_cast<unsigned long long>(d.loop.pll_locks),
       static_cast<unsigned long long>(d.loop.pll_losses), d.pll_period_ppm);
   ::testing::Test::RecordProperty("sample_slips", std::to_string(d.loop.sample_slips));
+  ::testing::Test::RecordProperty("net_slips", std::to_string(net_slips(d)));
   ::testing::Test::RecordProperty("missed_cycles", std::to_string(d.loop.missed_cycles));
   ::testing::Test::RecordProperty("latency_p50_ns", std::to_string(latency.p50));
   ::testing::Test::RecordProperty("latency_p99_ns", std::to_string(latency.p99));
@@ -84,7 +95,12 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
 
 void expect_locked(double ppm, const char* label) {
   const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label);
-  EXPECT_EQ(d.loop.sample_slips, 0u);
+  // No drift slip: over 20 s the loop ran exactly as many periods as the drive sent samples
+  // (±1: the run may end between a late frame and the cycle that takes it). sample_slips,
+  // the sum of |samples − periods| over fresh cycles, is 0 on a quiet machine; on a loaded
+  // 2-core one SCHED_OTHER threads wake late by up to a period (wake p99 ≈ 100 µs here) and
+  // every such event counts one ahead and one behind, so it is printed, not asserted.
+  EXPECT_LE(std::llabs(net_slips(d)), 1);
   EXPECT_GE(d.loop.pll_locks, 1u);
   // The PLL's period follows the drive's: T / (1 + ppm·1e-6) is −ppm in the loop's period.
   // The reported value is the estimate averaged over 1 s (ClockPll::mean_period_ppm); the
@@ -108,6 +124,10 @@ void expect_slipping(double ppm, const char* label) {
   // One slip per 1 / (ppm·1e-6) periods: 20 in 20 s at 100 ppm. At least half of them (a
   // descheduled thread can hide a slip in a burst of missed cycles; it cannot undo drift).
   const double expected = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
+  // The sign: a fast drive (ppm > 0) sends more samples than the host's grid has periods.
+  const double net = static_cast<double>(net_slips(d)) * (ppm > 0 ? 1.0 : -1.0);
+  EXPECT_GE(net, 0.5 * expected);
+  EXPECT_LE(net, 1.5 * expected);
   EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
   EXPECT_EQ(d.loop.pll_locks, 0u);
 }

@@ -11,7 +11,9 @@
 // frame, that frame's receive time a. The phase error is
 //     e = wrap(deadline − a − rx_phase)   into (−T/2, T/2]
 // (positive: the deadline is late), and the PI law gives the next deadline and period
-//     deadline' = deadline + P − Kp · e,     P' = clamp(P − Ki · e, T·(1 ± max_ppm·1e-6)).
+//     deadline' = deadline + P − Kp · e_c,   P' = clamp(P − Ki · e_c, T·(1 ± max_ppm·1e-6)),
+// with e_c = e clipped to ±lock_threshold (receive delays are one-sided and heavy-tailed: an
+// outlier moves the deadlines no more than a normal sample).
 // The gains come from the natural frequency f_n = ω_n / 2π and the damping ζ by matching the
 // error dynamics' poles to z = exp(s·T) of s² + 2ζω_n s + ω_n² (clock_pll_gains).
 // A cycle without a frame leaves the phase alone and carries on with P (holdover).
@@ -79,6 +81,8 @@ class ClockPll {
 
   PllState state() const noexcept { return state_; }
   bool locked() const noexcept { return state_ == PllState::kLocked; }
+  // The deadlines follow a frame's phase (acquiring after its first frame, locked, relocking).
+  bool phase_set() const noexcept { return phase_set_ && state_ != PllState::kLost; }
   std::uint64_t locks() const noexcept { return locks_; }    // → locked transitions
   std::uint64_t losses() const noexcept { return losses_; }  // locked → lost transitions
   std::int64_t phase_error_ns() const noexcept { return last_error_ns_; }  // the last e

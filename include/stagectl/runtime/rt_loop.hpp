@@ -55,7 +55,9 @@ namespace stagectl {
   X(overruns)          /* timer clock: cycles that ended after the next deadline */             \
   X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                      \
   X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */       \
-  X(sample_slips)      /* timer clock: |drive samples − loop periods| between fresh cycles */ \
+  X(sample_slips)      /* timer clock: Σ |drive samples − loop periods| over fresh cycles */ \
+  X(samples_ahead)     /* timer clock: of those, drive samples beyond the loop's periods */     \
+  X(samples_behind)    /* timer clock: of those, loop periods beyond the drive's samples */     \
   X(pll_locks)         /* timer clock, pll: the PLL locked (first lock and re-locks) */         \
   X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                            \
   X(commands)          /* commands taken from the command queue */                              \
