@@ -39,7 +39,13 @@ void visit_fields(A& a, P& p) {
            p.clock_sync, kClockSyncWords);
   // The encoder→actuator latency is rx_phase_us + the loop's wake-up latency + its compute
   // time, and must end inside the drive's answer window (the emulator's 0.75 T = 75 µs at
-  // 10 kHz). The default, 20 µs: RX_PHASE_MEASUREMENT
+  // 10 kHz). The default, 20 µs, from what was measured on this machine (docs/clock_sync.md):
+  // the cycle's compute time is p50 5-8 µs (SCHED_OTHER and SCHED_FIFO alike); its p99 under
+  // SCHED_OTHER on the loaded 2-core VM, 60-160 µs, is preemption, not work, and no phase
+  // covers it. With SCHED_FIFO (docs/daemon.md: wake-up p99 ≈ 35 µs) the answer leaves at
+  // 20 + 35 + ~10 = 65 µs < 75 µs. Less phase leaves the frame's own arrival jitter less room
+  // before the deadline (a late frame costs the rx_window_us wait), more pushes the answer
+  // out of the drive's window.
   a.number({"rx_phase_us", "µs",
             "timer clock, pll: the loop's deadline this long after the encoder frame's arrival",
             false, "< 1e6 / rate_hz; + rx_window_us < 1e6 / rate_hz"},
