@@ -149,6 +149,14 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
   const std::int64_t error =
       rt_wrap_phase(deadline_ns - rx_ns - params_.rx_phase_ns, params_.period_ns);
   last_error_ns_ = error;
+  const std::int64_t magnitude = error < 0 ? -error : error;
+  if (state_ == PllState::kLost && phase_set_ && magnitude <= params_.loss_threshold_ns) {
+    // Holdover kept the phase: relock on the law (the first frame after a host stall is
+    // often a late one of a burst, and setting the phase to it would be a wrong step).
+    state_ = PllState::kRelocking;
+    good_cycles_ = 0;
+    bad_cycles_ = 0;
+  }
   if (!phase_set_ || state_ == PllState::kLost) {
     // Acquisition (or relocking): the phase is set directly, the period estimate kept.
     if (state_ == PllState::kLost) state_ = PllState::kRelocking;
@@ -168,7 +176,6 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
   const double e = std::clamp(static_cast<double>(error), -threshold, threshold);
   period_ns_ = std::clamp(period_ns_ - gains_.ki * e, min_period_ns_, max_period_ns_);
   mean_period_ns_ += mean_alpha_ * (period_ns_ - mean_period_ns_);
-  const std::int64_t magnitude = error < 0 ? -error : error;
   good_cycles_ = magnitude < params_.lock_threshold_ns ? good_cycles_ + 1 : 0;
   bad_cycles_ = magnitude > params_.loss_threshold_ns ? bad_cycles_ + 1 : 0;
   if (state_ == PllState::kLocked) {

@@ -50,6 +50,10 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
   // SCHED_OTHER on a shared machine: a descheduled thread misses cycles; that must not end the
   // run (the count of slips is what is measured), so the encoder timeout is generous (0.2 s).
   o.config.safety.encoder_timeout_cycles = 2000;
+  // The loop uses a frame up to max_frame_age_periods after its arrival; at the default 0.5 T
+  // a SCHED_OTHER wake-up later than T/2 − rx_phase = 30 µs makes it stale (a missed cycle;
+  // a quarter of the cycles on this machine). 0.9 T: what the wake-up latency here needs.
+  o.config.safety.max_frame_age_periods = 0.9;
   o.profile.reset();  // hold the start position until stopped
   o.run_forever = true;
   o.emulator_clock_ppm = ppm;
@@ -100,7 +104,9 @@ void expect_locked(double ppm, const char* label) {
   // the sum of |samples − periods| over fresh cycles, is 0 on a quiet machine; on a loaded
   // 2-core one SCHED_OTHER threads wake late by up to a period (wake p99 ≈ 100 µs here) and
   // every such event counts one ahead and one behind, so it is printed, not asserted.
-  EXPECT_LE(std::llabs(net_slips(d)), 1);
+  // A lost lock (a host stall of 10 ms, the PLL's loss_cycles) may end in a phase step when
+  // relocking, one sample either way: each loss allows one more.
+  EXPECT_LE(std::llabs(net_slips(d)), 1 + static_cast<long long>(d.loop.pll_losses));
   EXPECT_GE(d.loop.pll_locks, 1u);
   // The PLL's period follows the drive's: T / (1 + ppm·1e-6) is −ppm in the loop's period.
   // The reported value is the estimate averaged over 1 s (ClockPll::mean_period_ppm); the

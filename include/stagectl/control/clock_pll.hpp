@@ -21,8 +21,8 @@
 // States: acquiring (no phase yet; the first frame sets it directly, the stage is disabled
 // then) → locked (|e| < lock_threshold for lock_cycles cycles in a row) → lost (no frame, or
 // |e| > loss_threshold, for loss_cycles cycles in a row; holdover on the last period) →
-// relocking (the next frame sets the phase directly again, the period estimate is kept) →
-// locked.
+// relocking (the next frame within loss_threshold of the held-over phase continues the law;
+// one further off sets the phase directly again, the period estimate kept) → locked.
 //
 // Pure: no I/O, clock, thread or allocation. Times are integer nanoseconds of the host's
 // CLOCK_MONOTONIC (the caller's); the period estimate keeps its fraction of a nanosecond.
