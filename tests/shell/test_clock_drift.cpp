@@ -134,7 +134,7 @@ void expect_slipping(double ppm, const char* label) {
   // The sign: a fast drive (ppm > 0) sends more samples than the host's grid has periods.
   const double net = static_cast<double>(net_slips(d)) * (ppm > 0 ? 1.0 : -1.0);
   EXPECT_GE(net, 0.5 * expected);
-  EXPECT_LE(net, 2.0 * expected);  // measured 20 and 29: a drive thread stalled for > 1 s restarts
+  EXPECT_LE(net, 2.0 * expected);  // measured here: +20 and −29
   EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
   EXPECT_EQ(d.loop.pll_locks, 0u);
 }

@@ -158,7 +158,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   EXPECT_LT(relative(d.metrics.last10.peak, sim.metrics.last10.peak), 0.10);
   EXPECT_EQ(d.metrics.moves, sim.metrics.moves);
   // Statistics were recorded per cycle.
-  ASSERT_EQ(d.histograms.size(), 4u);
+  ASSERT_EQ(d.histograms.size(), 5u);  // STAGECTL_RT_HISTOGRAMS
   for (const auto& h : d.histograms) {
     if (h.name == "sequence_gap") {
       EXPECT_EQ(h.summary.max, 1.0) << "lockstep loses no frame";
