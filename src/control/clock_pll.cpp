@@ -176,7 +176,12 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
   const double e = std::clamp(static_cast<double>(error), -threshold, threshold);
   period_ns_ = std::clamp(period_ns_ - gains_.ki * e, min_period_ns_, max_period_ns_);
   mean_period_ns_ += mean_alpha_ * (period_ns_ - mean_period_ns_);
-  good_cycles_ = magnitude < params_.lock_threshold_ns ? good_cycles_ + 1 : 0;
+  // Leaky: an outlier costs a tenth of lock_cycles instead of all of them, so that a few per
+  // cent of late frames (a loaded host) do not keep the loop from ever reporting the lock it
+  // has; more than one in eleven and it never locks.
+  good_cycles_ = magnitude < params_.lock_threshold_ns
+                     ? good_cycles_ + 1
+                     : std::max(0, good_cycles_ - std::max(1, params_.lock_cycles / 10));
   bad_cycles_ = magnitude > params_.loss_threshold_ns ? bad_cycles_ + 1 : 0;
   if (state_ == PllState::kLocked) {
     if (bad_cycles_ >= params_.loss_cycles) {

@@ -19,7 +19,8 @@
 // A cycle without a frame leaves the phase alone and carries on with P (holdover).
 //
 // States: acquiring (no phase yet; the first frame sets it directly, the stage is disabled
-// then) → locked (|e| < lock_threshold for lock_cycles cycles in a row) → lost (no frame, or
+// then) → locked (|e| < lock_threshold for lock_cycles cycles, an outlier taking back a tenth
+// of them) → lost (no frame, or
 // |e| > loss_threshold, for loss_cycles cycles in a row; holdover on the last period) →
 // relocking (the next frame within loss_threshold of the held-over phase continues the law;
 // one further off sets the phase directly again, the period estimate kept) → locked.
@@ -112,7 +113,7 @@ class ClockPll {
   double mean_period_ns_;
   double mean_alpha_;  // T / 1 s  // the part of a nanosecond the deadlines have not taken yet
   std::int64_t last_error_ns_ = 0;
-  int good_cycles_ = 0;  // |e| < lock threshold, in a row
+  int good_cycles_ = 0;  // |e| < lock threshold (leaky: an outlier takes lock_cycles / 10)
   int bad_cycles_ = 0;   // no frame or |e| > loss threshold, in a row
   std::int64_t since_phase_set_ = 0;
   std::int64_t last_lock_cycles_ = -1;
