@@ -149,7 +149,10 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
       es.pace_consumed = &d.worker->consumed();
       es.pace_produced = &d.stats->learning_samples;
     }
-    d.emulator_core = std::make_unique<EmulatorCore>(*d.options.plant, es);
+    // The in-process bus carries frames in zero time, so this adds nothing; it is the rule
+    // `stagectl sim` and stagectl-emu apply, kept in one place (config/derived.hpp).
+    d.emulator_core = std::make_unique<EmulatorCore>(
+        with_transport_delay(*d.options.plant, d.options.config), es);
     d.emulator_runner = std::make_unique<EmulatorRunner>(*d.emulator_core, *d.emulator_transport);
   } else {
     // The bit timing first: a socket on a bus at the wrong rate opens fine and then sees only

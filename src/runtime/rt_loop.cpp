@@ -64,7 +64,8 @@ RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTranspor
       classifier_(settings.node_id),
       node_id_(checked_node_id(settings.node_id)),
       timer_(settings.period_ns),
-      pll_(settings.pll) {}
+      pll_(settings.pll),
+      slip_persistence_periods_(std::max<std::int64_t>(1, 100'000'000 / settings.period_ns)) {}
 
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
@@ -278,11 +279,14 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
   return rt_control(input, tick.wake_ns);
 }
 
-// A slip: the drive's samples since the last fresh cycle (the sequence difference: samples used
-// or superseded by a newer one in the same cycle, and samples lost on the bus, which the drive
-// did sample) differ from the loop periods elapsed. A frame late for its cycle and taken with
-// its successor in the next is no slip (2 samples, 2 periods); a drift slip is (2 in 1, or 0
-// in 1 followed by 1 in 2 ...).
+// Per fresh cycle, the drive's samples since the last fresh cycle (the sequence difference:
+// samples used or superseded by a newer one in the same cycle, and samples lost on the bus,
+// which the drive did sample) against the loop periods elapsed. Host jitter — a frame late for
+// its cycle, a late wake-up, a descheduled drive catching up — makes as many ahead as behind
+// within a few cycles (samples_ahead, samples_behind); a slip between the two clocks shifts
+// their running difference for good. sample_slips counts those lasting shifts: a difference
+// that has held for slip_persistence_periods_ (0.1 s; the free grid at 100 ppm slips once a
+// second, host jitter settles within a few periods).
 void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
   // Beyond half the 16-bit sequence range the sample count is ambiguous: start over (3 s of
   // silence at 10 kHz is an encoder timeout anyway).
@@ -295,10 +299,21 @@ void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
     // samples_behind is the drive's samples minus the loop's periods over the run).
     const std::int64_t slips = samples > periods ? samples - periods : periods - samples;
     if (slips > 0) {
-      stats_.sample_slips.fetch_add(static_cast<std::uint64_t>(slips), std::memory_order_relaxed);
       auto& side = samples > periods ? stats_.samples_ahead : stats_.samples_behind;
       side.fetch_add(static_cast<std::uint64_t>(slips), std::memory_order_relaxed);
+      sample_offset_ += samples - periods;
     }
+  }
+  if (sample_offset_ == settled_offset_) {
+    displaced_since_tick_ = -1;
+  } else if (displaced_since_tick_ < 0) {
+    displaced_since_tick_ = tick_index;
+  } else if (tick_index - displaced_since_tick_ >= slip_persistence_periods_) {
+    const std::int64_t shift = sample_offset_ - settled_offset_;
+    stats_.sample_slips.fetch_add(static_cast<std::uint64_t>(shift > 0 ? shift : -shift),
+                                  std::memory_order_relaxed);
+    settled_offset_ = sample_offset_;
+    displaced_since_tick_ = -1;
   }
   slip_reference_ = true;
   last_fresh_sequence_ = encoder_.sequence;

@@ -112,21 +112,14 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
 
 void expect_locked(double ppm, const char* label) {
   const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label);
-  // No drift slip: over 20 s the loop ran as many periods as the drive sent samples. Measured
-  // net −1, −1, +2 and, with 9 % of the cycles overrun on a saturated machine, +4 (a few
-  // overruns and stalls do not balance exactly); the free grid's is the clock offset's 20. The
-  // bound, a quarter of that (+ one per lost lock, whose relock may step the phase), still
-  // tells the two apart by a factor of two against the free grid's own bound below.
-  // sample_slips, the sum of |samples − periods| over fresh cycles, is 0 on a quiet machine;
-  // on a loaded 2-core one SCHED_OTHER threads wake late by up to a period and every such event
-  // counts one ahead and one behind, so it is printed, not asserted.
-  const double expected = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
-  EXPECT_LE(static_cast<double>(std::llabs(net_slips(d))),
-            0.25 * expected + static_cast<double>(d.loop.pll_losses));
-  // Locked means |e| within T/10 of the drive's phase for 100 cycles, so it needs the
-  // emulator's (SCHED_OTHER) frames to leave on time mostly; when the machine is so loaded that
-  // the loop's own wake-up p99 exceeds a period (measured once: 178 µs), it may not lock
-  // although it tracks (the period estimate, the net slips above).
+  // No slip: the drive's samples and the loop's periods never shift against each other for
+  // good (sample_slips counts shifts that last 0.1 s; the free grid at 100 ppm makes one a
+  // second, 20 in this run). Host jitter on a loaded 2-core machine — SCHED_OTHER threads
+  // waking late by up to a period — makes ahead/behind pairs, printed above, that settle
+  // within a few cycles: that is "what the jitter explains".
+  EXPECT_EQ(d.loop.sample_slips, 0u);
+  // The run's whole balance, the last 0.1 s included (a jitter pair can be open at the end).
+  EXPECT_LE(std::llabs(net_slips(d)), 2);
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
   if (wake.p99 < 100'000.0) {
     EXPECT_GE(d.loop.pll_locks, 1u);
@@ -156,7 +149,9 @@ void expect_slipping(double ppm, const char* label) {
   const double net = static_cast<double>(net_slips(d)) * (ppm > 0 ? 1.0 : -1.0);
   EXPECT_GE(net, 0.5 * expected);
   EXPECT_LE(net, 2.0 * expected);  // measured here: +20 and −29
+  // Each lasting shift is one slip (a jitter pair that straddles a slip can merge two).
   EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
+  EXPECT_LE(static_cast<double>(d.loop.sample_slips), 2.0 * expected);
   EXPECT_EQ(d.loop.pll_locks, 0u);
 }
 

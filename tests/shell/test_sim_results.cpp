@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numeric>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/sim/simulator.hpp"
 
@@ -105,6 +106,45 @@ TEST(ThreeBodyDrift, AccelerationTracksAMassDriftWithTheAdaptationLag) {
   const double lag = theta_star_end - r.theta_final[1];
   EXPECT_GT(lag, 0.0);
   EXPECT_LT(lag, 4.0 * drift_rate / omega_f) << "lag " << lag;
+}
+
+// On a real bus the force of cycle k reaches the drive τ after sample k (transport_delay_s):
+// the simulator adds τ to the plant's actuator delay. To first order a delay τ on the force m·a
+// is −m τ · jerk, so θ_j* = m τ, and the jerk parameter, learned with regressors that ignore
+// the delay (as the papers' do), takes it up; the shipped [acceleration, snap] cannot.
+TEST(TransportDelay, TheJerkParameterTakesUpTheBusDelay) {
+  Case c = three_body();
+  ASSERT_EQ(transport_delay_s(c.config), 0.0);  // vcan0: frames take no time
+  const SimResult on_vcan = simulate(c.config, c.plant, c.profile);
+  EXPECT_EQ(on_vcan.transport_delay_s, 0.0);
+
+  c.config.can.interface = "can0";
+  const double tau = transport_delay_s(c.config);
+  ASSERT_GT(tau, 0.5 * c.config.loop.sample_time());
+  SimOptions without;
+  without.transport_delay = false;
+  const SimResult left_out = simulate(c.config, c.plant, c.profile, without);
+  EXPECT_EQ(left_out.theta_final, on_vcan.theta_final);  // the papers' loop, bit for bit
+  EXPECT_EQ(left_out.metrics.last10.rms, on_vcan.metrics.last10.rms);
+
+  const SimResult shipped = simulate(c.config, c.plant, c.profile);
+  EXPECT_NEAR(shipped.transport_delay_s, tau, 1e-12);
+  const double mass = 4.0;  // config/plant/three-body.yaml: 1 + 2 + 1 kg
+  EXPECT_NEAR(shipped.theta_optimal[2], mass * tau, 1e-3 * mass * tau);
+  // Without a jerk parameter the delay costs the settled error more than a factor 10.
+  EXPECT_GT(shipped.metrics.last10.rms, 10.0 * on_vcan.metrics.last10.rms);
+
+  c.config.learning.learn[2] = true;
+  c.config.learning.instruments[2] = 1.5 * mass * tau;  // θ^IV ≈ 1.5 θ*, as for acceleration
+  c.config.learning.adaptation_rate[2] = c.config.learning.adaptation_rate[1];
+  const SimResult with_jerk = simulate(c.config, c.plant, c.profile);
+  EXPECT_NEAR(with_jerk.theta_final[2], with_jerk.theta_optimal[2],
+              0.05 * with_jerk.theta_optimal[2]);
+  SimOptions at_optimum;
+  at_optimum.fixed_theta = with_jerk.theta_optimal;
+  const SimResult floor = simulate(c.config, c.plant, c.profile, at_optimum);
+  EXPECT_LT(with_jerk.metrics.last10.rms, 1.5 * floor.metrics.last10.rms);
+  EXPECT_LT(with_jerk.metrics.last10.rms, 0.1 * shipped.metrics.last10.rms);
 }
 
 // The wafer stage learns with the low-pass estimator of eq. (16), as the experimental paper

@@ -39,30 +39,30 @@ namespace stagectl {
 
 // The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
 // daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
-#define STAGECTL_RT_COUNTERS(X)                                                                 \
-  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */                    \
-  X(fresh_cycles)      /* cycles with a fresh encoder sample */                                 \
-  X(closed_cycles)     /* servo cycles with a force sent, enabled */                            \
-  X(learning_samples)  /* samples handed to the learning side (profile cycles) */               \
-  X(safe_cycles)       /* cycles with a fault latched */                                        \
-  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */                \
-  X(lost_samples)      /* encoder samples lost in forward sequence jumps */                     \
-  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */                  \
-  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */              \
-  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */               \
-  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */                   \
-  X(tx_errors)         /* actuator frames that failed to send */                                \
-  X(overruns)          /* timer clock: cycles that ended after the next deadline */             \
-  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                      \
-  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */       \
-  X(sample_slips)      /* timer clock: Σ |drive samples − loop periods| over fresh cycles */ \
-  X(samples_ahead)     /* timer clock: of those, drive samples beyond the loop's periods */     \
-  X(samples_behind)    /* timer clock: of those, loop periods beyond the drive's samples */     \
-  X(pll_locks)         /* timer clock, pll: the PLL locked (first lock and re-locks) */         \
-  X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                            \
-  X(commands)          /* commands taken from the command queue */                              \
-  X(refused_commands)  /* commands that did not apply in the machine's state */                 \
-  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                     \
+#define STAGECTL_RT_COUNTERS(X)                                                                \
+  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */                   \
+  X(fresh_cycles)      /* cycles with a fresh encoder sample */                                \
+  X(closed_cycles)     /* servo cycles with a force sent, enabled */                           \
+  X(learning_samples)  /* samples handed to the learning side (profile cycles) */              \
+  X(safe_cycles)       /* cycles with a fault latched */                                       \
+  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */               \
+  X(lost_samples)      /* encoder samples lost in forward sequence jumps */                    \
+  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */                 \
+  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */             \
+  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */              \
+  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */                  \
+  X(tx_errors)         /* actuator frames that failed to send */                               \
+  X(overruns)          /* timer clock: cycles that ended after the next deadline */            \
+  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                     \
+  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */      \
+  X(sample_slips)      /* timer clock: lasting shifts of drive samples against loop periods */ \
+  X(samples_ahead)     /* timer clock: Σ drive samples beyond the loop periods, per cycle */  \
+  X(samples_behind)    /* timer clock: Σ loop periods beyond the drive samples, per cycle */  \
+  X(pll_locks)         /* timer clock, pll: the PLL locked (first lock and re-locks) */        \
+  X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                           \
+  X(commands)          /* commands taken from the command queue */                             \
+  X(refused_commands)  /* commands that did not apply in the machine's state */                \
+  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                    \
   X(shutdown_failures) /* shutdown frames the transport refused */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
@@ -240,6 +240,12 @@ class RtLoop {
   std::int64_t last_fresh_tick_ = 0;
   Sequence last_fresh_sequence_ = 0;
   bool slip_reference_ = false;
+  // Drive samples minus loop periods since the first fresh cycle; its lasting level (a shift
+  // that held for slip_persistence_periods_), and since when it has differed from that level.
+  std::int64_t sample_offset_ = 0;
+  std::int64_t settled_offset_ = 0;
+  std::int64_t displaced_since_tick_ = -1;
+  std::int64_t slip_persistence_periods_ = 1000;
   // Timer clock, PLL locked: the next period's frame, received by a cycle that woke late.
   CanFrame pending_frame_{};
   std::int64_t pending_rx_ns_ = 0;

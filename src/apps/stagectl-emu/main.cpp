@@ -5,13 +5,14 @@
 //                [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]
 //                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
 //                [--command-timeout-cycles N] [--clock-ppm X]
-// --config takes node ID, FD mode, scaling and rate from a controller configuration; explicit
-// options override it. Two buses: named from the emulator's side, --tx-interface is where it
-// sends encoder frames (the controller's can.rx_interface) and --rx-interface where it receives
-// actuator frames (the controller's can.tx_interface); --config supplies both that way round.
-// The emulator does not check bit timing (a test drive; the daemon does). SIGUSR1 injects the
-// configured fault (stop by default) at once; SIGTERM/SIGINT stop. At exit a JSON summary goes to
-// stdout; diagnostics go to the log.
+// --config takes node ID, FD mode, scaling and rate from a controller configuration (explicit
+// options override it) and adds its bus's transport delay to the plant's actuator delay, as
+// `stagectl sim` does (docs/bus.md; 0 on vcan). Two buses: named from the emulator's side,
+// --tx-interface is where it sends encoder frames (the controller's can.rx_interface) and
+// --rx-interface where it receives actuator frames (the controller's can.tx_interface); --config
+// supplies both that way round. The emulator does not check bit timing (a test drive; the daemon
+// does). SIGUSR1 injects the configured fault (stop by default) at once; SIGTERM/SIGINT stop. At
+// exit a JSON summary goes to stdout; diagnostics go to the log.
 //   stagectl-emu --help, stagectl-emu --version
 // Exit status: 0 done, 2 bad arguments, files or CAN interface.
 
@@ -30,6 +31,7 @@
 
 #include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/can/linux/split_transport.hpp"
+#include "stagectl/config/derived.hpp"
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
@@ -139,6 +141,7 @@ int main(int argc, char** argv) {
     std::string config_interface;
     std::string config_tx;  // the emulator's: the controller's rx side
     std::string config_rx;
+    double transport_delay = 0.0;  // [s], the controller's bus (config/derived.hpp)
     if (!config_path.empty()) {
       const ControllerConfig c = load_controller_config(config_path);
       settings.node_id = c.can.node_id;
@@ -149,6 +152,7 @@ int main(int argc, char** argv) {
       if (c.can.interface != "virtual") config_interface = c.can.interface;
       config_tx = c.can.rx_interface;
       config_rx = c.can.tx_interface;
+      transport_delay = transport_delay_s(c);
     }
     if (interface_opt->count() == 0 && !config_interface.empty()) interface = config_interface;
     if (tx_interface.empty()) tx_interface = config_tx.empty() ? interface : config_tx;
@@ -159,6 +163,15 @@ int main(int argc, char** argv) {
     if (npc->count() > 0) settings.scaling.newton_per_count = newton_per_count;
     if (rate->count() > 0) sample_rate_hz = rate_hz;
     settings.sample_time = 1.0 / sample_rate_hz;
+    // The delay the controller's bus adds between a sample and its force, as `stagectl sim`
+    // applies it (with_transport_delay): 0 for vcan and the in-process bus.
+    plant.delay_samples += transport_delay * sample_rate_hz;
+    if (transport_delay > 0.0) {
+      spdlog::info(
+          "transport delay of the configured bus: {:.2f} µs added to the plant's "
+          "actuator delay",
+          transport_delay * 1e6);
+    }
     settings.lockstep = lockstep;
     if (cycles_opt->count() > 0) settings.max_cycles = cycles;
     if (resend->count() > 0) settings.resend_timeout_s = resend_timeout_ms * 1e-3;
