@@ -23,32 +23,20 @@ start_emu
 kill -TERM "$emu_pid" 2>/dev/null || true
 wait "$emu_pid" 2>/dev/null || true
 
-python3 - "$work/daemon.json" "$work/sim.json" <<'PY' || fail "daemon and sim disagree"
+python3 - "$work/daemon.json" "$work/sim.json" "$source_dir/tests/vcan" <<'PY' || fail "daemon and sim disagree"
 import json, sys
+sys.dont_write_bytecode = True  # no __pycache__ in the source tree
+sys.path.insert(0, sys.argv[-1])
+import daemon_checks
 d = json.load(open(sys.argv[1]))
 s = json.load(open(sys.argv[2]))
-ok = True
-def check(what, cond, detail):
-    global ok
-    print(("ok   " if cond else "FAIL ") + what + ": " + detail)
-    ok = ok and cond
+check = daemon_checks.Checks()
 check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
 check("simulated >= 20 s", d["simulated_s"] >= 20.0, str(d["simulated_s"]))
 check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
 check("no ring overflow", d["learning"]["ring_overflows"] == 0, str(d["learning"]["ring_overflows"]))
-for name in ("velocity", "acceleration", "jerk", "snap"):
-    a, b = d["theta"][name], s["theta"][name]
-    if b == 0.0:
-        check("theta." + name, a == 0.0, f"daemon {a} sim {b}")
-    else:
-        rel = abs(a - b) / abs(b)
-        check("theta." + name, rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
-for window in ("first10", "last10"):
-    for stat in ("rms_m", "peak_m"):
-        a, b = d["error"][window][stat], s["error"][window][stat]
-        rel = abs(a - b) / abs(b)
-        check(f"error.{window}.{stat}", rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")
+daemon_checks.agrees_with_sim(check, d, s)
 print("lockstep frames/s:", d["loop"]["closed_cycles"] / d["wall_s"])
-sys.exit(0 if ok else 1)
+sys.exit(0 if check.ok else 1)
 PY
 echo "test_daemon_learning: ok"

@@ -53,16 +53,15 @@ kill -0 "$dump1_pid" 2>/dev/null || fail "candump on vcan1 is not running: $(cat
 [ ! -s "$work/wrong_vcan0.log" ] || fail "actuator frames on vcan0: $(head -n 3 "$work/wrong_vcan0.log")"
 [ ! -s "$work/wrong_vcan1.log" ] || fail "encoder frames on vcan1: $(head -n 3 "$work/wrong_vcan1.log")"
 
-python3 - "$work/daemon.json" "$work/sim.json" "$work/emu.json" <<'PY' || fail "two-bus run wrong"
+python3 - "$work/daemon.json" "$work/sim.json" "$work/emu.json" "$source_dir/tests/vcan" <<'PY' || fail "two-bus run wrong"
 import json, sys
+sys.dont_write_bytecode = True  # no __pycache__ in the source tree
+sys.path.insert(0, sys.argv[-1])
+import daemon_checks
 d = json.load(open(sys.argv[1]))
 s = json.load(open(sys.argv[2]))
 e = json.load(open(sys.argv[3]))
-ok = True
-def check(what, cond, detail):
-    global ok
-    print(("ok   " if cond else "FAIL ") + what + ": " + str(detail))
-    ok = ok and cond
+check = daemon_checks.Checks()
 check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
 check("simulated >= 10 s", d["simulated_s"] >= 10.0, d["simulated_s"])
 check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
@@ -81,22 +80,11 @@ check("both links ok", tx["link_state"] == "ok" and rx["link_state"] == "ok",
       (tx["link_state"], rx["link_state"]))
 check("emulator sides", (e["tx_interface"], e["rx_interface"]) == ("vcan0", "vcan1"),
       (e["tx_interface"], e["rx_interface"]))
-for name in ("velocity", "acceleration", "jerk", "snap"):
-    a, b = d["theta"][name], s["theta"][name]
-    if b == 0.0:
-        check("theta." + name, a == 0.0, f"daemon {a} sim {b}")
-    else:
-        rel = abs(a - b) / abs(b)
-        check("theta." + name, rel < 0.01, f"daemon {a:.6g} sim {b:.6g} rel {rel:.2%}")
-for window in ("first10", "last10"):
-    for stat in ("rms_m", "peak_m"):
-        a, b = d["error"][window][stat], s["error"][window][stat]
-        rel = abs(a - b) / abs(b)
-        check(f"error.{window}.{stat}", rel < 0.10, f"daemon {a:.4g} sim {b:.4g} rel {rel:.1%}")
+daemon_checks.agrees_with_sim(check, d, s)
 # Learning converged: the last tenth's error well below the first's, as in `stagectl sim`.
 check("learning converges", d["error"]["last10"]["rms_m"] < 0.5 * d["error"]["first10"]["rms_m"],
       (d["error"]["first10"]["rms_m"], d["error"]["last10"]["rms_m"]))
 print("lockstep frames/s:", closed / d["wall_s"])
-sys.exit(0 if ok else 1)
+sys.exit(0 if check.ok else 1)
 PY
 echo "test_daemon_two_buses: ok"
