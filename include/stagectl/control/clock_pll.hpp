@@ -109,9 +109,9 @@ class ClockPll {
   PllState state_ = PllState::kAcquiring;
   bool phase_set_ = false;
   double period_ns_;
-  double fraction_ns_ = 0.0;
+  double fraction_ns_ = 0.0;  // the part of a nanosecond the deadlines have not taken yet
   double mean_period_ns_;
-  double mean_alpha_;  // T / 1 s  // the part of a nanosecond the deadlines have not taken yet
+  double mean_alpha_;  // T / 1 s
   std::int64_t last_error_ns_ = 0;
   int good_cycles_ = 0;  // |e| < lock threshold (leaky: an outlier takes lock_cycles / 10)
   int bad_cycles_ = 0;   // no frame or |e| > loss threshold, in a row
