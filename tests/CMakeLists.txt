@@ -19,7 +19,14 @@ function(stagectl_add_test_dir dir lib)
                                           stagectl_warnings)
     target_compile_definitions(${name} PRIVATE STAGECTL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
+    # The clock-drift tests measure a real-time loop on SCHED_OTHER for 20 s each: alone, so
+    # that other tests' threads on the same cores are not what they measure.
+    if(name STREQUAL "test_clock_drift")
+      set(serial TRUE)
+    else()
+      set(serial FALSE)
+    endif()
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir} RUN_SERIAL ${serial})
   endforeach()
 endfunction()
 

@@ -161,6 +161,7 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
     // Acquisition (or relocking): the phase is set directly, the period estimate kept.
     if (state_ == PllState::kLost) state_ = PllState::kRelocking;
     phase_set_ = true;
+    ++phase_steps_;
     since_phase_set_ = 0;
     good_cycles_ = 0;
     bad_cycles_ = 0;

@@ -325,6 +325,16 @@ void RtLoop::rt_count_slips(std::int64_t tick_index) noexcept {
 void RtLoop::rt_follow_drive(const TimerTick& tick, bool fresh) noexcept {
   const bool measured = fresh && encoder_rx_ns_ > 0;
   timer_.set_next_deadline(pll_.rt_update(tick.deadline_ns, measured, encoder_rx_ns_));
+  if (pll_.phase_steps() != phase_steps_seen_) {
+    // The phase was set directly: the next deadline moved by up to half a period (the wrap
+    // keeps a period at least T/2 long), so the frame-to-period pairing restarts there. A shift
+    // it makes is the new phase, not a slip: the count takes its reference at the next fresh
+    // cycle.
+    phase_steps_seen_ = pll_.phase_steps();
+    slip_reference_ = false;
+    settled_offset_ = sample_offset_;
+    displaced_since_tick_ = -1;
+  }
   stats_.pll_state.store(static_cast<std::uint8_t>(pll_.state()), std::memory_order_relaxed);
   stats_.pll_phase_error_ns.store(pll_.phase_error_ns(), std::memory_order_relaxed);
   stats_.pll_period_ppm.store(pll_.mean_period_ppm(), std::memory_order_relaxed);

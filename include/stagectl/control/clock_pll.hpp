@@ -86,6 +86,9 @@ class ClockPll {
   bool phase_set() const noexcept { return phase_set_ && state_ != PllState::kLost; }
   std::uint64_t locks() const noexcept { return locks_; }    // → locked transitions
   std::uint64_t losses() const noexcept { return losses_; }  // locked → lost transitions
+  // Times the phase was set directly (acquisition, relocking off the held-over phase): the
+  // deadlines step by up to half a period, so which frame belongs to which period starts anew.
+  std::uint64_t phase_steps() const noexcept { return phase_steps_; }
   std::int64_t phase_error_ns() const noexcept { return last_error_ns_; }  // the last e
   double period_estimate_ns() const noexcept { return period_ns_; }
   // (P / T − 1) · 1e6: a drive whose clock runs +100 ppm fast gives ≈ −100.
@@ -119,6 +122,7 @@ class ClockPll {
   std::int64_t last_lock_cycles_ = -1;
   std::uint64_t locks_ = 0;
   std::uint64_t losses_ = 0;
+  std::uint64_t phase_steps_ = 0;
 };
 
 }  // namespace stagectl

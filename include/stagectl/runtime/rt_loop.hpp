@@ -246,6 +246,7 @@ class RtLoop {
   std::int64_t settled_offset_ = 0;
   std::int64_t displaced_since_tick_ = -1;
   std::int64_t slip_persistence_periods_ = 1000;
+  std::uint64_t phase_steps_seen_ = 0;  // ClockPll::phase_steps at the last cycle
   // Timer clock, PLL locked: the next period's frame, received by a cycle that woke late.
   CanFrame pending_frame_{};
   std::int64_t pending_rx_ns_ = 0;
