@@ -131,12 +131,17 @@ TEST(TripleBuffer, TwoThreadsNoTornReadAndMonotoneVersions) {
   TripleBuffer<Published> buffer(make_published(0));
   constexpr std::uint64_t kVersions = 1'000'000;
   std::atomic<bool> done{false};
+  std::atomic<bool> reading{false};
   std::thread writer([&] {
+    // Not before the reader runs: on a loaded machine the writer can otherwise finish all its
+    // publications before the reader's first read, and nothing would race.
+    while (!reading.load(std::memory_order_acquire)) std::this_thread::yield();
     for (std::uint64_t v = 1; v <= kVersions; ++v) buffer.publish(make_published(v));
     done.store(true, std::memory_order_release);
   });
   std::uint64_t torn = 0, backwards = 0, reads = 0, fresh = 0, last = 0;
   Published p{};
+  reading.store(true, std::memory_order_release);
   while (!done.load(std::memory_order_acquire)) {
     if (buffer.rt_read(p)) ++fresh;
     ++reads;
@@ -145,7 +150,9 @@ TEST(TripleBuffer, TwoThreadsNoTornReadAndMonotoneVersions) {
     last = p.version;
   }
   writer.join();
-  buffer.rt_read(p);
+  // The last publication is new to the reader unless it already read it inside the loop.
+  if (buffer.rt_read(p)) ++fresh;
+  EXPECT_TRUE(consistent(p));
   EXPECT_EQ(torn, 0u);
   EXPECT_EQ(backwards, 0u);
   EXPECT_EQ(p.version, kVersions) << "the last publication must be visible";
