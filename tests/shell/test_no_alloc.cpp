@@ -23,6 +23,7 @@
 
 #include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/config/derived.hpp"
+#include "stagectl/control/clock_pll.hpp"
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/learning/learner.hpp"
@@ -192,6 +193,24 @@ std::uint64_t allocations_of(Allocate allocate) {
   AllocGuard guard;
   allocate();
   return guard.stop();
+}
+
+// The timer clock's PLL, per cycle on the loop thread: acquisition, locking, frames missing
+// (holdover, loss) and relocking allocate nothing.
+TEST(NoAlloc, ClockPllUpdateAllocatesNothing) {
+  ClockPll pll(clock_pll_params(100'000, 20'000));
+  std::int64_t deadline = 1'000'000;
+  std::int64_t arrival = 990'000;
+  AllocGuard guard;
+  for (int k = 0; k < 5000; ++k) {
+    const bool frame = k < 3000 || k >= 3300;  // 300 cycles silent: the lock is lost
+    deadline = pll.rt_update(deadline, frame, arrival);
+    arrival += 99'990;  // the drive's clock +100 ppm
+  }
+  const std::uint64_t allocations = guard.stop();
+  EXPECT_EQ(allocations, 0u);
+  EXPECT_GE(pll.losses(), 1u);
+  EXPECT_GE(pll.locks(), 1u);
 }
 
 struct alignas(64) CacheLine {
