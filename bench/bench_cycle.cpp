@@ -7,16 +7,19 @@
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
-#include <chrono>
 #include <vector>
 
+#include "bench_timing.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/io/config_loader.hpp"
 
 namespace {
 
 using namespace stagectl;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::clock_overhead_ns;
+using bench::elapsed_ns;
+using bench::percentile;
 
 const ControllerConfig& config() {
   static const ControllerConfig c =
@@ -27,21 +30,6 @@ const ProfileSpec& profile() {
   static const ProfileSpec p =
       load_profile(std::string(STAGECTL_SOURCE_DIR) + "/config/profiles/three-body.yaml");
   return p;
-}
-
-double percentile(std::vector<double>& v, double q) {
-  std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1))];
-}
-
-double clock_overhead_ns() {
-  std::vector<double> samples(20000);
-  for (auto& s : samples) {
-    const auto a = Clock::now();
-    const auto b = Clock::now();
-    s = std::chrono::duration<double, std::nano>(b - a).count();
-  }
-  return percentile(samples, 0.5);
 }
 
 void BM_Biquad(benchmark::State& state) {
@@ -97,8 +85,8 @@ void BM_ControllerCycleDistribution(benchmark::State& state) {
     y = c.reference.position - 1e-7;
     k = (k + 1) % period;
     if (cycle_ns.size() < cycle_ns.capacity()) {
-      cycle_ns.push_back(std::chrono::duration<double, std::nano>(t1 - t0).count() - overhead);
-      biquad_ns.push_back(std::chrono::duration<double, std::nano>(t2 - t1).count() - overhead);
+      cycle_ns.push_back(elapsed_ns(t0, t1) - overhead);
+      biquad_ns.push_back(elapsed_ns(t1, t2) - overhead);
     }
   }
   const double median = percentile(cycle_ns, 0.5);

@@ -2,10 +2,15 @@
 // FeedbackController::rt_step as the baseline measured in the same run. Target:
 // < 2 µs median, i.e. < 2 % of a core at 10 kHz. Run with
 //   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
+// BM_LearnerStepDistribution times each step alone: median and p99, and the median over the
+// feedback step's, timed the same way in the same run.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
+#include "bench_timing.hpp"
 #include "stagectl/control/feedback.hpp"
 #include "stagectl/learning/learner.hpp"
 
@@ -93,6 +98,50 @@ void BM_LearnerStepLowpass4(benchmark::State& state) {
 }
 BENCHMARK(BM_LearnerStepWindow4);
 BENCHMARK(BM_LearnerStepLowpass4);
+
+// The window estimator's step (the configured default) timed one by one: the solve every
+// horizon makes the tail, which the mean of BM_LearnerStepWindow4 hides.
+void BM_LearnerStepDistribution(benchmark::State& state) {
+  FeedforwardParams ff;
+  ff.mass = 4.08;
+  Learner learner(four_parameters(EstimatorKind::kWindow), three_body_feedback(), ff, kTs);
+  FeedbackParams fb = three_body_feedback();
+  fb.force_limit = 500.0;
+  FeedbackController feedback(fb, kTs);
+  std::vector<LearningSample> samples;
+  for (std::int64_t k = 0; k < 4096; ++k) samples.push_back(sample_at(k));
+  const double overhead = bench::clock_overhead_ns();
+  std::vector<double> step_ns, feedback_ns;
+  step_ns.reserve(1 << 20);
+  feedback_ns.reserve(1 << 20);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    const auto t0 = bench::Clock::now();
+    learner.step(samples[i]);
+    const auto t1 = bench::Clock::now();
+    const FeedbackOutput u = feedback.rt_step(samples[i].error, 1.0);
+    const auto t2 = bench::Clock::now();
+    benchmark::DoNotOptimize(learner.theta().data());
+    benchmark::DoNotOptimize(u);
+    i = (i + 1) & 4095u;
+    if (step_ns.size() < step_ns.capacity()) {
+      step_ns.push_back(bench::elapsed_ns(t0, t1) - overhead);
+      feedback_ns.push_back(bench::elapsed_ns(t1, t2) - overhead);
+    }
+  }
+  if (learner.status().frozen) state.SkipWithError("learner froze during the benchmark");
+  const double median = bench::percentile(step_ns, 0.5);
+  const double feedback_median = std::max(1.0, bench::percentile(feedback_ns, 0.5));
+  state.counters["step_median_ns"] = median;
+  state.counters["step_p99_ns"] = bench::percentile(step_ns, 0.99);
+  state.counters["feedback_median_ns"] = feedback_median;
+  state.counters["step_over_feedback"] = median / feedback_median;
+  // Of one core at 10 kHz: the mean step over the 100 µs period.
+  double sum = 0.0;
+  for (double v : step_ns) sum += v;
+  state.counters["core_fraction_at_10khz"] = sum / static_cast<double>(step_ns.size()) * 1e-9 / kTs;
+}
+BENCHMARK(BM_LearnerStepDistribution)->Iterations(200000);
 
 }  // namespace
 

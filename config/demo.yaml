@@ -36,6 +36,13 @@ safety: {following_error_limit: 1.0e-3, peer_timeout_s: 2.0}
 # The demo enables the drive itself at start, so that it plays its profile without an operator;
 # a service config leaves the default `enable: command` (disabled until the enable command).
 start: {enable: on_start}
+# The control socket (docs/control.md): /tmp, because the default /run/stagectl is writable by
+# root only (systemd's RuntimeDirectory makes it for the service). `stagectl status --config
+# config/demo.yaml` finds it here.
+control: {socket: /tmp/stagectl-demo.sock}
 run:
   plant: plant/three-body.yaml
   profile: profiles/three-body.yaml
+# The learned θ persists here between demo runs (a normal user may not write the default
+# /var/lib/stagectl); the next run resumes from it (docs/state.md). Delete the folder to start over.
+state_dir: /tmp/stagectl-demo

@@ -19,14 +19,20 @@ function(stagectl_add_test_dir dir lib)
                                           stagectl_warnings)
     target_compile_definitions(${name} PRIVATE STAGECTL_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
                                                STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
-    # The clock-drift tests measure a real-time loop on SCHED_OTHER for 20 s each: alone, so
-    # that other tests' threads on the same cores are not what they measure.
+    # The clock-drift runs measure a real-time loop on SCHED_OTHER against the wall clock for
+    # 20 s each: alone, so that other tests' threads on the same cores are not what they
+    # measure, and labelled timing, which the sanitizer builds leave out (there they measure
+    # the sanitizer: in CI the ASan build's run counted three times the slips the clock offset
+    # explains and ended in drive_not_enabled, the drive having dropped its enable). The PLL
+    # runs under the sanitizers in its unit tests and in the timer-clock no-allocation tests.
     if(name STREQUAL "test_clock_drift")
-      set(serial TRUE)
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "ClockDrift.RxPhase*"
+                           PROPERTIES LABELS ${dir})
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-ClockDrift.RxPhase*"
+                           PROPERTIES LABELS "${dir};timing" RUN_SERIAL TRUE)
     else()
-      set(serial FALSE)
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
     endif()
-    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir} RUN_SERIAL ${serial})
   endforeach()
 endfunction()
 
@@ -46,7 +52,15 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
                    ${PROJECT_VERSION})
   add_test(NAME cli_commands COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/commands.sh
                                      $<TARGET_FILE:stagectl> ${CMAKE_SOURCE_DIR})
-  set_tests_properties(cli_bad_arguments cli_commands PROPERTIES LABELS cli TIMEOUT 120)
+  # The client commands against a running stagectld (docs/control.md).
+  add_test(NAME cli_control COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/control.sh
+                                    $<TARGET_FILE:stagectl> $<TARGET_FILE:stagectld>
+                                    ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_bad_arguments cli_commands cli_control PROPERTIES LABELS cli TIMEOUT 120)
+  # tools/plot renders a short `stagectl sim --trace` (and the daemon's trace format).
+  add_test(NAME cli_plot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot.sh $<TARGET_FILE:stagectl>
+                                 ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_plot PROPERTIES LABELS cli TIMEOUT 180)
 endif()
 
 # Layers: no include from a lower layer to a higher one (tests/layers/check_layers.py), and a
@@ -69,4 +83,24 @@ if(TARGET stagectl)
            COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/results_match_docs.py
                    $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/results-test)
   set_tests_properties(results_match_docs PROPERTIES LABELS results TIMEOUT 1200)
+endif()
+
+# Installation (label install): `cmake --install` into a scratch prefix puts every file where
+# the units expect it and `systemd-analyze verify` accepts the installed units
+# (tests/install/test_install.sh; skipped with a message without systemd-analyze); and the DBC
+# decodes a candump log to the codec's values (tests/install/test_dbc.py, with the codec's own
+# decoder and encoder, tests/install/codec_candump.cpp).
+add_executable(codec_candump ${CMAKE_CURRENT_SOURCE_DIR}/install/codec_candump.cpp)
+target_link_libraries(codec_candump PRIVATE stagectl_core nlohmann_json::nlohmann_json
+                                            stagectl_warnings)
+add_test(NAME install_dbc_decode
+         COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/install/test_dbc.py
+                 ${CMAKE_SOURCE_DIR} $<TARGET_FILE:codec_candump> ${CMAKE_BINARY_DIR}/dbc-test)
+set_tests_properties(install_dbc_decode PROPERTIES LABELS install TIMEOUT 60)
+if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
+  add_test(NAME install_layout_and_units
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/install/test_install.sh ${CMAKE_BINARY_DIR}
+                   ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/install-test)
+  set_tests_properties(install_layout_and_units PROPERTIES LABELS install TIMEOUT 120
+                       SKIP_REGULAR_EXPRESSION "SKIP: systemd-analyze not installed")
 endif()

@@ -183,6 +183,87 @@ FeedbackOutput FeedbackController::rt_step(double error, double feedforward) noe
   return out;
 }
 
+double FeedbackController::rt_preview(double error) const noexcept {
+  const double linear = has_lowpass_ ? pid_lowpass_.b0 * error + pid_lowpass_.s1
+                                     : kp_ * error + derivative_gain_ * (error - previous_error_);
+  const double integrator = integrator_ + integrator_gain_ * (error + previous_error_);
+  return rt_preview_filters(integrator + linear);
+}
+
+double FeedbackController::direct_gain() const noexcept {
+  double gain = 1.0;
+  for (const auto& section : filters_.sections()) gain *= section.b0;
+  const double linear = has_lowpass_ ? pid_lowpass_.b0 : kp_ + derivative_gain_;
+  return gain * (linear + integrator_gain_);
+}
+
+namespace {
+
+bool same_coefficients(const Biquad& a, const Biquad& b) {
+  return a.b0 == b.b0 && a.b1 == b.b1 && a.b2 == b.b2 && a.a1 == b.a1 && a.a2 == b.a2;
+}
+
+// A section of the new controller from the old one's section in the same place: verbatim when
+// the coefficients are the same, else through the direct-form history (the same poles: exactly
+// the state it would hold; other poles: the old filter's history of its input, the closest
+// estimate the state carries), else at rest on `level`.
+void take_section(Biquad& next, const Biquad& old, double level) noexcept {
+  if (same_coefficients(next, old)) {
+    next.s1 = old.s1;
+    next.s2 = old.s2;
+    return;
+  }
+  double w1 = 0.0;
+  double w2 = 0.0;
+  if (old.rt_history(w1, w2)) {
+    next.rt_set_history(w1, w2);
+  } else {
+    next.rt_set_rest(level);
+  }
+}
+
+}  // namespace
+
+void FeedbackController::rt_take_over(const FeedbackController& old, Handover handover) noexcept {
+  // The error the old controller saw last, e_{k−1}: the new one's derivative and integrator
+  // increments continue from it, and it is where the output is matched (e_k is not known yet).
+  const double e = old.previous_error_;
+  previous_error_ = e;
+  const double target = old.rt_preview(e);
+  if (has_lowpass_) {
+    if (old.has_lowpass_) {
+      take_section(pid_lowpass_, old.pid_lowpass_, e);
+    } else {
+      pid_lowpass_.rt_set_rest(e);
+    }
+  }
+  // The notches' signals are all u_fb at low frequency (unit DC gain): a new section starts at
+  // rest on the output.
+  auto& sections = filters_.sections();
+  const auto& old_sections = old.filters_.sections();
+  for (std::size_t i = 0; i < sections.size(); ++i) {
+    if (i < old_sections.size()) {
+      take_section(sections[i], old_sections[i], target);
+    } else {
+      sections[i].rt_set_rest(target);
+    }
+  }
+  // Without integral action there is no integrator to absorb the difference: the new
+  // controller is exactly its C(z), and the old integral force is dropped (a step of that size).
+  integrator_ = 0.0;
+  if (integrator_gain_ == 0.0) return;
+  if (handover == Handover::kCarryStates) {
+    integrator_ = old.integrator_;
+    return;
+  }
+  // rt_preview is affine in the integrator with slope Π b0 of the notches (> 0: each is
+  // (K² + 2ζ_z ωK + ω²)/(K² + 2ζ_p ωK + ω²)): solve rt_preview(e) = target for it.
+  double slope = 1.0;
+  for (const auto& section : sections) slope *= section.b0;
+  if (!(std::abs(slope) > 1e-12)) return;
+  integrator_ = (target - rt_preview(e)) / slope;
+}
+
 void FeedbackController::reset() {
   integrator_ = 0.0;
   previous_error_ = 0.0;

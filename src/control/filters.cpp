@@ -3,6 +3,7 @@
 
 #include "stagectl/control/filters.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <stdexcept>
@@ -115,6 +116,40 @@ StateSpace SosCascade::state_space() const {
   StateSpace out = static_gain(1.0);
   for (const auto& section : sections_) out = series(out, section.state_space());
   return out;
+}
+
+bool Biquad::rt_history(double& w1, double& w2) const noexcept {
+  // s = M w with M from the transposed form's recursion written in the direct form's history
+  // (filters.hpp); w = M⁻¹ s by Cramer's rule.
+  const double m11 = b1 - b0 * a1;
+  const double m12 = b2 - b0 * a2;
+  const double m22 = a1 * b2 - a2 * b1;
+  const double det = m11 * m22 - m12 * m12;
+  const double scale = std::max({std::abs(m11), std::abs(m12), std::abs(m22)});
+  // Relative to the entries' size: a pole-zero cancellation leaves det at rounding level.
+  if (!(std::abs(det) > 1e-12 * scale * scale)) {
+    w1 = w2 = 0.0;
+    return false;
+  }
+  w1 = (m22 * s1 - m12 * s2) / det;
+  w2 = (m11 * s2 - m12 * s1) / det;
+  return true;
+}
+
+void Biquad::rt_set_history(double w1, double w2) noexcept {
+  s1 = (b1 - b0 * a1) * w1 + (b2 - b0 * a2) * w2;
+  s2 = (b2 - b0 * a2) * w1 + (a1 * b2 - a2 * b1) * w2;
+}
+
+bool Biquad::rt_set_rest(double x) noexcept {
+  const double den = 1.0 + a1 + a2;  // A(1)
+  if (std::abs(den) < 1e-12) {
+    s1 = s2 = 0.0;
+    return false;
+  }
+  const double w = x / den;
+  rt_set_history(w, w);
+  return true;
 }
 
 }  // namespace stagectl

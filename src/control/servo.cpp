@@ -1,5 +1,7 @@
 #include "stagectl/control/servo.hpp"
 
+#include <utility>
+
 namespace stagectl {
 
 ServoController::ServoController(const FeedbackParams& feedback,
@@ -45,5 +47,11 @@ ServoCycle ServoController::rt_cycle_on(double time, const SetpointSample& refer
 
 void ServoController::reset() noexcept {
   feedback_.reset();
+}
+
+void ServoController::rt_retune(FeedbackController& next,
+                                FeedbackController::Handover handover) noexcept {
+  next.rt_take_over(feedback_, handover);
+  std::swap(feedback_, next);
 }
 }  // namespace stagectl

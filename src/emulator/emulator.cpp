@@ -21,17 +21,19 @@ std::string_view emulator_fault_name(EmulatorFault fault) {
       return "fault-bit";
     case EmulatorFault::kJitter:
       return "jitter";
+    case EmulatorFault::kDrop:
+      return "drop";
   }
   return "unknown";
 }
 
 EmulatorFault parse_emulator_fault(std::string_view name) {
   for (EmulatorFault f : {EmulatorFault::kStop, EmulatorFault::kCorrupt, EmulatorFault::kFaultBit,
-                          EmulatorFault::kJitter}) {
+                          EmulatorFault::kJitter, EmulatorFault::kDrop}) {
     if (name == emulator_fault_name(f)) return f;
   }
   throw std::invalid_argument("unknown fault '" + std::string(name) +
-                              "': use stop, corrupt, fault-bit or jitter");
+                              "': use stop, corrupt, fault-bit, jitter or drop");
 }
 
 EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& settings)
@@ -46,6 +48,11 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
     throw std::invalid_argument("emulator: sample time must be > 0");
   }
   if (settings.jitter_us < 0.0) throw std::invalid_argument("emulator: jitter_us must be ≥ 0");
+  // The 16-bit sequence: a longer burst would wrap it and hide the loss.
+  if (settings.burst_frames < 1 || settings.burst_frames > 65535) {
+    throw std::invalid_argument("emulator: burst_frames must be in 1..65535, got " +
+                                std::to_string(settings.burst_frames));
+  }
   // ±10 % is far beyond any clock; it guards the period against nonsense.
   if (!(std::fabs(settings.clock_ppm) <= 1e5)) {
     throw std::invalid_argument("emulator: clock_ppm must be within ±100000");
@@ -59,8 +66,14 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
 void EmulatorCore::drive_activate_fault(EmulatorFault fault) noexcept {
   if (fault == EmulatorFault::kNone) return;
   active_ = fault;
-  corrupt_pending_ = fault == EmulatorFault::kCorrupt;
+  const bool burst = fault == EmulatorFault::kCorrupt || fault == EmulatorFault::kDrop;
+  burst_remaining_ = burst ? settings_.burst_frames : 0;
   ++counters_.faults_injected;
+}
+
+void EmulatorCore::drive_clear_fault() noexcept {
+  active_ = EmulatorFault::kNone;
+  burst_remaining_ = 0;
 }
 
 void EmulatorCore::drive_check_fault_schedule() noexcept {
@@ -73,6 +86,7 @@ void EmulatorCore::drive_check_fault_schedule() noexcept {
 bool EmulatorCore::drive_encoder_frame(CanFrame& out) noexcept {
   drive_check_fault_schedule();
   if (active_ == EmulatorFault::kStop) return false;
+  if (active_ == EmulatorFault::kDrop && burst_remaining_ > 0) return false;
   EncoderMessage message;
   // The same quantisation as `stagectl sim` (stagectl/protocol/scaling.hpp).
   message.position_counts = position_to_counts(plant_.measured_position(), settings_.scaling);
@@ -83,9 +97,8 @@ bool EmulatorCore::drive_encoder_frame(CanFrame& out) noexcept {
   // A limit switch: the drive reports a fault while the force body is at an end stop.
   if (plant_.at_end_stop()) message.status |= EncoderStatus::kDriveFault;
   out = encode_encoder(message, node_id_, settings_.fd);
-  if (corrupt_pending_) {
+  if (active_ == EmulatorFault::kCorrupt && burst_remaining_ > 0) {
     out.data[7] = static_cast<std::uint8_t>(out.data[7] | 0x80u);  // a reserved status bit
-    corrupt_pending_ = false;
   }
   ++counters_.encoder_frames;
   return true;
@@ -117,6 +130,7 @@ void EmulatorCore::drive_step() noexcept {
   plant_.step(enable_ ? force_ : 0.0);
   ++cycle_;
   ++counters_.cycles;
+  if (burst_remaining_ > 0 && --burst_remaining_ == 0) active_ = EmulatorFault::kNone;
 }
 
 void EmulatorCore::drive_watchdog_period() noexcept {
@@ -162,12 +176,17 @@ bool EmulatorRunner::drive_stopping(const std::atomic<bool>* external_stop) cons
 }
 
 void EmulatorRunner::drive_poll_fault_request() noexcept {
-  const std::uint32_t requests = fault_requests_.load(std::memory_order_relaxed);
+  const std::uint32_t clears = clear_requests_.load(std::memory_order_relaxed);
+  if (clears != clear_requests_seen_) {
+    clear_requests_seen_ = clears;
+    core_.drive_clear_fault();
+  }
+  const std::uint32_t requests = fault_requests_.load(std::memory_order_acquire);
   if (requests != fault_requests_seen_) {
     fault_requests_seen_ = requests;
-    const EmulatorFault fault = core_.settings().fault == EmulatorFault::kNone
-                                    ? EmulatorFault::kStop
-                                    : core_.settings().fault;
+    EmulatorFault fault = requested_fault_.load(std::memory_order_relaxed);
+    if (fault == EmulatorFault::kNone) fault = core_.settings().fault;
+    if (fault == EmulatorFault::kNone) fault = EmulatorFault::kStop;
     core_.drive_activate_fault(fault);
   }
 }
@@ -223,9 +242,16 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
         sleep_until_ns(monotonic_ns() + 5'000);
       }
     }
-    if (!drive_send_encoder()) {
+    const bool sent = drive_send_encoder();
+    if (core_.drive_frame_unanswerable()) {
+      // A frame lost on the wire or corrupt: the drive's clock runs on with the force it has.
+      core_.drive_step();
+      cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
+      continue;
+    }
+    if (!sent) {
       if (core_.active_fault() == EmulatorFault::kStop) {
-        sleep_until_ns(monotonic_ns() + kPollNs);  // silent drive: idle until stopped
+        sleep_until_ns(monotonic_ns() + kPollNs);  // silent drive: idle until cleared or stopped
         continue;
       }
       ++tx_failures_;
@@ -300,7 +326,10 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
       sleep_until_ns(tick_ns);
     }
     drive_poll_fault_request();
-    if (!drive_send_encoder() && core_.active_fault() != EmulatorFault::kStop) ++tx_failures_;
+    if (!drive_send_encoder() && core_.active_fault() != EmulatorFault::kStop &&
+        !core_.drive_frame_unanswerable()) {
+      ++tx_failures_;
+    }
     CanFrame frame;
     bool answered = false;
     const std::int64_t deadline = tick_ns + window_ns;

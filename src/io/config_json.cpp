@@ -156,9 +156,12 @@ void diff_into(const json& a, const json& b, const std::string& path,
 }
 
 // One markdown row per key: key path, unit, default, allowed values, doc.
+// With `reload` (the controller file), a column says whether a reload applies the key live or
+// it needs a restart (Field::apply, inherited from the sections; docs/reload.md).
 class DocRows {
  public:
-  DocRows(std::string prefix, std::string& out) : prefix_(std::move(prefix)), out_(out) {}
+  DocRows(std::string prefix, std::string& out, bool reload = false, bool live = false)
+      : prefix_(std::move(prefix)), out_(out), reload_(reload), live_(live) {}
 
   template <class D>
   void number(const Field& f, const D& v, const schema::Range& r) {
@@ -187,19 +190,19 @@ class DocRows {
   }
   template <class S>
   void section(const Field& f, S& s) {
-    DocRows sub(path(f) + ".", out_);
+    DocRows sub(path(f) + ".", out_, reload_, live(f));
     visit_fields(sub, s);
   }
   template <class S>
   void optional_section(const Field& f, const std::optional<S>&) {
     const S probe{};
-    DocRows sub(path(f) + ".", out_);
+    DocRows sub(path(f) + ".", out_, reload_, live(f));
     visit_fields(sub, probe);
   }
   template <class S>
   void list(const Field& f, const std::vector<S>&) {
     const S probe{};
-    DocRows sub(path(f) + "[i].", out_);
+    DocRows sub(path(f) + "[i].", out_, reload_, live(f));
     visit_fields(sub, probe);
   }
   void numbers(const Field& f, const std::vector<double>&, const schema::Range& r) {
@@ -230,17 +233,22 @@ class DocRows {
     if (!f.also.empty()) text += "; " + std::string(f.also);
     out_ += "| `" + path(f) + "` | " + (f.unit.empty() ? "" : std::string(f.unit)) + " | " +
             (f.required ? std::string("required") : fallback) + " | " + cell(text) + " | " +
+            (reload_ ? std::string(live(f) ? "live" : "restart") + " | " : std::string()) +
             cell(f.doc) + " |\n";
   }
+  bool live(const Field& f) const { return live_ || f.apply == schema::Apply::kLive; }
   std::string prefix_;
   std::string& out_;
+  bool reload_;
+  bool live_;
 };
 
 template <class S>
-std::string table_of(const std::string& title, const S& defaults) {
-  std::string out =
-      "### " + title + "\n\n| key | unit | default | allowed | meaning |\n|---|---|---|---|---|\n";
-  DocRows rows("", out);
+std::string table_of(const std::string& title, const S& defaults, bool reload = false) {
+  std::string out = "### " + title + "\n\n| key | unit | default | allowed | " +
+                    (reload ? "reload | " : "") + "meaning |\n|---|---|---|---|---|" +
+                    (reload ? "---|" : "") + "\n";
+  DocRows rows("", out, reload);
   visit_fields(rows, defaults);
   return out;
 }
@@ -267,8 +275,8 @@ std::vector<std::string> config_diff(const ControllerConfig& a, const Controller
 
 std::string config_key_tables() {
   ControllerConfig controller;
-  return table_of("Controller file", controller) + "\n" + table_of("Plant file", PlantParams{}) +
-         "\n" + table_of("Profile file", ProfileSpec{});
+  return table_of("Controller file", controller, true) + "\n" +
+         table_of("Plant file", PlantParams{}) + "\n" + table_of("Profile file", ProfileSpec{});
 }
 
 }  // namespace stagectl

@@ -11,6 +11,7 @@ namespace {
 std::atomic<bool> g_stop{false};
 std::atomic<int> g_stop_signal{0};
 std::atomic<std::uint32_t> g_usr1{0};
+std::atomic<std::uint32_t> g_usr2{0};
 std::atomic<std::uint32_t> g_hup{0};
 static_assert(std::atomic<bool>::is_always_lock_free && std::atomic<int>::is_always_lock_free &&
                   std::atomic<std::uint32_t>::is_always_lock_free,
@@ -19,6 +20,10 @@ static_assert(std::atomic<bool>::is_always_lock_free && std::atomic<int>::is_alw
 extern "C" void on_signal(int signal_number) {
   if (signal_number == SIGUSR1) {
     g_usr1.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
+  if (signal_number == SIGUSR2) {
+    g_usr2.fetch_add(1, std::memory_order_relaxed);
     return;
   }
   if (signal_number == SIGHUP) {
@@ -35,6 +40,7 @@ sigset_t handled_signals() {
   sigaddset(&set, SIGTERM);
   sigaddset(&set, SIGINT);
   sigaddset(&set, SIGUSR1);
+  sigaddset(&set, SIGUSR2);
   sigaddset(&set, SIGHUP);
   return set;
 }
@@ -50,6 +56,7 @@ void install_signal_handlers() {
   sigaction(SIGTERM, &action, nullptr);
   sigaction(SIGINT, &action, nullptr);
   sigaction(SIGUSR1, &action, nullptr);
+  sigaction(SIGUSR2, &action, nullptr);
   sigaction(SIGHUP, &action, nullptr);
 }
 
@@ -61,6 +68,9 @@ int stop_signal() noexcept {
 }
 std::uint32_t usr1_count() noexcept {
   return g_usr1.load(std::memory_order_relaxed);
+}
+std::uint32_t usr2_count() noexcept {
+  return g_usr2.load(std::memory_order_relaxed);
 }
 std::uint32_t hup_count() noexcept {
   return g_hup.load(std::memory_order_relaxed);

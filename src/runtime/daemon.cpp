@@ -11,6 +11,12 @@
 #include <stdexcept>
 #include <thread>
 
+#include "daemon_control.hpp"
+#include "daemon_impl.hpp"
+#include "daemon_motion.hpp"
+#include "daemon_reload.hpp"
+#include "daemon_state.hpp"
+#include "daemon_trace.hpp"
 #include "stagectl/can/linux/link_info.hpp"
 #include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/can/linux/split_transport.hpp"
@@ -21,28 +27,6 @@
 #include "stagectl/os/signals.hpp"
 
 namespace stagectl {
-
-struct Daemon::Impl {
-  DaemonOptions options;
-  std::unique_ptr<ServoSession> session;
-  std::unique_ptr<SpscRing<RtSample>> ring;
-  std::unique_ptr<SpscRing<LoopCommand>> commands;
-  std::mutex command_mutex;  // serialises the command queue's producers (never the loop)
-  std::unique_ptr<TripleBuffer<Theta>> theta;
-  std::unique_ptr<RtStats> stats;
-  std::unique_ptr<VirtualBus> bus;
-  std::unique_ptr<VirtualBus> bus_rx;  // virtual_two_buses: the encoder frames' bus
-  std::unique_ptr<CanTransport> transport;
-  std::unique_ptr<CanTransport> emulator_transport;
-  std::unique_ptr<EmulatorCore> emulator_core;
-  std::unique_ptr<EmulatorRunner> emulator_runner;
-  std::unique_ptr<LearningWorker> worker;
-  std::unique_ptr<RtLoop> loop;
-  bool virtual_bus = false;
-  std::string tx_interface;  // resolved (can.tx_interface, else can.interface)
-  std::string rx_interface;
-  SplitTransport* split = nullptr;  // == transport when the two directions use two buses
-};
 
 namespace {
 
@@ -55,6 +39,44 @@ CanLinkUse rx_link(const CanParams& can) {
   if (can.rx_interface.empty()) return {"can.interface", can.interface};
   return {"can.rx_interface", can.rx_interface};
 }
+
+// systemd readiness: READY=1 once the drive answers and the loop keeps its deadlines for
+// `required` consecutive cycles. Judged on the supervising thread from the loop's counters, one
+// poll window at a time: a window counts when it had fresh encoder samples, no overrun and, in
+// the timer clock, a fresh sample in at least half its cycles (the watchdog's rule); any other
+// window starts the count again. Once ready, always ready (the watchdog judges from then on).
+class ReadinessGate {
+ public:
+  enum class Stage { kWaitingForDrive, kCheckingDeadlines, kReady };
+  ReadinessGate(std::uint64_t required, bool timer_clock, const RtCounters& start)
+      : required_(required), timer_(timer_clock), last_(start) {}
+  Stage judge(const RtCounters& c) {
+    const std::uint64_t fresh = c.fresh_cycles - last_.fresh_cycles;
+    const std::uint64_t cycles = c.iterations - last_.iterations;
+    const std::uint64_t overruns = c.overruns - last_.overruns;
+    const std::uint64_t missed = c.missed_cycles - last_.missed_cycles;
+    last_ = c;
+    if (stage_ == Stage::kReady) return stage_;
+    if (fresh == 0) {
+      good_ = 0;
+      stage_ = Stage::kWaitingForDrive;
+    } else if (overruns > 0 || (timer_ && 2 * missed > cycles)) {
+      good_ = 0;
+      stage_ = Stage::kCheckingDeadlines;
+    } else {
+      good_ += fresh;
+      stage_ = good_ >= required_ ? Stage::kReady : Stage::kCheckingDeadlines;
+    }
+    return stage_;
+  }
+
+ private:
+  std::uint64_t required_;
+  bool timer_;
+  RtCounters last_;
+  std::uint64_t good_ = 0;
+  Stage stage_ = Stage::kWaitingForDrive;
+};
 
 }  // namespace
 
@@ -94,6 +116,8 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     throw std::invalid_argument("learning_thread.ring_capacity must be ≥ 16");
   }
 
+  // The persisted θ first: the loop and the learner start from it (docs/state.md).
+  d.state = std::make_unique<DaemonState>(*this, d);
   const bool run_forever = d.options.run_forever || !d.options.profile;
   {
     // The schedule's duration is known only once it is built: build it twice (cheap, start-up).
@@ -101,14 +125,18 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     SessionOptions so;
     so.end_cycle = run_end_cycle(config, schedule.duration(), d.options.tail_s, run_forever);
     so.has_profile = d.options.profile.has_value();
-    d.session =
-        std::make_unique<ServoSession>(config, d.options.profile.value_or(ProfileSpec{}), so);
+    // The loaded θ in place of feedforward.theta, for the session only (the session keeps no
+    // reference to the configuration; the running configuration stays as the file says).
+    ControllerConfig session_config = config;
+    if (d.state->initial_theta()) session_config.feedforward.theta = *d.state->initial_theta();
+    d.session = std::make_unique<ServoSession>(session_config,
+                                               d.options.profile.value_or(ProfileSpec{}), so);
   }
   // Every target and every controlled stop begun during a move inside limits.position.
   if (d.options.profile) {
     check_profile_travel(config, d.session->schedule(), d.options.profile_source);
   }
-  d.commands = std::make_unique<SpscRing<LoopCommand>>(64);
+  d.commands = std::make_unique<SpscRing<LoopRequest>>(64);
   d.ring = std::make_unique<SpscRing<RtSample>>(
       static_cast<std::size_t>(config.learning_thread.ring_capacity));
   d.theta = std::make_unique<TripleBuffer<Theta>>(d.session->plan().theta_initial);
@@ -192,8 +220,17 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   ls.shutdown_frames = d.options.shutdown_frames;
   d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.transport, *d.ring, *d.theta,
                                     *d.commands, *d.stats);
+
+  d.reload = std::make_unique<DaemonReload>(*this, d);
+
+  d.trace = std::make_unique<DaemonTrace>(d);
+
+  d.motion = std::make_unique<DaemonMotion>(*this, d);
+
+  d.control = std::make_unique<DaemonControl>(*this, d);  // last: it serves the others
 }
 
+Daemon::Impl::~Impl() = default;
 Daemon::~Daemon() = default;
 
 bool Daemon::command(LoopCommand command) {
@@ -285,6 +322,21 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       });
     }
   }
+  try {
+    d.state->begin();
+    d.reload->begin();
+    d.trace->begin();
+    d.motion->begin();
+    d.control->begin();
+  } catch (...) {
+    // Nothing moved yet: the loop never ran. Stop the threads and report the start-up failure.
+    abort.store(true, std::memory_order_release);
+    rt_thread.join();
+    learn_thread.join();
+    emulator_stop.store(true, std::memory_order_relaxed);
+    if (emu_thread.joinable()) emu_thread.join();
+    throw;
+  }
   go.store(true, std::memory_order_release);
 
   // Supervision: systemd readiness and watchdog. The watchdog is fed only when, over the last
@@ -293,7 +345,15 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   // has lost its drive or its deadlines is not healthy, and systemd should see it.
   std::uint64_t watchdog_usec = 0;
   const bool watchdog = d.options.systemd_notify && sd_watchdog_enabled(0, &watchdog_usec) > 0;
-  if (d.options.systemd_notify) sd_notify(0, "READY=1\nSTATUS=loop running");
+  // READY=1 waits for the drive and for the loop's deadlines (ReadinessGate); STATUS= says
+  // which of the two it waits for meanwhile.
+  ReadinessGate readiness(
+      static_cast<std::uint64_t>(std::max<std::int64_t>(d.options.ready_cycles, 1)),
+      config.loop.clock == LoopParams::Clock::kTimer, d.stats->counters());
+  ReadinessGate::Stage reported_stage = ReadinessGate::Stage::kWaitingForDrive;
+  if (d.options.systemd_notify) {
+    sd_notify(0, "STATUS=starting: waiting for the drive's encoder frames");
+  }
   const auto ping_every =
       std::chrono::microseconds(watchdog ? static_cast<std::int64_t>(watchdog_usec / 2) : 100'000);
   const auto poll = std::min<std::chrono::microseconds>(ping_every, std::chrono::milliseconds(20));
@@ -325,7 +385,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       spdlog::info("clock sync: {} to the drive (lock {}): phase error {} ns, period {:+.1f} ppm",
                    locks == 1 ? "locked" : "re-locked", locks, error, ppm);
     }
-    if (edge && d.options.systemd_notify && !d.stats->safe_state.load(std::memory_order_relaxed)) {
+    if (edge && d.options.systemd_notify && reported_stage == ReadinessGate::Stage::kReady &&
+        !d.stats->safe_state.load(std::memory_order_relaxed)) {
       const auto state = static_cast<PllState>(d.stats->pll_state.load(std::memory_order_relaxed));
       sd_notify(0, state == PllState::kLocked ? "STATUS=loop running, clock sync locked"
                                               : "STATUS=loop running, clock sync lost");
@@ -357,9 +418,14 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   while (!rt_done.load(std::memory_order_acquire)) {
     std::this_thread::sleep_for(poll);
     const auto now = std::chrono::steady_clock::now();
+    d.control->tick(now);
+    d.state->tick(now);
+    d.reload->tick(now);
+    d.trace->tick(now);
+    d.motion->tick(now);
     if (const std::uint32_t hups = hup_count(); hups != seen_hups) {
       seen_hups = hups;
-      spdlog::warn("SIGHUP: ignored (live retuning does not exist yet); the loop runs on");
+      d.reload->on_sighup();  // a reload of the configuration file (docs/reload.md)
     }
     if (!escalated_divergence && d.worker->diverged() &&
         config.safety.on_learning_divergence == SafetyParams::LearningDivergence::kStop) {
@@ -377,6 +443,24 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       spdlog::error("learning thread stalled: {} samples waiting; learning stops, the loop runs on",
                     produced - consumed);
     }
+    if (const ReadinessGate::Stage stage = readiness.judge(d.stats->counters());
+        stage != reported_stage) {
+      reported_stage = stage;
+      if (stage == ReadinessGate::Stage::kReady) {
+        spdlog::info("ready: the drive answers and the loop kept its deadlines for {} cycles",
+                     d.options.ready_cycles);
+      }
+      if (d.options.systemd_notify) {
+        const bool safe_now = d.stats->safe_state.load(std::memory_order_relaxed);
+        sd_notify(0, stage == ReadinessGate::Stage::kWaitingForDrive
+                         ? "STATUS=starting: waiting for the drive's encoder frames"
+                     : stage == ReadinessGate::Stage::kCheckingDeadlines
+                         ? "STATUS=starting: the drive answers; checking the loop's deadlines"
+                     : safe_now ? "READY=1\nSTATUS=safe state: waiting for the clear command"
+                                : "READY=1\nSTATUS=loop running");
+        reported_safe = safe_now;
+      }
+    }
     if (watchdog && now - last_ping >= ping_every) {
       const RtCounters c = d.stats->counters();
       const std::uint64_t fresh = c.fresh_cycles - last_judged.fresh_cycles;
@@ -393,7 +477,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     log_new_trip();
     log_pll_edges();
     const bool safe = d.stats->safe_state.load(std::memory_order_relaxed);
-    if (d.options.systemd_notify && safe != reported_safe) {
+    if (d.options.systemd_notify && safe != reported_safe &&
+        reported_stage == ReadinessGate::Stage::kReady) {
       sd_notify(0,
                 safe ? "STATUS=safe state: waiting for the clear command" : "STATUS=loop running");
       reported_safe = safe;
@@ -464,6 +549,12 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     summary.theta_optimal = theta_optimal(*d.options.plant, config.feedforward.mass,
                                           config.feedforward.damping, config.loop.sample_time());
   }
+  // The control socket first (no request reaches a feature that has ended), then the rest.
+  d.control->end(summary);
+  d.motion->end(summary);
+  d.trace->end(summary);
+  d.reload->end(summary);
+  d.state->end(summary);
   return summary;
 }
 
@@ -491,7 +582,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   learning["mean_lag_cycles"] = s.learner_lag.mean_cycles;
   learning["fault"] = s.learning_fault.empty() ? nlohmann::ordered_json()
                                                : nlohmann::ordered_json(s.learning_fault);
-  j["sighup_ignored"] = s.hup_signals;
+  j["sighups"] = s.hup_signals;  // each one a reload
 
   nlohmann::ordered_json& loop = j["loop"] = nlohmann::ordered_json::object();
   s.loop.visit([&](const char* key, std::uint64_t value) { loop[key] = value; });
@@ -549,6 +640,20 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
     s.emulator->visit([&](const char* key, const auto& value) { emulator[key] = value; });
   }
   j["realtime"] = {{"ok", s.realtime.all_ok()}, {"failures", s.realtime.failures()}};
+  {
+    auto text_or_null = [](const std::string& t) {
+      return t.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(t);
+    };
+    const DaemonSummary::StateReport& st = s.state;
+    j["state"] = {{"file", text_or_null(st.file)},
+                  {"disabled", text_or_null(st.disabled)},
+                  {"loaded_from", text_or_null(st.loaded_from)},
+                  {"refused", text_or_null(st.refused)},
+                  {"moved_aside_to", text_or_null(st.moved_aside_to)},
+                  {"saved_to", text_or_null(st.saved_to)},
+                  {"saves", st.saves},
+                  {"save_error", text_or_null(st.save_error)}};
+  }
   return j.dump(2);
 }
 

@@ -12,7 +12,64 @@ namespace stagectl {
 
 LearningWorker::LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring,
                                TripleBuffer<Theta>& theta, const RtStats& rt_stats)
-    : learning_(learning), ring_(ring), theta_(theta), rt_stats_(rt_stats) {}
+    : learning_(learning), ring_(ring), theta_(theta), rt_stats_(rt_stats) {
+  publish_snapshot();
+}
+
+LearningWorker::~LearningWorker() {
+  delete reset_request_.exchange(nullptr, std::memory_order_acq_rel);
+}
+
+void LearningWorker::request_reset(std::unique_ptr<Learner> learner) {
+  // A previous request the learning thread has not taken comes back to us: drop it.
+  delete reset_request_.exchange(learner.release(), std::memory_order_acq_rel);
+}
+
+LearningSnapshot LearningWorker::snapshot() const {
+  const std::lock_guard<std::mutex> lock(snapshot_readers_);
+  snapshot_.rt_read(snapshot_read_);
+  return snapshot_read_;
+}
+
+void LearningWorker::publish_snapshot() {
+  LearningSnapshot s;
+  s.published = learning_.published();
+  s.learner = learning_.learner_theta();
+  s.status = learning_.learner_status();
+  s.cycle = last_cycle_;
+  s.time = last_time_;
+  s.learning = learning_.learning();
+  s.held = learning_.held();
+  s.frozen_external = learning_.frozen_external();
+  s.resets = resets_handled_.load(std::memory_order_relaxed);
+  s.holds = holds_handled_.load(std::memory_order_relaxed);
+  snapshot_.publish(s);
+}
+
+void LearningWorker::handle_requests() {
+  const std::uint64_t holds = hold_requests_.load(std::memory_order_acquire);
+  std::unique_ptr<Learner> fresh(reset_request_.exchange(nullptr, std::memory_order_acq_rel));
+  const bool hold = holds != holds_handled_.load(std::memory_order_relaxed);
+  const bool reset = fresh != nullptr;
+  if (!hold && !reset) return;
+  if (!faulted_.load(std::memory_order_relaxed)) {
+    try {
+      if (hold && learning_.hold()) theta_.publish(learning_.published());
+      if (fresh) {
+        learning_.replace_learner(std::move(fresh));
+        theta_.publish(learning_.published());
+      }
+    } catch (const std::exception& e) {
+      record_fault("an operator request", last_cycle_, e.what());
+    } catch (...) {
+      record_fault("an operator request", last_cycle_, "unknown exception");
+    }
+  }
+  // Counted handled even after a fault: a requester must not wait for what will never come.
+  if (hold) holds_handled_.store(holds, std::memory_order_release);
+  if (reset) resets_handled_.fetch_add(1, std::memory_order_release);
+  publish_snapshot();
+}
 
 std::optional<std::string> LearningWorker::fault() const {
   if (!faulted()) return std::nullopt;
@@ -41,8 +98,10 @@ void LearningWorker::follow_safety() {
   try {
     if (safe && !learning_.frozen_external()) {
       learning_.freeze_external();
+      publish_snapshot();
     } else if (!safe && learning_.frozen_external()) {
       learning_.resume();
+      publish_snapshot();
     }
   } catch (const std::exception& e) {
     record_fault(safe ? "freezing the learner" : "resuming the learner",
@@ -61,7 +120,12 @@ void LearningWorker::process(const RtSample& sample) {
     try {
       if (step_hook_) step_hook_(sample);
       // The daemon has no true position: its metrics record the measured error.
-      if (learning_.consume(sample, sample.learning.error)) theta_.publish(learning_.published());
+      last_cycle_ = sample.cycle;
+      last_time_ = sample.time;
+      if (learning_.consume(sample, sample.learning.error)) {
+        theta_.publish(learning_.published());
+        publish_snapshot();
+      }
       if (learning_.learner_status().last_event == LearnerEvent::kFrozenDivergence) {
         diverged_.store(true, std::memory_order_release);
       }
@@ -87,6 +151,7 @@ void LearningWorker::process(const RtSample& sample) {
 
 std::size_t LearningWorker::drain() {
   follow_safety();
+  handle_requests();
   std::size_t n = 0;
   RtSample sample;
   while (ring_.pop(sample)) {

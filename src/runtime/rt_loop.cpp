@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stagectl/runtime/trace_tap.hpp"
+
 namespace stagectl {
 
 RtCounters RtStats::counters() const noexcept {
@@ -53,7 +55,7 @@ std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_durat
 
 RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
                SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
-               SpscRing<LoopCommand>& commands, RtStats& stats)
+               SpscRing<LoopRequest>& commands, RtStats& stats)
     : settings_(settings),
       session_(session),
       transport_(transport),
@@ -201,7 +203,7 @@ bool RtLoop::rt_cycle_encoder_clock() noexcept {
     input.shell_fault_value = static_cast<double>(peer_silent_ns_) * 1e-9;
   }
   input.cycle = k_;
-  return rt_control(input, start);
+  return rt_control(input, start, start);
 }
 
 // loop.clock timer: our own absolute deadlines; then the newest encoder frame, waiting at most
@@ -276,7 +278,9 @@ bool RtLoop::rt_cycle_timer_clock(LoopInput& input) noexcept {
     input.shell_fault = SafetyCause::kOverruns;
     input.shell_fault_value = consecutive_overruns_;
   }
-  return rt_control(input, tick.wake_ns);
+  // The receive part ends here: what follows is the loop's own work (control_ns). One clock
+  // reading more per cycle (vDSO on the host, no system call).
+  return rt_control(input, tick.wake_ns, monotonic_ns());
 }
 
 // Per fresh cycle, the drive's samples since the last fresh cycle (the sequence difference:
@@ -383,13 +387,15 @@ SafetyCause RtLoop::rt_shell_fault() noexcept {
   return cause;
 }
 
-bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
+bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sample_ns) noexcept {
   // θ applied in this cycle: the newest the learning thread has published (wait-free).
   theta_buffer_.rt_read(session_.rt_theta_slot());
   const bool fresh = input.fresh;
   if (!have_first_) {
-    // Waiting for the drive: nothing to control, nothing to time out yet.
-    if (!fresh) return true;
+    // Waiting for the drive: nothing to control, nothing to time out yet. A stop request ends
+    // the run here: a drive that never answered was never enabled, so there is nothing to
+    // bring to rest (the shutdown frames still go out).
+    if (!fresh) return !(stop_ != nullptr && stop_->load(std::memory_order_relaxed));
     have_first_ = true;
     enable_requested_ = settings_.enable_on_start;
   } else if (fresh) {
@@ -400,6 +406,7 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
     last_used_sequence_ = encoder_.sequence;
     input.measured_position = counts_to_position(encoder_.position_counts, settings_.scaling);
     input.status = encoder_.status;
+    stats_.measured_position.store(input.measured_position, std::memory_order_relaxed);
     stats_.fresh_cycles.fetch_add(1, std::memory_order_relaxed);
     if (input.lost_samples > 0) {
       stats_.lost_samples.fetch_add(static_cast<std::uint64_t>(input.lost_samples),
@@ -431,9 +438,17 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
     stats_.commands.fetch_add(1, std::memory_order_relaxed);
   }
 
+  // A live retune: at this cycle boundary, before the step that uses it.
+  RetuneSet* retuned = nullptr;
+  if (retune_offer_.load(std::memory_order_relaxed) != nullptr) {
+    retuned = retune_offer_.exchange(nullptr, std::memory_order_acquire);
+    if (retuned != nullptr) session_.rt_retune(*retuned, k_);
+  }
   const LoopOutput out = session_.rt_step(input);
+  if (out.send || retuned != nullptr) rt_record_retune(out, retuned);
   if (out.cleared) classifier_.rt_reset_sequence();
   if (out.command_refused) stats_.refused_commands.fetch_add(1, std::memory_order_relaxed);
+  rt_publish_motion(input.command, out);
   if (out.has_sample) {
     ring_.rt_push(out.sample);  // a full ring is counted there; the loop never waits
     // Before the frame goes out: a paced test drive waits for the learning side to have
@@ -443,9 +458,13 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
   if (out.send) {
     // Counted before the force goes out, so that whoever sees the force also sees the count.
     if (out.enable) stats_.closed_cycles.fetch_add(1, std::memory_order_release);
+    const std::int64_t send_ns = monotonic_ns();
     rt_send_actuator(out.force, out.enable);
+    const std::int64_t sent_ns = monotonic_ns();
+    stats_.control_ns.record(static_cast<double>(send_ns - sample_ns));
+    stats_.compute_ns.record(static_cast<double>(sent_ns - start_ns));
     if (fresh && encoder_rx_ns_ > 0) {
-      stats_.encoder_to_actuator_ns.record(static_cast<double>(monotonic_ns() - encoder_rx_ns_));
+      stats_.encoder_to_actuator_ns.record(static_cast<double>(sent_ns - encoder_rx_ns_));
     }
   }
   if (out.safety.latched) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
@@ -460,11 +479,74 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns) noexcept {
     stats_.safety_trip_value.store(trip.value, std::memory_order_relaxed);
     stats_.safety_trips.store(session_.safety().trips(), std::memory_order_release);
   }
-  stats_.compute_ns.record(static_cast<double>(monotonic_ns() - start_ns));
+  if (trace_) {
+    trace_->rt_record(k_, input, out, session_.theta(), session_.safety().last_trip().cause);
+  }
   if (out.finished) {
     stats_.run_end.store(static_cast<std::uint8_t>(session_.run_end()), std::memory_order_relaxed);
   }
   return !out.finished;
+}
+
+bool RtLoop::offer_retune(RetuneSet* set) noexcept {
+  if (retune_offer_.load(std::memory_order_acquire) != nullptr ||
+      retune_retired_.load(std::memory_order_acquire) != nullptr) {
+    return false;
+  }
+  retune_offer_.store(set, std::memory_order_release);
+  return true;
+}
+
+// The force and error steps of every sent cycle (the scale a switch is judged against), and at
+// a retune's cycle its record; then the applied set goes back to the reload.
+void RtLoop::rt_record_retune(const LoopOutput& out, RetuneSet* retuned) noexcept {
+  // 1/e in 1000 cycles: the recent peak forgets a past transient within ~0.1 s at 10 kHz.
+  constexpr double kPeakDecay = 0.999;
+  if (out.send) {
+    const double step = std::abs(out.force - last_force_);
+    if (retuned != nullptr) {
+      stats_.retune_force_step.store(step, std::memory_order_relaxed);
+      stats_.retune_prior_force_step.store(force_step_peak_, std::memory_order_relaxed);
+    }
+    force_step_peak_ = std::max(step, force_step_peak_ * kPeakDecay);
+    last_force_ = out.force;
+  }
+  if (out.closed) {
+    if (retuned != nullptr) {
+      stats_.retune_error_step.store(std::abs(out.cycle.error - last_error_),
+                                     std::memory_order_relaxed);
+    }
+    last_error_ = out.cycle.error;
+  }
+  if (retuned == nullptr) return;
+  stats_.retune_generation.store(retuned->generation, std::memory_order_relaxed);
+  stats_.retune_cycle.store(k_, std::memory_order_relaxed);
+  stats_.retunes.fetch_add(1, std::memory_order_relaxed);
+  retune_retired_.store(retuned, std::memory_order_release);
+}
+
+void RtLoop::rt_publish_motion(const LoopRequest& request, const LoopOutput& out) noexcept {
+  if (!out.command_refused) {
+    if (request.command == LoopCommand::kMove) {
+      stats_.moves_started.fetch_add(1, std::memory_order_relaxed);
+    } else if (request.command == LoopCommand::kProfile) {
+      stats_.profiles_started.fetch_add(1, std::memory_order_relaxed);
+    } else if (request.command == LoopCommand::kHalt && out.motion == MotionState::kHalting) {
+      stats_.motion_halts.fetch_add(1, std::memory_order_relaxed);
+    }
+  }
+  if (out.move_done) stats_.moves_done.fetch_add(1, std::memory_order_relaxed);
+  if (out.profile_done) stats_.profiles_done.fetch_add(1, std::memory_order_relaxed);
+  stats_.motion_state.store(static_cast<std::uint8_t>(out.motion), std::memory_order_relaxed);
+  stats_.motion_rest_position.store(out.rest_position, std::memory_order_relaxed);
+  // Release: the schedule's owner frees it once it reads another tag (after the last use).
+  stats_.motion_profile_tag.store(out.profile_tag, std::memory_order_release);
+  if (request.tag != 0) {
+    const auto refusal = out.command_refused ? out.refusal : CommandRefusal::kNone;
+    stats_.motion_answer.store(
+        (std::uint64_t{request.tag} << 8) | static_cast<std::uint64_t>(refusal),
+        std::memory_order_release);
+  }
 }
 
 void RtLoop::rt_shutdown() noexcept {
@@ -476,6 +558,7 @@ void RtLoop::rt_shutdown() noexcept {
   std::int64_t wait_ns =
       settings_.clock == LoopParams::Clock::kEncoder ? 2 * settings_.period_ns : 0;
   while (transport_.rt_receive(frame, wait_ns, &rx_ns) == RxStatus::kFrame) {
+    stats_.shutdown_reads.fetch_add(1, std::memory_order_relaxed);
     EncoderMessage message;
     const FrameKind kind = classifier_.rt_classify(frame, message);
     if (kind == FrameKind::kOk || kind == FrameKind::kSequenceJump) {

@@ -3,6 +3,7 @@
 // allocation, no lock, no exception.
 
 #include <cmath>
+#include <limits>
 
 #include "stagectl/protocol/messages.hpp"
 #include "stagectl/session/servo_session.hpp"
@@ -21,6 +22,34 @@ std::string_view loop_command_name(LoopCommand command) {
       return "clear";
     case LoopCommand::kFinish:
       return "finish";
+    case LoopCommand::kMove:
+      return "move";
+    case LoopCommand::kProfile:
+      return "profile";
+    case LoopCommand::kHalt:
+      return "halt";
+  }
+  return "unknown";
+}
+
+std::string_view command_refusal_text(CommandRefusal refusal) {
+  switch (refusal) {
+#define STAGECTL_X(name, text) \
+  case CommandRefusal::name:   \
+    return text;
+    STAGECTL_COMMAND_REFUSALS(STAGECTL_X)
+#undef STAGECTL_X
+  }
+  return "unknown";
+}
+
+std::string_view motion_state_name(MotionState state) {
+  switch (state) {
+#define STAGECTL_X(name, json) \
+  case MotionState::name:      \
+    return json;
+    STAGECTL_MOTION_STATES(STAGECTL_X)
+#undef STAGECTL_X
   }
   return "unknown";
 }
@@ -63,6 +92,11 @@ bool powered(MachineState state) noexcept {
          state == MachineState::kStopHold;
 }
 
+bool usable(const MotionBounds& b) noexcept {
+  const auto ok = [](double x) { return std::isfinite(x) && x > 0.0; };
+  return ok(b.velocity) && ok(b.acceleration) && ok(b.jerk) && ok(b.snap);
+}
+
 }  // namespace
 
 bool SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
@@ -72,6 +106,7 @@ bool SessionLoop::rt_begin_enable(std::int64_t k, double y) noexcept {
   hold_position_ = y;
   status_mismatch_ = 0;
   source_ = Source::kHold;
+  rt_end_motion();
   if (!machine_.has_profile || profile_started_) return true;  // a profile plays once per run
   profile_started_ = true;
   const double distance = machine_.start_position - y;
@@ -99,8 +134,47 @@ SetpointSample SessionLoop::rt_setpoint_at(std::int64_t k) const noexcept {
       return approach_.sample(static_cast<double>(k - approach_k0_) * sample_time_);
     case Source::kStop:
       return stop_.sample(static_cast<double>(k - stop_k0_) * sample_time_);
+    case Source::kMove:
+      return move_.sample(static_cast<double>(k - move_k0_) * sample_time_);
+    case Source::kSchedule:
+      return commanded_->sample(static_cast<double>(k - commanded_k0_) * sample_time_);
   }
   return rest_at(hold_position_);
+}
+
+MotionState SessionLoop::motion_state(std::int64_t k) const noexcept {
+  if (state_ != MachineState::kEnabled) return MotionState::kIdle;
+  switch (source_) {
+    case Source::kHold:
+      return MotionState::kIdle;
+    case Source::kApproach:
+      return MotionState::kStartup;
+    case Source::kProfile:
+      // A finite run ends at its profile's end (after the tail): never idle before.
+      return machine_.end_cycle == 0 && static_cast<double>(k - profile_k0_) * sample_time_ >=
+                                            servo_.schedule().duration()
+                 ? MotionState::kIdle
+                 : MotionState::kStartup;
+    case Source::kStop:
+      return MotionState::kHalting;
+    case Source::kMove:
+      return MotionState::kMoving;
+    case Source::kSchedule:
+      return MotionState::kProfile;
+  }
+  return MotionState::kIdle;
+}
+
+double SessionLoop::rest_position(std::int64_t k) const noexcept {
+  if (motion_state(k) != MotionState::kIdle || state_ != MachineState::kEnabled) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  return rt_setpoint_at(k).position;
+}
+
+void SessionLoop::rt_end_motion() noexcept {
+  commanded_ = nullptr;
+  profile_tag_ = 0;
 }
 
 void SessionLoop::rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept {
@@ -108,18 +182,107 @@ void SessionLoop::rt_begin_stop(std::int64_t k, const SetpointSample& state) noe
   stop_k0_ = k;
   source_ = Source::kStop;
   state_ = MachineState::kStopping;
+  rt_end_motion();
 }
 
 void SessionLoop::rt_enter_fault() noexcept {
   state_ = MachineState::kFault;
   fault_cycles_ = 0;
   pending_enable_ = false;  // nothing enables the drive after a fault but a new command
+  rt_end_motion();
+}
+
+bool SessionLoop::rt_begin_motion(const LoopRequest& r, std::int64_t k, LoopOutput& out) noexcept {
+  auto refuse = [&](CommandRefusal why) {
+    out.refusal = why;
+    return false;
+  };
+  if (safety_.latched()) return refuse(CommandRefusal::kFaultLatched);
+  if (state_ == MachineState::kStopping || state_ == MachineState::kStopHold ||
+      state_ == MachineState::kDisabling) {
+    return refuse(CommandRefusal::kDisabling);
+  }
+  if (state_ != MachineState::kEnabled) return refuse(CommandRefusal::kNotEnabled);
+  if (machine_.end_cycle > 0) return refuse(CommandRefusal::kFiniteRun);
+  switch (motion_state(k)) {
+    case MotionState::kIdle:
+      break;
+    case MotionState::kStartup:
+      return refuse(CommandRefusal::kBusyStartup);
+    case MotionState::kMoving:
+      return refuse(CommandRefusal::kBusyMove);
+    case MotionState::kProfile:
+      return refuse(CommandRefusal::kBusyProfile);
+    case MotionState::kHalting:
+      return refuse(CommandRefusal::kBusyHalting);
+  }
+  // At rest: this is the set-point of cycle k, so the motion starts from it without a step.
+  const double rest = rt_setpoint_at(k).position;
+  // Exactly: the requester's travel check planned from this start (a planned rest position is
+  // reproduced bit for bit; anything else means the set-point moved in between).
+  if (!(r.from == rest)) return refuse(CommandRefusal::kMovedSinceCheck);
+  // The trajectory bounds are the stop's bounds (session_machine_settings): the planner's, as
+  // for the profile.
+  const MotionBounds& trajectory = machine_.stop_bounds;
+  if (r.command == LoopCommand::kMove) {
+    if (!std::isfinite(r.target) || !usable(trajectory) || !(r.velocity > 0.0) ||
+        !(r.velocity <= trajectory.velocity)) {
+      return refuse(CommandRefusal::kBadRequest);
+    }
+    // The target alone is cheap to check here; the stops begun during the move (hundreds of
+    // stop plans, check_move_travel) are the requester's check, off this thread.
+    if (!(r.target >= machine_.travel_min && r.target <= machine_.travel_max)) {
+      return refuse(CommandRefusal::kOutsideTravel);
+    }
+    MotionBounds bounds = trajectory;
+    bounds.velocity = r.velocity;
+    // Finite start and distance, positive finite bounds: Move::plan does not throw.
+    move_ = Move::plan(rest, r.target - rest, bounds);
+    move_k0_ = k;
+    source_ = Source::kMove;
+    commanded_ = nullptr;
+    profile_tag_ = 0;
+  } else {
+    if (r.schedule == nullptr) return refuse(CommandRefusal::kBadRequest);
+    if (!(r.schedule->start_position() == rest)) return refuse(CommandRefusal::kMovedSinceCheck);
+    commanded_ = r.schedule;
+    commanded_k0_ = k;
+    profile_tag_ = r.tag;
+    source_ = Source::kSchedule;
+  }
+  return true;
+}
+
+bool SessionLoop::rt_halt(std::int64_t k, LoopOutput& out) noexcept {
+  if (safety_.latched()) {
+    out.refusal = CommandRefusal::kFaultLatched;
+    return false;
+  }
+  if (state_ == MachineState::kStopping || state_ == MachineState::kStopHold ||
+      state_ == MachineState::kDisabling) {
+    out.refusal = CommandRefusal::kDisabling;
+    return false;
+  }
+  if (state_ != MachineState::kEnabled) {
+    out.refusal = CommandRefusal::kNotEnabled;
+    return false;
+  }
+  pending_enable_ = false;
+  const MotionState motion = motion_state(k);
+  if (motion == MotionState::kIdle || motion == MotionState::kHalting) return true;  // at rest
+  // From the set-point's state at t_k, as the controlled stop; the state stays enabled, and a
+  // start-up profile halted here does not resume (it plays once per run).
+  stop_ = StopProfile::plan(rt_setpoint_at(k), machine_.stop_bounds);
+  stop_k0_ = k;
+  source_ = Source::kStop;
+  rt_end_motion();
+  return true;
 }
 
 // Returns false when the command was refused in this state.
 bool SessionLoop::rt_apply_command(const LoopInput& in, LoopOutput& out) noexcept {
   const std::int64_t k = in.cycle;
-  switch (in.command) {
+  switch (in.command.command) {
     case LoopCommand::kNone:
       return true;
     case LoopCommand::kEnable:
@@ -139,9 +302,14 @@ bool SessionLoop::rt_apply_command(const LoopInput& in, LoopOutput& out) noexcep
                  (state_ == MachineState::kFault && finish_requested_)) {
         if (finish_requested_) state_ = MachineState::kFinished;
       } else if (state_ == MachineState::kFault || state_ == MachineState::kFinished) {
-        return in.command == LoopCommand::kFinish;
+        return in.command.command == LoopCommand::kFinish;
       }
       return true;
+    case LoopCommand::kMove:
+    case LoopCommand::kProfile:
+      return rt_begin_motion(in.command, k, out);
+    case LoopCommand::kHalt:
+      return rt_halt(k, out);
     case LoopCommand::kClear:
       if (state_ != MachineState::kFault) return false;
       safety_.rt_clear();
@@ -175,7 +343,46 @@ ServoCycle SessionLoop::rt_closed_cycle(std::int64_t k, double y) noexcept {
     }
     case Source::kStop: {
       const double t = static_cast<double>(k - stop_k0_) * sample_time_;
-      return servo_.rt_cycle_on(t, stop_.sample(t), stop_.sample(t + ff_advance_s_), y, theta_);
+      if (state_ != MachineState::kEnabled || t < stop_.duration()) {
+        return servo_.rt_cycle_on(t, stop_.sample(t), stop_.sample(t + ff_advance_s_), y, theta_);
+      }
+      // A halt at rest: the stage holds its rest position (the same set-point), enabled.
+      source_ = Source::kHold;
+      hold_position_ = stop_.rest_position();
+      return rt_closed_cycle(k, y);
+    }
+    case Source::kMove: {
+      // Loop time, not time since the move: the learning side's samples and events stay on
+      // one monotonic clock across moves.
+      const double t = static_cast<double>(k - move_k0_) * sample_time_;
+      if (t < move_.duration()) {
+        ServoCycle c = servo_.rt_cycle_on(static_cast<double>(k) * sample_time_, move_.sample(t),
+                                          move_.sample(t + ff_advance_s_), y, theta_);
+        c.moving = true;  // the learner's excitation gate (LearningSample::moving)
+        return c;
+      }
+      // At rest on the target (Move::sample rests exactly at end()): hold there.
+      source_ = Source::kHold;
+      hold_position_ = move_.end();
+      move_done_ = true;
+      return rt_closed_cycle(k, y);
+    }
+    case Source::kSchedule: {
+      const double t = static_cast<double>(k - commanded_k0_) * sample_time_;
+      if (t < commanded_->duration()) {
+        ServoCycle c =
+            servo_.rt_cycle_on(static_cast<double>(k) * sample_time_, commanded_->sample(t),
+                               commanded_->sample(t + ff_advance_s_), y, theta_);
+        c.moving = commanded_->moving_at(t);
+        return c;
+      }
+      // The profile is over: hold its final rest position, and let go of the schedule.
+      source_ = Source::kHold;
+      hold_position_ = commanded_->sample(t).position;
+      commanded_ = nullptr;
+      profile_tag_ = 0;
+      profile_done_ = true;
+      return rt_closed_cycle(k, y);
     }
   }
   return servo_.rt_cycle(k - profile_k0_, y, theta_);
@@ -184,8 +391,11 @@ ServoCycle SessionLoop::rt_closed_cycle(std::int64_t k, double y) noexcept {
 LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
   LoopOutput out;
   const std::int64_t k = in.cycle;
+  move_done_ = false;
+  profile_done_ = false;
   if (!rt_apply_command(in, out)) {
     out.command_refused = true;
+    if (out.refusal == CommandRefusal::kNone) out.refusal = CommandRefusal::kNotApplicable;
     ++refused_commands_;
   }
   if (pending_enable_ && in.fresh && state_ == MachineState::kDisabled) {
@@ -306,7 +516,16 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
     out.sample = rt_sample(k - profile_k0_, out.cycle);
     out.has_sample = true;
   }
+  // Commanded motion (move, profile on command) is not handed to the learning side: on the
+  // three-body demo one commanded move after the start-up profile took θa from −0.080 to −1.02
+  // (θa* −0.080), and θ would then be persisted. Until the learner's use of samples outside
+  // its schedule is understood, θ learns from the start-up profile only (docs/stops.md).
   out.state = state_;
+  out.motion = motion_state(k);
+  out.rest_position = rest_position(k);
+  out.profile_tag = profile_tag_;
+  out.move_done = move_done_;
+  out.profile_done = profile_done_;
   out.finished = state_ == MachineState::kFinished;
   return out;
 }

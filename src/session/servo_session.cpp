@@ -72,20 +72,53 @@ void SessionLoop::rt_reset() noexcept {
   servo_.reset();
 }
 
+void SessionLoop::rt_retune(RetuneSet& set, std::int64_t cycle) noexcept {
+  const double before = servo_.feedback().direct_gain();
+  servo_.rt_retune(set.feedback);
+  set.direct_gain_change = servo_.feedback().direct_gain() - before;
+  set.applied_cycle = cycle;
+}
+
 SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
                                  const SessionPlan& plan)
     : schedule_(schedule),
+      learning_params_(config.learning),
+      feedback_params_(config.feedback),
+      feedforward_params_(config.feedforward),
+      sample_time_(config.loop.sample_time()),
       publish_every_(plan.publish_every),
       max_cycle_gap_(plan.max_cycle_gap),
       published_(plan.theta_initial) {
-  if (plan.learning) {
-    // The learner starts from the θ the loop starts with.
-    learner_ = std::make_unique<Learner>(
-        config.learning, config.feedback,
-        FeedforwardParams{config.feedforward.mass, config.feedforward.damping, plan.theta_initial,
-                          config.feedforward.time_advance_samples},
-        config.loop.sample_time(), &schedule_);
-  }
+  // The learner starts from the θ the loop starts with.
+  if (plan.learning) learner_ = make_learner(plan.theta_initial);
+}
+
+std::unique_ptr<Learner> SessionLearning::make_learner(const Theta& theta) const {
+  FeedforwardParams ff = feedforward_params_;
+  ff.theta = theta;
+  return std::make_unique<Learner>(learning_params_, feedback_params_, ff, sample_time_,
+                                   &schedule_);
+}
+
+bool SessionLearning::hold() {
+  if (!learner_ || held_) return false;
+  learner_->freeze(LearnerEvent::kFrozenExternal);
+  events_.push_back({last_time_, LearnerEvent::kFrozenExternal});
+  last_event_ = LearnerEvent::kFrozenExternal;
+  held_ = true;
+  published_ = learner_->theta();
+  ++stats_.publications;
+  return true;
+}
+
+void SessionLearning::replace_learner(std::unique_ptr<Learner> learner) {
+  if (!learner_ || !learner) return;
+  learner_ = std::move(learner);
+  learner_->restart_window();
+  if (frozen_external_) learner_->freeze(LearnerEvent::kFrozenExternal);
+  held_ = false;
+  published_ = learner_->theta();
+  ++stats_.publications;
 }
 
 SessionLearning::~SessionLearning() = default;
@@ -115,6 +148,10 @@ void SessionLearning::freeze_external() {
 
 void SessionLearning::resume() {
   if (!learner_ || !frozen_external_) return;
+  if (held_) {  // the operator's hold outlives the safe state
+    frozen_external_ = false;
+    return;
+  }
   learner_->unfreeze();
   learner_->restart_window();
   frozen_external_ = false;

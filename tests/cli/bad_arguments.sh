@@ -72,11 +72,20 @@ expect_help "$stagectl" sim -- --config --plant --profile --json --trace --trace
   --duration --no-learning --theta-optimal --estimator
 expect_help "$stagectl" busload -- --config --json
 expect_help "$stagectl" check-config -- FILE
+expect_help "$stagectl" -- status enable disable clear-fault stop move profile params \
+  reset-learning freeze-learning save config reload trace watch metrics
+expect_help "$stagectl" move -- --to --velocity --socket --config
+expect_help "$stagectl" trace start -- FILE --decimate --socket
+expect_help "$stagectl" watch -- --interval --count --socket
 expect_help "$stagectld" -- --config --profile --plant --run-forever --no-realtime --tail \
+  --socket --state-dir \
   --fault-after-cycles --fault --version
 expect_help "$emu" -- --plant --interface --lockstep --config --node-id --classic \
   --counts-per-meter --newton-per-count --rate-hz --cycles --resend-timeout-ms --max-rate-hz \
   --fault-after-cycles --fault --jitter-us --version
+expect_help "$emu" -- --tx-interface --rx-interface --clock-ppm --command-timeout-cycles \
+  --burst-frames
+expect_help "$stagectld" -- --emulator-clock-ppm
 for b in "$stagectl" "$stagectld" "$emu"; do expect_version "$b"; done
 
 # --opt=value is --opt value.
@@ -130,6 +139,22 @@ expect "not expected: --bogus" "$stagectl" busload --config "$cfg" --bogus
 expect "cannot open" "$stagectl" busload --config /nonexistent.yaml
 expect "FILE is required" "$stagectl" check-config
 expect "not expected: extra.yaml" "$stagectl" check-config "$cfg" extra.yaml
+# The client commands (docs/control.md): refused before any connection is tried.
+nosock=/nonexistent/control.sock
+expect "--to is required" "$stagectl" move --socket "$nosock"
+expect "--to: 'far'" "$stagectl" move --to far --socket "$nosock"
+expect "--velocity: '-1'" "$stagectl" move --to 0.01 --velocity -1 --socket "$nosock"
+expect "FILE is required" "$stagectl" profile --socket "$nosock"
+expect "not expected: --json" "$stagectl" params --json --socket "$nosock"
+expect "A subcommand is required" "$stagectl" trace
+expect "FILE is required" "$stagectl" trace start --socket "$nosock"
+expect "--decimate: '0'" "$stagectl" trace start /tmp/t.csv --decimate 0 --socket "$nosock"
+expect "--decimate: '2.5'" "$stagectl" trace start /tmp/t.csv --decimate 2.5 --socket "$nosock"
+expect "--interval: '0'" "$stagectl" watch --interval 0 --socket "$nosock"
+expect "--count: '-1'" "$stagectl" watch --count -1 --socket "$nosock"
+expect "--socket: 1 required" "$stagectl" status --socket
+expect "not expected: --frobnicate" "$stagectl" status --frobnicate
+expect "cannot open" "$stagectl" status --config /nonexistent.yaml
 
 # stagectld.
 expect "--config is required" "$stagectld"
@@ -152,5 +177,15 @@ expect "--jitter-us: 'nan'" "$emu" --plant "$plant" --jitter-us nan
 expect "--rate-hz: 'fast'" "$emu" --plant "$plant" --rate-hz fast
 expect "--resend-timeout-ms: '0'" "$emu" --plant "$plant" --resend-timeout-ms 0
 expect "--fault: unknown fault 'melt'" "$emu" --plant "$plant" --fault melt
+expect "--fault: unknown fault 'melt'" "$emu" --plant "$plant" --fault drop,melt
+expect "--burst-frames: '0'" "$emu" --plant "$plant" --burst-frames 0
+expect "--burst-frames: '65536'" "$emu" --plant "$plant" --burst-frames 65536
+expect "--burst-frames: '1.5'" "$emu" --plant "$plant" --burst-frames 1.5
+expect "--clock-ppm: 'fast'" "$emu" --plant "$plant" --clock-ppm fast
+expect "--clock-ppm: '2e5'" "$emu" --plant "$plant" --clock-ppm 2e5
+expect "--tx-interface: 1 required" "$emu" --plant "$plant" --tx-interface
+expect "--rx-interface: 1 required" "$emu" --plant "$plant" --rx-interface
+expect "--emulator-clock-ppm: 'nan'" "$stagectld" --config "$demo" --emulator-clock-ppm nan
+expect "--emulator-clock-ppm: '-1e6'" "$stagectld" --config "$demo" --emulator-clock-ppm -1e6
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]

@@ -47,7 +47,7 @@ struct Rig {
   ProfileSpec profile;
   SetpointSchedule schedule;
   std::unique_ptr<ServoSession> session;
-  SpscRing<LoopCommand> commands{16};
+  SpscRing<LoopRequest> commands{16};
   SpscRing<RtSample> ring{1 << 16};
   TripleBuffer<Theta> theta;
   RtStats stats;
@@ -211,6 +211,81 @@ TEST(NoAlloc, ClockPllUpdateAllocatesNothing) {
   EXPECT_EQ(allocations, 0u);
   EXPECT_GE(pll.losses(), 1u);
   EXPECT_GE(pll.locks(), 1u);
+}
+
+// The timer clock's whole cycle on the loop thread (loop.clock timer, clock_sync pll): the wait
+// for the PLL's deadline, the frame assigned by its receive time, the servo step, the send, the
+// statistics, with a drive on its own real-time clock (+50 ppm) answering from another thread.
+// The guard counts this thread only: the drive's thread is not the loop's.
+TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
+  ControllerConfig config = load_controller_config(source("config/three-body.yaml"));
+  const PlantParams plant = load_plant_config(source("config/plant/three-body.yaml"));
+  config.loop.clock = LoopParams::Clock::kTimer;
+  config.loop.clock_sync = LoopParams::ClockSync::kPll;
+  config.loop.priority = 0;
+  // A shared machine deschedules SCHED_OTHER threads for milliseconds: this test is about
+  // allocation, not timing, so neither a late frame nor a run of overruns may trip.
+  config.safety.encoder_timeout_cycles = 30000;
+  config.safety.max_consecutive_overruns = 1000000;
+  config.safety.max_frame_age_periods = 1000.0;
+  config.drive.command_timeout_cycles = 1000000;
+  // Nor may a loop descheduled for milliseconds mid-move (the drive keeps its last force) trip
+  // on its following error or on the drive's enable confirmation.
+  config.safety.following_error_limit = 1.0;
+  config.safety.enable_confirm_cycles = 1000000;
+  config.start.enable = StartParams::Enable::kOnStart;
+  ProfileSpec profile;
+  profile.moves = {MoveCommand{0.001, 0.01, std::nullopt}, MoveCommand{0.0, 0.01, std::nullopt}};
+  ServoSession session(config, profile);
+  SpscRing<LoopRequest> commands{16};
+  SpscRing<RtSample> ring{1 << 16};
+  TripleBuffer<Theta> theta;
+  RtStats stats;
+  VirtualBus bus;
+  const auto node = static_cast<std::uint32_t>(config.can.node_id);
+  auto loop_end = bus.open_endpoint({encoder_id(node)}, 1024);
+  auto drive_end = bus.open_endpoint({actuator_id(node)}, 1024);
+  EmulatorSettings es;
+  es.node_id = config.can.node_id;
+  es.fd = config.can.fd;
+  es.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+  es.sample_time = config.loop.sample_time();
+  es.lockstep = false;
+  es.clock_ppm = 50.0;
+  es.command_timeout_cycles = config.drive.command_timeout_cycles;
+  EmulatorCore drive(plant, es);
+  EmulatorRunner runner(drive, *drive_end);
+  std::atomic<bool> drive_stop{false};
+  std::thread drive_thread([&] { runner.run(&drive_stop); });
+  RtLoop loop(rt_loop_settings(config), session.loop(), *loop_end, ring, theta, commands, stats);
+  loop.rt_start();
+  RtSample sample;
+  // Warm-up: the first frame, the enable, the PLL's acquisition: locked within ~1000 cycles on
+  // a quiet machine; a loaded one (SCHED_OTHER here) can take longer, so up to 5 s, and at
+  // least 3000 cycles.
+  for (int i = 0; i < 3000 || (stats.pll_locks.load() == 0 && i < 50'000); ++i) {
+    loop.rt_cycle();
+    while (ring.pop(sample)) {
+    }
+  }
+  const std::uint64_t fresh_before = stats.fresh_cycles.load();
+  AllocGuard guard;
+  for (int i = 0; i < 5000; ++i) {
+    if (i % 10 == 0) theta.publish(Theta{0.0, 0.0, 0.0, 1e-9});
+    loop.rt_cycle();
+    while (ring.pop(sample)) {
+    }
+  }
+  const std::uint64_t allocations = guard.stop();
+  drive_stop.store(true);
+  drive_thread.join();
+  EXPECT_EQ(allocations, 0u) << "the timer-clock cycle allocated " << guard.bytes() << " bytes";
+  // Not vacuous: the drive answered most periods, the PLL locked, the loop closed the servo.
+  EXPECT_GT(stats.fresh_cycles.load() - fresh_before, 2500u);
+  EXPECT_GE(stats.pll_locks.load(), 1u);
+  EXPECT_GT(stats.closed_cycles.load(), 2500u);
+  EXPECT_FALSE(loop.session().safety().latched())
+      << safety_cause_name(loop.session().safety().latch().cause);
 }
 
 struct alignas(64) CacheLine {

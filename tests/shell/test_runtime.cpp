@@ -158,7 +158,10 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   EXPECT_LT(relative(d.metrics.last10.peak, sim.metrics.last10.peak), 0.10);
   EXPECT_EQ(d.metrics.moves, sim.metrics.moves);
   // Statistics were recorded per cycle.
-  ASSERT_EQ(d.histograms.size(), 5u);  // STAGECTL_RT_HISTOGRAMS
+#define STAGECTL_X(name, lo, hi) +1
+  constexpr std::size_t kHistograms = 0 STAGECTL_RT_HISTOGRAMS(STAGECTL_X);
+#undef STAGECTL_X
+  ASSERT_EQ(d.histograms.size(), kHistograms);
   for (const auto& h : d.histograms) {
     if (h.name == "sequence_gap") {
       EXPECT_EQ(h.summary.max, 1.0) << "lockstep loses no frame";

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <csignal>
 #include <cstdint>
@@ -103,6 +104,10 @@ TEST(Signals, HandlersOnlySetFlags) {
   const std::uint32_t usr1 = usr1_count();
   std::raise(SIGUSR1);
   EXPECT_EQ(usr1_count(), usr1 + 1);
+  const std::uint32_t usr2 = usr2_count();
+  std::raise(SIGUSR2);  // its default action would end the process
+  EXPECT_EQ(usr2_count(), usr2 + 1);
+  EXPECT_EQ(usr1_count(), usr1 + 1);
   EXPECT_FALSE(stop_requested());
   std::raise(SIGTERM);
   EXPECT_TRUE(stop_requested());
@@ -174,9 +179,13 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
     }
     ASSERT_TRUE(core.drive_encoder_frame(enc));  // sample 2: corrupt
     EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kReservedBits);
-    ASSERT_TRUE(core.drive_encoder_frame(enc));  // its resend: fine again
+    EXPECT_TRUE(core.drive_frame_unanswerable());
+    core.drive_step();                           // the drive's clock runs on
+    ASSERT_TRUE(core.drive_encoder_frame(enc));  // a one-frame burst: sample 3 is fine again
     EXPECT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
-    EXPECT_EQ(m.sequence, 2);
+    EXPECT_EQ(m.sequence, 3);
+    EXPECT_FALSE(core.drive_frame_unanswerable());
+    EXPECT_EQ(core.active_fault(), EmulatorFault::kNone);
   }
   d.settings.fault = EmulatorFault::kStop;
   {
@@ -202,7 +211,89 @@ TEST(EmulatorCore, FaultsStopCorruptFaultBit) {
     }
   }
   EXPECT_EQ(parse_emulator_fault("fault-bit"), EmulatorFault::kFaultBit);
+  EXPECT_EQ(parse_emulator_fault("drop"), EmulatorFault::kDrop);
   EXPECT_THROW(parse_emulator_fault("smoke"), std::invalid_argument);
+}
+
+// A burst of N: N samples without a usable frame while the plant steps on, so the first frame
+// after it jumps the sequence by N + 1; corrupt frames are sent (and rejected by a decoder),
+// dropped ones are not.
+TEST(EmulatorCore, DropAndCorruptBurstsLoseExactlyTheirFrames) {
+  for (const EmulatorFault fault : {EmulatorFault::kDrop, EmulatorFault::kCorrupt}) {
+    Drive d;
+    d.settings.fault_after_cycles = 5;
+    d.settings.fault = fault;
+    d.settings.burst_frames = 7;
+    EmulatorCore core(d.plant, d.settings);
+    int sent = 0;
+    int decoded = 0;
+    int unanswerable = 0;
+    std::int64_t last_ok = -1;
+    std::int64_t largest_jump = 0;
+    for (int k = 0; k < 20; ++k) {
+      CanFrame enc;
+      EncoderMessage m;
+      if (core.drive_encoder_frame(enc)) {
+        ++sent;
+        if (decode_encoder(enc, 1, m) == DecodeStatus::kOk) {
+          ++decoded;
+          if (last_ok >= 0)
+            largest_jump = std::max<std::int64_t>(largest_jump, m.sequence - last_ok);
+          last_ok = m.sequence;
+        }
+      }
+      if (core.drive_frame_unanswerable()) ++unanswerable;
+      core.drive_step();
+    }
+    const std::string name(emulator_fault_name(fault));
+    EXPECT_EQ(unanswerable, 7) << name;
+    EXPECT_EQ(decoded, 13) << name;
+    EXPECT_EQ(sent, fault == EmulatorFault::kDrop ? 13 : 20) << name;
+    EXPECT_EQ(largest_jump, 8) << name;  // sample 4, then sample 12
+    EXPECT_EQ(core.cycle(), 20) << name;
+    EXPECT_EQ(core.counters().faults_injected, 1u) << name;
+    EXPECT_EQ(core.active_fault(), EmulatorFault::kNone) << name;
+  }
+}
+
+// The drive's fault reset ends a lasting fault from the current sample on, and ends a burst
+// early; a fault injected again after it is active again.
+TEST(EmulatorCore, AFaultResetEndsTheActiveFault) {
+  Drive d;
+  EmulatorCore core(d.plant, d.settings);
+  CanFrame enc;
+  EncoderMessage m;
+  core.drive_activate_fault(EmulatorFault::kFaultBit);
+  ASSERT_TRUE(core.drive_encoder_frame(enc));
+  ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+  EXPECT_NE(m.status & EncoderStatus::kDriveFault, 0);
+  core.drive_clear_fault();
+  ASSERT_TRUE(core.drive_encoder_frame(enc));
+  ASSERT_EQ(decode_encoder(enc, 1, m), DecodeStatus::kOk);
+  EXPECT_EQ(m.status & EncoderStatus::kDriveFault, 0);
+
+  core.drive_activate_fault(EmulatorFault::kStop);
+  EXPECT_FALSE(core.drive_encoder_frame(enc));
+  core.drive_clear_fault();
+  EXPECT_TRUE(core.drive_encoder_frame(enc));
+
+  d.settings.burst_frames = 100;
+  EmulatorCore bursty(d.plant, d.settings);
+  bursty.drive_activate_fault(EmulatorFault::kDrop);
+  EXPECT_FALSE(bursty.drive_encoder_frame(enc));
+  bursty.drive_step();
+  bursty.drive_clear_fault();
+  EXPECT_FALSE(bursty.drive_frame_unanswerable());
+  EXPECT_TRUE(bursty.drive_encoder_frame(enc));
+  EXPECT_EQ(bursty.counters().faults_injected, 1u);
+}
+
+TEST(EmulatorCore, BurstLengthOutsideTheSequenceRangeIsRefused) {
+  Drive d;
+  d.settings.burst_frames = 0;
+  EXPECT_THROW(EmulatorCore(d.plant, d.settings), std::invalid_argument);
+  d.settings.burst_frames = 65536;
+  EXPECT_THROW(EmulatorCore(d.plant, d.settings), std::invalid_argument);
 }
 
 TEST(LearningWorker, RingOverflowRestartsTheWindowAndIsCounted) {

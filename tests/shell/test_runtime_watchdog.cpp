@@ -19,13 +19,10 @@
 
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
+#include "support/daemon_fixture.hpp"
 
 namespace stagectl {
 namespace {
-
-std::string source(const std::string& relative) {
-  return std::string(STAGECTL_SOURCE_DIR) + "/" + relative;
-}
 
 TEST(RuntimeWatchdog, PingsOnlyWhileTheDriveAnswers) {
   const std::string path = "/tmp/stagectl-notify-" + std::to_string(getpid());
@@ -42,16 +39,9 @@ TEST(RuntimeWatchdog, PingsOnlyWhileTheDriveAnswers) {
   setenv("WATCHDOG_USEC", "200000", 1);  // pings judged every 0.1 s
   setenv("WATCHDOG_PID", std::to_string(getpid()).c_str(), 1);
 
-  DaemonOptions o;
-  o.config = load_controller_config(source("config/three-body.yaml"));
-  o.config.can.interface = "virtual";
-  o.config.loop.clock = LoopParams::Clock::kEncoder;
-  o.config.loop.priority = 0;
+  DaemonOptions o = test::three_body_lockstep();
   o.config.learning.enabled = false;
   o.config.safety.peer_timeout_s = 0.3;
-  o.config.start.enable = StartParams::Enable::kOnStart;
-  o.plant = load_plant_config(source("config/plant/three-body.yaml"));
-  o.apply_realtime = false;
   o.systemd_notify = true;
   o.run_forever = true;  // no profile: hold where the stage is
   o.emulator_resend_timeout_s = 0.005;

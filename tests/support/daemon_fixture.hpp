@@ -29,6 +29,11 @@ inline DaemonOptions three_body_lockstep() {
   o.plant = load_plant_config(source("config/plant/three-body.yaml"));
   o.apply_realtime = false;
   o.systemd_notify = false;
+  o.control_socket =
+      "";  // no control socket: tests run in parallel (test_control_daemon binds one)
+  // No persisted θ: a test starts from feedforward.theta and leaves nothing behind (the
+  // default state_dir is writable for root). tests/shell/test_daemon_state.cpp sets its own.
+  o.state_dir = std::string();
   return o;
 }
 

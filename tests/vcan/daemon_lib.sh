@@ -10,6 +10,7 @@
 #   payload LINE prints the 16 hex digits of a candump -L line's payload (classic or FD)
 #   json_get F K prints key path K (dot separated) of JSON file F
 #   fail MSG     prints MSG and the logs, exits 1
+#   sigterm_daemon PID WHAT  SIGTERM to stagectld PID; fails unless it exits 0 (a controlled stop)
 set -euo pipefail
 stagectld=${1:?usage: $0 STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR}
 stagectl_emu=${2:?}
@@ -46,6 +47,11 @@ grep -q "clock: encoder" "$config" || { echo "daemon_lib: could not derive the v
 # The tests play their profile at start: the drive must be enabled without the enable command.
 grep -q '^start: {enable: on_start}' "$config" ||
   { echo "daemon_lib: three-body.yaml no longer has start: {enable: on_start}" >&2; exit 1; }
+# The learned θ is kept in this test's folder: a run never starts from another run's θ (the
+# default /var/lib/stagectl is the host's, through hostfs).
+echo "state_dir: $work/state" >>"$config"
+# Its control socket too: tests run side by side, each in its own guest on the host's /run.
+echo "control: {socket: $work/control.sock}" >>"$config"
 dups=$(grep -Eo '^[A-Za-z_]+:' "$config" | sort | uniq -d)
 [ -z "$dups" ] || { echo "daemon_lib: duplicate top-level keys in $config: $dups" >&2; exit 1; }
 
@@ -70,6 +76,15 @@ start_emu() {
     >"$work/emu.json" 2>"$work/emu.log" &
   emu_pid=$!
   pids+=("$emu_pid")
+}
+
+sigterm_daemon() {
+  kill -TERM "$1"
+  set +e
+  wait "$1"
+  local rc=$?
+  set -e
+  ((rc == 0)) || fail "$2stagectld exited $rc after SIGTERM, expected 0 (a controlled stop)"
 }
 
 json_get() {

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# vcan test: garbage from cansend and cangen — wrong lengths and flags on our IDs,
-# random IDs, a flood of 10 000 frames — is counted and ignored; the loop's results are
+# vcan test: garbage from cansend and cangen — wrong lengths and flags on our IDs, random IDs
+# other than ours, a flood of about 10 000 frames — is counted and ignored; the loop's results are
 # unchanged (θ and the errors agree with `stagectl sim` as in test 1, on a shorter profile).
 # Usage: test_daemon_garbage.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
@@ -37,8 +37,15 @@ for i in $(seq 1 5); do
   cansend vcan0 181#R || true
   cansend vcan0 00000181#0000000000000000 || true
 done
-# A flood of 10 000 random frames: random IDs, lengths and data, no gap.
-cangen vcan0 -g 0 -n 10000 -I r -L r -D r -p 10 >/dev/null 2>&1 || true
+# A flood of 10 000 random frames, no gap: 20 random IDs (500 frames each), random lengths and
+# data. Never our two IDs: a random frame there can be well formed (the right length, no
+# reserved bits; about once in a hundred runs with per-frame random IDs) and is then a second
+# drive with a random sequence or a second controller with a random force, which is a bus
+# fault, not garbage (test_daemon_fault_exit.sh and the sequence tests cover those).
+for id in $(shuf -i 0-2047 -n 22); do
+  ((id == 0x181 || id == 0x201)) && continue
+  cangen vcan0 -g 0 -n 500 -I "$(printf '%03X' "$id")" -L r -D r -p 10 >/dev/null 2>&1 || true
+done
 wait "$daemon_pid" || fail "stagectld exited $?"
 kill -TERM "$emu_pid" 2>/dev/null || true
 wait "$emu_pid" 2>/dev/null || true

@@ -19,12 +19,7 @@ for _ in $(seq 1 600); do
   (($(grep -c ' vcan0 201#' "$work/candump.log" || true) > 200)) && break
   sleep 0.1
 done
-kill -TERM "$daemon_pid"
-set +e
-wait "$daemon_pid"
-rc=$?
-set -e
-((rc == 0)) || fail "stagectld exited $rc after SIGTERM, expected 0 (a controlled stop)"
+sigterm_daemon "$daemon_pid" ""
 sleep 0.3
 kill -INT "$dump_pid" 2>/dev/null || true
 wait "$dump_pid" 2>/dev/null || true

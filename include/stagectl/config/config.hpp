@@ -104,6 +104,29 @@ struct LearningThreadParams {
   int ring_capacity = 16384;
 };
 
+// learning: how the learned θ is kept across restarts (in state_dir).
+struct LearningStateParams {
+  double save_interval_s = 60.0;  // [s] θ is written this often (and on save and stop); 0: never
+};
+
+// control: the daemon's control socket (JSON lines; docs/control.md).
+struct ControlParams {
+  std::string socket = "/run/stagectl/control.sock";  // empty: no control socket
+  std::string group;                                  // the socket's group; empty: the daemon's
+};
+
+// metrics: the Prometheus text exposition written for node_exporter's textfile collector.
+struct MetricsParams {
+  std::string textfile;     // empty: not written
+  double interval_s = 5.0;  // [s]
+};
+
+// trace: recording of the loop's signals (stagectl trace, and the capture around a trigger).
+struct TraceParams {
+  double pre_trigger_s = 0.05;   // [s] full-rate capture kept before a trigger
+  double post_trigger_s = 0.05;  // [s] and recorded after it
+};
+
 struct ControllerConfig {
   std::string source;  // file it was loaded from
   // "<file>:<line>:<col>" of the feedback section, so that later checks against a plant
@@ -123,6 +146,7 @@ struct ControllerConfig {
   FeedforwardParams feedforward;
   LearningParams learning;
   LearningThreadParams learning_thread;
+  LearningStateParams learning_state;
   CanParams can;
   EncoderParams encoder;
   ActuatorParams actuator;
@@ -131,6 +155,11 @@ struct ControllerConfig {
   StartParams start;
   StopParams stop;
   DriveParams drive;
+  ControlParams control;
+  MetricsParams metrics;
+  TraceParams trace;
+  // Where the daemon keeps what it learned (θ) across restarts.
+  std::string state_dir = "/var/lib/stagectl";
 };
 
 }  // namespace stagectl

@@ -178,15 +178,50 @@ void visit_fields(A& a, P& p) {
             schema::IntRange{16, 1 << 24});
 }
 
+template <class A, schema::Is<LearningStateParams> P>
+void visit_fields(A& a, P& p) {
+  // A day between saves would lose a day of learning at a power cut; the bound guards typos.
+  a.number({"save_interval_s", "s",
+            "θ is written to state_dir this often (and on save, stop); 0: never"},
+           p.save_interval_s, schema::closed(0.0, 86400.0));
+}
+
+template <class A, schema::Is<ControlParams> P>
+void visit_fields(A& a, P& p) {
+  a.text({"socket", "", "the control socket (JSON lines, mode 0660); empty: none"}, p.socket);
+  a.text({"group", "", "the control socket's group; empty: the daemon's group"}, p.group);
+}
+
+template <class A, schema::Is<MetricsParams> P>
+void visit_fields(A& a, P& p) {
+  a.text(
+      {"textfile", "", "Prometheus text file for node_exporter (written atomically); empty: none"},
+      p.textfile);
+  // node_exporter scrapes every 15 s by default: faster than 0.1 s is only disk traffic.
+  a.number({"interval_s", "s", "how often metrics.textfile is written"}, p.interval_s,
+           schema::closed(0.1, 3600.0));
+}
+
+template <class A, schema::Is<TraceParams> P>
+void visit_fields(A& a, P& p) {
+  // Up to 10 s (10⁵ samples at 10 kHz) is preallocated; longer windows belong to a trace file.
+  a.number({"pre_trigger_s", "s", "full-rate capture kept before a trigger (fault, command)"},
+           p.pre_trigger_s, schema::closed(0.0, 10.0));
+  a.number({"post_trigger_s", "s", "full-rate capture recorded after a trigger"}, p.post_trigger_s,
+           schema::closed(0.0, 10.0));
+}
+
 // The YAML nests learning.thread inside learning; the struct keeps it apart.
-template <class L, class T>
+template <class L, class T, class S>
 struct LearningSection {
   L& learning;
   T& thread;
+  S& state;
 };
-template <class A, class L, class T>
-void visit_fields(A& a, LearningSection<L, T>& s) {
+template <class A, class L, class T, class S>
+void visit_fields(A& a, LearningSection<L, T, S>& s) {
   visit_fields(a, s.learning);
+  visit_fields(a, s.state);
   a.section({"thread", "", "the learning thread"}, s.thread);
 }
 
@@ -206,11 +241,16 @@ template <class A, schema::Is<ControllerConfig> P>
 void visit_fields(A& a, P& p) {
   a.section({"loop", "", "the servo loop"}, p.loop);
   a.section({"trajectory", "", "default motion bounds", true}, p.trajectory);
-  a.section({"feedback", "", "PID, low-pass, notches", true}, p.feedback);
+  // Live: a reload swaps the loop's feedback controller at a cycle boundary, bumplessly
+  // (FeedbackController::rt_take_over, docs/feedback.md). Everything else needs a restart: the
+  // rate, the bus and the threads are set up once, and the schedule, learner and safety
+  // monitor are built from their sections at start-up.
+  a.section({"feedback", "", "PID, low-pass, notches", true, {}, schema::Apply::kLive}, p.feedback);
   a.section({"feedforward", "", "ζ̂ s + m̂ s² + Σ θᵢ ψᵢ", true}, p.feedforward);
   LearningSection<std::remove_reference_t<decltype((p.learning))>,
-                  std::remove_reference_t<decltype((p.learning_thread))>>
-      learning{p.learning, p.learning_thread};
+                  std::remove_reference_t<decltype((p.learning_thread))>,
+                  std::remove_reference_t<decltype((p.learning_state))>>
+      learning{p.learning, p.learning_thread, p.learning_state};
   a.section({"learning", "", "online feedforward learning"}, learning);
   a.section({"can", "", "the CAN bus"}, p.can);
   a.section({"encoder", "", "encoder scaling"}, p.encoder);
@@ -222,6 +262,10 @@ void visit_fields(A& a, P& p) {
   a.section({"drive", "", "what the drive is programmed with (the emulator plays it)"}, p.drive);
   RunSection<std::remove_reference_t<decltype((p.run_plant))>> run{p.run_plant, p.run_profile};
   a.section({"run", "", "files the daemon runs when the command line names none"}, run);
+  a.section({"control", "", "the control socket"}, p.control);
+  a.section({"metrics", "", "Prometheus metrics for node_exporter"}, p.metrics);
+  a.section({"trace", "", "signal traces and the capture around a trigger"}, p.trace);
+  a.text({"state_dir", "", "where the learned θ is kept across restarts"}, p.state_dir);
 }
 
 }  // namespace stagectl

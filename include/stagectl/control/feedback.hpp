@@ -4,6 +4,7 @@
 // Output saturation at the actuator force limit with integrator anti-windup.
 
 #include <complex>
+#include <cstdint>
 #include <vector>
 
 #include "stagectl/control/filters.hpp"
@@ -62,6 +63,25 @@ class FeedbackController {
   // One sample: error e = r - y, feedforward force u_ff. Real-time safe.
   FeedbackOutput rt_step(double error, double feedforward) noexcept;
   void reset();
+
+  // u_fb that the next rt_step(error, ·) would give (before saturation, with this sample's
+  // integration; the anti-windup hold ignored). Changes nothing. Real-time safe.
+  double rt_preview(double error) const noexcept;
+  // ∂u_fb/∂e of the next sample: the direct feedthrough D of the linear controller.
+  double direct_gain() const noexcept;
+
+  // How a retuned controller takes over from the running one (docs/feedback.md, "Bumpless
+  // retuning"). Both carry the filter states over by their meaning (the direct-form history
+  // of each section, Biquad::rt_history) and the last error; kBumpless then re-initialises
+  // the integrator so that the output for the last error is the old controller's, and the
+  // first output differs from the old controller's by (D_new − D_old)(e_k − e_{k−1}) only;
+  // kCarryStates keeps the old integral force (for comparison: the step it leaves is the gain
+  // change on the current error and states).
+  enum class Handover : std::uint8_t { kBumpless, kCarryStates };
+  // Called on the new controller (built off the loop thread with the same sample time), with
+  // the running one, right before the new one's first rt_step. No allocation. Real-time safe.
+  void rt_take_over(const FeedbackController& old,
+                    Handover handover = Handover::kBumpless) noexcept;
 
   // Discrete response C(z) of the linear (unsaturated) controller.
   std::complex<double> response_at(std::complex<double> z) const;

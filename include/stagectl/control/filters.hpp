@@ -33,6 +33,18 @@ struct Biquad {
   void reset() { s1 = s2 = 0.0; }
   std::complex<double> response_at(std::complex<double> z) const;
   StateSpace state_space() const;
+
+  // The state as the direct-form-II history (w[n−1], w[n−2]) of the internal signal
+  // w = x / A(z). It depends on the denominator and the input history only, not on the
+  // numerator, so it is what a retuned section with the same poles would hold had it always
+  // run (docs/feedback.md, "Bumpless retuning"). The transposed form's state is
+  //   s1 = (b1 − b0 a1) w1 + (b2 − b0 a2) w2,   s2 = (b2 − b0 a2) w1 + (a1 b2 − a2 b1) w2.
+  // False (w = 0) when that map is singular: numerator and denominator share a root.
+  bool rt_history(double& w1, double& w2) const noexcept;
+  void rt_set_history(double w1, double w2) noexcept;
+  // At rest with the constant input x (w[n] = x / (1 + a1 + a2) for every n). False (state
+  // zero) for a pole at z = 1, which has no rest with x ≠ 0.
+  bool rt_set_rest(double x) noexcept;
 };
 
 // Tustin (bilinear) transform of a continuous section, pre-warped so the discrete response
@@ -54,6 +66,7 @@ class SosCascade {
   std::complex<double> response_at(std::complex<double> z) const;
   StateSpace state_space() const;
   const std::vector<Biquad>& sections() const { return sections_; }
+  std::vector<Biquad>& sections() { return sections_; }
 
  private:
   std::vector<Biquad> sections_;

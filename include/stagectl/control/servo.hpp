@@ -35,6 +35,13 @@ class ServoController {
                          const SetpointSample& ff_reference, double measured_position,
                          const Theta& theta) noexcept;
   void reset() noexcept;
+  // A retuned feedback controller (built off the loop thread, same sample time) takes over
+  // bumplessly (FeedbackController::rt_take_over) and is swapped in: `next` then holds the
+  // previous controller, for its owner to free off the loop thread. No allocation (the swap
+  // moves vectors). Call between cycles. Real-time safe.
+  void rt_retune(FeedbackController& next, FeedbackController::Handover handover =
+                                               FeedbackController::Handover::kBumpless) noexcept;
+  const FeedbackController& feedback() const { return feedback_; }
   const SetpointSchedule& schedule() const { return schedule_; }
   double sample_time() const { return sample_time_; }
   const FeedforwardParams& feedforward() const { return feedforward_; }

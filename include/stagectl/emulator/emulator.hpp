@@ -22,15 +22,18 @@
 
 namespace stagectl {
 
+// The faults a test drive can show. Each lasts until drive_clear_fault() (the drive's fault
+// reset; SIGUSR2 in stagectl-emu), except the bursts, which end by themselves.
 enum class EmulatorFault : std::uint8_t {
   kNone = 0,
   kStop,      // stop sending encoder frames (the drive goes silent, the process stays)
-  kCorrupt,   // one encoder frame with a reserved status bit set, then normal frames again
+  kCorrupt,   // burst_frames encoder frames with a reserved status bit set, then normal again
   kFaultBit,  // the drive-fault status bit from then on
   kJitter,    // random extra delay of up to jitter_us before every encoder frame
+  kDrop,      // burst_frames encoder frames lost on the wire, then normal again
 };
 std::string_view emulator_fault_name(EmulatorFault fault);
-// "stop", "corrupt", "fault-bit", "jitter"; throws std::invalid_argument otherwise.
+// "stop", "corrupt", "fault-bit", "jitter", "drop"; throws std::invalid_argument otherwise.
 EmulatorFault parse_emulator_fault(std::string_view name);
 
 struct EmulatorSettings {
@@ -42,6 +45,11 @@ struct EmulatorSettings {
   std::int64_t fault_after_cycles = -1;  // < 0: only on request_fault()
   EmulatorFault fault = EmulatorFault::kNone;
   double jitter_us = 50.0;
+  // Samples a corrupt or drop burst lasts. The drive's clock runs on through a burst, in
+  // lockstep too (it steps with the force it has without waiting for an answer, which a
+  // controller cannot give to a frame it never decoded): the controller sees burst_frames
+  // samples lost in the sequence. 1..65535.
+  int burst_frames = 1;
   std::uint64_t jitter_seed = 1;
   std::int64_t max_cycles = 0;  // 0: until stopped
   // Lockstep: resend the current encoder frame when no actuator frame echoed it within this
@@ -127,8 +135,13 @@ class EmulatorCore {
   void drive_watchdog_missed() noexcept;
   // Whether the drive applies force (the last accepted enable, unless the watchdog tripped).
   bool drive_enabled() const noexcept { return enable_; }
-  // Activates the configured fault (or `fault`) from the current sample on.
+  // Activates `fault` from the current sample on (kNone: nothing).
   void drive_activate_fault(EmulatorFault fault) noexcept;
+  // The drive's fault reset: no fault from the current sample on (a burst ends early).
+  void drive_clear_fault() noexcept;
+  // Whether the current sample's frame is lost or corrupt (a burst): no answer can come, and
+  // the drive steps on without one.
+  bool drive_frame_unanswerable() const noexcept { return burst_remaining_ > 0; }
   // Extra delay before the current frame under the jitter fault [ns] (0 otherwise).
   std::int64_t drive_jitter_ns() noexcept;
 
@@ -151,7 +164,7 @@ class EmulatorCore {
   double force_ = 0.0;  // applied at the next step [N], already quantised by the frame
   bool enable_ = false;
   EmulatorFault active_ = EmulatorFault::kNone;
-  bool corrupt_pending_ = false;
+  int burst_remaining_ = 0;  // samples left in a corrupt or drop burst, the current one included
   bool last_echo_current_ = false;
   bool commanded_ = false;  // an actuator frame was accepted in the current watchdog period
   int missed_periods_ = 0;  // consecutive watchdog periods without one
@@ -166,8 +179,16 @@ class EmulatorRunner {
   // Runs until request_stop(), `external_stop` (may be null) or settings.max_cycles.
   void run(const std::atomic<bool>* external_stop = nullptr) noexcept;
   void request_stop() noexcept { stop_.store(true, std::memory_order_relaxed); }
-  // Any thread: activate the configured fault at the next cycle (SIGUSR1 in stagectl-emu).
-  void request_fault() noexcept { fault_requests_.fetch_add(1, std::memory_order_relaxed); }
+  // Any thread: activate the configured fault (kStop when none is) at the next cycle.
+  void request_fault() noexcept { request_fault(EmulatorFault::kNone); }
+  // Any thread: activate `fault` (kNone: the configured one) at the next cycle. Requests made
+  // faster than the drive polls them (once a cycle) coalesce into the last one.
+  void request_fault(EmulatorFault fault) noexcept {
+    requested_fault_.store(fault, std::memory_order_relaxed);
+    fault_requests_.fetch_add(1, std::memory_order_release);
+  }
+  // Any thread: the drive's fault reset at the next cycle (SIGUSR2 in stagectl-emu).
+  void request_clear() noexcept { clear_requests_.fetch_add(1, std::memory_order_relaxed); }
   bool running() const noexcept { return running_.load(std::memory_order_relaxed); }
   // Snapshot for other threads (written by the runner at every cycle).
   std::uint64_t cycles() const noexcept { return cycles_.load(std::memory_order_relaxed); }
@@ -187,7 +208,10 @@ class EmulatorRunner {
   std::atomic<bool> stop_{false};
   std::atomic<bool> running_{false};
   std::atomic<std::uint32_t> fault_requests_{0};
+  std::atomic<EmulatorFault> requested_fault_{EmulatorFault::kNone};
   std::uint32_t fault_requests_seen_ = 0;
+  std::atomic<std::uint32_t> clear_requests_{0};
+  std::uint32_t clear_requests_seen_ = 0;
   std::atomic<std::uint64_t> cycles_{0};
   std::uint64_t resends_ = 0;
   std::uint64_t tx_failures_ = 0;

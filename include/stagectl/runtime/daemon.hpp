@@ -18,6 +18,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
@@ -34,6 +35,20 @@
 #include "stagectl/trajectory/profile.hpp"
 
 namespace stagectl {
+
+// What a service operation did: ok with its data (a JSON object), or an error with a message
+// that says what was wrong and what is allowed. The control socket sends it as the reply.
+struct ControlOutcome {
+  bool ok = true;
+  std::string error;
+  nlohmann::ordered_json data = nlohmann::ordered_json::object();
+  static ControlOutcome failure(std::string message) {
+    ControlOutcome o;
+    o.ok = false;
+    o.error = std::move(message);
+    return o;
+  }
+};
 
 struct DaemonOptions {
   ControllerConfig config;
@@ -65,10 +80,19 @@ struct DaemonOptions {
   // Real-time set-up (tests may switch it off to stay polite on shared machines).
   bool apply_realtime = true;
   bool systemd_notify = true;
+  // READY=1 once the drive answers and the loop has kept its deadlines for this many
+  // consecutive cycles (docs/service.md, "Readiness"). 1000 = 0.1 s at 10 kHz: five of the
+  // supervisor's 20 ms poll windows, short against WatchdogSec=2s and TimeoutStartSec=30s.
+  std::int64_t ready_cycles = 1000;
   int shutdown_frames = 3;
   // Called from run() once the real-time set-up is known, before the loop starts (the daemon
   // prints it: exactly what failed and how to fix it).
   std::function<void(const RealtimeReport&)> on_realtime_report;
+
+  // Overrides of the configuration (the command line's, and tests'):
+  std::optional<std::string> control_socket;  // control.socket ("" : no socket)
+
+  std::optional<std::string> state_dir;  // state_dir
 };
 
 struct DaemonSummary {
@@ -105,7 +129,7 @@ struct DaemonSummary {
   double stop_begin_velocity = 0.0;
   bool stopped_controlled = false;
   double final_position = 0.0;
-  std::uint64_t hup_signals = 0;  // SIGHUPs seen (logged and ignored)
+  std::uint64_t hup_signals = 0;  // SIGHUPs seen (each one a reload of the configuration)
   std::string learning_fault;     // the learning thread's failure, if any
   std::uint64_t safety_trips = 0;
   std::int64_t safety_trip_cycle = -1;
@@ -123,6 +147,18 @@ struct DaemonSummary {
   MetricsSummary metrics{};  // from the measured error
   std::optional<EmulatorCounters> emulator;
   RealtimeReport realtime;
+  // The persisted θ (docs/state.md): the JSON summary's "state" object.
+  struct StateReport {
+    std::string file;            // <state_dir>/theta.json; empty: nothing persisted
+    std::string disabled;        // why nothing is persisted (empty: persisted)
+    std::string loaded_from;     // the file the run's θ came from (empty: feedforward.theta)
+    std::string refused;         // why the file found was not used
+    std::string moved_aside_to;  // where the refused file went
+    std::string saved_to;        // the last save's file (empty: none)
+    std::uint64_t saves = 0;
+    std::string save_error;  // the last failed save
+  };
+  StateReport state;
 };
 
 class Daemon {
@@ -143,6 +179,36 @@ class Daemon {
   // cycle. False when the queue is full.
   bool command(LoopCommand command);
 
+  // Service operations (the control socket's commands). Any non-RT thread, thread-safe; they
+  // reach the loop only through the command queue and publications, and never throw (an
+  // error is an outcome). Each feature's are defined in its own src/runtime/daemon_<feature>.cpp.
+  // Control (daemon_control.cpp): the status view, enable, disable (a controlled stop, then
+  // the drive disabled), clear-fault, and the Prometheus text of the counters and histograms.
+  ControlOutcome status() const;
+  ControlOutcome enable();
+  ControlOutcome disable();
+  ControlOutcome clear_fault();
+  std::string metrics_text() const;
+  // Persisted learned state (daemon_state.cpp).
+  ControlOutcome save_state();
+  ControlOutcome params(bool as_yaml) const;
+  ControlOutcome reset_learning();
+  ControlOutcome freeze_learning();
+  // Live retuning (daemon_reload.cpp): reload the configuration file; the running configuration.
+  ControlOutcome reload();
+  ControlOutcome running_config() const;
+  // Traces (daemon_trace.cpp).
+  ControlOutcome trace_start(const std::string& path, int decimate);
+  ControlOutcome trace_stop();
+  // A full-rate capture around the loop's next cycle (trace.pre_trigger_s before it,
+  // trace.post_trigger_s from it on), written next to the running trace or into state_dir.
+  ControlOutcome trace_trigger();
+  // Commanded motion (daemon_motion.cpp): a move planned by the daemon, a profile file, a stop
+  // of the motion (the stage holds where the stop brings it, still enabled).
+  ControlOutcome move_to(double target, std::optional<double> velocity);
+  ControlOutcome play_profile(const std::string& path);
+  ControlOutcome stop_motion();
+
   // Live views for tests and the supervisor (any thread).
   const RtStats& loop_stats() const;
   // Virtual: the embedded emulator runner (request_fault, request_stop); null otherwise.
@@ -152,8 +218,10 @@ class Daemon {
   CanTransport& loop_transport_for_test();
   const DaemonOptions& options() const;
 
- private:
+  // Defined in src/runtime/daemon_impl.hpp, for the daemon's feature modules only.
   struct Impl;
+
+ private:
   std::unique_ptr<Impl> impl_;
 };
 

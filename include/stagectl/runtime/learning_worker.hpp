@@ -19,6 +19,8 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 
@@ -36,11 +38,29 @@ struct LearningLag {
   double mean_cycles = 0.0;
 };
 
+// What the learning side shows the non-real-time threads (the daemon's save, params, status):
+// published by the learning thread at every θ publication and request it handles.
+struct LearningSnapshot {
+  Theta published{};  // the last θ published to the loop
+  Theta learner{};    // the learner's θ then
+  LearnerStatus status{};
+  std::int64_t cycle = -1;  // the last sample consumed (−1: none yet)
+  double time = 0.0;        // its time [s]
+  bool learning = false;    // a learner exists (learning on)
+  bool held = false;        // frozen by request_hold (until a reset)
+  bool frozen_external = false;
+  std::uint64_t resets = 0;  // reset requests handled
+  std::uint64_t holds = 0;   // hold requests handled (also those that found it held)
+};
+
 class LearningWorker {
  public:
   // All references must outlive the worker.
   LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
                  const RtStats& rt_stats);
+  ~LearningWorker();
+  LearningWorker(const LearningWorker&) = delete;
+  LearningWorker& operator=(const LearningWorker&) = delete;
 
   // Consumes until `rt_done` is set and the ring is empty (then returns). Sleeps idle_ns when
   // the ring is empty. Returns normally after a learning fault too.
@@ -64,6 +84,28 @@ class LearningWorker {
   void request_freeze(const char* cause) noexcept {
     freeze_request_.store(cause, std::memory_order_release);
   }
+  // Operator requests (the daemon's freeze-learning and reset-learning), lock-free from any
+  // thread; the learning thread handles them at its next step (drain), in the order hold, reset.
+  // request_hold: SessionLearning::hold, θ held and published. request_reset: the learner
+  // replaced by `learner` (SessionLearning::make_learner, built by the caller so that the
+  // learning thread does not), its θ published. A reset not yet taken is replaced by a newer
+  // one. Ignored after a fault (the learning side is never called again).
+  void request_hold() noexcept { hold_requests_.fetch_add(1, std::memory_order_release); }
+  void request_reset(std::unique_ptr<Learner> learner);
+  // Requests handled so far (a requester waits for these to pass its ticket); any thread.
+  std::uint64_t holds_handled() const noexcept {
+    return holds_handled_.load(std::memory_order_acquire);
+  }
+  std::uint64_t holds_requested() const noexcept {
+    return hold_requests_.load(std::memory_order_acquire);
+  }
+  std::uint64_t resets_handled() const noexcept {
+    return resets_handled_.load(std::memory_order_acquire);
+  }
+  // The newest snapshot; any non-RT thread (readers are serialised by a mutex the learning
+  // thread never takes: its publication is wait-free).
+  LearningSnapshot snapshot() const;
+
   // The cause ("<what> at cycle <k>: <exception text>"), once faulted(); nullopt before.
   // Any thread: the text is written once, before faulted() turns true (release/acquire).
   std::optional<std::string> fault() const;
@@ -83,6 +125,8 @@ class LearningWorker {
  private:
   void process(const RtSample& sample);
   void follow_safety();
+  void handle_requests();
+  void publish_snapshot();
   void record_fault(const char* where, std::int64_t cycle, const char* what) noexcept;
 
   SessionLearning& learning_;
@@ -95,6 +139,16 @@ class LearningWorker {
   LearningLag lag_;
   std::uint64_t processed_ = 0;  // samples popped (the lag mean's count)
   std::function<void(const RtSample&)> step_hook_;
+
+  std::atomic<std::uint64_t> hold_requests_{0};
+  std::atomic<std::uint64_t> holds_handled_{0};
+  std::atomic<Learner*> reset_request_{nullptr};  // owned by whoever holds the pointer
+  std::atomic<std::uint64_t> resets_handled_{0};
+  std::int64_t last_cycle_ = -1;  // the learning thread's
+  double last_time_ = 0.0;
+  mutable TripleBuffer<LearningSnapshot> snapshot_;
+  mutable std::mutex snapshot_readers_;
+  mutable LearningSnapshot snapshot_read_{};
 
   // The fault: text written once by the worker thread, then published by faulted_.
   static constexpr std::size_t kFaultTextBytes = 512;

@@ -20,6 +20,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -37,13 +38,15 @@
 
 namespace stagectl {
 
+class TraceTap;
+
 // The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
 // daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
 #define STAGECTL_RT_COUNTERS(X)                                                                \
   X(iterations)        /* loop iterations (ticks, or frames and timeouts) */                   \
   X(fresh_cycles)      /* cycles with a fresh encoder sample */                                \
   X(closed_cycles)     /* servo cycles with a force sent, enabled */                           \
-  X(learning_samples)  /* samples handed to the learning side (profile cycles) */              \
+  X(learning_samples)  /* samples handed to the learning side (profile, commanded motion) */   \
   X(safe_cycles)       /* cycles with a fault latched */                                       \
   X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */               \
   X(lost_samples)      /* encoder samples lost in forward sequence jumps */                    \
@@ -62,15 +65,23 @@ namespace stagectl {
   X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                           \
   X(commands)          /* commands taken from the command queue */                             \
   X(refused_commands)  /* commands that did not apply in the machine's state */                \
+  X(moves_started)     /* commanded moves begun (move_to) */                                   \
+  X(moves_done)        /* commanded moves that came to rest on their target */                 \
+  X(profiles_started)  /* commanded profiles begun (play_profile) */                           \
+  X(profiles_done)     /* commanded profiles played to their end */                            \
+  X(motion_halts)      /* motions brought to rest by the halt command (stop_motion) */         \
   X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                    \
-  X(shutdown_failures) /* shutdown frames the transport refused */
+  X(shutdown_reads)    /* encoder frames read at shutdown (answered by the shutdown frames) */ \
+  X(shutdown_failures) /* shutdown frames the transport refused */                             \
+  X(retunes)           /* live retunes applied at a cycle boundary (reload) */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
 // sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution,
 // concurrency/histogram.hpp).
 #define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
   X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
-  X(compute_ns, 100.0, 1e9)      /* cycle start → actuator frame sent */                        \
+  X(compute_ns, 100.0, 1e9)      /* cycle start (wake) → actuator frame handed to the socket */ \
+  X(control_ns, 100.0, 1e9)      /* sample in hand → the send begins: the computation alone */  \
   X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
   X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */    \
   X(encoder_to_actuator_ns, 100.0, 1e9) /* frame RX time → the actuator frame answering it sent */
@@ -120,6 +131,25 @@ struct RtStats {
   std::atomic<std::uint8_t> pll_state{0};
   std::atomic<std::int64_t> pll_phase_error_ns{0};
   std::atomic<double> pll_period_ppm{0.0};
+  // The last live retune (RtLoop::offer_retune): its generation and cycle; at the switch
+  // |u_k − u_{k−1}| and |e_k − e_{k−1}|, and the peak per-cycle force step before it (decaying
+  // by 1/e in 1000 cycles, 0.1 s at 10 kHz): what a bumpless switch is compared with. Stored
+  // before the applied set is handed back (release), so its collector sees them.
+  std::atomic<std::uint64_t> retune_generation{0};
+  std::atomic<std::int64_t> retune_cycle{-1};
+  std::atomic<double> retune_force_step{0.0};
+  std::atomic<double> retune_error_step{0.0};
+  std::atomic<double> retune_prior_force_step{0.0};
+  std::atomic<double> measured_position{0.0};  // y of the last fresh encoder sample [m]
+  // Commanded motion, stored every cycle: the MotionState; where the set-point rests when idle
+  // and enabled (NaN otherwise: the `from` of a move or profile request); the tag of the
+  // commanded profile the loop is using (0: none; its owner may free the others it answered).
+  std::atomic<std::uint8_t> motion_state{0};
+  std::atomic<double> motion_rest_position{std::numeric_limits<double>::quiet_NaN()};
+  std::atomic<std::uint32_t> motion_profile_tag{0};
+  // The answer to the last tagged request the loop took: (tag << 8) | CommandRefusal, stored
+  // (release) after the values above, so that a reader that acquires it sees them as of then.
+  std::atomic<std::uint64_t> motion_answer{0};
 
   RtCounters counters() const noexcept;             // relaxed snapshot
   std::vector<HistogramReport> histograms() const;  // allocates: not for the loop thread
@@ -165,7 +195,7 @@ class RtLoop {
   // The loop starts with the θ the session's loop side holds. Commands come through
   // `commands` (one producer, any non-RT thread; see Daemon::command).
   RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
-         SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta, SpscRing<LoopCommand>& commands,
+         SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta, SpscRing<LoopRequest>& commands,
          RtStats& stats);
 
   // Arms the clock. Call on the loop thread right before the first rt_cycle.
@@ -183,6 +213,20 @@ class RtLoop {
     requested_fault_.store(static_cast<std::uint8_t>(cause), std::memory_order_release);
   }
 
+  // A live retune, one non-RT producer (the reload): the loop takes an offered set at its next
+  // cycle boundary, before the session's step (SessionLoop::rt_retune), and hands it back
+  // applied. offer_retune is false while a previous set is offered or not yet collected;
+  // withdraw_retune takes an offered set back if the loop has not taken it (else nullptr);
+  // collect_retune returns the applied set once (else nullptr). Pointer handover, lock-free;
+  // the loop neither allocates nor frees.
+  bool offer_retune(RetuneSet* set) noexcept;
+  RetuneSet* withdraw_retune() noexcept {
+    return retune_offer_.exchange(nullptr, std::memory_order_acq_rel);
+  }
+  RetuneSet* collect_retune() noexcept {
+    return retune_retired_.exchange(nullptr, std::memory_order_acquire);
+  }
+
   const Theta& theta_applied() const noexcept { return session_.theta(); }
   bool started() const noexcept { return have_first_; }
   // y of the last encoder sample used [m].
@@ -193,6 +237,9 @@ class RtLoop {
   const ClockPll& pll() const noexcept { return pll_; }
   const SessionLoop& session() const noexcept { return session_; }
   const RtLoopSettings& settings() const noexcept { return settings_; }
+  // Before the loop starts: every cycle that reaches the session's step is recorded into `tap`
+  // (runtime/trace_tap.hpp); nullptr records nothing. The tap must outlive the loop.
+  void set_trace_tap(TraceTap* tap) noexcept { trace_ = tap; }
 
  private:
   using Sequence = decltype(EncoderMessage::sequence);
@@ -202,19 +249,24 @@ class RtLoop {
   bool rt_cycle_encoder_clock() noexcept;
   bool rt_cycle_timer_clock(LoopInput& input) noexcept;
   // The cycle proper: the session's step, the frame, the statistics. False once finished.
-  bool rt_control(LoopInput& input, std::int64_t start_ns) noexcept;
+  // start_ns: the cycle's start (the wake-up, or the frame's arrival in the encoder clock);
+  // sample_ns: when the cycle had its sample in hand (the receive window's end at the latest).
+  bool rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sample_ns) noexcept;
   void rt_send_actuator(double force, bool enable) noexcept;
+  // Commanded motion into RtStats: counters, state, rest position, the answer to a tagged request.
+  void rt_publish_motion(const LoopRequest& request, const LoopOutput& out) noexcept;
   // Timer clock: sample slips on a fresh cycle; the PLL's next deadline.
   void rt_count_slips(std::int64_t tick_index) noexcept;
   void rt_follow_drive(const TimerTick& tick, bool fresh) noexcept;
   SafetyCause rt_shell_fault() noexcept;
+  void rt_record_retune(const LoopOutput& out, RetuneSet* retuned) noexcept;
 
   RtLoopSettings settings_;
   SessionLoop& session_;
   CanTransport& transport_;
   SpscRing<RtSample>& ring_;
   TripleBuffer<Theta>& theta_buffer_;
-  SpscRing<LoopCommand>& commands_;
+  SpscRing<LoopRequest>& commands_;
   RtStats& stats_;
   EncoderFrameClassifier classifier_;
   std::uint32_t node_id_;
@@ -258,6 +310,12 @@ class RtLoop {
   std::int64_t last_active_ns_ = 0;  // the start of the last cycle (rt_start before the first)
   int consecutive_tx_failures_ = 0;
   LinkState link_state_ = LinkState::kOk;
+  TraceTap* trace_ = nullptr;
+  std::atomic<RetuneSet*> retune_offer_{nullptr};
+  std::atomic<RetuneSet*> retune_retired_{nullptr};
+  double last_force_ = 0.0;       // the force of the last frame sent
+  double last_error_ = 0.0;       // e of the last closed cycle
+  double force_step_peak_ = 0.0;  // decaying peak of |u_k − u_{k−1}|
 };
 
 }  // namespace stagectl

@@ -62,6 +62,11 @@ enum class Custom {
   kInterval,           // limits.position: [min, max]
 };
 
+// When a changed value takes effect: at a restart only (the default, so that a new key is never
+// taken for live without code that applies it), or live, at a reload (docs/reload.md). A
+// section marked kLive makes every key inside it live.
+enum class Apply : std::uint8_t { kRestart, kLive };
+
 struct Field {
   std::string_view key;
   std::string_view unit;  // "" when dimensionless or not a number
@@ -69,6 +74,7 @@ struct Field {
   bool required = false;
   // Allowed values beyond the static range (a cross-field rule), for the docs table.
   std::string_view also = {};
+  Apply apply = Apply::kRestart;
 };
 
 // A number for messages: the shortest of 6, 10 or 17 significant digits that reads back.

@@ -20,22 +20,96 @@
 // The drive is enabled only by the enable command; nothing re-enables it after a fault, a
 // clear or a restart. Finished: the run is over (a finish command or the end of a finite
 // profile, after the stop; or a fault in a finite run, once the disable is confirmed).
+//
+// Commanded motion (enabled, set-point at rest): a move (kMove) or a profile (kProfile) from
+// where the set-point rests; a halt (kHalt) brings any motion to rest along the stop profile
+// and the stage holds there, still enabled. kStop also disables. docs/stops.md, "Commanded
+// motion".
 
 #include <cstdint>
 #include <string_view>
+#include <type_traits>
 
 #include "stagectl/control/safety.hpp"
+#include "stagectl/trajectory/profile.hpp"
 
 namespace stagectl {
 
 enum class LoopCommand : std::uint8_t {
   kNone = 0,
-  kEnable,  // enable the drive: hold where the stage is, then play the profile (once)
-  kStop,    // controlled stop, hold, disable; stay up
-  kClear,   // release a latched fault (the loop comes up disabled)
-  kFinish,  // controlled stop, hold, disable, then end the run (SIGTERM, SIGINT)
+  kEnable,   // enable the drive: hold where the stage is, then play the profile (once)
+  kStop,     // controlled stop, hold, disable; stay up
+  kClear,    // release a latched fault (the loop comes up disabled)
+  kFinish,   // controlled stop, hold, disable, then end the run (SIGTERM, SIGINT)
+  kMove,     // move from the set-point's rest to LoopRequest::target (enabled, at rest)
+  kProfile,  // play LoopRequest::schedule from the set-point's rest (enabled, at rest)
+  kHalt,     // stop the motion along the stop profile; hold there, enabled (stop_motion)
 };
 std::string_view loop_command_name(LoopCommand command);
+
+// One element of the loop's command queue: a command and its arguments. Trivially copyable (the
+// queue copies it by value); a bare LoopCommand converts to a request without arguments.
+struct LoopRequest {
+  LoopCommand command = LoopCommand::kNone;
+  // Non-zero: the loop publishes its answer to this request (RtStats::motion_answer).
+  std::uint32_t tag = 0;
+  // kMove, kProfile: where the requester found the set-point at rest, the start its travel
+  // check planned from [m]. The loop refuses the request unless its set-point rests exactly
+  // there (it moved in between).
+  double from = 0.0;
+  double target = 0.0;    // kMove: the absolute target [m]
+  double velocity = 0.0;  // kMove: the velocity bound, in (0, trajectory.velocity] [m/s]
+  // kProfile: the schedule to play (start_position == from), checked against the travel by the
+  // requester, which owns it and keeps it alive until the loop no longer uses it
+  // (RtStats::motion_profile_tag).
+  const SetpointSchedule* schedule = nullptr;
+
+  // Implicit on purpose: `input.command = LoopCommand::kEnable`, `queue.rt_push(kStop)`.
+  constexpr LoopRequest(LoopCommand c = LoopCommand::kNone) noexcept : command(c) {}
+};
+static_assert(std::is_trivially_copyable_v<LoopRequest>, "the command queue copies it by value");
+
+// Why the machine refused a command (LoopOutput::refusal), with the words a reply uses.
+#define STAGECTL_COMMAND_REFUSALS(X)                                            \
+  X(kNone, "")                                                                  \
+  X(kNotApplicable, "the command does not apply in this state")                 \
+  X(kNotEnabled, "not enabled")                                                 \
+  X(kFaultLatched, "a fault is latched")                                        \
+  X(kDisabling, "stopping: the drive is being disabled")                        \
+  X(kFiniteRun,                                                                 \
+    "the run plays its start-up profile to its end (commanded motion needs "    \
+    "--run-forever or no profile)")                                             \
+  X(kBusyStartup, "busy: the start-up profile is playing")                      \
+  X(kBusyMove, "busy: a move is running")                                       \
+  X(kBusyProfile, "busy: a profile is playing")                                 \
+  X(kBusyHalting, "busy: the motion is stopping")                               \
+  X(kMovedSinceCheck, "the set-point moved since the request was checked")      \
+  X(kOutsideTravel, "target outside limits.position")                           \
+  X(kBadRequest,                                                                \
+    "bad request (non-finite target, velocity outside (0, trajectory.velocity]" \
+    " or no schedule)")
+
+enum class CommandRefusal : std::uint8_t {
+#define STAGECTL_X(name, text) name,
+  STAGECTL_COMMAND_REFUSALS(STAGECTL_X)
+#undef STAGECTL_X
+};
+std::string_view command_refusal_text(CommandRefusal refusal);
+
+// What the set-point is doing while the machine is enabled (idle in every other state).
+#define STAGECTL_MOTION_STATES(X)                                             \
+  X(kIdle, "idle")               /* at rest: a move or a profile may begin */ \
+  X(kStartup, "startup_profile") /* the start-up profile or its approach */   \
+  X(kMoving, "moving")           /* a commanded move */                       \
+  X(kProfile, "profile")         /* a commanded profile */                    \
+  X(kHalting, "halting")         /* kHalt: decelerating along the stop profile */
+
+enum class MotionState : std::uint8_t {
+#define STAGECTL_X(name, json) name,
+  STAGECTL_MOTION_STATES(STAGECTL_X)
+#undef STAGECTL_X
+};
+std::string_view motion_state_name(MotionState state);
 
 #define STAGECTL_MACHINE_STATES(X) \
   X(kDisabled, "disabled")         \
@@ -69,7 +143,7 @@ struct LoopInput {
   // divergence escalated by configuration); kNone otherwise.
   SafetyCause shell_fault = SafetyCause::kNone;
   double shell_fault_value = 0.0;
-  LoopCommand command = LoopCommand::kNone;
+  LoopRequest command{};
 };
 
 }  // namespace stagectl

@@ -65,7 +65,6 @@ class MetricsCollector {
   std::vector<MoveRecord> moves_;
   int current_ = -1;
   Accumulator acc_{};
-  double sample_dt_ = 0.0;
   double last_t_ = 0.0;
 };
 

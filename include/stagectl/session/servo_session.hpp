@@ -89,6 +89,16 @@ struct LoopOutput {
   bool command_refused = false;  // the command does not apply in this state
   bool cleared = false;          // a fault was cleared this cycle (reset the frame sequence)
   bool finished = false;         // the run is over
+  // Why the command was refused (kNone unless command_refused).
+  CommandRefusal refusal = CommandRefusal::kNone;
+  // Commanded motion: its state after this cycle, where the set-point rests (when idle and
+  // enabled; NaN otherwise), the tag of the commanded profile in use (0: none), and whether a
+  // commanded move or profile came to rest at its end in this cycle.
+  MotionState motion = MotionState::kIdle;
+  double rest_position = 0.0;
+  std::uint32_t profile_tag = 0;
+  bool move_done = false;
+  bool profile_done = false;
 };
 
 // What the configuration makes of a session.
@@ -128,6 +138,19 @@ struct SessionLearningStats {
   }
 };
 
+// A live retune of the loop (a reload, docs/reload.md): built and validated off the loop thread,
+// handed to it as a whole (RtLoop::offer_retune), applied between two cycles
+// (SessionLoop::rt_retune), handed back holding what it replaced, to be freed off the loop.
+struct RetuneSet {
+  // The new feedback controller, for the loop's sample time; after rt_retune the old one.
+  FeedbackController feedback;
+  std::uint64_t generation = 0;  // the reload's number (1, 2, ...), for the statistics
+  // Written by the loop when applied: its cycle, and D_new − D_old (FeedbackController::
+  // direct_gain), which bounds the force step at the switch: (D_new − D_old)(e_k − e_{k−1}).
+  std::int64_t applied_cycle = -1;
+  double direct_gain_change = 0.0;
+};
+
 class SessionLoop {
  public:
   // Throws std::invalid_argument on bad safety settings.
@@ -149,6 +172,11 @@ class SessionLoop {
   Theta& rt_theta_slot() noexcept { return theta_; }
   // Re-close the loop from a clean controller state (after the safe state cleared).
   void rt_reset() noexcept;
+  // Between cycles: the retune's controller takes over bumplessly from the running one and is
+  // swapped in (ServoController::rt_retune); `set` then holds the old one and the record of
+  // the switch. From the next rt_step on the new gains act. No allocation.
+  void rt_retune(RetuneSet& set, std::int64_t cycle) noexcept;
+  const FeedbackController& feedback() const noexcept { return servo_.feedback(); }
   const Theta& theta() const noexcept { return theta_; }
 
   MachineState state() const noexcept { return state_; }
@@ -161,9 +189,18 @@ class SessionLoop {
   // The cycle the profile began (−1: not yet).
   std::int64_t profile_begin_cycle() const noexcept { return profile_k0_; }
   std::uint64_t refused_commands() const noexcept { return refused_commands_; }
+  // Commanded motion at cycle k: what the set-point does, and (idle and enabled) where it
+  // rests, the `from` a move or profile request must carry (NaN when not idle).
+  MotionState motion_state(std::int64_t k) const noexcept;
+  double rest_position(std::int64_t k) const noexcept;
+  // The last commanded move (its plan) and the cycle it began (−1: none yet).
+  const Move& commanded_move() const noexcept { return move_; }
+  std::int64_t commanded_move_begin_cycle() const noexcept { return move_k0_; }
 
  private:
-  enum class Source : std::uint8_t { kHold, kApproach, kProfile, kStop };
+  // kMove: a commanded move; kSchedule: a commanded profile. kStop in the enabled state is a
+  // halt (kHalt): the stop profile, after which the stage holds at its rest, enabled.
+  enum class Source : std::uint8_t { kHold, kApproach, kProfile, kStop, kMove, kSchedule };
   bool rt_begin_enable(std::int64_t k, double y) noexcept;
   void rt_begin_stop(std::int64_t k, const SetpointSample& state) noexcept;
   // The set-point of the current source at cycle k.
@@ -171,6 +208,11 @@ class SessionLoop {
   bool rt_apply_command(const LoopInput& input, LoopOutput& out) noexcept;
   ServoCycle rt_closed_cycle(std::int64_t k, double y) noexcept;
   void rt_enter_fault() noexcept;
+  // kMove, kProfile, kHalt (the set-point from where it rests, or decelerating to rest).
+  bool rt_begin_motion(const LoopRequest& request, std::int64_t k, LoopOutput& out) noexcept;
+  bool rt_halt(std::int64_t k, LoopOutput& out) noexcept;
+  // Leaves a commanded move or profile: the schedule is no longer used, samples stop.
+  void rt_end_motion() noexcept;
 
   ServoController servo_;
   SafetyMonitor safety_;
@@ -198,6 +240,14 @@ class SessionLoop {
   std::int64_t stop_k0_ = -1;
   std::int64_t hold_until_ = 0;
   std::uint64_t refused_commands_ = 0;
+  // Commanded motion (not handed to the learning side: docs/stops.md, "Commanded motion").
+  Move move_{};
+  std::int64_t move_k0_ = -1;
+  const SetpointSchedule* commanded_ = nullptr;
+  std::int64_t commanded_k0_ = 0;
+  std::uint32_t profile_tag_ = 0;
+  bool move_done_ = false;  // set by rt_closed_cycle, reported by rt_step
+  bool profile_done_ = false;
 };
 
 class SessionLearning {
@@ -219,6 +269,20 @@ class SessionLearning {
   void freeze_external();
   void resume();
   bool frozen_external() const { return frozen_external_; }
+  // An operator's freeze (the daemon's freeze-learning): the learner freezes and stays frozen,
+  // through safe-state edges too, until replace_learner. The learner's θ is published at once
+  // (published() is then the θ held). False when there is no learner or it is held already.
+  bool hold();
+  bool held() const { return held_; }
+  // A fresh learner starting from theta, built from this session's learning settings. Reads
+  // only what the constructor fixed: any thread may call it while the learning thread runs.
+  // Throws what Learner's constructor throws (θ outside the trust region, ...).
+  std::unique_ptr<Learner> make_learner(const Theta& theta) const;
+  // Replaces the learner (the daemon's reset-learning) with one from make_learner, which starts
+  // on a fresh window after the model loops' hold-off (the set-point may be mid-move). Its θ
+  // is published at once; a hold ends; a safe state in force freezes the new learner too.
+  // Learning thread only. No-op without a learner (learning off).
+  void replace_learner(std::unique_ptr<Learner> learner);
 
   const Learner* learner() const { return learner_.get(); }
   bool learning() const { return learner_ != nullptr; }
@@ -239,6 +303,11 @@ class SessionLearning {
   void record_event(double t, LearnerEvent event);
 
   const SetpointSchedule& schedule_;
+  // The learner's construction settings (make_learner); never changed after construction.
+  LearningParams learning_params_;
+  FeedbackParams feedback_params_;
+  FeedforwardParams feedforward_params_;
+  double sample_time_;
   std::unique_ptr<Learner> learner_;
   std::int64_t publish_every_;
   std::int64_t max_cycle_gap_;
@@ -251,6 +320,7 @@ class SessionLearning {
   std::int64_t previous_cycle_ = -1;
   double last_time_ = 0.0;
   bool frozen_external_ = false;
+  bool held_ = false;
 };
 
 // Both halves over one schedule. Neither copyable nor movable (the halves refer to the

@@ -3,16 +3,19 @@
 //                [--lockstep] [--config C.yaml]
 //                [--node-id N] [--classic] [--counts-per-meter X] [--newton-per-count X]
 //                [--rate-hz R] [--cycles N] [--resend-timeout-ms T] [--max-rate-hz R]
-//                [--fault-after-cycles K --fault stop|corrupt|fault-bit|jitter] [--jitter-us J]
+//                [--fault-after-cycles K] [--fault F[,F...]] [--burst-frames N] [--jitter-us J]
 //                [--command-timeout-cycles N] [--clock-ppm X]
+// F: stop, corrupt, fault-bit, jitter or drop.
 // --config takes node ID, FD mode, scaling and rate from a controller configuration (explicit
 // options override it) and adds its bus's transport delay to the plant's actuator delay, as
 // `stagectl sim` does (docs/bus.md; 0 on vcan). Two buses: named from the emulator's side,
 // --tx-interface is where it sends encoder frames (the controller's can.rx_interface) and
 // --rx-interface where it receives actuator frames (the controller's can.tx_interface); --config
 // supplies both that way round. The emulator does not check bit timing (a test drive; the daemon
-// does). SIGUSR1 injects the configured fault (stop by default) at once; SIGTERM/SIGINT stop. At
-// exit a JSON summary goes to stdout; diagnostics go to the log.
+// does). SIGUSR1 injects the next fault of the --fault list at once (the first at the first
+// SIGUSR1, then in turn, from the start again after the last; stop without --fault), SIGUSR2 is
+// the drive's fault reset (the active fault ends), SIGTERM/SIGINT stop. At exit a JSON summary
+// goes to stdout; diagnostics go to the log.
 //   stagectl-emu --help, stagectl-emu --version
 // Exit status: 0 done, 2 bad arguments, files or CAN interface.
 
@@ -28,6 +31,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "stagectl/can/linux/socketcan.hpp"
 #include "stagectl/can/linux/split_transport.hpp"
@@ -72,7 +76,9 @@ int main(int argc, char** argv) {
   std::int64_t cycles = 0;
   double resend_timeout_ms = 0.0;
   std::int64_t fault_after_cycles = 0;
-  std::string fault;
+  std::vector<std::string> faults;
+  std::vector<EmulatorFault> fault_list;  // faults, parsed once
+  int burst_frames = 1;
   double jitter_us = 0.0;
   double max_rate_hz = 0.0;
   double clock_ppm = 0.0;
@@ -107,12 +113,18 @@ int main(int argc, char** argv) {
       app.add_option("--resend-timeout-ms", resend_timeout_ms,
                      "Lockstep: resend the encoder frame after T ms without an answer")
           ->transform(cli_number(0.01, 60000.0));
-  CLI::Option* fault_after = app.add_option("--fault-after-cycles", fault_after_cycles,
-                                            "Inject the fault (default stop) after K cycles")
-                                 ->transform(cli_number(0.0, 1e15, true));
-  CLI::Option* fault_kind =
-      app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit or jitter")
-          ->check(CLI::Validator(check_fault_name, "FAULT"));
+  CLI::Option* fault_after =
+      app.add_option("--fault-after-cycles", fault_after_cycles,
+                     "Inject the (first) fault, default stop, after K cycles")
+          ->transform(cli_number(0.0, 1e15, true));
+  app.add_option("--fault", faults,
+                 "Faults to inject, comma-separated, in turn at each SIGUSR1: stop, corrupt, "
+                 "fault-bit, jitter or drop")
+      ->delimiter(',')
+      ->check(CLI::Validator(check_fault_name, "FAULT"));
+  CLI::Option* burst = app.add_option("--burst-frames", burst_frames,
+                                      "Frames a corrupt or drop fault lasts (default 1)")
+                           ->transform(cli_number(1.0, 65535.0, true));
   CLI::Option* jitter = app.add_option("--jitter-us", jitter_us, "Jitter fault amplitude [µs]")
                             ->transform(cli_number(0.0, 1e6));
   CLI::Option* clock_ppm_opt =
@@ -179,7 +191,9 @@ int main(int argc, char** argv) {
       settings.fault_after_cycles = fault_after_cycles;
       settings.fault = EmulatorFault::kStop;
     }
-    if (fault_kind->count() > 0) settings.fault = parse_emulator_fault(fault);
+    for (const std::string& name : faults) fault_list.push_back(parse_emulator_fault(name));
+    if (!fault_list.empty()) settings.fault = fault_list.front();
+    if (burst->count() > 0) settings.burst_frames = burst_frames;
     if (jitter->count() > 0) settings.jitter_us = jitter_us;
     if (max_rate->count() > 0) settings.lockstep_max_rate_hz = max_rate_hz;
     if (clock_ppm_opt->count() > 0) settings.clock_ppm = clock_ppm;
@@ -223,12 +237,24 @@ int main(int argc, char** argv) {
       done.store(true, std::memory_order_release);
     });
   }
-  // SIGUSR1 → the configured fault, handed to the runner through its atomic request.
+  // SIGUSR1 → the next fault of the list, SIGUSR2 → the fault reset, handed to the runner
+  // through its atomic requests. Signals closer together than this 5 ms poll count once.
   std::uint32_t usr1_seen = usr1_count();
+  std::uint32_t usr2_seen = usr2_count();
+  std::size_t next_fault = 0;
   while (!done.load(std::memory_order_acquire)) {
+    if (usr2_count() != usr2_seen) {
+      usr2_seen = usr2_count();
+      runner.request_clear();
+    }
     if (usr1_count() != usr1_seen) {
       usr1_seen = usr1_count();
-      runner.request_fault();
+      if (fault_list.empty()) {
+        runner.request_fault();
+      } else {
+        runner.request_fault(fault_list[next_fault]);
+        next_fault = (next_fault + 1) % fault_list.size();
+      }
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }

@@ -8,11 +8,14 @@
 //                         limits.position)
 //   stagectl check-config FILE
 //   stagectl busload      --config C.yaml [--json]
+//   stagectl status|enable|disable|clear-fault|stop|move|profile|params|reset-learning|
+//            freeze-learning|save|config|reload|trace|watch|metrics [--socket PATH]
+//                         (stagectld's control socket: client.cpp, docs/control.md)
 //   stagectl [COMMAND] --help, stagectl --version
 // Exit status: 0 success, 1 unstable loop (analyze, with or without the transport delay) or
-// warnings only (check-config), 2 bad
-// input (arguments or files; check-config: errors). Results go to stdout, diagnostics to the
-// log (stderr, or the journal under systemd).
+// warnings only (check-config) or the daemon answered an error (client commands), 2 bad
+// input (arguments or files; check-config: errors), 3 the daemon's socket cannot be reached.
+// Results go to stdout, diagnostics to the log (stderr, or the journal under systemd).
 
 #include <spdlog/spdlog.h>
 
@@ -29,6 +32,7 @@
 #include <utility>
 #include <vector>
 
+#include "client.hpp"
 #include "stagectl/config/derived.hpp"
 #include "stagectl/control/feedback.hpp"
 #include "stagectl/control/loop_analysis.hpp"
@@ -370,8 +374,10 @@ int cmd_check_config(const std::string& path) {
 
 int main(int argc, char** argv) {
   set_up_logging("stagectl");
-  CLI::App app{"stagectl: plan moves, analyse the servo loop, simulate learning, check configs",
-               "stagectl"};
+  CLI::App app{
+      "stagectl: plan moves, analyse the servo loop, simulate learning, check configs, "
+      "and command a running stagectld",
+      "stagectl"};
   app.set_version_flag("--version", STAGECTL_VERSION);
   app.require_subcommand(1, 1);
 
@@ -427,6 +433,9 @@ int main(int argc, char** argv) {
       "check-config", "Check a controller configuration (and the plant and profile it names)");
   check->add_option("FILE", check_path, "Controller configuration (YAML)")->required();
 
+  // The running daemon's commands (its control socket).
+  const auto client = register_client_commands(app);
+
   // A first word that is neither an option nor a command: say so, with the commands.
   if (argc >= 2 && argv[1][0] != '-') {
     bool known = false;
@@ -442,6 +451,7 @@ int main(int argc, char** argv) {
     }
   }
   if (auto status = cli_parse(app, argc, argv)) return *status;
+  if (auto status = run_client_command(*client)) return *status;
 
   const std::string command = app.get_subcommands().front()->get_name();
   try {

@@ -1,15 +1,15 @@
 // stagectld: the stage-controller daemon (docs/daemon.md).
 //   stagectld --config C.yaml [--profile P.yaml] [--plant P.yaml] [--run-forever]
 //             [--no-realtime] [--tail S] [--fault-after-cycles K --fault
-//             stop|corrupt|fault-bit|jitter]
+//             stop|corrupt|fault-bit|jitter|drop] [--socket PATH] [--state-dir DIR]
 //   stagectld --help, stagectld --version
 // Plays the profile once the loop runs, then exits and prints a JSON summary on stdout
 // (also on SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile it holds
 // the start position until stopped. `--plant` (and the fault options) are for
 // `can.interface: virtual`, where the emulator runs as a thread on an in-process bus.
 // Diagnostics go to the log: the journal under systemd, else stderr (os/logging.hpp).
-// SIGHUP does not stop it: it is counted (the supervisor logs it) and changes nothing yet.
-// Exit status (docs/service.md; systemd/stagectld.service keys its restart policy on it):
+// SIGHUP does not stop it: it reloads the configuration file (docs/reload.md).
+// Exit status (docs/service.md; systemd/stagectld@.service keys its restart policy on it):
 //   0  the run ended normally: profile done, or stopped by SIGTERM/SIGINT or a stop command
 //      (after the controlled stop); the JSON tells the safety state
 //   1  internal error (an exception the daemon did not expect)
@@ -23,6 +23,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cstdint>
+#include <cstdlib>
 #include <exception>
 #include <iostream>
 #include <memory>
@@ -105,13 +106,20 @@ int main(int argc, char** argv) {
                      "Embedded emulator: inject the fault (default stop) after K cycles")
           ->transform(cli_number(0.0, 1e12, true));
   CLI::Option* fault_kind =
-      app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit or jitter")
+      app.add_option("--fault", fault, "Fault to inject: stop, corrupt, fault-bit, jitter or drop")
           ->check(CLI::Validator(check_fault_name, "FAULT"));
   double emulator_clock_ppm = 0.0;
   CLI::Option* clock_ppm =
       app.add_option("--emulator-clock-ppm", emulator_clock_ppm,
                      "Embedded emulator, timer clock: the drive's clock error [ppm]")
           ->transform(cli_number(-1e5, 1e5));
+  std::string socket_path;
+  CLI::Option* socket =
+      app.add_option("--socket", socket_path,
+                     "Control socket (overrides control.socket; \"\": none; docs/control.md)");
+  std::string state_dir;
+  CLI::Option* state_dir_option = app.add_option(
+      "--state-dir", state_dir, "Where the learned state is kept (overrides state_dir)");
   if (auto status = cli_parse(app, argc, argv)) return *status;
 
   DaemonOptions options;
@@ -149,6 +157,8 @@ int main(int argc, char** argv) {
     }
     if (fault_kind->count() > 0) options.emulator_fault = parse_emulator_fault(fault);
     if (clock_ppm->count() > 0) options.emulator_clock_ppm = emulator_clock_ppm;
+    if (socket->count() > 0) options.control_socket = socket_path;
+    if (state_dir_option->count() > 0) options.state_dir = state_dir;
     options.run_forever = run_forever;
     options.apply_realtime = !no_realtime;
     options.on_realtime_report = log_realtime_report;
@@ -156,6 +166,15 @@ int main(int argc, char** argv) {
     spdlog::info("version {}: config {}, interface {}, {}", STAGECTL_VERSION, options.config.source,
                  options.config.can.interface,
                  options.profile ? "playing a profile" : "holding the start position");
+    // A restart must never re-enable a drive (docs/service.md, "Exit status and restart
+    // policy"): as a Type=notify systemd service (INVOCATION_ID and NOTIFY_SOCKET set) the drive
+    // is enabled only by the enable command.
+    if (std::getenv("INVOCATION_ID") != nullptr && std::getenv("NOTIFY_SOCKET") != nullptr &&
+        options.config.start.enable == StartParams::Enable::kOnStart) {
+      throw std::invalid_argument(
+          "start.enable: on_start under systemd would enable the drive at every restart; set "
+          "start.enable: command and enable with `stagectl enable` (docs/service.md)");
+    }
     daemon = std::make_unique<Daemon>(options);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());

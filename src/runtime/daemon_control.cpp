@@ -1,0 +1,324 @@
+#include "daemon_control.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <exception>
+
+#include "daemon_reload.hpp"
+#include "stagectl/io/prometheus.hpp"
+#include "stagectl/io/summary_json.hpp"
+#include "stagectl/os/atomic_file.hpp"
+
+namespace stagectl {
+
+namespace {
+
+using Json = nlohmann::ordered_json;
+
+// The socket path: the command line's (DaemonOptions::control_socket) over control.socket.
+std::string resolve_socket(const DaemonOptions& o) {
+  return o.control_socket ? *o.control_socket : o.config.control.socket;
+}
+
+MachineState machine_state(const RtStats& s) {
+  return static_cast<MachineState>(s.machine_state.load(std::memory_order_relaxed));
+}
+
+// A histogram in ns is exported in s, the Prometheus base unit; others as they are.
+std::pair<std::string, double> exported_name(const std::string& name) {
+  const std::string_view ns = "_ns";
+  if (name.size() > ns.size() && name.compare(name.size() - ns.size(), ns.size(), ns) == 0) {
+    return {name.substr(0, name.size() - ns.size()) + "_seconds", 1e-9};
+  }
+  return {name, 1.0};
+}
+
+}  // namespace
+
+DaemonControl::DaemonControl(Daemon& daemon, Daemon::Impl& impl) : daemon_(daemon), d_(impl) {
+  socket_path_ = resolve_socket(d_.options);
+  if (socket_path_.empty()) return;
+  ControlServerOptions so;
+  so.path = socket_path_;
+  so.group = d_.options.config.control.group;
+  so.max_line_bytes = kControlMaxLineBytes;
+  so.overlong_reply = format_control_error(nullptr, "request line longer than " +
+                                                        std::to_string(kControlMaxLineBytes) +
+                                                        " bytes: refused, connection closed");
+  so.busy_reply = format_control_error(
+      nullptr, "too many clients (" + std::to_string(so.max_clients) + "): try again later");
+  so.failed_reply = format_control_error(nullptr, "the request failed inside the daemon");
+  try {
+    server_ = std::make_unique<ControlServer>(
+        std::move(so), [this](std::string_view line) { return handle(line); });
+  } catch (const ControlSocketError& e) {
+    throw std::runtime_error(
+        std::string(e.what()) +
+        "; fix: run where that directory is writable (systemd's RuntimeDirectory=stagectl), "
+        "set control.socket to a writable path, pass --socket PATH, or set control.socket: "
+        "\"\" for no socket" +
+        (d_.options.config.control.group.empty() ? "" : ", or name an existing control.group"));
+  }
+}
+
+DaemonControl::~DaemonControl() = default;
+
+void DaemonControl::begin() {
+  if (server_) {
+    server_->start();
+    spdlog::info("control socket: {}", socket_path_);
+  }
+  next_textfile_ = std::chrono::steady_clock::now();
+}
+
+void DaemonControl::tick(std::chrono::steady_clock::time_point now) {
+  if (d_.options.config.metrics.textfile.empty() || now < next_textfile_) return;
+  next_textfile_ = now + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                             std::chrono::duration<double>(d_.options.config.metrics.interval_s));
+  write_textfile();
+}
+
+void DaemonControl::end(DaemonSummary&) {
+  if (server_) server_->stop();
+  // The final counters, so that the last scrape sees the end of the run.
+  if (!d_.options.config.metrics.textfile.empty()) write_textfile();
+}
+
+void DaemonControl::write_textfile() {
+  const std::string& path = d_.options.config.metrics.textfile;
+  try {
+    write_file_atomic(path, daemon_.metrics_text());
+    if (textfile_failed_) spdlog::info("metrics.textfile: '{}' written again", path);
+    textfile_failed_ = false;
+  } catch (const std::exception& e) {
+    if (!textfile_failed_) spdlog::warn("metrics.textfile: {} (retried every interval)", e.what());
+    textfile_failed_ = true;
+  }
+}
+
+std::string DaemonControl::handle(std::string_view line) {
+  const ControlParseResult parsed = parse_control_request(line);
+  if (!parsed.request) return format_control_error(parsed.id, parsed.error);
+  ControlOutcome outcome;
+  try {
+    outcome = dispatch(*parsed.request);
+  } catch (const std::exception& e) {
+    outcome = ControlOutcome::failure(std::string("internal error: ") + e.what());
+  }
+  if (!outcome.ok) return format_control_error(parsed.id, outcome.error);
+  return format_control_ok(parsed.id, outcome.data);
+}
+
+ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
+  const Json& a = r.args;
+  const std::string& c = r.cmd;
+  if (c == "status") return daemon_.status();
+  if (c == "enable") return daemon_.enable();
+  if (c == "disable") return daemon_.disable();
+  if (c == "clear-fault") return daemon_.clear_fault();
+  if (c == "stop") return daemon_.stop_motion();
+  if (c == "move") {
+    std::optional<double> velocity;
+    if (a.contains("velocity")) velocity = a.at("velocity").get<double>();
+    return daemon_.move_to(a.at("to").get<double>(), velocity);
+  }
+  if (c == "profile") return daemon_.play_profile(a.at("file").get<std::string>());
+  if (c == "params") return daemon_.params(a.value("yaml", false));
+  if (c == "reset-learning") return daemon_.reset_learning();
+  if (c == "freeze-learning") return daemon_.freeze_learning();
+  if (c == "save") return daemon_.save_state();
+  if (c == "config") return daemon_.running_config();
+  if (c == "reload") return daemon_.reload();
+  if (c == "trace") {
+    if (a.at("action") == "stop") return daemon_.trace_stop();
+    if (a.at("action") == "trigger") return daemon_.trace_trigger();
+    const double decimate = a.value("decimate", 1.0);
+    if (decimate > 1e9) return ControlOutcome::failure("args.decimate: at most 1e9");
+    return daemon_.trace_start(a.at("file").get<std::string>(), static_cast<int>(decimate));
+  }
+  if (c == "metrics") {
+    ControlOutcome o;
+    o.data["text"] = daemon_.metrics_text();
+    return o;
+  }
+  // The table and this list are kept together by test_control_daemon (every command).
+  return ControlOutcome::failure("cmd: '" + c + "' has no handler in this daemon");
+}
+
+ControlOutcome Daemon::status() const {
+  const Impl& d = *impl_;
+  const RtStats& s = *d.stats;
+  const ControllerConfig& config = d.options.config;
+  ControlOutcome o;
+  Json& j = o.data;
+  j["state"] = machine_state_name(machine_state(s));
+  j["running"] = s.running.load(std::memory_order_relaxed);
+  j["finished"] = s.finished.load(std::memory_order_relaxed);
+  j["cycle"] = s.last_cycle.load(std::memory_order_relaxed);
+  // Acquire on the trip count: the cause read after it is the trip it counts.
+  const std::uint64_t trips = s.safety_trips.load(std::memory_order_acquire);
+  const auto cause = static_cast<SafetyCause>(s.safety_cause.load(std::memory_order_relaxed));
+  const bool safe = s.safe_state.load(std::memory_order_relaxed);
+  j["fault"] = safe ? Json(std::string(safety_cause_name(cause))) : Json();
+  j["safety"] = {{"state", safe ? "safe" : "operational"},
+                 {"cause", safety_cause_name(cause)},
+                 {"trips", trips},
+                 {"trip_cycle", s.safety_trip_cycle.load(std::memory_order_relaxed)},
+                 {"trip_value", s.safety_trip_value.load(std::memory_order_relaxed)},
+                 {"trip_value_unit", safety_cause_unit(cause)}};
+  // θ: the loop applies the last θ the learning thread published (from its next cycle on);
+  // the learning thread's wait-free snapshot carries that value and the learner's own.
+  const LearningSnapshot learned = d.worker->snapshot();
+  Json theta = Json::object();
+  theta["publications"] = d.theta->publications();
+  put_theta_json(theta, "applied", learned.published);
+  put_theta_json(theta, "learner", learned.learner);
+  put_theta_json(theta, "initial", d.session->plan().theta_initial);
+  theta["learning"] = learned.learning;
+  theta["held"] = learned.held;
+  theta["learning_diverged"] = d.worker->diverged();
+  theta["samples_consumed"] = d.worker->consumed().load(std::memory_order_relaxed);
+  theta["ring_overflows"] = d.ring->overflows();
+  j["theta"] = std::move(theta);
+  Json& loop = j["loop"] = Json::object();
+  s.counters().visit([&](const char* key, std::uint64_t value) { loop[key] = value; });
+  Json& latency = j["histograms"] = Json::object();
+  for (const HistogramReport& h : s.histograms()) {
+    latency[h.name] = {{"count", h.summary.count},
+                       {"p50", h.summary.p50},
+                       {"p99", h.summary.p99},
+                       {"p999", h.summary.p999},
+                       {"max", h.summary.max}};
+  }
+  Json& can = j["can"] = Json::object();
+  can["interface"] = config.can.interface;
+  can["link_state"] =
+      link_state_name(static_cast<LinkState>(s.link_state.load(std::memory_order_relaxed)));
+  Json& transport = can["transport"] = Json::object();
+  d.transport->counters().visit([&](const char* key, std::uint64_t v) { transport[key] = v; });
+  Json& encoder = can["encoder_frames"] = Json::object();
+  d.loop->classifier().counters().visit(
+      [&](const char* key, std::uint64_t v) { encoder[key] = v; });
+  j["motion"] = {{"state", motion_state_name(static_cast<MotionState>(s.motion_state.load()))},
+                 {"measured_position_m", s.measured_position.load(std::memory_order_relaxed)},
+                 {"rest_position_m", s.motion_rest_position.load(std::memory_order_relaxed)}};
+  j["reload"] = d.reload->status_json();
+  const bool timer = config.loop.clock == LoopParams::Clock::kTimer;
+  const bool pll = timer && config.loop.clock_sync == LoopParams::ClockSync::kPll;
+  j["clock_sync"] = {{"mode", !timer ? "encoder"
+                              : pll  ? "pll"
+                                     : "free"},
+                     {"state", pll ? pll_state_name(static_cast<PllState>(s.pll_state.load()))
+                                   : std::string_view("off")},
+                     {"phase_error_ns", s.pll_phase_error_ns.load(std::memory_order_relaxed)},
+                     {"period_ppm", s.pll_period_ppm.load(std::memory_order_relaxed)},
+                     {"locks", s.pll_locks.load(std::memory_order_relaxed)},
+                     {"losses", s.pll_losses.load(std::memory_order_relaxed)}};
+  return o;
+}
+
+namespace {
+
+ControlOutcome queue(Daemon& daemon, LoopCommand command, const RtStats& stats) {
+  if (!daemon.command(command)) {
+    return ControlOutcome::failure(
+        "command queue full (the loop takes one command per cycle; is it running?): try again");
+  }
+  ControlOutcome o;
+  o.data["queued"] = loop_command_name(command);
+  o.data["state"] = machine_state_name(machine_state(stats));
+  return o;
+}
+
+}  // namespace
+
+ControlOutcome Daemon::enable() {
+  const RtStats& s = *impl_->stats;
+  const MachineState state = machine_state(s);
+  if (state == MachineState::kFault) {
+    const auto cause = static_cast<SafetyCause>(s.safety_cause.load(std::memory_order_relaxed));
+    return ControlOutcome::failure("a fault is latched (cause " +
+                                   std::string(safety_cause_name(cause)) +
+                                   "): clear-fault first, then enable");
+  }
+  if (state == MachineState::kFinished) return ControlOutcome::failure("the run has finished");
+  return queue(*this, LoopCommand::kEnable, s);
+}
+
+ControlOutcome Daemon::disable() {
+  return queue(*this, LoopCommand::kStop, *impl_->stats);
+}
+
+ControlOutcome Daemon::clear_fault() {
+  const RtStats& s = *impl_->stats;
+  if (!s.safe_state.load(std::memory_order_relaxed)) {
+    return ControlOutcome::failure("no fault is latched (state " +
+                                   std::string(machine_state_name(machine_state(s))) + ")");
+  }
+  return queue(*this, LoopCommand::kClear, s);
+}
+
+std::string Daemon::metrics_text() const {
+  const Impl& d = *impl_;
+  const RtStats& s = *d.stats;
+  PrometheusWriter w;
+  s.counters().visit([&](const char* name, std::uint64_t v) {
+    w.counter(std::string("loop_") + name,
+              std::string("the real-time loop's ") + name + " counter (docs/control.md)",
+              static_cast<double>(v));
+  });
+  const TransportCounters transport = d.transport->counters();
+  transport.visit([&](const char* name, std::uint64_t v) {
+    w.counter(std::string("can_") + name,
+              std::string("the CAN transport's ") + name + " counter (docs/control.md)",
+              static_cast<double>(v));
+  });
+  d.loop->classifier().counters().visit([&](const char* name, std::uint64_t v) {
+    w.counter(std::string("encoder_frames_") + name,
+              std::string("encoder frames classified ") + name, static_cast<double>(v));
+  });
+  w.counter("learning_samples_consumed", "samples the learning thread consumed",
+            static_cast<double>(d.worker->consumed().load(std::memory_order_relaxed)));
+  w.counter("learning_ring_overflows", "samples lost to a full learning ring",
+            static_cast<double>(d.ring->overflows()));
+  w.counter("theta_publications", "θ publications of the learning thread to the loop",
+            static_cast<double>(d.theta->publications()));
+  w.gauge("learning_diverged", "1 when the learner diverged", d.worker->diverged() ? 1.0 : 0.0);
+  w.counter("safety_trips", "safety trips (a fault latched)",
+            static_cast<double>(s.safety_trips.load(std::memory_order_acquire)));
+  w.gauge("safe_state", "1 while a fault is latched",
+          s.safe_state.load(std::memory_order_relaxed) ? 1.0 : 0.0);
+  const auto cause = static_cast<SafetyCause>(s.safety_cause.load(std::memory_order_relaxed));
+  w.gauge("safety_last_cause", "the last trip's cause (value 1)", 1.0,
+          {{"cause", std::string(safety_cause_name(cause))}});
+  const MachineState state = machine_state(s);
+#define STAGECTL_X(name, json)                                      \
+  w.gauge("machine_state", "the loop's machine state (1: current)", \
+          state == MachineState::name ? 1.0 : 0.0, {{"state", std::string(json)}});
+  STAGECTL_MACHINE_STATES(STAGECTL_X)
+#undef STAGECTL_X
+  const auto link = static_cast<LinkState>(s.link_state.load(std::memory_order_relaxed));
+  w.gauge("can_link_state", "the CAN link's state (value 1)", 1.0,
+          {{"state", std::string(link_state_name(link))}});
+  w.gauge("running", "1 while the loop runs", s.running.load() ? 1.0 : 0.0);
+  w.gauge("cycle", "the last servo cycle k",
+          static_cast<double>(s.last_cycle.load(std::memory_order_relaxed)));
+  const ControllerConfig& config = d.options.config;
+  if (config.loop.clock == LoopParams::Clock::kTimer &&
+      config.loop.clock_sync == LoopParams::ClockSync::kPll) {
+    const auto pll = static_cast<PllState>(s.pll_state.load(std::memory_order_relaxed));
+    w.gauge("pll_locked", "1 while the clock PLL is locked to the drive",
+            pll == PllState::kLocked ? 1.0 : 0.0);
+    w.gauge("pll_phase_error_seconds", "the clock PLL's last phase error",
+            1e-9 * static_cast<double>(s.pll_phase_error_ns.load(std::memory_order_relaxed)));
+    w.gauge("pll_period_ppm", "the clock PLL's period estimate against the host [ppm]",
+            s.pll_period_ppm.load(std::memory_order_relaxed));
+  }
+  for (const HistogramReport& h : s.histograms()) {
+    const auto [name, scale] = exported_name(h.name);
+    w.summary(name, "the loop's " + h.name + " histogram (docs/control.md)", h.summary, scale);
+  }
+  return w.text();
+}
+
+}  // namespace stagectl

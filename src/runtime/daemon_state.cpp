@@ -1,0 +1,365 @@
+// The persisted θ (daemon_state.hpp, docs/state.md).
+
+#include "daemon_state.hpp"
+
+#include <spdlog/spdlog.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <ctime>
+#include <filesystem>
+#include <thread>
+
+#include "stagectl/io/summary_json.hpp"
+#include "stagectl/os/atomic_file.hpp"
+
+namespace stagectl {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// How long an operator request waits for the learning thread to take it (it looks at every
+// drain, at most its idle sleep of 0.1 ms apart, so this only covers a stalled thread).
+constexpr auto kRequestWait = std::chrono::seconds(2);
+
+std::string utc_stamp(const char* format) {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[64];
+  std::strftime(buf, sizeof buf, format, &tm);
+  return buf;
+}
+
+std::string theta_text(const Theta& theta) {
+  std::string out = "{";
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    out += (i ? ", " : "") + std::string(kBasisNames[i]) + ": " + shortest_double(theta[i]);
+  }
+  return out + "}";
+}
+
+bool same_bits(const Theta& a, const Theta& b) {
+  return std::memcmp(a.data(), b.data(), sizeof(Theta)) == 0;
+}
+
+}  // namespace
+
+DaemonState::DaemonState(Daemon& daemon, Daemon::Impl& impl) : daemon_(daemon), d_(impl) {
+  fingerprint_ = theta_fingerprint(d_.options.config);
+  load();
+}
+
+DaemonState::~DaemonState() = default;
+
+// From the session's plan, fixed at construction: the learner itself belongs to the learning
+// thread, which replaces it on reset-learning (reading it here would race with that).
+bool DaemonState::learning_on() const {
+  return d_.session && d_.session->plan().learning;
+}
+
+void DaemonState::load() {
+  const ControllerConfig& config = d_.options.config;
+  const std::string dir = d_.options.state_dir.value_or(config.state_dir);
+  if (dir.empty()) {
+    report_.disabled = "state_dir is empty";
+    spdlog::info("learned state: state_dir is empty: θ is not persisted");
+    return;
+  }
+  if (!config.learning.enabled) {
+    // Nothing is learned, so nothing is loaded or saved: feedforward.theta applies as written.
+    report_.disabled = "learning.enabled is false";
+    spdlog::info("learned state: learning is off: feedforward.theta applies, {} is not used", dir);
+    return;
+  }
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) {
+    fs::create_directories(dir, ec);
+    if (ec) {
+      report_.disabled = "cannot create state_dir " + dir + ": " + ec.message();
+      spdlog::warn(
+          "learned state: cannot create state_dir {} ({}): θ is NOT persisted in this run; set "
+          "state_dir to a folder this user may write (the service unit's StateDirectory)",
+          dir, ec.message());
+      return;
+    }
+    spdlog::info("learned state: created state_dir {}", dir);
+  }
+  if (::access(dir.c_str(), W_OK | X_OK) != 0) {
+    const int error = errno;
+    report_.disabled = "state_dir " + dir + " is not writable: " + std::strerror(error);
+    spdlog::warn(
+        "learned state: state_dir {} is not writable ({}): θ is NOT persisted in this run; set "
+        "state_dir to a folder this user may write (the service unit's StateDirectory)",
+        dir, std::strerror(error));
+    return;
+  }
+  file_ = (fs::path(dir) / std::string(kThetaFileName)).string();
+  report_.file = file_;
+  const ThetaLoad loaded = load_theta_file(file_, config);
+  if (loaded.outcome == ThetaLoad::Outcome::kMissing) {
+    spdlog::info("learned state: no learned state in {}, starting from feedforward.theta {}", file_,
+                 theta_text(config.feedforward.theta));
+    return;
+  }
+  if (loaded.outcome == ThetaLoad::Outcome::kLoaded) {
+    const ThetaRecord& record = *loaded.record;
+    initial_theta_ = loaded.theta;
+    report_.loaded_from = file_;
+    last_saved_ = initial_theta_;
+    last_saved_utc_ = record.saved_utc;
+    spdlog::info("learned state: loaded θ {} from {} (saved {} at cycle {} by {}, from {})",
+                 theta_text(*initial_theta_), file_, record.saved_utc, record.cycle,
+                 record.saved_by, record.config_source);
+    return;
+  }
+  report_.refused = loaded.refused;
+  if (loaded.moved_aside_to.empty()) {
+    // It stays where it is, so the run must not write over it: no saves in this run.
+    report_.disabled = "the refused file could not be moved aside: " + loaded.move_error;
+    spdlog::error(
+        "learned state: {} refused ({}); it could not be moved aside ({}), so θ is NOT "
+        "persisted in this run; starting from feedforward.theta",
+        file_, loaded.refused, loaded.move_error);
+    file_.clear();
+    return;
+  }
+  report_.moved_aside_to = loaded.moved_aside_to;
+  spdlog::error(
+      "learned state: {} refused: {}; moved aside to {}; starting from feedforward.theta {}", file_,
+      loaded.refused, loaded.moved_aside_to, theta_text(config.feedforward.theta));
+}
+
+void DaemonState::begin() {
+  if (d_.emulator_runner) {
+    const ControllerConfig& c = d_.options.config;
+    theta_optimal_ = theta_optimal(*d_.options.plant, c.feedforward.mass, c.feedforward.damping,
+                                   c.loop.sample_time());
+  }
+  const double interval = d_.options.config.learning_state.save_interval_s;
+  next_save_ = std::chrono::steady_clock::now() +
+               std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                   std::chrono::duration<double>(interval));
+  running_.store(true, std::memory_order_release);
+}
+
+void DaemonState::tick(std::chrono::steady_clock::time_point now) {
+  const double interval = d_.options.config.learning_state.save_interval_s;
+  if (file_.empty() || interval <= 0.0 || !learning_on() || now < next_save_) return;
+  next_save_ = now + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                         std::chrono::duration<double>(interval));
+  const LearningSnapshot snap = d_.worker->snapshot();
+  {
+    // An unchanged θ is not written again (months of a held θ would be needless writes).
+    const std::lock_guard<std::mutex> lock(save_mutex_);
+    if (last_saved_ && same_bits(*last_saved_, snap.learner)) return;
+    if (!last_saved_ && same_bits(d_.session->plan().theta_initial, snap.learner)) return;
+  }
+  std::string error;
+  save("interval", snap.learner, snap.cycle, error);
+}
+
+void DaemonState::end(DaemonSummary& summary) {
+  running_.store(false, std::memory_order_release);
+  if (!file_.empty() && learning_on()) {
+    // Every thread has stopped: the learner's final θ, read directly. After a learning fault
+    // the learner may have stopped mid-step: the last θ published is the one to keep then.
+    const SessionLearning& learning = d_.session->learning();
+    const Theta theta = d_.worker->faulted() ? learning.published() : learning.learner_theta();
+    std::string error;
+    save("stop", theta, summary.last_cycle, error);
+  }
+  const std::lock_guard<std::mutex> lock(save_mutex_);
+  summary.state = report_;
+}
+
+bool DaemonState::save(const char* by, const Theta& theta, std::int64_t cycle, std::string& error) {
+  const std::lock_guard<std::mutex> lock(save_mutex_);
+  if (file_.empty()) {
+    error = "θ is not persisted: " + report_.disabled;
+    return false;
+  }
+  ThetaRecord r;
+  r.theta = theta;
+  r.cycle = cycle;
+  r.run_time_s = static_cast<double>(cycle + 1) * d_.options.config.loop.sample_time();
+  r.saved_utc = utc_stamp("%Y-%m-%dT%H:%M:%SZ");
+  r.saved_by = by;
+  r.config_source = d_.options.config.source;
+  r.fingerprint = fingerprint_;
+  try {
+    write_file_atomic(file_, format_theta_file(r));
+  } catch (const std::exception& e) {
+    error = std::string("cannot save θ to ") + file_ + ": " + e.what();
+    report_.save_error = error;
+    spdlog::error("learned state: {}", error);
+    return false;
+  }
+  last_saved_ = theta;
+  last_saved_utc_ = r.saved_utc;
+  report_.saved_to = file_;
+  ++report_.saves;
+  spdlog::info("learned state: saved θ {} to {} ({}, cycle {})", theta_text(theta), file_, by,
+               cycle);
+  return true;
+}
+
+std::string DaemonState::learner_unavailable() const {
+  if (!learning_on()) return "learning is off (learning.enabled: false): there is no learner";
+  if (auto fault = d_.worker->fault()) {
+    return "learning stopped after a fault (" + *fault + "); restart the daemon";
+  }
+  return {};
+}
+
+ControlOutcome DaemonState::save_now() {
+  if (!learning_on()) {
+    return ControlOutcome::failure(
+        "learning is off (learning.enabled: false): there is no learned θ to save");
+  }
+  const LearningSnapshot snap = d_.worker->snapshot();
+  std::string error;
+  if (!save("save", snap.learner, snap.cycle, error)) return ControlOutcome::failure(error);
+  ControlOutcome o;
+  o.data["path"] = file_;
+  o.data["cycle"] = snap.cycle;
+  put_theta_json(o.data, "theta", snap.learner);
+  return o;
+}
+
+ControlOutcome DaemonState::params(bool as_yaml) const {
+  const ControllerConfig& config = d_.options.config;
+  const LearningSnapshot snap = d_.worker->snapshot();
+  ControlOutcome o;
+  put_theta_json(o.data, "theta", snap.published);
+  put_theta_json(o.data, "theta_learner", snap.learner);
+  put_theta_json(o.data, "theta_initial", d_.session->plan().theta_initial);
+  put_theta_json(o.data, "theta_config", config.feedforward.theta);
+  if (theta_optimal_) {
+    put_theta_json(o.data, "theta_optimal", *theta_optimal_);
+  } else {
+    o.data["theta_optimal"] = nullptr;  // known only for the embedded emulator's plant model
+  }
+  o.data["learner"] = {{"learning", snap.learning},
+                       {"frozen", snap.status.frozen},
+                       {"held", snap.held},
+                       {"safe_state_freeze", snap.frozen_external},
+                       {"last_event", std::string(learner_event_name(snap.status.last_event))},
+                       {"samples", snap.status.samples},
+                       {"updates", snap.status.updates},
+                       {"window_restarts", snap.status.window_restarts},
+                       {"resets", snap.resets},
+                       {"cycle", snap.cycle},
+                       {"fault", d_.worker->fault() ? nlohmann::ordered_json(*d_.worker->fault())
+                                                    : nlohmann::ordered_json()}};
+  {
+    const std::lock_guard<std::mutex> lock(save_mutex_);
+    o.data["state"] = {
+        {"file", file_.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(file_)},
+        {"loaded_from", report_.loaded_from.empty() ? nlohmann::ordered_json()
+                                                    : nlohmann::ordered_json(report_.loaded_from)},
+        {"last_saved_utc", last_saved_utc_.empty() ? nlohmann::ordered_json()
+                                                   : nlohmann::ordered_json(last_saved_utc_)}};
+  }
+  if (as_yaml) {
+    const std::string comment =
+        "learned θ from stagectld (the learner's at cycle " + std::to_string(snap.cycle) + ", " +
+        utc_stamp("%Y-%m-%dT%H:%M:%SZ") + "; configuration " + config.source +
+        ").\nReplace feedforward.theta in the configuration with it.";
+    o.data["yaml"] = theta_yaml_snippet(snap.learner, comment);
+  }
+  return o;
+}
+
+ControlOutcome DaemonState::reset_learning() {
+  if (std::string why = learner_unavailable(); !why.empty()) return ControlOutcome::failure(why);
+  // Back to the configuration's θ, not to the loaded one: a reset is how a learned θ that went
+  // wrong is dropped without touching files (the next save then records the reset θ).
+  const Theta theta = d_.options.config.feedforward.theta;
+  std::unique_ptr<Learner> fresh;
+  try {
+    fresh = d_.session->learning().make_learner(theta);
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(std::string("cannot build a fresh learner: ") + e.what());
+  }
+  const std::lock_guard<std::mutex> lock(request_mutex_);
+  const std::uint64_t before = d_.worker->resets_handled();
+  d_.worker->request_reset(std::move(fresh));
+  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
+  bool done = false;
+  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
+    if ((done = d_.worker->resets_handled() > before)) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ControlOutcome o;
+  o.data["reset"] = done;
+  o.data["message"] = done ? "learning restarted from feedforward.theta on a fresh window; the "
+                             "loop applies it from its next cycle"
+                           : "requested; the learning thread takes it at its next step";
+  put_theta_json(o.data, "theta", theta);
+  spdlog::info("learned state: reset-learning: θ back to feedforward.theta {} ({})",
+               theta_text(theta), done ? "done" : "pending");
+  return o;
+}
+
+ControlOutcome DaemonState::freeze_learning() {
+  if (std::string why = learner_unavailable(); !why.empty()) return ControlOutcome::failure(why);
+  const std::lock_guard<std::mutex> lock(request_mutex_);
+  const LearningSnapshot before = d_.worker->snapshot();
+  ControlOutcome o;
+  if (before.held) {
+    o.data["frozen"] = true;
+    o.data["message"] = "learning was frozen already; reset-learning or a restart ends it";
+    put_theta_json(o.data, "theta", before.published);
+    return o;
+  }
+  d_.worker->request_hold();
+  const std::uint64_t ticket = d_.worker->holds_requested();
+  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
+  bool done = false;
+  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
+    if ((done = d_.worker->holds_handled() >= ticket)) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  const LearningSnapshot after = d_.worker->snapshot();
+  o.data["frozen"] = done;
+  o.data["message"] = done ? "learning frozen: θ held (reset-learning or a restart ends it)"
+                           : "requested; the learning thread takes it at its next step";
+  put_theta_json(o.data, "theta", after.published);
+  spdlog::info("learned state: freeze-learning: θ held at {} ({})", theta_text(after.published),
+               done ? "done" : "pending");
+  return o;
+}
+
+ControlOutcome Daemon::save_state() {
+  try {
+    return impl_->state->save_now();
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
+ControlOutcome Daemon::params(bool as_yaml) const {
+  try {
+    return impl_->state->params(as_yaml);
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
+ControlOutcome Daemon::reset_learning() {
+  try {
+    return impl_->state->reset_learning();
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
+ControlOutcome Daemon::freeze_learning() {
+  try {
+    return impl_->state->freeze_learning();
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
+
+}  // namespace stagectl

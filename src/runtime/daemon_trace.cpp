@@ -1,0 +1,237 @@
+#include "daemon_trace.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+
+#include "stagectl/os/atomic_file.hpp"
+
+namespace stagectl {
+
+namespace {
+
+// The writer's period: at 10 kHz and decimation 1 a 5 ms drain takes 50 samples, far from the
+// ring's 2^15 (3 s at full rate), so the ring overflows only when the file system stalls.
+constexpr auto kWriterPeriod = std::chrono::milliseconds(5);
+
+void append_number(std::string& out, double value) {
+  char buf[32];
+  // %.12g: what std::ostream with precision(12) writes (`stagectl sim --trace`); "nan" alike.
+  const int n = std::snprintf(buf, sizeof buf, "%.12g", value);
+  out.append(buf, static_cast<std::size_t>(n > 0 ? n : 0));
+}
+
+std::string utc_stamp() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t secs = std::chrono::system_clock::to_time_t(now);
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
+  std::tm tm{};
+  gmtime_r(&secs, &tm);
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%04d%02d%02dT%02d%02d%02d.%03dZ", tm.tm_year + 1900,
+                tm.tm_mon + 1, tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>(ms));
+  return buf;
+}
+
+std::string trigger_label(const TraceCaptureInfo& info) {
+  if (info.trigger == TraceTrigger::kFault) {
+    return "fault-" + std::string(safety_cause_name(info.cause));
+  }
+  return "command";
+}
+
+}  // namespace
+
+std::string trace_csv_header() {
+  std::string h = "t,r,y,e,u,u_ff";
+  for (const auto name : kBasisNames) h += ",theta_" + std::string(name);
+  return h + ",k,state,fault\n";
+}
+
+void append_trace_row(std::string& out, const TraceSample& s) {
+  for (const double v : {s.t, s.r, s.y, s.e, s.u, s.u_ff}) {
+    append_number(out, v);
+    out += ',';
+  }
+  for (const double v : s.theta) {
+    append_number(out, v);
+    out += ',';
+  }
+  out += std::to_string(s.k);
+  out += ',';
+  out += machine_state_name(s.state);
+  out += ',';
+  out += safety_cause_name(s.fault);
+  out += '\n';
+}
+
+DaemonTrace::DaemonTrace(Daemon::Impl& impl)
+    : d_(impl), tap_(std::make_unique<TraceTap>(trace_tap_settings(impl.options.config))) {
+  d_.loop->set_trace_tap(tap_.get());
+}
+
+DaemonTrace::~DaemonTrace() {
+  writer_stop_.store(true, std::memory_order_relaxed);
+  if (writer_.joinable()) writer_.join();
+}
+
+void DaemonTrace::begin() {
+  writer_ = std::thread([this] { writer_loop(); });
+}
+
+void DaemonTrace::tick(std::chrono::steady_clock::time_point) {}
+
+void DaemonTrace::writer_loop() {
+  while (!writer_stop_.load(std::memory_order_relaxed)) {
+    std::this_thread::sleep_for(kWriterPeriod);
+    const std::lock_guard<std::mutex> lock(mutex_);
+    drain_locked();
+    if (tap_->capture_ready()) write_capture_locked();
+  }
+}
+
+void DaemonTrace::end(DaemonSummary&) {
+  writer_stop_.store(true, std::memory_order_relaxed);
+  if (writer_.joinable()) writer_.join();
+  const std::lock_guard<std::mutex> lock(mutex_);
+  loop_ended_ = true;
+  drain_locked();
+  if (active_) {
+    // The run is over: everything the loop recorded is in the file; trace stop still closes
+    // it and reports.
+    file_.flush();
+    spdlog::info("trace: the loop ended; {} rows in {}", rows_, path_);
+  }
+  // A capture the loop could not complete (the run ended first) is written as far as it got.
+  write_capture_locked();
+}
+
+void DaemonTrace::drain_locked() {
+  TraceSample s;
+  buffer_.clear();
+  while (tap_->pop(s)) {
+    if (!active_ || s.epoch != epoch_) continue;  // a stopped stream's last sample
+    append_trace_row(buffer_, s);
+    ++rows_;
+    if (first_k_ < 0) first_k_ = s.k;
+    last_k_ = s.k;
+  }
+  if (active_ && !buffer_.empty())
+    file_.write(buffer_.data(), static_cast<std::streamsize>(buffer_.size()));
+}
+
+std::string DaemonTrace::capture_directory_locked() const {
+  if (active_) {
+    const std::filesystem::path parent = std::filesystem::path(path_).parent_path();
+    return parent.empty() ? std::string(".") : parent.string();
+  }
+  return d_.options.state_dir.value_or(d_.options.config.state_dir);
+}
+
+void DaemonTrace::write_capture_locked() {
+  const TraceCaptureInfo info = tap_->read_capture(capture_scratch_);
+  if (info.trigger == TraceTrigger::kNone) return;
+  const std::string dir = capture_directory_locked();
+  const std::string path = dir + "/trace-capture-" + trigger_label(info) + "-" + utc_stamp() +
+                           "-k" + std::to_string(info.trigger_k) + ".csv";
+  std::string text = trace_csv_header();
+  text.reserve(text.size() + capture_scratch_.size() * 200);
+  for (const TraceSample& s : capture_scratch_) append_trace_row(text, s);
+  try {
+    std::error_code ec;
+    std::filesystem::create_directories(dir, ec);
+    write_file_atomic(path, text);
+    captures_.push_back(path);
+    all_captures_.push_back(path);
+    spdlog::info("trace capture ({}): {} cycles before and {} from cycle {}{} written to {}",
+                 trigger_label(info), info.pre, info.post, info.trigger_k,
+                 info.complete ? "" : " (the loop ended first)", path);
+  } catch (const std::exception& e) {
+    spdlog::error("trace capture ({}) at cycle {}: {}", trigger_label(info), info.trigger_k,
+                  e.what());
+  }
+  tap_->rearm();
+}
+
+ControlOutcome DaemonTrace::start(const std::string& path, int decimate) {
+  if (path.empty()) return ControlOutcome::failure("trace start: a file is required");
+  if (decimate < 1) {
+    return ControlOutcome::failure("trace start: --decimate must be a whole number ≥ 1, got " +
+                                   std::to_string(decimate));
+  }
+  const std::lock_guard<std::mutex> lock(mutex_);
+  if (active_) {
+    return ControlOutcome::failure("trace start: a trace is already running into '" + path_ +
+                                   "'; stop it first (trace stop)");
+  }
+  if (loop_ended_) return ControlOutcome::failure("trace start: the loop has ended");
+  drain_locked();  // nothing of an earlier stream stays in the ring
+  file_ = std::ofstream(path, std::ios::out | std::ios::trunc);
+  if (!file_) {
+    return ControlOutcome::failure("trace start: cannot write '" + path + "'");
+  }
+  file_ << trace_csv_header();
+  path_ = path;
+  decimate_ = decimate;
+  rows_ = 0;
+  first_k_ = last_k_ = -1;
+  captures_.clear();
+  overflow_base_ = tap_->overflows();
+  epoch_ = tap_->start_stream(decimate);
+  active_ = true;
+  const double rate = d_.options.config.loop.rate_hz / decimate;
+  ControlOutcome o;
+  o.data = {{"file", path}, {"decimate", decimate}, {"rate_hz", rate}};
+  return o;
+}
+
+ControlOutcome DaemonTrace::stop() {
+  const std::lock_guard<std::mutex> lock(mutex_);
+  if (!active_) return ControlOutcome::failure("trace stop: no trace is running");
+  tap_->stop_stream();
+  drain_locked();
+  file_.flush();
+  const bool good = static_cast<bool>(file_);
+  file_.close();
+  active_ = false;
+  ControlOutcome o;
+  if (!good) return ControlOutcome::failure("trace stop: writing '" + path_ + "' failed");
+  o.data = {{"file", path_},
+            {"rows", rows_},
+            {"dropped", tap_->overflows() - overflow_base_},
+            {"decimate", decimate_},
+            {"first_k", first_k_},
+            {"last_k", last_k_},
+            {"captures", captures_}};
+  return o;
+}
+
+ControlOutcome DaemonTrace::trigger() {
+  tap_->request_trigger();
+  ControlOutcome o;
+  const TraceTapSettings& s = tap_->settings();
+  std::string dir;
+  {
+    const std::lock_guard<std::mutex> lock(mutex_);
+    dir = capture_directory_locked();
+  }
+  o.data = {{"pre_trigger_s", static_cast<double>(s.pre_samples) * s.sample_time},
+            {"post_trigger_s", static_cast<double>(s.post_samples) * s.sample_time},
+            {"directory", dir}};
+  return o;
+}
+
+ControlOutcome Daemon::trace_start(const std::string& path, int decimate) {
+  return impl_->trace->start(path, decimate);
+}
+ControlOutcome Daemon::trace_stop() {
+  return impl_->trace->stop();
+}
+ControlOutcome Daemon::trace_trigger() {
+  return impl_->trace->trigger();
+}
+
+}  // namespace stagectl

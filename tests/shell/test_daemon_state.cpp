@@ -1,0 +1,250 @@
+// The daemon's persisted θ end to end, in-process (virtual bus, lockstep, the three-body short
+// profile): a run that learns and is stopped by the stop flag (SIGTERM's path) saves the
+// learner's final θ; a restart on the same state_dir starts the loop and the learner from it,
+// bit for bit; a configuration whose θ means something else refuses the file (moved aside);
+// saves at the interval and on request; freeze-learning holds θ, reset-learning drops it.
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <thread>
+
+#include "stagectl/io/theta_store.hpp"
+#include "stagectl/os/atomic_file.hpp"
+#include "stagectl/runtime/daemon.hpp"
+#include "support/daemon_fixture.hpp"
+
+namespace stagectl {
+namespace {
+
+namespace fs = std::filesystem;
+
+bool same_bits(const Theta& a, const Theta& b) {
+  return std::memcmp(a.data(), b.data(), sizeof(Theta)) == 0;
+}
+
+Theta theta_of(const nlohmann::ordered_json& j) {
+  Theta t{};
+  for (std::size_t i = 0; i < kBasisCount; ++i) t[i] = j.at(std::string(kBasisNames[i]));
+  return t;
+}
+
+class TempDir {
+ public:
+  TempDir() {
+    char tmpl[] = "/tmp/stagectl-state-XXXXXX";
+    path_ = ::mkdtemp(tmpl);
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+DaemonOptions options_in(const std::string& dir) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.profile = test::short_profile();
+  o.state_dir = dir;
+  return o;
+}
+
+// Runs until the loop has closed `cycles` cycles, calling `during` (if any) from this thread
+// meanwhile, then sets the stop flag: the path SIGTERM takes in stagectld.
+DaemonSummary run_and_stop(Daemon& daemon, std::int64_t cycles,
+                           const std::function<void()>& during = {}) {
+  std::atomic<bool> stop{false};
+  std::thread stopper([&] {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (daemon.loop_stats().last_cycle.load() < cycles &&
+           std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    if (during) during();
+    stop.store(true);
+  });
+  DaemonSummary s = daemon.run(stop);
+  stopper.join();
+  return s;
+}
+
+TEST(DaemonState, StopThenRestartResumesWithTheSameThetaBitForBit) {
+  TempDir dir;
+  const std::string file = dir.path() + "/theta.json";
+  DaemonSummary first;
+  {
+    Daemon daemon(options_in(dir.path()));
+    first = run_and_stop(daemon, 8000);
+  }
+  EXPECT_EQ(first.stop_reason, "stopped");
+  EXPECT_TRUE(first.state.loaded_from.empty());
+  EXPECT_EQ(first.state.saved_to, file);
+  // Learning moved θ away from the configuration's zeros (otherwise this proves nothing).
+  ASSERT_FALSE(same_bits(first.theta_learner, first.theta_initial));
+  const ThetaRecord saved = parse_theta_file(read_file(file));
+  EXPECT_TRUE(same_bits(saved.theta, first.theta_learner));
+  EXPECT_EQ(saved.cycle, first.last_cycle);
+  EXPECT_EQ(saved.saved_by, "stop");
+
+  // The restart: the loop's θ (the publication it reads before any learning, params' "theta")
+  // and the learner's are the saved θ, before the loop has run a cycle.
+  DaemonOptions o = options_in(dir.path());
+  Daemon daemon(o);
+  const ControlOutcome before = daemon.params(false);
+  ASSERT_TRUE(before.ok) << before.error;
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta"]), first.theta_learner));
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta_learner"]), first.theta_learner));
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta_initial"]), first.theta_learner));
+  EXPECT_EQ(before.data["state"]["loaded_from"], file);
+  const DaemonSummary second = run_and_stop(daemon, 500);
+  EXPECT_TRUE(same_bits(second.theta_initial, first.theta_learner));
+  EXPECT_EQ(second.state.loaded_from, file);
+  EXPECT_TRUE(second.state.refused.empty()) << second.state.refused;
+  // The JSON summary says it too.
+  const auto j = nlohmann::json::parse(daemon_summary_json(second, o.config));
+  EXPECT_EQ(j["state"]["loaded_from"], file);
+  EXPECT_EQ(j["state"]["saved_to"], file);
+  EXPECT_TRUE(j["state"]["refused"].is_null());
+}
+
+TEST(DaemonState, AMismatchedConfigurationRefusesTheFileAndMovesItAside) {
+  TempDir dir;
+  const std::string file = dir.path() + "/theta.json";
+  {
+    Daemon daemon(options_in(dir.path()));
+    run_and_stop(daemon, 3000);
+  }
+  ASSERT_TRUE(fs::exists(file));
+  const std::string saved_bytes = read_file(file);
+  DaemonOptions o = options_in(dir.path());
+  o.config.feedforward.mass = 4.0;  // θa* = m − m̂: another m̂, another θ
+  Daemon daemon(o);
+  const ControlOutcome p = daemon.params(false);
+  ASSERT_TRUE(p.ok) << p.error;
+  EXPECT_TRUE(same_bits(theta_of(p.data["theta_initial"]), o.config.feedforward.theta));
+  EXPECT_TRUE(p.data["state"]["loaded_from"].is_null());
+  EXPECT_FALSE(fs::exists(file));
+  std::string aside;
+  for (const auto& e : fs::directory_iterator(dir.path())) {
+    if (e.path().filename().string().rfind("theta.json.rejected-", 0) == 0) aside = e.path();
+  }
+  ASSERT_FALSE(aside.empty());
+  EXPECT_EQ(read_file(aside), saved_bytes);
+  const DaemonSummary s = run_and_stop(daemon, 300);
+  EXPECT_NE(s.state.refused.find("feedforward.mass is 4.08 in the file, 4.0 in the configuration"),
+            std::string::npos)
+      << s.state.refused;
+  EXPECT_EQ(s.state.moved_aside_to, aside);
+  EXPECT_TRUE(same_bits(s.theta_initial, o.config.feedforward.theta));
+  // The run saved its own θ, under the new fingerprint; the rejected file is still there.
+  EXPECT_EQ(check_theta_file(read_file(file), o.config).refusal, "");
+  EXPECT_TRUE(fs::exists(aside));
+}
+
+TEST(DaemonState, SavesAtTheIntervalAndOnRequest) {
+  TempDir dir;
+  DaemonOptions o = options_in(dir.path());
+  o.config.learning_state.save_interval_s = 0.02;
+  Daemon daemon(o);
+  ControlOutcome requested;
+  const DaemonSummary s = run_and_stop(daemon, 6000, [&] { requested = daemon.save_state(); });
+  ASSERT_TRUE(requested.ok) << requested.error;
+  EXPECT_EQ(requested.data["path"], dir.path() + "/theta.json");
+  // interval saves (the lockstep run is slower than 20 ms; θ changes between them), the
+  // requested one and the one at the stop.
+  EXPECT_GE(s.state.saves, 3u);
+  EXPECT_TRUE(s.state.save_error.empty()) << s.state.save_error;
+}
+
+TEST(DaemonState, LearningOffPersistsNothing) {
+  TempDir dir;
+  DaemonOptions o = options_in(dir.path());
+  o.config.learning.enabled = false;
+  Daemon daemon(o);
+  EXPECT_FALSE(daemon.save_state().ok);
+  EXPECT_FALSE(daemon.reset_learning().ok);
+  EXPECT_FALSE(daemon.freeze_learning().ok);
+  const DaemonSummary s = run_and_stop(daemon, 300);
+  EXPECT_EQ(s.state.saves, 0u);
+  EXPECT_FALSE(s.state.disabled.empty());
+  EXPECT_TRUE(fs::is_empty(dir.path()));
+}
+
+TEST(DaemonState, AnUnwritableStateDirIsAWarningNotAFailure) {
+  DaemonOptions o = options_in("/proc/stagectl-no-such-dir");
+  Daemon daemon(o);
+  const ControlOutcome saved = daemon.save_state();
+  EXPECT_FALSE(saved.ok);
+  EXPECT_NE(saved.error.find("not persisted"), std::string::npos) << saved.error;
+  const DaemonSummary s = run_and_stop(daemon, 300);
+  EXPECT_NE(s.state.disabled.find("/proc/stagectl-no-such-dir"), std::string::npos)
+      << s.state.disabled;
+}
+
+TEST(DaemonState, FreezeHoldsThetaAndResetReturnsToTheConfiguration) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.profile = test::short_profile();
+  o.pace_emulator_by_learner = true;  // the loop never runs far ahead of the learner
+  Daemon daemon(o);
+  ControlOutcome frozen, frozen_again, reset, after_hold, after_reset;
+  Theta held{};
+  const DaemonSummary s = run_and_stop(daemon, 6000, [&] {
+    frozen = daemon.freeze_learning();
+    frozen_again = daemon.freeze_learning();
+    held = theta_of(frozen.data["theta"]);
+    // Several publication periods and moves later θ is still the held one, bit for bit.
+    const std::int64_t k = daemon.loop_stats().last_cycle.load();
+    while (daemon.loop_stats().last_cycle.load() < k + 3000) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    after_hold = daemon.params(false);
+    reset = daemon.reset_learning();
+    after_reset = daemon.params(false);
+  });
+  ASSERT_TRUE(frozen.ok) << frozen.error;
+  EXPECT_EQ(frozen.data["frozen"], true);
+  EXPECT_NE(frozen_again.data["message"].get<std::string>().find("frozen already"),
+            std::string::npos);
+  ASSERT_FALSE(same_bits(held, o.config.feedforward.theta));  // something was learned first
+  EXPECT_TRUE(same_bits(theta_of(after_hold.data["theta"]), held));
+  EXPECT_TRUE(same_bits(theta_of(after_hold.data["theta_learner"]), held));
+  EXPECT_EQ(after_hold.data["learner"]["held"], true);
+  ASSERT_TRUE(reset.ok) << reset.error;
+  EXPECT_EQ(reset.data["reset"], true);
+  // The fresh learner starts at the configuration's θ and learns again (no hold), on a fresh
+  // window: within its hold-off θ is the configuration's still, and far from the held one.
+  EXPECT_EQ(after_reset.data["learner"]["held"], false);
+  EXPECT_EQ(after_reset.data["learner"]["resets"], 1);
+  const Theta now = theta_of(after_reset.data["theta_learner"]);
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    EXPECT_LE(std::fabs(now[i] - o.config.feedforward.theta[i]),
+              0.5 * std::fabs(held[i] - o.config.feedforward.theta[i]))
+        << kBasisNames[i];
+  }
+  EXPECT_FALSE(s.learner_status.frozen);
+}
+
+TEST(DaemonState, ParamsYamlIsASnippetOfFeedforwardTheta) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.profile = test::short_profile();
+  Daemon daemon(o);
+  ControlOutcome p;
+  run_and_stop(daemon, 4000, [&] { p = daemon.params(true); });
+  ASSERT_TRUE(p.ok) << p.error;
+  const std::string yaml = p.data["yaml"];
+  EXPECT_NE(yaml.find("\nfeedforward:\n  theta: {velocity: "), std::string::npos) << yaml;
+  EXPECT_EQ(yaml.front(), '#');
+  EXPECT_FALSE(p.data["theta_optimal"].is_null());  // the emulator's plant model knows θ*
+  // The values are the learner's θ, in the spelling that reads back to the same doubles.
+  const std::string mine = theta_yaml_snippet(theta_of(p.data["theta_learner"]), "x");
+  EXPECT_EQ(yaml.substr(yaml.find("feedforward:")), mine.substr(mine.find("feedforward:")));
+}
+
+}  // namespace
+}  // namespace stagectl

@@ -1,0 +1,208 @@
+// Traces of the in-process daemon (virtual bus, lockstep, the drive paced by the learning
+// thread so that the run is `stagectl sim`'s to rounding): trace start/stop writes one row per
+// cycle whose k is a multiple of the decimation, with the values the simulator computes for
+// that cycle; a safety trip writes a capture file of exactly trace.pre_trigger_s before the
+// trip and trace.post_trigger_s from it on. Service errors are outcomes, not exceptions.
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "stagectl/protocol/scaling.hpp"
+#include "stagectl/runtime/daemon.hpp"
+#include "stagectl/runtime/rt_loop.hpp"
+#include "stagectl/sim/simulator.hpp"
+#include "support/daemon_fixture.hpp"
+
+namespace stagectl {
+namespace {
+
+using test::short_profile;
+using test::three_body_lockstep;
+
+struct Csv {
+  std::vector<std::string> header;
+  std::vector<std::vector<std::string>> rows;
+  std::size_t col(const std::string& name) const {
+    for (std::size_t i = 0; i < header.size(); ++i) {
+      if (header[i] == name) return i;
+    }
+    ADD_FAILURE() << "no column " << name;
+    return 0;
+  }
+  double num(std::size_t row, const std::string& name) const {
+    return std::stod(rows[row][col(name)]);
+  }
+};
+
+std::vector<std::string> split(const std::string& line) {
+  std::vector<std::string> out;
+  std::stringstream ss(line);
+  std::string cell;
+  while (std::getline(ss, cell, ',')) out.push_back(cell);
+  return out;
+}
+
+Csv read_csv(const std::string& path) {
+  Csv c;
+  std::ifstream in(path);
+  std::string line;
+  if (std::getline(in, line)) c.header = split(line);
+  while (std::getline(in, line)) c.rows.push_back(split(line));
+  return c;
+}
+
+std::filesystem::path scratch(const std::string& name) {
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("stagectl-test-trace-" + name + "-" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
+  constexpr int kDecimate = 7;
+  const auto dir = scratch("rows");
+  const std::string path = (dir / "trace.csv").string();
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  o.pace_emulator_by_learner = true;
+  o.state_dir = dir.string();
+  Daemon daemon(o);
+
+  EXPECT_FALSE(daemon.trace_stop().ok) << "no trace is running";
+  EXPECT_FALSE(daemon.trace_start(path, 0).ok) << "decimation below 1";
+  EXPECT_FALSE(daemon.trace_start((dir / "no/such/dir/t.csv").string(), 1).ok);
+  const ControlOutcome started = daemon.trace_start(path, kDecimate);
+  ASSERT_TRUE(started.ok) << started.error;
+  EXPECT_EQ(started.data.at("decimate"), kDecimate);
+  EXPECT_FALSE(daemon.trace_start(path, 1).ok) << "one trace at a time";
+
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+  const ControlOutcome stopped = daemon.trace_stop();
+  ASSERT_TRUE(stopped.ok) << stopped.error;
+  EXPECT_EQ(stopped.data.at("file"), path);
+  EXPECT_EQ(stopped.data.at("dropped"), 0u);
+
+  const Csv trace = read_csv(path);
+  const std::vector<std::string> sim_columns = {
+      "t",          "r",         "y", "e", "u", "u_ff", "theta_velocity", "theta_acceleration",
+      "theta_jerk", "theta_snap"};
+  ASSERT_GE(trace.header.size(), sim_columns.size() + 3);
+  for (std::size_t i = 0; i < sim_columns.size(); ++i) EXPECT_EQ(trace.header[i], sim_columns[i]);
+  EXPECT_EQ(trace.header[sim_columns.size()], "k");
+  EXPECT_EQ(trace.header[sim_columns.size() + 1], "state");
+  EXPECT_EQ(trace.header[sim_columns.size() + 2], "fault");
+  EXPECT_EQ(stopped.data.at("rows").get<std::size_t>(), trace.rows.size());
+  // Every cycle of the run, decimated: k = 0, 7, 14, ... up to the last cycle.
+  ASSERT_GT(trace.rows.size(), 1000u);
+  const auto last_k = static_cast<std::size_t>(d.last_cycle);
+  EXPECT_EQ(trace.rows.size(), last_k / kDecimate + 1);
+  for (std::size_t i = 0; i < trace.rows.size(); ++i) {
+    ASSERT_EQ(std::stoll(trace.rows[i][trace.col("k")]), static_cast<long long>(i) * kDecimate);
+  }
+  EXPECT_EQ(stopped.data.at("last_k").get<std::int64_t>(),
+            static_cast<std::int64_t>(trace.rows.size() - 1) * kDecimate);
+
+  // The simulator's rows for the same cycles: the set-point and θ to rounding, the measured
+  // position within one encoder count of the true one (the daemon traces what it measured),
+  // the force within half a force count (the frame's quantisation).
+  SimOptions so;
+  so.tail = o.tail_s;
+  std::vector<TraceRow> sim_rows;
+  so.trace = [&](const TraceRow& row) { sim_rows.push_back(row); };
+  simulate(o.config, *o.plant, *o.profile, so);
+  const FrameScaling scaling = rt_loop_settings(o.config).scaling;
+  const double count = 1.0 / scaling.counts_per_meter;
+  std::size_t compared = 0;
+  for (std::size_t i = 0; i < trace.rows.size(); ++i) {
+    const std::size_t k = i * kDecimate;
+    if (k >= sim_rows.size()) break;
+    const TraceRow& s = sim_rows[k];
+    ASSERT_EQ(trace.rows[i][trace.col("fault")], "none");
+    EXPECT_NEAR(trace.num(i, "t"), s.t, 1e-12);
+    EXPECT_NEAR(trace.num(i, "r"), s.r, 1e-12 + 1e-11 * std::fabs(s.r)) << "k " << k;
+    EXPECT_NEAR(trace.num(i, "y"), s.y, 1.01 * count) << "k " << k;
+    EXPECT_NEAR(trace.num(i, "e"), trace.num(i, "r") - trace.num(i, "y"), 1e-11);
+    // The daemon traces the force it decided, the simulator the one the frame carried.
+    EXPECT_NEAR(trace.num(i, "u"), s.u, 0.5 * scaling.newton_per_count + 1e-12 * std::fabs(s.u))
+        << "k " << k;
+    EXPECT_NEAR(trace.num(i, "u_ff"), s.u_ff, 1e-9 + 1e-9 * std::fabs(s.u_ff)) << "k " << k;
+    for (std::size_t j = 0; j < kBasisCount; ++j) {
+      const double theta = trace.num(i, "theta_" + std::string(kBasisNames[j]));
+      EXPECT_NEAR(theta, s.theta[j], 1e-9 * std::fabs(s.theta[j]) + 1e-300) << "k " << k;
+    }
+    ++compared;
+  }
+  EXPECT_GT(compared, 1000u);
+  // The moves are in it: the set-point is not constant.
+  double r_min = 1e9, r_max = -1e9;
+  for (std::size_t i = 0; i < compared; ++i) {
+    r_min = std::min(r_min, trace.num(i, "r"));
+    r_max = std::max(r_max, trace.num(i, "r"));
+  }
+  EXPECT_GT(r_max - r_min, 1e-3);
+  // The run ends disabled: the last rows are after the profile (stop hold, disabling).
+  EXPECT_NE(trace.rows.back()[trace.col("state")], "enabled");
+  std::filesystem::remove_all(dir);
+}
+
+TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
+  const auto dir = scratch("fault");
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  o.state_dir = dir.string();
+  constexpr std::int64_t kFaultCycle = 2000;
+  o.emulator_fault_after_cycles = kFaultCycle;
+  o.emulator_fault = EmulatorFault::kFaultBit;
+  // 100 cycles before the trip and 3 from it on: the run ends a few cycles after a category-0
+  // trip (once the drive confirms the disable).
+  o.config.trace.pre_trigger_s = 100.0 / o.config.loop.rate_hz;
+  o.config.trace.post_trigger_s = 3.0 / o.config.loop.rate_hz;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+  ASSERT_EQ(d.stop_reason, "fault");
+  ASSERT_EQ(d.safety_trip_cycle, kFaultCycle);
+
+  std::vector<std::filesystem::path> captures;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+    if (entry.path().filename().string().rfind("trace-capture-", 0) == 0) {
+      captures.push_back(entry.path());
+    }
+  }
+  ASSERT_EQ(captures.size(), 1u);
+  const std::string name = captures[0].filename().string();
+  EXPECT_NE(name.find("fault-drive_fault"), std::string::npos) << name;
+  EXPECT_NE(name.find("-k2000"), std::string::npos) << name;
+  const Csv c = read_csv(captures[0].string());
+  // 100 before the trip, then the trip's cycle and 2 after it, or as many as the run had (the
+  // capture is written as far as it got when the run ends first).
+  const auto post =
+      static_cast<std::size_t>(std::min<std::int64_t>(3, d.last_cycle - kFaultCycle + 1));
+  ASSERT_GE(post, 1u);
+  ASSERT_EQ(c.rows.size(), 100u + post);
+  for (std::size_t i = 0; i < c.rows.size(); ++i) {
+    EXPECT_EQ(std::stoll(c.rows[i][c.col("k")]), kFaultCycle - 100 + static_cast<long long>(i))
+        << "full rate";
+  }
+  EXPECT_EQ(c.rows[99][c.col("fault")], "none");
+  EXPECT_EQ(c.rows[100][c.col("fault")], "drive_fault");
+  EXPECT_EQ(c.rows[100][c.col("state")], "fault");
+  EXPECT_EQ(c.num(100, "u"), 0.0) << "category 0: enable = 0, zero force, in the trip's cycle";
+  EXPECT_NE(c.num(99, "u"), 0.0);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace stagectl
