@@ -21,15 +21,16 @@ function(stagectl_add_test_dir dir lib)
                                                STAGECTL_BINARY_DIR="${CMAKE_BINARY_DIR}")
     # The clock-drift runs measure a real-time loop on SCHED_OTHER against the wall clock for
     # 20 s each: alone, so that other tests' threads on the same cores are not what they
-    # measure, and labelled timing, which the sanitizer builds leave out (there they measure
-    # the sanitizer: in CI the ASan build's run counted three times the slips the clock offset
-    # explains and ended in drive_not_enabled, the drive having dropped its enable). The PLL
-    # runs under the sanitizers in its unit tests and in the timer-clock no-allocation tests.
+    # measure, and labelled timing instead of shell, so that the sanitizer stages (labels core
+    # and shell) leave them out: there they measure the sanitizer (in CI the ASan build's run
+    # counted three times the slips the clock offset explains and ended in drive_not_enabled).
+    # The PLL runs under the sanitizers in its unit tests and the timer-clock no-allocation
+    # tests. One label only: gtest_discover_tests splits a list-valued property into arguments.
     if(name STREQUAL "test_clock_drift")
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "ClockDrift.RxPhase*"
                            PROPERTIES LABELS ${dir})
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-ClockDrift.RxPhase*"
-                           PROPERTIES LABELS "${dir};timing" RUN_SERIAL TRUE)
+                           PROPERTIES LABELS timing RUN_SERIAL TRUE)
     else()
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
     endif()

@@ -289,15 +289,18 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
 }
 
 // Real-time mode: on its own clock (clock_ppm 0: phased to the daemon's grid; otherwise its own
-// period and phase), send the current sample, wait a bounded time for the force answering it,
-// step with the newest force received.
+// period and phase). At each tick, as a drive in synchronous mode (CANopen's SYNC) applies the
+// commands of the last period at its next SYNC: take the frames that came in since the last
+// tick, step the plant with the newest force (the one answering the last sample when it came
+// in time), then send the new sample. The discrete dynamics are those of stepping as soon as
+// the answer comes — x(k+1) from x(k) and u(k), y(k+1) sent at tick k+1 — but the drive never
+// waits on the bus, so a controller's send hands the frame over without waking a waiting
+// receiver (on the in-process bus, a futex wake of the drive's thread on the other CPU).
 void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) noexcept {
   const auto period_ns =
       static_cast<std::int64_t>(std::llround(core_.settings().sample_time * 1e9));
   const auto offset_ns =
       static_cast<std::int64_t>(std::llround(core_.settings().phase_offset_s * 1e9));
-  const auto window_ns = static_cast<std::int64_t>(core_.settings().answer_window_fraction *
-                                                   static_cast<double>(period_ns));
   const double ppm = core_.settings().clock_ppm;
   PeriodicTimer timer(period_ns);
   timer.start(next_grid_deadline(monotonic_ns() + period_ns, period_ns, offset_ns));
@@ -309,13 +312,14 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
   // Behind by more than this, the process was stopped (SIGSTOP, a debugger): start over from
   // now rather than send a second of samples in a burst.
   const std::int64_t max_behind_ns = 1'000'000'000;
+  bool sample_sent = false;  // a sample is out whose period ends at the next tick
   while (!drive_stopping(external_stop)) {
-    std::int64_t tick_ns = 0;
     if (ppm == 0.0) {
-      tick_ns = timer.wait_next().deadline_ns;
+      timer.wait_next();
     } else {
-      tick_ns = origin_ns + static_cast<std::int64_t>(
-                                std::llround(static_cast<double>(tick_count) * own_period_ns));
+      std::int64_t tick_ns =
+          origin_ns +
+          static_cast<std::int64_t>(std::llround(static_cast<double>(tick_count) * own_period_ns));
       const std::int64_t now = monotonic_ns();
       if (now - tick_ns > max_behind_ns) {
         origin_ns = now;
@@ -325,26 +329,26 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
       ++tick_count;
       sleep_until_ns(tick_ns);
     }
+    if (sample_sent) {
+      CanFrame frame;
+      while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
+      // The frames of the period are in: the watchdog may disable the drive before the step.
+      core_.drive_watchdog_period();
+      core_.drive_step();
+      cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
+      if (drive_stopping(external_stop)) break;
+    }
     drive_poll_fault_request();
     if (!drive_send_encoder() && core_.active_fault() != EmulatorFault::kStop &&
         !core_.drive_frame_unanswerable()) {
       ++tx_failures_;
     }
-    CanFrame frame;
-    bool answered = false;
-    const std::int64_t deadline = tick_ns + window_ns;
-    while (!answered) {
-      const std::int64_t remaining = deadline - monotonic_ns();
-      if (remaining <= 0) break;
-      if (transport_.rt_receive(frame, remaining) != RxStatus::kFrame) break;
-      if (core_.drive_offer(frame)) answered = core_.last_echo_current();
-    }
-    while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
-    // The frames of this period are in: the watchdog may disable the drive before the step.
-    core_.drive_watchdog_period();
-    core_.drive_step();
-    cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
+    sample_sent = true;
   }
+  // What came in since the last tick still reaches the drive (the controller's shutdown frames
+  // disable it), with no step: the drive's clock has stopped.
+  CanFrame frame;
+  while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
 }
 
 }  // namespace stagectl

@@ -115,6 +115,29 @@ RealtimeReport apply_thread_realtime(const ThreadRealtimeRequest& request) {
     }
     report.steps.push_back(step);
   }
+  if (request.cpu < 0 && request.avoid_cpu >= 0 && request.avoid_cpu < CPU_SETSIZE) {
+    RealtimeStep step;
+    step.what = "CPU affinity: all but " + std::to_string(request.avoid_cpu);
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    int rc = pthread_getaffinity_np(pthread_self(), sizeof(set), &set);
+    if (rc == 0) {
+      CPU_CLR(static_cast<std::size_t>(request.avoid_cpu), &set);
+      if (CPU_COUNT(&set) == 0) {
+        rc = EINVAL;
+        step.message = "it is the only CPU this thread may use";
+      } else {
+        rc = pthread_setaffinity_np(pthread_self(), sizeof(set), &set);
+      }
+    }
+    step.ok = rc == 0;
+    step.error = rc;
+    if (rc != 0) {
+      if (step.message.empty()) step.message = errno_text(rc);
+      step.fix = "allow this process a CPU besides loop.cpu (the unit's CPUAffinity=)";
+    }
+    report.steps.push_back(step);
+  }
   if (request.priority > 0) {
     RealtimeStep step;
     step.what = "SCHED_FIFO priority " + std::to_string(request.priority);

@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 #include <systemd/sd-daemon.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <future>
@@ -261,6 +262,27 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   const bool realtime_requested =
       d.options.apply_realtime && (config.loop.priority > 0 || config.loop.require_realtime);
   if (realtime_requested) summary.realtime.steps.push_back(lock_process_memory());
+  if (d.options.apply_realtime && config.loop.cpu >= 0) {
+    // Every thread but the loop keeps off loop.cpu: this one first, so that the threads it
+    // starts inherit the mask (the loop's own thread then takes loop.cpu). The kernel here
+    // does not preempt a task in kernel mode (PREEMPT_NONE; Debian's kernel: voluntary only):
+    // a helper's system call on the loop's CPU delays its wake-up until the call returns. Seen
+    // here: ~20 wake-ups a second later than a period with the control thread serving `status`
+    // once a second on that CPU, 2-4 without (docs/performance.md). Not a set-up failure when
+    // loop.cpu is the only CPU allowed (nothing can keep off it then): a warning.
+    ThreadRealtimeRequest helpers;
+    helpers.prefault_stack_bytes = 0;
+    helpers.timer_slack_ns = 0;
+    helpers.avoid_cpu = config.loop.cpu;
+    for (const RealtimeStep& step : apply_thread_realtime(helpers).steps) {
+      if (step.ok) {
+        summary.realtime.steps.push_back(step);
+      } else {
+        spdlog::warn("real-time set-up: {}: {}: the loop shares its CPU with the other threads",
+                     step.what, step.message);
+      }
+    }
+  }
 
   std::atomic<bool> go{false};
   std::atomic<bool> abort{false};
@@ -303,21 +325,37 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   {
     SignalBlock block;
     learn_thread = std::thread([&] {
-      if (d.options.apply_realtime && config.learning_thread.priority > 0) {
-        apply_thread_realtime(
-            ThreadRealtimeRequest{config.learning_thread.priority, -1, 0, "stagectl-learn"});
-      } else {
-        apply_thread_realtime(ThreadRealtimeRequest{0, -1, 0, "stagectl-learn"});
-      }
-      d.worker->run(rt_done);
+      ThreadRealtimeRequest request;
+      request.priority =
+          d.options.apply_realtime ? std::max(0, config.learning_thread.priority) : 0;
+      request.prefault_stack_bytes = 0;
+      request.name = "stagectl-learn";
+      apply_thread_realtime(request);
+      // Time-scale separation (van Keulen, Oomen, Heemels, Sec. 3.4): θ moves over seconds, so a
+      // learning thread that wakes every millisecond and takes the ten samples queued costs
+      // the learning nothing and a tenth of the wake-ups of one per sample (its CPU share at
+      // 10 kHz was 4.5-5.7 % at 100 µs, docs/performance.md). At most a quarter of the ring's
+      // span (1.6 s by default), so that the ring never fills while it sleeps. A drive paced by
+      // the learner (the lockstep tests) waits for each sample: there it stays at 100 µs.
+      const double ring_span_ns =
+          static_cast<double>(config.learning_thread.ring_capacity) / config.loop.rate_hz * 1e9;
+      const std::int64_t idle_ns =
+          d.options.pace_emulator_by_learner
+              ? 100'000
+              : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
+      d.worker->run(rt_done, idle_ns);
     });
     if (d.emulator_runner) {
       emu_thread = std::thread([&] {
         // The embedded drive stands for hardware: with a real-time loop it gets a real-time
-        // priority just below the loop's (no affinity: it should not share the loop's CPU).
-        const int priority =
+        // priority just below the loop's (and, like every thread but the loop, keeps off
+        // loop.cpu).
+        ThreadRealtimeRequest request;
+        request.priority =
             d.options.apply_realtime && config.loop.priority > 1 ? config.loop.priority - 1 : 0;
-        apply_thread_realtime(ThreadRealtimeRequest{priority, -1, 64 * 1024, "stagectl-emu"});
+        request.prefault_stack_bytes = 64 * 1024;
+        request.name = "stagectl-emu";
+        apply_thread_realtime(request);
         d.emulator_runner->run(&emulator_stop);
       });
     }

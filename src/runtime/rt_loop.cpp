@@ -461,7 +461,10 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
     const std::int64_t send_ns = monotonic_ns();
     rt_send_actuator(out.force, out.enable);
     const std::int64_t sent_ns = monotonic_ns();
+    // compute = receive + control + send, each recorded for the cycles that sent a frame.
+    stats_.receive_ns.record(static_cast<double>(sample_ns - start_ns));
     stats_.control_ns.record(static_cast<double>(send_ns - sample_ns));
+    stats_.send_ns.record(static_cast<double>(sent_ns - send_ns));
     stats_.compute_ns.record(static_cast<double>(sent_ns - start_ns));
     if (fresh && encoder_rx_ns_ > 0) {
       stats_.encoder_to_actuator_ns.record(static_cast<double>(sent_ns - encoder_rx_ns_));

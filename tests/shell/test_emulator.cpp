@@ -40,6 +40,17 @@ EncoderMessage decoded(const CanFrame& f) {
   return m;
 }
 
+// A real-time drive at 1 ms periods (slow enough for a test thread to answer within a period),
+// ticking a quarter period before the grid, with the given command timeout.
+EmulatorSettings realtime_drive(int command_timeout_cycles) {
+  EmulatorSettings s;
+  s.lockstep = false;
+  s.sample_time = 1e-3;
+  s.phase_offset_s = -0.25e-3;
+  s.command_timeout_cycles = command_timeout_cycles;
+  return s;
+}
+
 // ---- EmulatorCore, deterministic --------------------------------------------------------
 
 TEST(DriveWatchdog, CoreDisablesAfterTheTimeoutAndZeroesTheForce) {
@@ -172,12 +183,7 @@ TEST(DriveWatchdog, RealTimeEmulatorDisablesWhenTheControllerGoesSilent) {
   VirtualBus bus;
   auto drive_port = bus.open_endpoint({actuator_id(1)});
   auto controller = bus.open_endpoint({encoder_id(1)});
-  EmulatorSettings s;
-  s.lockstep = false;
-  s.sample_time = 1e-3;
-  s.phase_offset_s = -0.25e-3;
-  s.command_timeout_cycles = kTimeout;
-  EmulatorCore core(rigid_body(), s);
+  EmulatorCore core(rigid_body(), realtime_drive(kTimeout));
   EmulatorRunner runner(core, *drive_port);
   std::thread drive([&] { runner.run(); });
 
@@ -228,6 +234,50 @@ TEST(DriveWatchdog, RealTimeEmulatorDisablesWhenTheControllerGoesSilent) {
   const EmulatorCounters c = runner.counters();
   EXPECT_GE(c.watchdog_trips, 1u);
   EXPECT_FALSE(core.drive_enabled());
+}
+
+// Real-time mode steps at each tick with the force that answered the last sample, like a drive
+// in synchronous mode: the force answering sample k acts over [k, k+1], whenever in the period it
+// came. The controller answers with 1 N for every fourth sample and 0 otherwise; the encoder's
+// second difference y(k+2) − 2y(k+1) + y(k) of the rigid body is then (Ts²/2m)(u(k) + u(k+1)) =
+// 5000 counts per newton (the exact ZOH of a double integrator). A drive one period late would
+// show u(k−1) + u(k) instead, which agrees with it at half of the samples only. A late answer
+// (a descheduled test thread: 1 ms here) moves its sample, so 90 % must agree, not all.
+TEST(DriveRealTime, TheAnswerToSampleKActsFromKToKPlusOne) {
+  constexpr int kSamples = 400;
+  VirtualBus bus;
+  auto drive_port = bus.open_endpoint({actuator_id(1)});
+  auto controller = bus.open_endpoint({encoder_id(1)});
+  EmulatorCore core(rigid_body(), realtime_drive(1000));
+  EmulatorRunner runner(core, *drive_port);
+  std::thread drive([&] { runner.run(); });
+  auto force_for = [](std::uint16_t sequence) { return sequence % 4 == 0 ? 1.0 : 0.0; };
+  std::vector<EncoderMessage> samples;
+  CanFrame f;
+  while (samples.size() < kSamples + 0u) {
+    ASSERT_EQ(controller->rt_receive(f, 2'000'000'000), RxStatus::kFrame);
+    samples.push_back(decoded(f));
+    const auto counts = static_cast<std::int32_t>(force_for(samples.back().sequence) * 1e6);
+    controller->rt_send(encode_actuator({counts, samples.back().sequence, true}, 1, true));
+  }
+  runner.request_stop();
+  drive.join();
+
+  int exact = 0, late = 0, compared = 0;
+  for (std::size_t i = 10; i + 2 < samples.size(); ++i) {
+    ASSERT_EQ(samples[i + 2].sequence, static_cast<std::uint16_t>(samples[i].sequence + 2));
+    const std::int64_t d2 = samples[i + 2].position_counts - 2 * samples[i + 1].position_counts +
+                            samples[i].position_counts;
+    const std::uint16_t k = samples[i].sequence;
+    const double now = 5000.0 * (force_for(k) + force_for(static_cast<std::uint16_t>(k + 1)));
+    const double one_late = 5000.0 * (force_for(static_cast<std::uint16_t>(k - 1)) + force_for(k));
+    exact += std::fabs(static_cast<double>(d2) - now) <= 2.0 ? 1 : 0;
+    late += std::fabs(static_cast<double>(d2) - one_late) <= 2.0 ? 1 : 0;
+    ++compared;
+  }
+  EXPECT_GE(exact, compared * 9 / 10) << exact << " of " << compared;
+  EXPECT_LE(late, compared * 6 / 10) << late << " of " << compared;
+  EXPECT_EQ(runner.counters().watchdog_trips, 0u);
 }
 
 // Lockstep, 10 ms resend timeout, timeout 3: the controller answers 20 samples, then stops. The

@@ -3,6 +3,8 @@
 // emulator core's protocol behaviour and faults, and the learning worker's overflow handling.
 
 #include <gtest/gtest.h>
+#include <pthread.h>
+#include <sched.h>
 
 #include <algorithm>
 #include <atomic>
@@ -95,6 +97,55 @@ TEST(Realtime, ReportSaysWhatFailedAndHowToFix) {
   std::thread([&] { none = apply_thread_realtime(ThreadRealtimeRequest{0, -1, 0, ""}); }).join();
   EXPECT_TRUE(none.all_ok());
   EXPECT_NO_THROW(enforce_realtime(none, true, "test"));
+}
+
+// avoid_cpu: the thread keeps every CPU it had but that one (what the daemon's threads other
+// than the loop get with loop.cpu set); with that CPU the only one, the step fails and says so,
+// and the mask is left as it was.
+TEST(Realtime, AvoidCpuKeepsEveryOtherAllowedCpu) {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  ASSERT_EQ(sched_getaffinity(0, sizeof(allowed), &allowed), 0);
+  int first = -1;
+  for (int c = 0; c < CPU_SETSIZE && first < 0; ++c) {
+    if (CPU_ISSET(c, &allowed)) first = c;
+  }
+  ASSERT_GE(first, 0);
+  ThreadRealtimeRequest request;
+  request.prefault_stack_bytes = 0;
+  request.timer_slack_ns = 0;
+  request.avoid_cpu = first;
+  if (CPU_COUNT(&allowed) > 1) {
+    RealtimeReport report;
+    cpu_set_t after;
+    CPU_ZERO(&after);
+    std::thread([&] {
+      report = apply_thread_realtime(request);
+      pthread_getaffinity_np(pthread_self(), sizeof(after), &after);
+    }).join();
+    ASSERT_EQ(report.steps.size(), 1u);
+    EXPECT_TRUE(report.all_ok()) << report.describe();
+    EXPECT_EQ(report.steps[0].what, "CPU affinity: all but " + std::to_string(first));
+    EXPECT_FALSE(CPU_ISSET(first, &after));
+    EXPECT_EQ(CPU_COUNT(&after), CPU_COUNT(&allowed) - 1);
+  }
+  // The only CPU: pin a thread to it first, then ask it to keep off it.
+  RealtimeReport only;
+  cpu_set_t after_only;
+  CPU_ZERO(&after_only);
+  std::thread([&] {
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET(static_cast<std::size_t>(first), &one);
+    pthread_setaffinity_np(pthread_self(), sizeof(one), &one);
+    only = apply_thread_realtime(request);
+    pthread_getaffinity_np(pthread_self(), sizeof(after_only), &after_only);
+  }).join();
+  ASSERT_EQ(only.steps.size(), 1u);
+  EXPECT_FALSE(only.all_ok());
+  EXPECT_NE(only.describe().find("the only CPU"), std::string::npos) << only.describe();
+  EXPECT_TRUE(CPU_ISSET(first, &after_only));
+  EXPECT_EQ(CPU_COUNT(&after_only), 1);
 }
 
 TEST(Signals, HandlersOnlySetFlags) {

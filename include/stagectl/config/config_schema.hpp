@@ -23,7 +23,8 @@ void visit_fields(A& a, P& p) {
   // SCHED_FIFO priorities are 1..99 on Linux; 0 selects SCHED_OTHER.
   a.integer({"priority", "", "SCHED_FIFO priority of the loop thread; 0: SCHED_OTHER"}, p.priority,
             schema::IntRange{0, 99});
-  a.integer({"cpu", "", "CPU affinity; -1: none"}, p.cpu, schema::IntRange{-1, 4095});
+  a.integer({"cpu", "", "CPU affinity of the loop (the other threads keep off it); -1: none"},
+            p.cpu, schema::IntRange{-1, 4095});
   // Timer clock: a cycle whose frame is not in yet waits this long for it (the frame is then
   // used at once). config_checks.cpp: below the period, and with the PLL rx_phase_us +
   // rx_window_us below it too.

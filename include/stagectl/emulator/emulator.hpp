@@ -64,10 +64,9 @@ struct EmulatorSettings {
   // as it does on the real stage.
   double lockstep_max_rate_hz = 0.0;
   // Real-time mode: the tick phase on the CLOCK_MONOTONIC grid n·Ts + offset (the daemon's
-  // timer ticks at offset 0), and how long after its tick the drive waits for the force that
-  // answers the sample it just sent before stepping with the newest force it has.
+  // timer ticks at offset 0). At each tick the drive steps with the newest force received in
+  // the period before it (the answer to the last sample, when it came in time), then sends.
   double phase_offset_s = -0.25e-4;
-  double answer_window_fraction = 0.75;
   // Real-time mode: the drive's clock error [ppm], as a real drive's crystal is off the host's
   // (lockstep ignores it). 0: the ticks above, on the host's grid. Otherwise the drive runs its
   // own period sample_time / (1 + clock_ppm·1e-6) of CLOCK_MONOTONIC (+100: a fast clock) from

@@ -45,6 +45,10 @@ struct ThreadRealtimeRequest {
   // slack of 50 µs lets a SCHED_OTHER clock_nanosleep wake up to 50 µs late, half a 10 kHz
   // period (SCHED_FIFO threads have no slack, so it is not set for them).
   unsigned long timer_slack_ns = 1;
+  // With cpu = -1: every CPU the thread may use but this one (-1: none kept out). The loop's
+  // helpers keep off the loop's CPU, so that their runs do not evict its cache lines or take
+  // its CPU when it wakes. Not applied (and reported) when that CPU is the only one allowed.
+  int avoid_cpu = -1;
 };
 
 // For the calling thread: name, affinity, scheduling policy, stack prefault. Never throws; each

@@ -81,7 +81,9 @@ class TraceTap;
 #define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
   X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
   X(compute_ns, 100.0, 1e9)      /* cycle start (wake) → actuator frame handed to the socket */ \
+  X(receive_ns, 100.0, 1e9)      /* cycle start (wake) → sample in hand: the receive part */    \
   X(control_ns, 100.0, 1e9)      /* sample in hand → the send begins: the computation alone */  \
+  X(send_ns, 100.0, 1e9)         /* the send call → it returned */                              \
   X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
   X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */    \
   X(encoder_to_actuator_ns, 100.0, 1e9) /* frame RX time → the actuator frame answering it sent */
