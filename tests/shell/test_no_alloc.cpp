@@ -27,6 +27,7 @@
 #include "stagectl/emulator/emulator.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/learning/learner.hpp"
+#include "stagectl/os/realtime.hpp"
 #include "stagectl/runtime/learning_worker.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
 #include "support/alloc_guard.hpp"
@@ -256,14 +257,23 @@ TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
   EmulatorCore drive(plant, es);
   EmulatorRunner runner(drive, *drive_end);
   std::atomic<bool> drive_stop{false};
-  std::thread drive_thread([&] { runner.run(&drive_stop); });
+  // Both threads with the 1 ns timer slack the daemon gives its SCHED_OTHER threads: at the
+  // default 50 µs a clock_nanosleep wakes up to half a period late at random, and the PLL
+  // acquires slowly through that jitter (CI, beside the soak: no lock in 5 s).
+  ThreadRealtimeRequest slack_only;
+  slack_only.prefault_stack_bytes = 0;
+  std::thread drive_thread([&] {
+    apply_thread_realtime(slack_only);
+    runner.run(&drive_stop);
+  });
+  apply_thread_realtime(slack_only);
   RtLoop loop(rt_loop_settings(config), session.loop(), *loop_end, ring, theta, commands, stats);
   loop.rt_start();
   RtSample sample;
   // Warm-up: the first frame, the enable, the PLL's acquisition: locked within ~1000 cycles on
-  // a quiet machine; a loaded one (SCHED_OTHER here) can take longer, so up to 5 s, and at
+  // a quiet machine; a loaded one (SCHED_OTHER here) can take longer, so up to 20 s, and at
   // least 3000 cycles.
-  for (int i = 0; i < 3000 || (stats.pll_locks.load() == 0 && i < 50'000); ++i) {
+  for (int i = 0; i < 3000 || (stats.pll_locks.load() == 0 && i < 200'000); ++i) {
     loop.rt_cycle();
     while (ring.pop(sample)) {
     }
