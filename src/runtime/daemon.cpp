@@ -266,10 +266,10 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     // Every thread but the loop keeps off loop.cpu: this one first, so that the threads it
     // starts inherit the mask (the loop's own thread then takes loop.cpu). The kernel here
     // does not preempt a task in kernel mode (PREEMPT_NONE; Debian's kernel: voluntary only):
-    // a helper's system call on the loop's CPU delays its wake-up until the call returns. Seen
-    // here: ~20 wake-ups a second later than a period with the control thread serving `status`
-    // once a second on that CPU, 2-4 without (docs/performance.md). Not a set-up failure when
-    // loop.cpu is the only CPU allowed (nothing can keep off it then): a warning.
+    // any task's system call on the loop's CPU delays the loop's wake-up until the call
+    // returns (a status client and a shell on that CPU: ~20 wake-ups a second later than a
+    // period; with the process and its clients off it, 2; docs/performance.md). Not a set-up
+    // failure when loop.cpu is the only CPU allowed (nothing can keep off it then): a warning.
     ThreadRealtimeRequest helpers;
     helpers.prefault_stack_bytes = 0;
     helpers.timer_slack_ns = 0;

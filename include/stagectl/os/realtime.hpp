@@ -46,8 +46,9 @@ struct ThreadRealtimeRequest {
   // period (SCHED_FIFO threads have no slack, so it is not set for them).
   unsigned long timer_slack_ns = 1;
   // With cpu = -1: every CPU the thread may use but this one (-1: none kept out). The loop's
-  // helpers keep off the loop's CPU, so that their runs do not evict its cache lines or take
-  // its CPU when it wakes. Not applied (and reported) when that CPU is the only one allowed.
+  // helpers keep off the loop's CPU, so that their system calls do not delay its wake-up (a
+  // kernel without full preemption finishes a call before it switches) nor evict its cache.
+  // A failed step (reported) when that CPU is the only one allowed; the mask is then kept.
   int avoid_cpu = -1;
 };
 
