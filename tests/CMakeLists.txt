@@ -31,6 +31,15 @@ function(stagectl_add_test_dir dir lib)
                            PROPERTIES LABELS ${dir})
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-ClockDrift.RxPhase*"
                            PROPERTIES LABELS timing RUN_SERIAL TRUE)
+    elseif(name STREQUAL "test_no_alloc")
+      # The timer-clock cycle counts allocations only once the PLL has locked to a drive on its
+      # own real-time clock, which a SCHED_OTHER loop beside the soak's User-Mode Linux and
+      # another test may not do in 20 s (CI: no lock). Alone, it locks within a second here;
+      # still labelled shell, so the sanitizer stages run it (alone there too).
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-NoAlloc.TimerClock*"
+                           PROPERTIES LABELS ${dir})
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "NoAlloc.TimerClock*"
+                           PROPERTIES LABELS ${dir} RUN_SERIAL TRUE)
     else()
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
     endif()

@@ -119,6 +119,10 @@ double ClockPll::mean_period_ppm() const noexcept {
   return (mean_period_ns_ / static_cast<double>(params_.period_ns) - 1.0) * 1e6;
 }
 
+int ClockPll::rt_after_outlier(int good_cycles) const noexcept {
+  return std::max(0, good_cycles - std::max(1, params_.lock_cycles / 10));
+}
+
 std::int64_t ClockPll::rt_advance(std::int64_t deadline_ns, double correction_ns) noexcept {
   const double step = period_ns_ - correction_ns + fraction_ns_;
   const auto whole = static_cast<std::int64_t>(std::llround(step));
@@ -132,7 +136,10 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
     // Holdover: the phase stays, the period estimate carries on.
     if (phase_set_ && state_ != PllState::kLost) {
       ++since_phase_set_;
-      good_cycles_ = 0;
+      // A cycle without a frame costs what an outlier costs: on a loaded host a frame misses
+      // its window every few dozen cycles, and a reset here kept the PLL from ever reporting
+      // a lock it had (beside User-Mode Linux: phase error 2 µs, never 100 frames in a row).
+      good_cycles_ = rt_after_outlier(good_cycles_);
       if (++bad_cycles_ >= params_.loss_cycles) {
         if (state_ == PllState::kLocked) ++losses_;
         // Acquiring with no frames: start over at the next frame, like a lost lock.
@@ -180,9 +187,8 @@ std::int64_t ClockPll::rt_update(std::int64_t deadline_ns, bool has_frame,
   // Leaky: an outlier costs a tenth of lock_cycles instead of all of them, so that a few per
   // cent of late frames (a loaded host) do not keep the loop from ever reporting the lock it
   // has; more than one in eleven and it never locks.
-  good_cycles_ = magnitude < params_.lock_threshold_ns
-                     ? good_cycles_ + 1
-                     : std::max(0, good_cycles_ - std::max(1, params_.lock_cycles / 10));
+  good_cycles_ =
+      magnitude < params_.lock_threshold_ns ? good_cycles_ + 1 : rt_after_outlier(good_cycles_);
   bad_cycles_ = magnitude > params_.loss_threshold_ns ? bad_cycles_ + 1 : 0;
   if (state_ == PllState::kLocked) {
     if (bad_cycles_ >= params_.loss_cycles) {

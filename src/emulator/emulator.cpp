@@ -286,6 +286,7 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
     core_.drive_step();
     cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
   }
+  drive_drain_at_stop();
 }
 
 // Real-time mode: on its own clock (clock_ppm 0: phased to the daemon's grid; otherwise its own
@@ -345,8 +346,13 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
     }
     sample_sent = true;
   }
-  // What came in since the last tick still reaches the drive (the controller's shutdown frames
-  // disable it), with no step: the drive's clock has stopped.
+  drive_drain_at_stop();
+}
+
+// What came in since the last tick or answer still reaches the drive (the controller's shutdown
+// frames disable it), with no step: the drive's clock has stopped. So the drive's counters hold
+// every frame the controller sent before the drive was stopped, however late it was scheduled.
+void EmulatorRunner::drive_drain_at_stop() noexcept {
   CanFrame frame;
   while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
 }

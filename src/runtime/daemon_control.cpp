@@ -20,8 +20,9 @@ std::string resolve_socket(const DaemonOptions& o) {
   return o.control_socket ? *o.control_socket : o.config.control.socket;
 }
 
+// Acquire: the trip that latched a fault state is visible with it (RtLoop::rt_cycle).
 MachineState machine_state(const RtStats& s) {
-  return static_cast<MachineState>(s.machine_state.load(std::memory_order_relaxed));
+  return static_cast<MachineState>(s.machine_state.load(std::memory_order_acquire));
 }
 
 // A histogram in ns is exported in s, the Prometheus base unit; others as they are.

@@ -472,9 +472,6 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
   }
   if (out.safety.latched) stats_.safe_cycles.fetch_add(1, std::memory_order_relaxed);
 
-  stats_.last_cycle.store(k_, std::memory_order_relaxed);
-  stats_.safe_state.store(out.safety.latched, std::memory_order_relaxed);
-  stats_.machine_state.store(static_cast<std::uint8_t>(out.state), std::memory_order_relaxed);
   if (out.safety.tripped) {
     const SafetyLatch& trip = session_.safety().last_trip();
     stats_.safety_cause.store(static_cast<std::uint8_t>(trip.cause), std::memory_order_relaxed);
@@ -482,6 +479,11 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
     stats_.safety_trip_value.store(trip.value, std::memory_order_relaxed);
     stats_.safety_trips.store(session_.safety().trips(), std::memory_order_release);
   }
+  stats_.last_cycle.store(k_, std::memory_order_relaxed);
+  stats_.safe_state.store(out.safety.latched, std::memory_order_relaxed);
+  // Released after the trip's cause and count: whoever acquires a fault state also sees the
+  // trip that latched it (a status read between the two would report the previous cause).
+  stats_.machine_state.store(static_cast<std::uint8_t>(out.state), std::memory_order_release);
   if (trace_) {
     trace_->rt_record(k_, input, out, session_.theta(), session_.safety().last_trip().cause);
   }

@@ -40,7 +40,8 @@ class Drive {
   void produce(std::int64_t until_ns) {
     while (send_time(next_) <= static_cast<double>(until_ns)) {
       const double rx = send_time(next_) + jitter_(rng_);
-      const bool lost = silent_ || uniform_(rng_) < loss_;
+      const bool missing = missing_every_ > 0 && next_ % missing_every_ == missing_every_ - 1;
+      const bool lost = silent_ || missing || uniform_(rng_) < loss_;
       if (!lost) {
         const Frame f{next_, static_cast<std::int64_t>(std::llround(rx))};
         // Jitter may reorder neighbours in time; a socket queue keeps send order, and a frame
@@ -53,6 +54,8 @@ class Drive {
   }
   std::deque<Frame>& queue() { return queue_; }
   void set_silent(bool s) { silent_ = s; }
+  // Every n-th frame missing (a loaded host: the frame is past its cycle's window); 0: none.
+  void set_missing_every(std::int64_t n) { missing_every_ = n; }
 
  private:
   double send_time(std::int64_t n) const { return 7'300.0 + static_cast<double>(n) * period_; }
@@ -63,6 +66,7 @@ class Drive {
   std::uniform_real_distribution<double> uniform_{0.0, 1.0};
   std::int64_t next_ = 0;
   bool silent_ = false;
+  std::int64_t missing_every_ = 0;
   std::deque<Frame> queue_;
 };
 
@@ -296,6 +300,38 @@ TEST(ClockPll, LosesLockWhenFramesStopAndRelocksWhenTheyReturn) {
   EXPECT_TRUE(pll.locked());
   EXPECT_EQ(pll.locks(), 2u);
   EXPECT_EQ(pll.losses(), 1u);
+}
+
+// A loaded host: one cycle in 20 without a frame. Each costs a tenth of lock_cycles, like an
+// outlier (a reset to zero would never see lock_cycles frames in a row). The count gains
+// 19 − 10 = 9 per 20 cycles, so it reaches lock_cycles after ~20·lock_cycles/9 cycles; and
+// once locked it stays locked.
+TEST(ClockPll, LocksThroughACycleWithoutAFrameInTwenty) {
+  const ClockPllParams params = clock_pll_params(kPeriod, kRxPhase);
+  ClockPll pll(params);
+  Drive drive(+50.0, 41, 0.0);
+  drive.set_missing_every(20);
+  std::int64_t deadline = 57'000;
+  std::int64_t first_frame_cycle = -1;
+  std::int64_t locked_at = -1;
+  std::int64_t fresh_cycles = 0;
+  for (std::int64_t k = 0; k < 50'000; ++k) {
+    const CycleResult r = take(drive, deadline);
+    if (r.fresh && first_frame_cycle < 0) first_frame_cycle = k;
+    fresh_cycles += r.fresh ? 1 : 0;
+    deadline = pll.rt_update(deadline, r.fresh, r.rx_ns);
+    if (pll.locked() && locked_at < 0) locked_at = k - first_frame_cycle;
+  }
+  // Not vacuous: one cycle in 20 had no frame.
+  EXPECT_NEAR(static_cast<double>(fresh_cycles), 50'000.0 * 19.0 / 20.0, 50.0);
+  ASSERT_GE(locked_at, 0) << "never locked";
+  const auto count_cycles = static_cast<std::int64_t>(20.0 * params.lock_cycles / 9.0);
+  EXPECT_LE(locked_at, settling_cycles(params) + count_cycles + 20);
+  EXPECT_TRUE(pll.locked());
+  EXPECT_EQ(pll.locks(), 1u);
+  EXPECT_EQ(pll.losses(), 0u);
+  // 5 s: the 1 s average of the period estimate has settled to the drive's clock.
+  EXPECT_NEAR(pll.mean_period_ppm(), -50.0, 2.0);
 }
 
 // Without the PLL, the loop on the host's grid slips against a drive 200 ppm off: one sample

@@ -292,7 +292,13 @@ TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
   EXPECT_EQ(allocations, 0u) << "the timer-clock cycle allocated " << guard.bytes() << " bytes";
   // Not vacuous: the drive answered most periods, the PLL locked, the loop closed the servo.
   EXPECT_GT(stats.fresh_cycles.load() - fresh_before, 2500u);
-  EXPECT_GE(stats.pll_locks.load(), 1u);
+  EXPECT_GE(stats.pll_locks.load(), 1u)
+      << "PLL " << pll_state_name(static_cast<PllState>(stats.pll_state.load())) << ", phase error "
+      << stats.pll_phase_error_ns.load() << " ns, period " << stats.pll_period_ppm.load()
+      << " ppm, losses " << stats.pll_losses.load() << ", fresh " << stats.fresh_cycles.load()
+      << " of " << stats.iterations.load() << " iterations, overruns " << stats.overruns.load()
+      << ", stale " << stats.stale_frames.load() << ", ahead " << stats.samples_ahead.load()
+      << ", behind " << stats.samples_behind.load();
   EXPECT_GT(stats.closed_cycles.load(), 2500u);
   EXPECT_FALSE(loop.session().safety().latched())
       << safety_cause_name(loop.session().safety().latch().cause);

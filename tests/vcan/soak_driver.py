@@ -162,19 +162,28 @@ def main():
             time.sleep(0.05)
 
     def wait_for_rest():
-        # At rest: the measured position moves less than 1 mm/s over at least 50 samples.
-        last = status()
-        end = time.monotonic() + a.timeout
-        while time.monotonic() < end:
+        # At rest: the measured position moves less than 1 mm/s over at least 50 samples. The
+        # coast is physics, so its limit is in the stage's time, not the wall's: from 1 m/s at
+        # τ = m/c = 0.1 s it takes τ ln(1000) ≈ 0.7 s (6 900 samples) to reach 1 mm/s; 4 s of
+        # samples allowed. Lockstep in User-Mode Linux on a loaded machine closes as few as
+        # ~100 samples per wall second, so the wall-time limit only catches a loop that stopped.
+        rest_within_samples = 40_000
+        first = last = status()
+        stalled_since = time.monotonic()
+        while last["cycle"] - first["cycle"] < rest_within_samples:
             time.sleep(0.1)
             s = status()
             dk = s["cycle"] - last["cycle"]
+            if dk > 0:
+                stalled_since = time.monotonic()
+            elif time.monotonic() - stalled_since > a.timeout:
+                raise RuntimeError(f"no loop cycle for {a.timeout} s while waiting for rest")
             if dk >= 50:
                 dx = s["motion"]["measured_position_m"] - last["motion"]["measured_position_m"]
                 if abs(dx) / (dk * 1e-4) < 1e-3:
                     return s
                 last = s
-        raise RuntimeError("the stage did not come to rest")
+        raise RuntimeError(f"the stage did not come to rest within {rest_within_samples} samples")
 
     def proc_sample(label):
         p = proc_numbers(a.daemon_pid)

@@ -110,10 +110,14 @@ rejected = enc["wrong_length"] + enc["wrong_flags"] + enc["reserved_bits"] + enc
 # Actuator frames: the emulator outlived the daemon, so it received every one.
 check("every actuator frame sent was received", emu["transport"]["rx_frames"] == tr["tx_frames"],
       f"daemon sent {tr['tx_frames']}, emulator received {emu['transport']['rx_frames']}")
-# Encoder frames: the emulator sent on after the daemon had gone, a resend every 20 ms (its
-# lockstep timeout) until it was stopped; nothing else may be missing.
+# Encoder frames: the emulator, started first, sent sample 0 before the daemon's socket was
+# open and resent it every 20 ms (its lockstep timeout) until the daemon answered; after the
+# daemon's last answer it sent the next sample, and resent that until it was stopped. Those
+# are the only frames the daemon may not have read: at most every resend plus these two (the
+# resends during the run, after a stall of the daemon, were read: they are its retransmits).
 unread = emu["encoder_frames"] - tr["rx_frames"]
-check("every encoder frame sent while the daemon ran was received", 0 <= unread <= emu["resends"],
+check("every encoder frame sent while the daemon ran was received",
+      0 <= unread <= emu["resends"] + 2,
       f"emulator sent {emu['encoder_frames']}, daemon received "
       f"{tr['rx_frames']}: {unread} unread, {emu['resends']} resends in all")
 check("every frame received was classified once", classified == tr["rx_frames"],

@@ -19,8 +19,8 @@
 // A cycle without a frame leaves the phase alone and carries on with P (holdover).
 //
 // States: acquiring (no phase yet; the first frame sets it directly, the stage is disabled
-// then) → locked (|e| < lock_threshold for lock_cycles cycles, an outlier taking back a tenth
-// of them) → lost (no frame, or
+// then) → locked (|e| < lock_threshold for lock_cycles cycles, an outlier or a cycle without a
+// frame taking back a tenth of them) → lost (no frame, or
 // |e| > loss_threshold, for loss_cycles cycles in a row; holdover on the last period) →
 // relocking (the next frame within loss_threshold of the held-over phase continues the law;
 // one further off sets the phase directly again, the period estimate kept) → locked.
@@ -104,6 +104,8 @@ class ClockPll {
 
  private:
   std::int64_t rt_advance(std::int64_t deadline_ns, double correction_ns) noexcept;
+  // The lock count after an outlier or a cycle without a frame: a tenth of lock_cycles off.
+  int rt_after_outlier(int good_cycles) const noexcept;
 
   ClockPllParams params_;
   ClockPllGains gains_;
