@@ -286,7 +286,8 @@ void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) 
     core_.drive_step();
     cycles_.store(static_cast<std::uint64_t>(core_.cycle()), std::memory_order_relaxed);
   }
-  drive_drain_at_stop();
+  // The answers queued when the stop came (the controller's shutdown frames among them).
+  drive_take_queued_frames();
 }
 
 // Real-time mode: on its own clock (clock_ppm 0: phased to the daemon's grid; otherwise its own
@@ -331,8 +332,7 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
       sleep_until_ns(tick_ns);
     }
     if (sample_sent) {
-      CanFrame frame;
-      while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
+      drive_take_queued_frames();
       // The frames of the period are in: the watchdog may disable the drive before the step.
       core_.drive_watchdog_period();
       core_.drive_step();
@@ -346,13 +346,15 @@ void EmulatorRunner::drive_run_realtime(const std::atomic<bool>* external_stop) 
     }
     sample_sent = true;
   }
-  drive_drain_at_stop();
+  // What came in since the last tick still reaches the drive (the controller's shutdown frames
+  // disable it), with no step: the drive's clock has stopped.
+  drive_take_queued_frames();
 }
 
-// What came in since the last tick or answer still reaches the drive (the controller's shutdown
-// frames disable it), with no step: the drive's clock has stopped. So the drive's counters hold
-// every frame the controller sent before the drive was stopped, however late it was scheduled.
-void EmulatorRunner::drive_drain_at_stop() noexcept {
+// Every frame queued on the drive's socket, offered in order, without waiting. At a stop this
+// makes the drive's counters hold every frame the controller sent before the drive stopped,
+// however late the drive's thread was scheduled.
+void EmulatorRunner::drive_take_queued_frames() noexcept {
   CanFrame frame;
   while (transport_.rt_receive(frame, 0) == RxStatus::kFrame) core_.drive_offer(frame);
 }

@@ -116,6 +116,16 @@ struct Run {
   double mean_ppm = 0.0;          // period estimate, steady state
   double last_mean_ppm = 0.0;     // ClockPll::mean_period_ppm at the end (the 1 s average)
   std::int64_t double_takes = 0;  // fresh cycles whose sample gap was > 1 (lost aside)
+  std::int64_t fresh_cycles = 0;  // cycles that used a frame
+  bool locked_at_end = false;
+  std::uint64_t locks = 0;
+  std::uint64_t losses = 0;
+};
+
+// The drive's frames that never arrive: lost at random, and every n-th one (0: none).
+struct Missing {
+  double loss = kLossProbability;
+  std::int64_t every = 0;
 };
 
 // Cycles to settle to 2 %: 4 / (ζ·ω_n·T).
@@ -125,10 +135,11 @@ std::int64_t settling_cycles(const ClockPllParams& p) {
   return static_cast<std::int64_t>(std::ceil(4.0 / zeta_wn_t));
 }
 
-Run run_locked(double ppm, std::uint64_t seed, std::int64_t cycles) {
+Run run_locked(double ppm, std::uint64_t seed, std::int64_t cycles, Missing missing = {}) {
   const ClockPllParams params = clock_pll_params(kPeriod, kRxPhase);
   ClockPll pll(params);
-  Drive drive(ppm, seed);
+  Drive drive(ppm, seed, missing.loss);
+  drive.set_missing_every(missing.every);
   Run run;
   SlipCounter slips;
   std::int64_t deadline = 43'000;  // the loop starts at a phase of its own
@@ -140,6 +151,7 @@ Run run_locked(double ppm, std::uint64_t seed, std::int64_t cycles) {
     const CycleResult r = take(drive, deadline);
     if (r.fresh && first_frame_cycle < 0) first_frame_cycle = k;
     if (r.fresh) slips.fresh(k, r.sequence);
+    run.fresh_cycles += r.fresh ? 1 : 0;
     const std::int64_t next = pll.rt_update(deadline, r.fresh, r.rx_ns);
     if (pll.locked() && run.first_lock_cycle < 0) run.first_lock_cycle = k - first_frame_cycle;
     if (run.first_lock_cycle >= 0) {
@@ -161,6 +173,9 @@ Run run_locked(double ppm, std::uint64_t seed, std::int64_t cycles) {
   run.rms_error = std::sqrt(sum2 / static_cast<double>(n));
   run.mean_ppm = sum_ppm / static_cast<double>(n);
   run.last_mean_ppm = pll.mean_period_ppm();
+  run.locked_at_end = pll.locked();
+  run.locks = pll.locks();
+  run.losses = pll.losses();
   return run;
 }
 
@@ -308,30 +323,17 @@ TEST(ClockPll, LosesLockWhenFramesStopAndRelocksWhenTheyReturn) {
 // once locked it stays locked.
 TEST(ClockPll, LocksThroughACycleWithoutAFrameInTwenty) {
   const ClockPllParams params = clock_pll_params(kPeriod, kRxPhase);
-  ClockPll pll(params);
-  Drive drive(+50.0, 41, 0.0);
-  drive.set_missing_every(20);
-  std::int64_t deadline = 57'000;
-  std::int64_t first_frame_cycle = -1;
-  std::int64_t locked_at = -1;
-  std::int64_t fresh_cycles = 0;
-  for (std::int64_t k = 0; k < 50'000; ++k) {
-    const CycleResult r = take(drive, deadline);
-    if (r.fresh && first_frame_cycle < 0) first_frame_cycle = k;
-    fresh_cycles += r.fresh ? 1 : 0;
-    deadline = pll.rt_update(deadline, r.fresh, r.rx_ns);
-    if (pll.locked() && locked_at < 0) locked_at = k - first_frame_cycle;
-  }
+  const auto run = run_locked(+50.0, 41, 50'000, Missing{0.0, 20});
   // Not vacuous: one cycle in 20 had no frame.
-  EXPECT_NEAR(static_cast<double>(fresh_cycles), 50'000.0 * 19.0 / 20.0, 50.0);
-  ASSERT_GE(locked_at, 0) << "never locked";
+  EXPECT_NEAR(static_cast<double>(run.fresh_cycles), 50'000.0 * 19.0 / 20.0, 50.0);
+  ASSERT_GE(run.first_lock_cycle, 0) << "never locked";
   const auto count_cycles = static_cast<std::int64_t>(20.0 * params.lock_cycles / 9.0);
-  EXPECT_LE(locked_at, settling_cycles(params) + count_cycles + 20);
-  EXPECT_TRUE(pll.locked());
-  EXPECT_EQ(pll.locks(), 1u);
-  EXPECT_EQ(pll.losses(), 0u);
+  EXPECT_LE(run.first_lock_cycle, settling_cycles(params) + count_cycles + 20);
+  EXPECT_TRUE(run.locked_at_end);
+  EXPECT_EQ(run.locks, 1u);
+  EXPECT_EQ(run.losses, 0u);
   // 5 s: the 1 s average of the period estimate has settled to the drive's clock.
-  EXPECT_NEAR(pll.mean_period_ppm(), -50.0, 2.0);
+  EXPECT_NEAR(run.last_mean_ppm, -50.0, 2.0);
 }
 
 // Without the PLL, the loop on the host's grid slips against a drive 200 ppm off: one sample

@@ -201,7 +201,7 @@ class EmulatorRunner {
   bool drive_send_encoder() noexcept;
   void drive_run_lockstep(const std::atomic<bool>* external_stop) noexcept;
   void drive_run_realtime(const std::atomic<bool>* external_stop) noexcept;
-  void drive_drain_at_stop() noexcept;
+  void drive_take_queued_frames() noexcept;
 
   EmulatorCore& core_;
   CanTransport& transport_;
