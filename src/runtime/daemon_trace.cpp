@@ -7,6 +7,7 @@
 #include <filesystem>
 
 #include "stagectl/os/atomic_file.hpp"
+#include "stagectl/os/file_retention.hpp"
 
 namespace stagectl {
 
@@ -15,6 +16,8 @@ namespace {
 // The writer's period: at 10 kHz and decimation 1 a 5 ms drain takes 50 samples, far from the
 // ring's 2^15 (3 s at full rate), so the ring overflows only when the file system stalls.
 constexpr auto kWriterPeriod = std::chrono::milliseconds(5);
+constexpr const char kCapturePrefix[] = "trace-capture-";
+constexpr const char kCaptureSuffix[] = ".csv";
 
 void append_number(std::string& out, double value) {
   char buf[32];
@@ -135,8 +138,8 @@ void DaemonTrace::write_capture_locked() {
   const TraceCaptureInfo info = tap_->read_capture(capture_scratch_);
   if (info.trigger == TraceTrigger::kNone) return;
   const std::string dir = capture_directory_locked();
-  const std::string path = dir + "/trace-capture-" + trigger_label(info) + "-" + utc_stamp() +
-                           "-k" + std::to_string(info.trigger_k) + ".csv";
+  const std::string path = dir + "/" + kCapturePrefix + trigger_label(info) + "-" + utc_stamp() +
+                           "-k" + std::to_string(info.trigger_k) + kCaptureSuffix;
   std::string text = trace_csv_header();
   text.reserve(text.size() + capture_scratch_.size() * 200);
   for (const TraceSample& s : capture_scratch_) append_trace_row(text, s);
@@ -144,8 +147,14 @@ void DaemonTrace::write_capture_locked() {
     std::error_code ec;
     std::filesystem::create_directories(dir, ec);
     write_file_atomic(path, text);
-    captures_.push_back(path);
-    all_captures_.push_back(path);
+    if (active_) captures_.push_back(path);  // reported by `trace stop`
+    const std::vector<std::string> removed =
+        remove_all_but_newest(dir, kCapturePrefix, kCaptureSuffix,
+                              static_cast<std::size_t>(d_.options.config.trace.keep_captures));
+    if (!removed.empty()) {
+      spdlog::info("trace captures: removed {} older than the newest {} (trace.keep_captures)",
+                   removed.size(), d_.options.config.trace.keep_captures);
+    }
     spdlog::info("trace capture ({}): {} cycles before and {} from cycle {}{} written to {}",
                  trigger_label(info), info.pre, info.post, info.trigger_k,
                  info.complete ? "" : " (the loop ended first)", path);

@@ -75,8 +75,7 @@ class DaemonTrace {
   std::int64_t first_k_ = -1;
   std::int64_t last_k_ = -1;
   std::string buffer_;
-  std::vector<std::string> captures_;      // files written since the trace started
-  std::vector<std::string> all_captures_;  // since the daemon started
+  std::vector<std::string> captures_;  // files written since the trace started
   std::vector<TraceSample> capture_scratch_;
 };
 

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
@@ -201,6 +202,47 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
   EXPECT_EQ(c.rows[100][c.col("state")], "fault");
   EXPECT_EQ(c.num(100, "u"), 0.0) << "category 0: enable = 0, zero force, in the trip's cycle";
   EXPECT_NE(c.num(99, "u"), 0.0);
+  std::filesystem::remove_all(dir);
+}
+
+// Months of faults must not fill the disk: the fault's capture is written, and of the captures
+// in the directory only the trace.keep_captures newest stay (the older files here were written
+// by an earlier run; files that are not captures stay too).
+TEST(DaemonTrace, ACaptureRemovesTheCapturesBeyondTheNewestKept) {
+  const auto dir = scratch("retention");
+  const auto old_file = [&](const std::string& name, int age_s) {
+    std::ofstream(dir / name) << "k\n";
+    std::filesystem::last_write_time(
+        dir / name, std::filesystem::file_time_type::clock::now() - std::chrono::seconds(age_s));
+  };
+  old_file("trace-capture-fault-encoder_timeout-20261201T000000.000Z-k10.csv", 3000);
+  old_file("trace-capture-command-20261202T000000.000Z-k20.csv", 1000);
+  old_file("trace-capture-fault-drive_fault-20261203T000000.000Z-k30.csv", 2000);
+  old_file("notes.txt", 5000);
+  DaemonOptions o = three_body_lockstep();
+  o.profile = short_profile();
+  o.state_dir = dir.string();
+  o.emulator_fault_after_cycles = 2000;
+  o.emulator_fault = EmulatorFault::kFaultBit;
+  o.config.trace.keep_captures = 2;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+  ASSERT_EQ(d.stop_reason, "fault");
+
+  // The learned state is written there too; it is not a capture.
+  std::vector<std::string> captures;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+    const std::string name = entry.path().filename().string();
+    if (name.starts_with("trace-capture-")) captures.push_back(name);
+  }
+  std::sort(captures.begin(), captures.end());
+  EXPECT_TRUE(std::filesystem::exists(dir / "notes.txt"));
+  ASSERT_EQ(captures.size(), 2u);
+  EXPECT_EQ(captures[0], "trace-capture-command-20261202T000000.000Z-k20.csv")
+      << "the newest old one";
+  EXPECT_NE(captures[1].find("trace-capture-fault-drive_fault-"), std::string::npos) << captures[1];
+  EXPECT_NE(captures[1].find("-k2000.csv"), std::string::npos) << "this run's: " << captures[1];
   std::filesystem::remove_all(dir);
 }
 

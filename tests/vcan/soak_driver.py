@@ -100,17 +100,19 @@ def must(reply, what):
 
 
 def proc_numbers(pid):
-    """VmRSS [kB], threads, open file descriptors, and CPU ticks per thread name."""
-    rss = threads = None
+    """VmRSS and its anonymous and file-backed parts [kB], threads, open file descriptors, and
+    CPU ticks per thread name."""
+    fields = {"VmRSS:": "rss_kb", "RssAnon:": "rss_anon_kb", "RssFile:": "rss_file_kb",
+              "Threads:": "threads"}
+    numbers = {}
     with open(f"/proc/{pid}/status") as f:
         for line in f:
-            if line.startswith("VmRSS:"):
-                rss = int(line.split()[1])
-            elif line.startswith("Threads:"):
-                threads = int(line.split()[1])
-    fds = len(os.listdir(f"/proc/{pid}/fd"))
-    cpu = proc_threads.cpu_ticks(pid)
-    return {"rss_kb": rss, "threads": threads, "fds": fds, "cpu_ticks": cpu}
+            key = line.split(maxsplit=1)[0] if line.strip() else ""
+            if key in fields:
+                numbers[fields[key]] = int(line.split()[1])
+    numbers["fds"] = len(os.listdir(f"/proc/{pid}/fd"))
+    numbers["cpu_ticks"] = proc_threads.cpu_ticks(pid)
+    return numbers
 
 
 def trust_region(config_yaml):
@@ -270,8 +272,13 @@ def main():
             if not r["ok"]:
                 raise RuntimeError("enable refused: " + r["error"])
             wait_for("the enable", lambda s: s["state"] == "enabled")
-            if fault_index == 1:
-                proc_sample("after the first recovery")
+            # The leak check's baseline: once every fault kind has tripped and recovered and a
+            # move and a profile have played, every path of the soak has run once. Before
+            # that, first uses still page in code (RssFile) and grow malloc's arenas (RssAnon).
+            if "warm" not in report and fault_index >= len(FAULTS) and report["moves"] > 0 \
+                    and report["profiles"] > 0:
+                report["warm"] = True
+                proc_sample("after every path ran once")
             continue
         if s["state"] == "enabled" and s["motion"]["state"] == "idle":
             if (report["moves"] + report["profiles"]) % 5 == 4:

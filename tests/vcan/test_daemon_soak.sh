@@ -10,8 +10,9 @@
 # - the counters add up: every encoder frame the emulator sent was received and classified
 #   once; the fresh ones are the cycles, the rest ignored or rejected; the samples lost are
 #   exactly the bursts';
-# - nothing leaked: the daemon's RSS at the end equals that after the first fault's recovery
-#   within 1 %, and its threads and file descriptors are those at the start.
+# - nothing leaked: the daemon's RSS at the end equals that once every path has run once (each
+#   fault kind tripped and recovered, a move and a profile played) within 1 %, and its threads
+#   and file descriptors are those at the start.
 # Usage: test_daemon_soak.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 soak_s=${STAGECTL_SOAK_S:-600}
@@ -158,17 +159,24 @@ check("motion", soak["moves"] > 0 and soak["profiles"] > 0,
       f"{soak['refused_motion'][:3]}")
 
 proc = {p["label"]: p for p in soak["proc"]}
-start, warm, end = proc["ready"], proc["after the first recovery"], proc["end"]
-growth = (end["rss_kb"] - warm["rss_kb"]) / warm["rss_kb"]
-check("RSS", abs(growth) <= 0.01,
-      f"ready {start['rss_kb']} kB, after the first recovery {warm['rss_kb']} kB, "
-      f"end {end['rss_kb']} kB ({growth:+.2%})")
+start, end = proc["ready"], proc["end"]
+warm = proc.get("after every path ran once")
+if warm is None:
+    check("RSS", False, "the soak ended before every fault kind, a move and a profile had run")
+else:
+    growth = (end["rss_kb"] - warm["rss_kb"]) / warm["rss_kb"]
+    check("RSS", abs(growth) <= 0.01,
+          f"ready {start['rss_kb']} kB, after every path ran once ({warm['t']:.0f} s) "
+          f"{warm['rss_kb']} kB, end {end['rss_kb']} kB ({growth:+.2%}; from ready "
+          f"{(end['rss_kb'] - start['rss_kb']) / start['rss_kb']:+.2%}: anonymous "
+          f"{start['rss_anon_kb']} -> {end['rss_anon_kb']} kB, file {start['rss_file_kb']} -> "
+          f"{end['rss_file_kb']} kB)")
 check("threads and file descriptors", end["threads"] == start["threads"] and
       end["fds"] <= start["fds"], f"threads {start['threads']} -> {end['threads']}, "
       f"fds {start['fds']} -> {end['fds']}")
-series = [(round(p["t"]), p["rss_kb"]) for p in soak["proc"]]
+series = [(round(p["t"]), p["rss_kb"], p["rss_anon_kb"], p["rss_file_kb"]) for p in soak["proc"]]
 step = max(1, len(series) // 12)
-print("RSS [kB] over the soak (s, kB):", series[::step] + [series[-1]])
+print("RSS [kB] over the soak (s, total, anonymous, file):", series[::step] + [series[-1]])
 cpu = end["cpu_ticks"]
 total = sum(cpu.values())
 print("cpu ticks by thread:", {k: f"{v} ({v / max(1, total):.0%})" for k, v in cpu.items()})

@@ -125,6 +125,7 @@ struct MetricsParams {
 struct TraceParams {
   double pre_trigger_s = 0.05;   // [s] full-rate capture kept before a trigger
   double post_trigger_s = 0.05;  // [s] and recorded after it
+  int keep_captures = 100;       // capture files kept in their directory, the newest
 };
 
 struct ControllerConfig {

@@ -210,6 +210,10 @@ void visit_fields(A& a, P& p) {
            p.pre_trigger_s, schema::closed(0.0, 10.0));
   a.number({"post_trigger_s", "s", "full-rate capture recorded after a trigger"}, p.post_trigger_s,
            schema::closed(0.0, 10.0));
+  // A capture of 0.1 s at 10 kHz is ~200 kB of CSV: 100 of them are 20 MB, months of faults
+  // without an operator's cleanup.
+  a.integer({"keep_captures", "", "capture files kept (the newest); older ones are removed"},
+            p.keep_captures, schema::IntRange{1, 100000});
 }
 
 // The YAML nests learning.thread inside learning; the struct keeps it apart.
