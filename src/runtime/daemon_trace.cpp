@@ -16,6 +16,10 @@ namespace {
 // The writer's period: at 10 kHz and decimation 1 a 5 ms drain takes 50 samples, far from the
 // ring's 2^15 (3 s at full rate), so the ring overflows only when the file system stalls.
 constexpr auto kWriterPeriod = std::chrono::milliseconds(5);
+// A capture row's longest text: ten numbers in %.12g of at most 19 characters each
+// ("-1.23456789012e-100") with their commas, k of at most 19 digits and its comma, the state's
+// and the cause's names (under 32 characters each) with a comma and the newline.
+constexpr std::size_t kMaxCaptureRowBytes = 10 * 20 + 20 + 2 * 33;
 constexpr const char kCapturePrefix[] = "trace-capture-";
 constexpr const char kCaptureSuffix[] = ".csv";
 
@@ -74,6 +78,15 @@ void append_trace_row(std::string& out, const TraceSample& s) {
 DaemonTrace::DaemonTrace(Daemon::Impl& impl)
     : d_(impl), tap_(std::make_unique<TraceTap>(trace_tap_settings(impl.options.config))) {
   d_.loop->set_trace_tap(tap_.get());
+  // Sized for a whole capture and written once here, so that the first trip's capture neither
+  // grows the heap nor faults in pages while the machine is stopping, and the daemon's memory
+  // at start-up already holds what a fault will use.
+  const TraceTapSettings& settings = tap_->settings();
+  const auto rows = static_cast<std::size_t>(settings.pre_samples + settings.post_samples);
+  capture_scratch_.resize(rows);
+  capture_scratch_.clear();
+  capture_text_.assign(trace_csv_header().size() + rows * kMaxCaptureRowBytes, ' ');
+  capture_text_.clear();
 }
 
 DaemonTrace::~DaemonTrace() {
@@ -140,8 +153,10 @@ void DaemonTrace::write_capture_locked() {
   const std::string dir = capture_directory_locked();
   const std::string path = dir + "/" + kCapturePrefix + trigger_label(info) + "-" + utc_stamp() +
                            "-k" + std::to_string(info.trigger_k) + kCaptureSuffix;
-  std::string text = trace_csv_header();
-  text.reserve(text.size() + capture_scratch_.size() * 200);
+  // Appended, never assigned a new string: that would replace the buffer sized at start-up.
+  std::string& text = capture_text_;
+  text.clear();
+  text.append(trace_csv_header());
   for (const TraceSample& s : capture_scratch_) append_trace_row(text, s);
   try {
     std::error_code ec;

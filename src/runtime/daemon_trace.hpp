@@ -75,8 +75,9 @@ class DaemonTrace {
   std::int64_t first_k_ = -1;
   std::int64_t last_k_ = -1;
   std::string buffer_;
-  std::vector<std::string> captures_;  // files written since the trace started
-  std::vector<TraceSample> capture_scratch_;
+  std::vector<std::string> captures_;         // files written since the trace started
+  std::vector<TraceSample> capture_scratch_;  // sized for a capture at construction
+  std::string capture_text_;                  // the capture's CSV, sized likewise
 };
 
 }  // namespace stagectl

@@ -100,10 +100,10 @@ def must(reply, what):
 
 
 def proc_numbers(pid):
-    """VmRSS and its anonymous and file-backed parts [kB], threads, open file descriptors, and
-    CPU ticks per thread name."""
+    """VmRSS, its anonymous and file-backed parts and the locked memory [kB], threads, open file
+    descriptors, and CPU ticks per thread name."""
     fields = {"VmRSS:": "rss_kb", "RssAnon:": "rss_anon_kb", "RssFile:": "rss_file_kb",
-              "Threads:": "threads"}
+              "VmLck:": "locked_kb", "Threads:": "threads"}
     numbers = {}
     with open(f"/proc/{pid}/status") as f:
         for line in f:

@@ -10,9 +10,10 @@
 # - the counters add up: every encoder frame the emulator sent was received and classified
 #   once; the fresh ones are the cycles, the rest ignored or rejected; the samples lost are
 #   exactly the bursts';
-# - nothing leaked: the daemon's RSS at the end equals that once every path has run once (each
-#   fault kind tripped and recovered, a move and a profile played) within 1 %, and its threads
-#   and file descriptors are those at the start.
+# - nothing leaked: with memory locked as on a stage, the daemon's RSS at the end equals that at
+#   ready within 1 %, and that once every path has run once (each fault kind tripped and
+#   recovered, a move and a profile played) within 1 %; its threads and file descriptors are
+#   those at the start.
 # Usage: test_daemon_soak.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 soak_s=${STAGECTL_SOAK_S:-600}
@@ -21,6 +22,14 @@ fault_every_s=${STAGECTL_SOAK_FAULT_EVERY_S:-30}
 burst_frames=50
 export STAGECTL_VCAN_TIMEOUT_CYCLES=20
 source "$here/daemon_lib.sh"
+# Memory locked as on a stage, where loop.priority > 0 locks it; here the loop runs SCHED_OTHER
+# (no SCHED_FIFO in CI), and require_realtime asks for the mlockall alone and makes its failure
+# a start-up error. Every mapped page is then resident from start-up, code included, so that
+# the RSS compares what the daemon holds rather than what it has touched so far
+# (docs/testing.md, "the soak's memory").
+sed -i -e 's/^loop: {rate_hz: 10000, clock: encoder, priority: 0}$/loop: {rate_hz: 10000, clock: encoder, priority: 0, require_realtime: true}/' \
+  "$config"
+grep -q "require_realtime: true" "$config" || fail "could not lock the soak's memory"
 # The three-body plant with viscous friction (40 N s/m on the force body, τ = m/c ≈ 0.1 s with
 # the chain's 4 kg): a category-0 stop at 1 m/s coasts ~0.1 m and comes to rest, where the
 # frictionless chain would coast into its end stop. The operator enables again at rest.
@@ -164,13 +173,19 @@ warm = proc.get("after every path ran once")
 if warm is None:
     check("RSS", False, "the soak ended before every fault kind, a move and a profile had run")
 else:
-    growth = (end["rss_kb"] - warm["rss_kb"]) / warm["rss_kb"]
-    check("RSS", abs(growth) <= 0.01,
+    # From ready: the daemon holds at the end what it held at start-up. From once every path
+    # has run: the same after the first uses (malloc's arenas grown once), which a leak of one
+    # allocation per request, cycle or fault would fail by much more.
+    from_ready = (end["rss_kb"] - start["rss_kb"]) / start["rss_kb"]
+    from_warm = (end["rss_kb"] - warm["rss_kb"]) / warm["rss_kb"]
+    check("memory locked", start["locked_kb"] >= start["rss_kb"] * 0.9,
+          f"at ready VmLck {start['locked_kb']} kB (malloc's reserved arenas included), "
+          f"VmRSS {start['rss_kb']} kB")
+    check("RSS", abs(from_ready) <= 0.01 and abs(from_warm) <= 0.01,
           f"ready {start['rss_kb']} kB, after every path ran once ({warm['t']:.0f} s) "
-          f"{warm['rss_kb']} kB, end {end['rss_kb']} kB ({growth:+.2%}; from ready "
-          f"{(end['rss_kb'] - start['rss_kb']) / start['rss_kb']:+.2%}: anonymous "
-          f"{start['rss_anon_kb']} -> {end['rss_anon_kb']} kB, file {start['rss_file_kb']} -> "
-          f"{end['rss_file_kb']} kB)")
+          f"{warm['rss_kb']} kB, end {end['rss_kb']} kB: {from_ready:+.2%} from ready, "
+          f"{from_warm:+.2%} from every path run (anonymous {start['rss_anon_kb']} -> "
+          f"{end['rss_anon_kb']} kB, file {start['rss_file_kb']} -> {end['rss_file_kb']} kB)")
 check("threads and file descriptors", end["threads"] == start["threads"] and
       end["fds"] <= start["fds"], f"threads {start['threads']} -> {end['threads']}, "
       f"fds {start['fds']} -> {end['fds']}")
