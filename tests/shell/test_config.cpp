@@ -692,6 +692,23 @@ TEST(ConfigBad, WrongTypes) {
   }
 }
 
+// trace.keep_captures decides which capture files are deleted: anything but a whole count in
+// range is refused with its place and what is allowed.
+TEST(ConfigBad, TraceKeepCapturesIsAWholeCountInRange) {
+  const std::string none = kController + "trace: {keep_captures: 0}\n";
+  expect_error(controller_error(none), at_after("c.yaml", none, "0}", kController.size()),
+               "trace.keep_captures", "must be an integer in [1, 100000] (got 0)");
+  const std::string fraction = kController + "trace: {keep_captures: 2.5}\n";
+  expect_error(controller_error(fraction), at_after("c.yaml", fraction, "2.5", kController.size()),
+               "trace.keep_captures", "must be an integer in [1, 100000] (got '2.5')");
+  const std::string word = kController + "trace: {keep_captures: many}\n";
+  expect_error(controller_error(word), at_after("c.yaml", word, "many", kController.size()),
+               "trace.keep_captures", "must be an integer in [1, 100000] (got 'many')");
+  const ControllerConfig kept =
+      parse_controller_config(kController + "trace: {keep_captures: 3}\n", "c.yaml");
+  EXPECT_EQ(kept.trace.keep_captures, 3);
+}
+
 TEST(ConfigBad, NonFiniteValues) {
   const std::string t = replace(kController, "pole_damping: 0.1", "pole_damping: .nan", 1);
   expect_error(controller_error(t), at("c.yaml", t, ".nan"), "feedback.notches[1].pole_damping",

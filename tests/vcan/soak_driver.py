@@ -107,9 +107,9 @@ def proc_numbers(pid):
     numbers = {}
     with open(f"/proc/{pid}/status") as f:
         for line in f:
-            key = line.split(maxsplit=1)[0] if line.strip() else ""
-            if key in fields:
-                numbers[fields[key]] = int(line.split()[1])
+            parts = line.split()
+            if parts and parts[0] in fields:
+                numbers[fields[parts[0]]] = int(parts[1])
     numbers["fds"] = len(os.listdir(f"/proc/{pid}/fd"))
     numbers["cpu_ticks"] = proc_threads.cpu_ticks(pid)
     return numbers
@@ -212,6 +212,7 @@ def main():
     steps = 0
     next_fault_t = a.fault_every
     fault_index = 0
+    warm_sampled = False
     while time.monotonic() - t0 < a.duration:
         steps += 1
         s = status()
@@ -275,9 +276,9 @@ def main():
             # The leak check's baseline: once every fault kind has tripped and recovered and a
             # move and a profile have played, every path of the soak has run once. Before
             # that, first uses still page in code (RssFile) and grow malloc's arenas (RssAnon).
-            if "warm" not in report and fault_index >= len(FAULTS) and report["moves"] > 0 \
+            if not warm_sampled and fault_index >= len(FAULTS) and report["moves"] > 0 \
                     and report["profiles"] > 0:
-                report["warm"] = True
+                warm_sampled = True
                 proc_sample("after every path ran once")
             continue
         if s["state"] == "enabled" and s["motion"]["state"] == "idle":
