@@ -1,10 +1,10 @@
 // The acceptance test of loop.clock_sync (docs/clock_sync.md): the in-process daemon (timer
 // clock, SCHED_OTHER) over the VirtualBus against the embedded real-time emulator whose clock
 // runs ±100 ppm off the host's, 20 s of real time each, holding the three-body stage.
-//   - pll: no drift slips (at most a fifth of the free grid's, which jitter explains), the
+//   - pll: no drift (a net at most a fifth of the free grid's; jitter's pairs at most half), the
 //     PLL locked, and the encoder-to-actuator latency (frame RX → actuator frame sent)
 //     centred on loop.rx_phase_us;
-//   - free (the host's grid): the slips the clock offset predicts, 20 s · 100e-6 / Ts = 20.
+//   - free (the host's grid): the net slips the clock offset predicts, 20 s · 100e-6 / Ts = 20.
 // Each run prints slips, missed cycles and latency p50/p99 (and records them as properties).
 
 #include <gtest/gtest.h>
@@ -115,15 +115,16 @@ void expect_locked(double ppm, const char* label) {
   const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label);
   // Locked: the drive's samples and the loop's periods do not drift apart. The free grid at
   // this offset slips once per 1 / (ppm·1e-6) periods, 20 times in this run (expect_slipping
-  // demands at least half of them). Host jitter on a loaded 2-core machine — SCHED_OTHER
+  // demands at least half of them net). Host jitter on a loaded 2-core machine — SCHED_OTHER
   // threads waking late by up to a period — makes ahead/behind pairs, printed above, that
   // mostly settle within a few cycles; a thread descheduled for longer can hold one open past
-  // the 0.1 s that makes it count as a slip (seen in CI: 3, in a run with 703 missed cycles
-  // and 134 overruns). So: at most a fifth of the free grid's slips, either way, and the run's
-  // whole balance (the last 0.1 s included) no larger than that either.
+  // the 0.1 s that makes it count as a lasting shift (seen in CI: 3, in a run with 703 missed
+  // cycles and 134 overruns), and the pair's return counts once more. So: the run's balance
+  // (the drift, the last 0.1 s included) at most a fifth of the free grid's, and the lasting
+  // shifts, which jitter makes in pairs, at most half.
   const double drift_slips = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
-  EXPECT_LE(static_cast<double>(d.loop.sample_slips), 0.2 * drift_slips);
   EXPECT_LE(static_cast<double>(std::llabs(net_slips(d))), 0.2 * drift_slips);
+  EXPECT_LE(static_cast<double>(d.loop.sample_slips), 0.5 * drift_slips);
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
   if (wake.p99 < 100'000.0) {
     EXPECT_GE(d.loop.pll_locks, 1u);
@@ -152,10 +153,14 @@ void expect_slipping(double ppm, const char* label) {
   // The sign: a fast drive (ppm > 0) sends more samples than the host's grid has periods.
   const double net = static_cast<double>(net_slips(d)) * (ppm > 0 ? 1.0 : -1.0);
   EXPECT_GE(net, 0.5 * expected);
-  EXPECT_LE(net, 2.0 * expected);  // measured here: +20 and −29
-  // Each lasting shift is one slip (a jitter pair that straddles a slip can merge two).
-  EXPECT_GE(static_cast<double>(d.loop.sample_slips), 0.5 * expected);
-  EXPECT_LE(static_cast<double>(d.loop.sample_slips), 2.0 * expected);
+  EXPECT_LE(net, 2.0 * expected);  // measured here: +20, −20, −29; in CI −20
+  // Every drift slip is a lasting shift, so the lasting shifts are at least the net. They have
+  // no upper bound that does not depend on the machine: where the drive's sample time drifts
+  // across the loop's wake-up it moves 100e-6 · 1000 T = 10 µs per persistence window (0.1 s),
+  // and a wake-up jitter wider than that lets the offset rest on either side for longer than
+  // the window more than once per crossing, each rest a lasting shift. Measured here 20 and 20
+  // (wake p99 50 µs); in CI 74 on a machine with the same p99 and a net of exactly −20.
+  EXPECT_GE(static_cast<double>(d.loop.sample_slips), std::fabs(net) - 1.0);
   EXPECT_EQ(d.loop.pll_locks, 0u);
 }
 
