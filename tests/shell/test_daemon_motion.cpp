@@ -90,7 +90,9 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
     overshoot = daemon.move_to(limit - 1e-5, std::nullopt);
     too_fast = daemon.move_to(0.02, 2.0 * o.config.trajectory.velocity);
 
-    move = daemon.move_to(0.02, 0.5);
+    // Slow (1 s of the drive's time, ~10 000 cycles): the next request comes while it runs
+    // even if this thread is descheduled for tens of milliseconds of lockstep.
+    move = daemon.move_to(0.02, 0.02);
     busy = daemon.move_to(0.0, std::nullopt);
     moved = wait_for([&] { return s.moves_done.load() >= 1 && idle(); }, std::chrono::seconds(30));
     rest_after_move = s.motion_rest_position.load();
@@ -105,10 +107,11 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
         wait_for([&] { return s.profiles_done.load() >= 1 && idle(); }, std::chrono::seconds(30));
     rest_after_profile = s.motion_rest_position.load();
 
-    long_move = daemon.move_to(-0.2, std::nullopt);
-    // Mid-move at speed: 0.1 s after it began (it lasts ~0.27 s).
+    // 0.23 m at 0.1 m/s: ~2.3 s. Halted mid-move at speed, 1 s after it began, past 0 (at
+    // ~-0.07 m); the 1.3 s left (~13 000 cycles) cover a descheduled operator thread.
+    long_move = daemon.move_to(-0.2, 0.1);
     const std::uint64_t c1 = s.closed_cycles.load();
-    wait_for([&] { return s.closed_cycles.load() > c1 + 1000; }, std::chrono::seconds(20));
+    wait_for([&] { return s.closed_cycles.load() > c1 + 10000; }, std::chrono::seconds(20));
     halt = daemon.stop_motion();
     halted = wait_for(idle, std::chrono::seconds(30));
     rest_after_halt = s.motion_rest_position.load();
@@ -137,7 +140,7 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
 
   ASSERT_TRUE(move.ok) << move.error;
   EXPECT_EQ(move.data["to"].get<double>(), 0.02);
-  EXPECT_EQ(move.data["velocity"].get<double>(), 0.5);
+  EXPECT_EQ(move.data["velocity"].get<double>(), 0.02);
   EXPECT_FALSE(busy.ok);
   EXPECT_EQ(busy.error, "busy: a move is running");
   EXPECT_TRUE(moved);

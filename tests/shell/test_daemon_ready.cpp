@@ -112,13 +112,25 @@ TEST(DaemonReady, ReadyOnlyAfterTheDriveAnsweredForReadyCycles) {
   DaemonOptions o = lockstep_options();
   // Lockstep over the in-process bus runs far faster than real time; 20000 cycles take long
   // enough (tens of milliseconds at least) that a READY=1 sent before them is seen with fewer.
-  // The wait for 60000 cycles allows 30 s: a sanitizer build runs lockstep at ~15 000 cycles/s.
+  // The run goes on until READY=1 and 20000 cycles past it (a second one would be seen then),
+  // 30 s at most: a sanitizer build runs lockstep at ~15 000 cycles/s, and a stall of the
+  // machine that starves a readiness window restarts the count.
   o.ready_cycles = 20000;
   Daemon daemon(o);
   manager.listen(&daemon);
   std::atomic<bool> stop{false};
+  const auto ready_seen = [&] {
+    for (const auto& m : manager.messages()) {
+      if (has(m.text, "READY=1")) return true;
+    }
+    return false;
+  };
   std::thread operator_thread([&] {
-    for (int i = 0; i < 3000 && daemon.loop_stats().counters().fresh_cycles < 60000; ++i) {
+    std::uint64_t ready_at = 0;
+    for (int i = 0; i < 3000; ++i) {
+      const std::uint64_t fresh = daemon.loop_stats().counters().fresh_cycles;
+      if (ready_at == 0 && ready_seen()) ready_at = fresh;
+      if (ready_at > 0 && fresh >= ready_at + 20000) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
@@ -127,7 +139,7 @@ TEST(DaemonReady, ReadyOnlyAfterTheDriveAnsweredForReadyCycles) {
   const DaemonSummary summary = daemon.run(stop);
   operator_thread.join();
   manager.stop();
-  ASSERT_GE(summary.loop.fresh_cycles, 60000u) << "the drive answered throughout";
+  ASSERT_GE(summary.loop.fresh_cycles, 40000u) << "the drive answered throughout";
 
   int ready = 0;
   bool waited_for_drive_before_ready = false;

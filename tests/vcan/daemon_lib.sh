@@ -97,6 +97,19 @@ print(v)
 PY
 }
 
+# Waits until the daemon's log (stderr) says it is ready: the drive answers and the loop has
+# kept its deadlines for the readiness count of cycles (src/runtime/daemon.cpp). Under a loaded
+# UML that can take seconds; a fixed sleep either wastes them or is too short.
+wait_daemon_ready() {
+  local log=$1 pid=$2
+  for _ in $(seq 1 600); do
+    grep -q 'ready: the drive answers' "$log" 2>/dev/null && return 0
+    kill -0 "$pid" 2>/dev/null || fail "the daemon ended before it was ready"
+    sleep 0.1
+  done
+  fail "the daemon was not ready within 60 s"
+}
+
 start_candump() {
   stdbuf -oL candump -L "vcan0,$2" >"$1" 2>"$work/candump.err" &
   dump_pid=$!

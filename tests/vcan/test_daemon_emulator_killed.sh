@@ -22,8 +22,10 @@ start_emu
   >"$work/daemon.json" 2>"$work/daemon.log" &
 daemon_pid=$!
 pids+=("$daemon_pid")
-# Mid-move: the first move starts at t = 0 and lasts ~100 ms (1000 cycles).
-sleep 3
+# Mid-profile, once the daemon has exchanged frames with the drive (a daemon that never heard
+# it has no peer to lose): ready comes after 1000 cycles, 0.1 s into the 7 s profile.
+wait_daemon_ready "$work/daemon.log" "$daemon_pid"
+sleep 0.5
 kill -0 "$daemon_pid" 2>/dev/null || fail "the daemon ended before the emulator was killed"
 kill -KILL "$emu_pid"
 killed_at=$(date +%s.%N)

@@ -27,9 +27,9 @@ start_emu
 daemon_pid=$!
 pids+=("$daemon_pid")
 # The daemon must have its socket open before the garbage goes out, or the kernel has no one
-# to deliver it to. Start-up under UML takes up to a second or two; the profile runs for
-# 11 s or more there, so a 3 s wait costs nothing.
-sleep 3
+# to deliver it to: ready means it has exchanged frames with the drive. The profile runs for
+# 11 s or more under UML, so the garbage comes mid-profile.
+wait_daemon_ready "$work/daemon.log" "$daemon_pid"
 # On our encoder ID: wrong lengths (classic and FD), an RTR frame, an extended-ID frame.
 for i in $(seq 1 5); do
   cansend vcan0 181#0102 || true
