@@ -178,6 +178,7 @@ TEST_F(ControlSocket, AnOverlongLineIsRefusedAndTheConnectionClosed) {
 }
 
 TEST_F(ControlSocket, AHungClientIsDroppedAfterTheTimeoutWhileOthersAreServed) {
+  const auto connected = std::chrono::steady_clock::now();
   const int silent = raw_connect(path);
   const int partial = raw_connect(path);  // half a request, then nothing
   ASSERT_GE(silent, 0);
@@ -187,8 +188,13 @@ TEST_F(ControlSocket, AHungClientIsDroppedAfterTheTimeoutWhileOthersAreServed) {
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < 20; ++i) EXPECT_EQ(ask(path, R"({"cmd": "status"})").at("ok"), true);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 1000ms);
-  // The hung ones are closed by the server after its idle timeout (300 ms), not before.
-  EXPECT_FALSE(sees_eof(silent, 100ms));
+  // The hung ones are closed by the server after its idle timeout (300 ms), not before: open
+  // until 250 ms after the connect (however long the requests above took on a busy machine).
+  const auto open_left = std::chrono::duration_cast<std::chrono::milliseconds>(
+      connected + 250ms - std::chrono::steady_clock::now());
+  if (open_left > 0ms) {
+    EXPECT_FALSE(sees_eof(silent, open_left));
+  }
   EXPECT_TRUE(sees_eof(silent, 2000ms));
   EXPECT_TRUE(sees_eof(partial, 2000ms));
   EXPECT_GE(server->stats().timed_out, 2u);

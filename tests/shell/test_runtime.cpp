@@ -258,6 +258,9 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   DaemonOptions o = three_body_lockstep();
   o.config.loop.clock = LoopParams::Clock::kTimer;
   o.config.safety.encoder_timeout_cycles = 200;
+  // A thread starved on a busy machine (a sanitizer build beside other tests) can overrun ten
+  // periods in a row; that trip is tested elsewhere, the silence here.
+  o.config.safety.max_consecutive_overruns = 1000;
   o.config.learning.enabled = false;
   o.profile.reset();  // hold the start position until stopped
   o.emulator_fault_after_cycles = 3000;
@@ -280,9 +283,10 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   EXPECT_TRUE(d.safe_state);
   EXPECT_EQ(d.safety_cause, SafetyCause::kEncoderTimeout);
   EXPECT_EQ(d.safety_trips, 1u);
-  // 200 periods, more when the loop thread (SCHED_OTHER here) overran: skipped periods count.
+  // 200 periods, more when the loop thread (SCHED_OTHER here) overran: skipped periods count,
+  // so at most the run's skipped periods more.
   EXPECT_GE(d.safety_trip_value, 200.0);
-  EXPECT_LE(d.safety_trip_value, 400.0);
+  EXPECT_LE(d.safety_trip_value, 200.0 + static_cast<double>(d.loop.skipped_periods) + 1.0);
   EXPECT_GT(d.loop.closed_cycles, 500u);
   EXPECT_GT(d.histograms[0].summary.count, 500u);  // a wake-up latency per tick
   EXPECT_EQ(d.stop_reason, "stopped");

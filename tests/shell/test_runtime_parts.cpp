@@ -50,7 +50,9 @@ TEST(Deadlines, GridIsCommonToEveryCaller) {
 }
 
 TEST(PeriodicTimer, KeepsTheRateAndSkipsOverrunsWithoutBurst) {
-  constexpr std::int64_t kPeriod = 2'000'000;  // 2 ms: coarse enough for a loaded machine
+  // 10 ms: coarse enough that a thread descheduled for milliseconds on a loaded machine still
+  // wakes within the periods this test counts.
+  constexpr std::int64_t kPeriod = 10'000'000;
   PeriodicTimer timer(kPeriod);
   const std::int64_t start = monotonic_ns() + kPeriod;
   timer.start(start);

@@ -35,7 +35,7 @@ using test::short_profile;
 using test::source;
 using test::three_body_lockstep;
 
-// One long move from 0 (where the plant starts): it cruises at v̄ = 1 m/s for ~0.35 s.
+// One long move from 0 (where the plant starts): at v̄ = 1 m/s it cruises for ~0.35 s.
 ProfileSpec long_move() {
   ProfileSpec p;
   p.start_position = 0.0;
@@ -51,6 +51,10 @@ TEST(RuntimeStops, SigtermAtFullSpeedStopsWhereTheStopProfileSays) {
   DaemonOptions o = three_body_lockstep();
   o.profile = long_move();
   o.config.learning.enabled = false;
+  // At a quarter of the speed the cruise lasts ~1.7 s (17 000 cycles, ~0.15 s of lockstep):
+  // the stopper below, polling from another thread, lands in it even when a busy machine
+  // deschedules it for tens of milliseconds. The stop's physics is the same at any speed.
+  o.config.trajectory.velocity = 0.25;
   // The cycle at which the planner's set-point cruises at v̄, plus 1000 cycles (0.1 s) of
   // margin: the stopper polls, so the stop lands somewhat later, still in the cruise.
   const SetpointSchedule schedule(*o.profile, o.config.trajectory);
@@ -271,8 +275,12 @@ TEST(RuntimeStops, TheDriveWaitsForTheEnableCommand) {
   std::uint64_t fresh_before = 0;
   bool accepted = false;
   std::thread commander([&] {
-    // 0.3 s of wall time disabled while frames flow.
-    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    // Disabled while frames flow: until 1000 have come (0.1 s of the drive's time; 10 s at
+    // most, a start-up slowed by a busy machine or a sanitizer), then 0.1 s more.
+    for (int i = 0; i < 2000 && daemon.loop_stats().fresh_cycles.load() < 1000; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
     closed_before = daemon.loop_stats().closed_cycles.load();
     fresh_before = daemon.loop_stats().fresh_cycles.load();
     accepted = daemon.command(LoopCommand::kEnable);

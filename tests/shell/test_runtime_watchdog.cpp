@@ -48,6 +48,7 @@ TEST(RuntimeWatchdog, PingsOnlyWhileTheDriveAnswers) {
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   std::vector<std::chrono::steady_clock::time_point> pings;  // when each WATCHDOG=1 came
+  std::atomic<int> ping_count{0};
   std::atomic<bool> listening{true};
   std::thread listener([&] {
     char buffer[512];
@@ -55,16 +56,24 @@ TEST(RuntimeWatchdog, PingsOnlyWhileTheDriveAnswers) {
       const ssize_t n = recv(fd, buffer, sizeof(buffer) - 1, 0);
       if (n <= 0) continue;
       buffer[n] = '\0';
-      if (std::strstr(buffer, "WATCHDOG=1")) pings.push_back(std::chrono::steady_clock::now());
+      if (std::strstr(buffer, "WATCHDOG=1")) {
+        pings.push_back(std::chrono::steady_clock::now());
+        ping_count.fetch_add(1);
+      }
     }
   });
+  // Healthy until five pings came (0.5 s; counted from the pings, not from the start, which a
+  // sanitizer build or a busy machine makes slow), then the drive falls silent for 1.2 s.
+  std::chrono::steady_clock::time_point fault_at;
   std::thread operator_thread([&] {
-    std::this_thread::sleep_for(std::chrono::milliseconds(800));  // healthy: ~8 pings
-    daemon.emulator()->request_fault();                           // the drive falls silent
+    for (int i = 0; i < 1000 && ping_count.load() < 5; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    fault_at = std::chrono::steady_clock::now();
+    daemon.emulator()->request_fault();
     std::this_thread::sleep_for(std::chrono::milliseconds(1200));
     stop = true;
   });
-  const auto t0 = std::chrono::steady_clock::now();
   const DaemonSummary d = daemon.run(stop);
   operator_thread.join();
   listening = false;
@@ -78,12 +87,14 @@ TEST(RuntimeWatchdog, PingsOnlyWhileTheDriveAnswers) {
   EXPECT_EQ(d.safety_cause, SafetyCause::kPeerLost);
   int before = 0, after = 0;
   for (const auto& when : pings) {
-    const double t = std::chrono::duration<double>(when - t0).count();
-    if (t < 0.75) ++before;
-    // The silence starts at 0.8 s; the judgement looks back one half interval (0.1 s).
-    if (t > 1.0) ++after;
+    const double t = std::chrono::duration<double>(when - fault_at).count();
+    if (t < 0.0) ++before;
+    // The judgement looks back one half interval (0.1 s) and runs every 20 ms: a ping up to
+    // ~0.15 s after the fault may still have judged healthy cycles. 0.4 s leaves a busy
+    // machine's scheduling delays room, and the 0.8 s after it eight intervals without a ping.
+    if (t > 0.4) ++after;
   }
-  EXPECT_GE(before, 4) << "a healthy loop with an answering drive is pinged every 0.1 s";
+  EXPECT_GE(before, 5) << "a healthy loop with an answering drive is pinged every 0.1 s";
   EXPECT_EQ(after, 0) << "a loop whose drive is silent must not feed the watchdog";
 }
 

@@ -252,21 +252,26 @@ TEST(VirtualBus, InjectionFromAnotherThread) {
   auto ctl = bus.open_endpoint({});
   auto peer = bus.open_endpoint({});
   std::atomic<bool> done{false};
-  std::uint64_t seen_bus_off = 0;
+  std::atomic<std::uint64_t> seen_bus_off{0};
   std::thread loop([&] {
     while (!done.load(std::memory_order_acquire)) {
       ctl->rt_send(data_frame(0x201, 0));
-      if (ctl->rt_link_state() == LinkState::kBusOff) ++seen_bus_off;
+      if (ctl->rt_link_state() == LinkState::kBusOff) seen_bus_off.fetch_add(1);
     }
   });
-  for (int i = 0; i < 200; ++i) {
+  // 200 flips, and on until the loop thread has seen both states (a busy machine may start it
+  // late, or deschedule it through the flips), 5 s at most.
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  for (int i = 0; i < 200 || ((seen_bus_off.load() == 0 || ctl->counters().tx_errors == 0) &&
+                              std::chrono::steady_clock::now() < give_up);
+       ++i) {
     bus.inject_link_state(i % 2 == 0 ? LinkState::kBusOff : LinkState::kOk);
     bus.inject_send_failure(i % 2 == 0 ? TxStatus::kError : TxStatus::kOk);
     std::this_thread::sleep_for(std::chrono::microseconds(100));
   }
   done.store(true, std::memory_order_release);
   loop.join();
-  EXPECT_GT(seen_bus_off, 0u);
+  EXPECT_GT(seen_bus_off.load(), 0u);
   EXPECT_GT(ctl->counters().tx_errors, 0u);
   EXPECT_GT(ctl->counters().tx_frames, 0u);
 }
