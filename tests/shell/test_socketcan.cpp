@@ -375,8 +375,10 @@ TEST(SocketCan, AnErrorFrameDuringAWaitKeepsItsDeadline) {
   REQUIRE_VCAN();
   SocketCanTransport tx(options({0x7ff}));
   SocketCanTransport rx(options({encoder_id(9)}));
-  constexpr std::int64_t kTimeout = 400'000'000;
-  constexpr std::int64_t kErrorAt = 200'000'000;
+  // Long enough that User-Mode Linux on a loaded host (its timers late by milliseconds, a
+  // thread descheduled for tens) stays well inside the margins below.
+  constexpr std::int64_t kTimeout = 1'000'000'000;
+  constexpr std::int64_t kErrorAt = 500'000'000;
   std::thread sender([&] {
     std::this_thread::sleep_for(std::chrono::nanoseconds(kErrorAt));
     CanFrame restarted;
