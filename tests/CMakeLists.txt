@@ -72,6 +72,10 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
                                  ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_plot PROPERTIES LABELS cli TIMEOUT 180)
 endif()
+# tools/cycle-floor.c, tools/bench-loop's compute-time baseline: builds, calibrates, refuses.
+add_test(NAME cli_cycle_floor COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cycle_floor.sh
+                                      ${CMAKE_SOURCE_DIR})
+set_tests_properties(cli_cycle_floor PROPERTIES LABELS cli TIMEOUT 60)
 
 # Layers: no include from a lower layer to a higher one (tests/layers/check_layers.py), and a
 # tree with two violations that the check must refuse.

@@ -8,13 +8,7 @@ set -u
 stagectl=$1 src=$2
 unset JOURNAL_STREAM INVOCATION_ID
 cfg=$src/config/three-body.yaml
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
-failures=0 passed=0
-check() {  # description condition...
-  local what=$1; shift
-  if "$@"; then passed=$((passed + 1)); else echo "FAIL: $what"; failures=$((failures + 1)); fi
-}
+source "$(dirname "$0")/check_lib.sh"
 pycheck() {  # description args...: the Python program on stdin must exit 0
   local what=$1; shift
   if python3 - "$@"; then passed=$((passed + 1)); else echo "FAIL: $what"; failures=$((failures + 1)); fi
@@ -178,5 +172,4 @@ check "JOURNAL_STREAM naming stderr: journal sink (status $status): $(cat "$work
   test "$status" -eq 2 -a \( ! -s "$work/journal.log" -o \
   "$(grep -c 'unknown command.*\[journal unavailable\]$' "$work/journal.log")" -eq 1 \)
 
-echo "$passed passed, $failures failed"
-[ "$failures" -eq 0 ]
+checks_done

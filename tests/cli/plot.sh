@@ -7,13 +7,7 @@
 # Usage: plot.sh STAGECTL SOURCE_DIR
 set -u
 stagectl=$1 src=$2
-work=$(mktemp -d)
-trap 'rm -rf "$work"' EXIT
-failures=0 passed=0
-check() {  # description condition...
-  local what=$1; shift
-  if "$@"; then passed=$((passed + 1)); else echo "FAIL: $what"; failures=$((failures + 1)); fi
-}
+source "$(dirname "$0")/check_lib.sh"
 is_drawn_png() {  # file: exists, PNG signature, over 15 kB
   [ -f "$1" ] && [ "$(head -c 8 "$1" | od -An -tx1 | tr -d ' \n')" = 89504e470d0a1a0a ] &&
     [ "$(stat -c %s "$1")" -gt 15000 ]
@@ -50,5 +44,4 @@ check "the refusal names the columns" grep -q "needs columns t, r, e" "$work/bad
 "$src/tools/plot" "$work/sim.csv" --out "$work/fig" --theta-star bogus=1 >"$work/bad2.out" 2>&1
 check "an unknown θ* name is refused" test $? -ne 0
 
-echo "plot: $passed passed, $failures failed"
-[ "$failures" -eq 0 ]
+checks_done plot
