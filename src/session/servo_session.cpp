@@ -91,6 +91,15 @@ SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointS
       published_(plan.theta_initial) {
   // The learner starts from the θ the loop starts with.
   if (plan.learning) learner_ = make_learner(plan.theta_initial);
+  events_.reserve(kMaxLearningEvents);
+}
+
+void SessionLearning::add_event(double t, LearnerEvent event) {
+  if (events_.size() == kMaxLearningEvents) {
+    events_.erase(events_.begin());  // 16 kB moved, once per event beyond the bound
+    ++stats_.events_dropped;
+  }
+  events_.push_back({t, event});
 }
 
 std::unique_ptr<Learner> SessionLearning::make_learner(const Theta& theta) const {
@@ -103,7 +112,7 @@ std::unique_ptr<Learner> SessionLearning::make_learner(const Theta& theta) const
 bool SessionLearning::hold() {
   if (!learner_ || held_) return false;
   learner_->freeze(LearnerEvent::kFrozenExternal);
-  events_.push_back({last_time_, LearnerEvent::kFrozenExternal});
+  add_event(last_time_, LearnerEvent::kFrozenExternal);
   last_event_ = LearnerEvent::kFrozenExternal;
   held_ = true;
   published_ = learner_->theta();
@@ -132,7 +141,7 @@ LearnerStatus SessionLearning::learner_status() const {
 }
 
 void SessionLearning::record_event(double t, LearnerEvent event) {
-  if (event != last_event_ && event != LearnerEvent::kNone) events_.push_back({t, event});
+  if (event != last_event_ && event != LearnerEvent::kNone) add_event(t, event);
   last_event_ = event;
 }
 
@@ -140,7 +149,7 @@ void SessionLearning::freeze_external() {
   if (!learner_ || frozen_external_) return;
   learner_->freeze(LearnerEvent::kFrozenExternal);
   // Recorded whatever the previous event was: every external freeze is an edge.
-  events_.push_back({last_time_, LearnerEvent::kFrozenExternal});
+  add_event(last_time_, LearnerEvent::kFrozenExternal);
   last_event_ = LearnerEvent::kFrozenExternal;
   frozen_external_ = true;
   ++stats_.freezes_external;

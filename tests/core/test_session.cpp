@@ -195,5 +195,40 @@ TEST(SessionLearning, AnExternalFreezeIsOneEventAtTheLastSample) {
   EXPECT_FALSE(learning.frozen_external());
 }
 
+// A daemon that trips for months: the event list keeps the newest kMaxLearningEvents, oldest
+// first, and counts the ones it dropped. Each round below is a sample, an external freeze and
+// a resume; the resume restarts the window, which the next sample reports: rounds F0, R1 F1,
+// R2 F2, ... make 2n − 1 events, the i-th at ceil(i/2) samples.
+TEST(SessionLearning, TheEventListKeepsTheNewestAndCountsTheRest) {
+  const ControllerConfig c = rigid_body_config();
+  ServoSession session(c, two_moves());
+  SessionLoop& loop = session.loop();
+  SessionLearning& learning = session.learning();
+  const std::size_t rounds = 600;
+  for (std::size_t i = 0; i < rounds; ++i) {
+    const auto k = static_cast<std::int64_t>(i);
+    learning.consume(loop.rt_sample(k, loop.rt_cycle(k, 0.0)), 0.0);
+    learning.freeze_external();
+    learning.resume();
+  }
+  const std::size_t total = 2 * rounds - 1;
+  ASSERT_GT(total, kMaxLearningEvents);
+  const auto& events = learning.events();
+  ASSERT_EQ(events.size(), kMaxLearningEvents);
+  EXPECT_EQ(learning.stats().freezes_external, rounds);
+  const std::size_t dropped = total - kMaxLearningEvents;
+  EXPECT_EQ(learning.stats().events_dropped, static_cast<std::uint64_t>(dropped));
+  const double ts = c.loop.sample_time();
+  for (std::size_t j = 0; j < events.size(); ++j) {
+    const std::size_t i = dropped + j;  // its place among all the events
+    EXPECT_EQ(events[j].event,
+              i % 2 == 0 ? LearnerEvent::kFrozenExternal : LearnerEvent::kWindowRestarted)
+        << j;
+    EXPECT_DOUBLE_EQ(events[j].t, static_cast<double>((i + 1) / 2) * ts) << j;
+  }
+  EXPECT_EQ(events.back().event, LearnerEvent::kFrozenExternal);
+  EXPECT_DOUBLE_EQ(events.back().t, static_cast<double>(rounds - 1) * ts);
+}
+
 }  // namespace
 }  // namespace stagectl

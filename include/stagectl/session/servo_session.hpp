@@ -13,6 +13,7 @@
 // through its SPSC ring and triple buffer (src/runtime), `stagectl sim` by direct calls in one
 // thread (src/sim); a θ published after sample k is applied from the loop's next cycle on.
 
+#include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -123,7 +124,13 @@ SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& o
   X(gaps)             /* jumps in push_sequence: samples lost between the sides */        \
   X(lost_samples)     /* samples lost in them */                                          \
   X(cycle_gaps)       /* cycles the loop did not close between two consecutive samples */ \
-  X(freezes_external) /* freezes because the loop entered the safe state */
+  X(freezes_external) /* freezes because the loop entered the safe state */               \
+  X(events_dropped)   /* learner events beyond the newest kMaxLearningEvents, oldest first */
+
+// The learner's event list keeps the newest this many (16 B each, reserved at construction):
+// a daemon that trips once a minute for months keeps the last few hours' events and a count of
+// the rest (SessionLearningStats::events_dropped), not a list that grows with its age.
+inline constexpr std::size_t kMaxLearningEvents = 1000;
 
 struct SessionLearningStats {
 #define STAGECTL_X(name) std::uint64_t name = 0;
@@ -294,13 +301,15 @@ class SessionLearning {
   const SessionLearningStats& stats() const { return stats_; }
   MetricsSummary metrics() const { return metrics_.summary(); }
   const std::vector<MoveRecord>& moves() const { return metrics_.moves(); }
-  // Edges of LearnerStatus::last_event (a new event other than kNone) and external freezes.
+  // Edges of LearnerStatus::last_event (a new event other than kNone) and external freezes;
+  // the newest kMaxLearningEvents of them, oldest first.
   const std::vector<LearningEventRecord>& events() const { return events_; }
   // push_sequence + 1 of the last consumed sample.
   std::uint64_t consumed() const { return expected_sequence_; }
 
  private:
   void record_event(double t, LearnerEvent event);
+  void add_event(double t, LearnerEvent event);
 
   const SetpointSchedule& schedule_;
   // The learner's construction settings (make_learner); never changed after construction.
