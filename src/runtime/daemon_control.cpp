@@ -5,6 +5,7 @@
 #include <exception>
 
 #include "daemon_reload.hpp"
+#include "daemon_trace.hpp"
 #include "stagectl/io/prometheus.hpp"
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/os/atomic_file.hpp"
@@ -204,6 +205,7 @@ ControlOutcome Daemon::status() const {
                  {"measured_position_m", s.measured_position.load(std::memory_order_relaxed)},
                  {"rest_position_m", s.motion_rest_position.load(std::memory_order_relaxed)}};
   j["reload"] = d.reload->status_json();
+  j["trace"] = d.trace->status_json();
   const bool timer = config.loop.clock == LoopParams::Clock::kTimer;
   const bool pll = timer && config.loop.clock_sync == LoopParams::ClockSync::kPll;
   j["clock_sync"] = {{"mode", !timer ? "encoder"

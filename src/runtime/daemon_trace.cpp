@@ -163,6 +163,8 @@ void DaemonTrace::write_capture_locked() {
     std::filesystem::create_directories(dir, ec);
     write_file_atomic(path, text);
     if (active_) captures_.push_back(path);  // reported by `trace stop`
+    ++captures_written_;
+    last_capture_ = path;
     const std::vector<std::string> removed =
         remove_all_but_newest(dir, kCapturePrefix, kCaptureSuffix,
                               static_cast<std::size_t>(d_.options.config.trace.keep_captures));
@@ -231,6 +233,16 @@ ControlOutcome DaemonTrace::stop() {
             {"last_k", last_k_},
             {"captures", captures_}};
   return o;
+}
+
+nlohmann::ordered_json DaemonTrace::status_json() const {
+  using Json = nlohmann::ordered_json;
+  const std::lock_guard<std::mutex> lock(mutex_);
+  return {{"running", active_},
+          {"file", active_ ? Json(path_) : Json(nullptr)},
+          {"rows", active_ ? rows_ : 0},
+          {"captures_written", captures_written_},
+          {"last_capture", last_capture_.empty() ? Json(nullptr) : Json(last_capture_)}};
 }
 
 ControlOutcome DaemonTrace::trigger() {

@@ -46,6 +46,9 @@ class DaemonTrace {
   ControlOutcome start(const std::string& path, int decimate);
   ControlOutcome stop();
   ControlOutcome trigger();
+  // The `trace` object of `status`: the running trace (file, rows so far) and the trigger
+  // captures written since start (how many, the newest's file). Any thread but the loop's.
+  nlohmann::ordered_json status_json() const;
 
   TraceTap& tap() { return *tap_; }
 
@@ -76,6 +79,8 @@ class DaemonTrace {
   std::int64_t last_k_ = -1;
   std::string buffer_;
   std::vector<std::string> captures_;         // files written since the trace started
+  std::uint64_t captures_written_ = 0;        // since start, in status
+  std::string last_capture_;                  // the newest capture's file, in status
   std::vector<TraceSample> capture_scratch_;  // sized for a capture at construction
   std::string capture_text_;                  // the capture's CSV, sized likewise
 };

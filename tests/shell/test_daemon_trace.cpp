@@ -16,6 +16,7 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "stagectl/protocol/scaling.hpp"
@@ -202,6 +203,48 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
   EXPECT_EQ(c.rows[100][c.col("state")], "fault");
   EXPECT_EQ(c.num(100, "u"), 0.0) << "category 0: enable = 0, zero force, in the trip's cycle";
   EXPECT_NE(c.num(99, "u"), 0.0);
+  std::filesystem::remove_all(dir);
+}
+
+// `status` says what the trace side did: no trace running, the captures written since start,
+// and the newest one's file, which exists and is this fault's.
+TEST(DaemonTrace, StatusReportsTheCapturesWritten) {
+  const auto dir = scratch("status");
+  DaemonOptions o = three_body_lockstep();
+  o.profile.reset();
+  o.run_forever = true;  // a service: the fault holds, the daemon answers
+  o.state_dir = dir.string();
+  constexpr std::int64_t kFaultCycle = 2000;
+  o.emulator_fault_after_cycles = kFaultCycle;
+  o.emulator_fault = EmulatorFault::kFaultBit;
+  o.config.trace.pre_trigger_s = 100.0 / o.config.loop.rate_hz;
+  o.config.trace.post_trigger_s = 3.0 / o.config.loop.rate_hz;
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  nlohmann::ordered_json before, after;
+  std::thread operator_thread([&] {
+    for (int i = 0; i < 2000 && daemon.loop_stats().fresh_cycles.load() < 100; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    before = daemon.status().data.at("trace");
+    for (int i = 0; i < 2000; ++i) {
+      after = daemon.status().data.at("trace");
+      if (after.at("captures_written").get<std::uint64_t>() > 0) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    stop = true;
+  });
+  const DaemonSummary d = daemon.run(stop);
+  operator_thread.join();
+  ASSERT_EQ(d.safety_trip_cycle, kFaultCycle);
+  EXPECT_EQ(before.at("running"), false);
+  EXPECT_TRUE(before.at("file").is_null());
+  ASSERT_EQ(after.at("captures_written").get<std::uint64_t>(), 1u) << after.dump();
+  const std::string last = after.at("last_capture").get<std::string>();
+  EXPECT_TRUE(std::filesystem::exists(last)) << last;
+  EXPECT_EQ(std::filesystem::path(last).parent_path(), dir);
+  EXPECT_NE(last.find("fault-drive_fault"), std::string::npos) << last;
+  EXPECT_NE(last.find("-k2000"), std::string::npos) << last;
   std::filesystem::remove_all(dir);
 }
 
