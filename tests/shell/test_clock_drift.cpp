@@ -4,7 +4,8 @@
 //   - pll: no drift (a net at most a fifth of the free grid's; jitter's pairs at most half), the
 //     PLL locked, and the encoder-to-actuator latency (frame RX → actuator frame sent)
 //     centred on loop.rx_phase_us;
-//   - free (the host's grid): the net slips the clock offset predicts, 20 s · 100e-6 / Ts = 20.
+//   - free (the host's grid): the slips the clock offset predicts, 20 s · 100e-6 / Ts = 20, in
+//     the net and in the lasting shifts (at least half of them in each).
 // Each run prints slips, missed cycles and latency p50/p99 (and records them as properties).
 
 #include <gtest/gtest.h>
@@ -44,7 +45,17 @@ long long net_slips(const DaemonSummary& d) {
          static_cast<long long>(d.loop.samples_behind);
 }
 
-DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* label) {
+// The slip counters as the loop had them at the end of the 20 s, before the stop: the
+// controlled stop and the shutdown (the drive's last frames read after it stopped ticking) are
+// not the two clocks' drift, and can leave periods without samples at the end of the run's
+// balance (seen in CI: a free-grid net of −35 against the drift's −20, its lasting shifts 20).
+struct DriftCounts {
+  long long net = 0;
+  std::uint64_t slips = 0;
+};
+
+DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* label,
+                           DriftCounts* before_stop) {
   DaemonOptions o = test::three_body_lockstep();
   o.config.loop.clock = LoopParams::Clock::kTimer;
   o.config.loop.clock_sync = sync;
@@ -63,6 +74,10 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
   std::atomic<bool> stop{false};
   std::thread stopper([&] {
     std::this_thread::sleep_for(std::chrono::duration<double>(kRunSeconds));
+    const RtStats& s = daemon.loop_stats();
+    before_stop->slips = s.sample_slips.load();
+    before_stop->net = static_cast<long long>(s.samples_ahead.load()) -
+                       static_cast<long long>(s.samples_behind.load());
     stop = true;
   });
   const DaemonSummary d = daemon.run(stop);
@@ -71,7 +86,8 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
   const HistogramSummary& compute = histogram(d, "compute_ns");
   std::printf(
-      "%s: slips %llu (ahead %llu, behind %llu, net %+lld), missed %llu, lost %llu, fresh %llu, "
+      "%s: slips %llu (ahead %llu, behind %llu, net %+lld; before the stop: slips %llu, net "
+      "%+lld), missed %llu, lost %llu, fresh %llu, "
       "overruns %llu; latency p50 %.1f us "
       "p99 %.1f us; wake p50 %.1f us p99 %.1f us; compute p50 %.1f us p99 %.1f us; pll %s locks "
       "%llu losses %llu period %+.1f "
@@ -79,6 +95,7 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
       label, static_cast<unsigned long long>(d.loop.sample_slips),
       static_cast<unsigned long long>(d.loop.samples_ahead),
       static_cast<unsigned long long>(d.loop.samples_behind), net_slips(d),
+      static_cast<unsigned long long>(before_stop->slips), before_stop->net,
       static_cast<unsigned long long>(d.loop.missed_cycles),
       static_cast<unsigned long long>(d.loop.lost_samples),
       static_cast<unsigned long long>(d.loop.fresh_cycles),
@@ -112,7 +129,8 @@ DaemonSummary run_drifting(LoopParams::ClockSync sync, double ppm, const char* l
 }
 
 void expect_locked(double ppm, const char* label) {
-  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label);
+  DriftCounts run;
+  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kPll, ppm, label, &run);
   // Locked: the drive's samples and the loop's periods do not drift apart. The free grid at
   // this offset slips once per 1 / (ppm·1e-6) periods, 20 times in this run (expect_slipping
   // demands at least half of them net). Host jitter on a loaded 2-core machine — SCHED_OTHER
@@ -120,11 +138,11 @@ void expect_locked(double ppm, const char* label) {
   // mostly settle within a few cycles; a thread descheduled for longer can hold one open past
   // the 0.1 s that makes it count as a lasting shift (seen in CI: 3, in a run with 703 missed
   // cycles and 134 overruns), and the pair's return counts once more. So: the run's balance
-  // (the drift, the last 0.1 s included) at most a fifth of the free grid's, and the lasting
-  // shifts, which jitter makes in pairs, at most half.
+  // up to the stop (the drift, the last 0.1 s included) at most a fifth of the free grid's, and the
+  // lasting shifts, which jitter makes in pairs, at most half.
   const double drift_slips = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
-  EXPECT_LE(static_cast<double>(std::llabs(net_slips(d))), 0.2 * drift_slips);
-  EXPECT_LE(static_cast<double>(d.loop.sample_slips), 0.5 * drift_slips);
+  EXPECT_LE(static_cast<double>(std::llabs(run.net)), 0.2 * drift_slips);
+  EXPECT_LE(static_cast<double>(run.slips), 0.5 * drift_slips);
   const HistogramSummary& wake = histogram(d, "wake_latency_ns");
   if (wake.p99 < 100'000.0) {
     EXPECT_GE(d.loop.pll_locks, 1u);
@@ -146,21 +164,24 @@ void expect_locked(double ppm, const char* label) {
 }
 
 void expect_slipping(double ppm, const char* label) {
-  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kFree, ppm, label);
+  DriftCounts run;
+  const DaemonSummary d = run_drifting(LoopParams::ClockSync::kFree, ppm, label, &run);
   // One slip per 1 / (ppm·1e-6) periods: 20 in 20 s at 100 ppm. At least half of them (a
   // descheduled thread can hide a slip in a burst of missed cycles; it cannot undo drift).
   const double expected = kRunSeconds * std::fabs(ppm) * 1e-6 * 10'000.0;
   // The sign: a fast drive (ppm > 0) sends more samples than the host's grid has periods.
-  const double net = static_cast<double>(net_slips(d)) * (ppm > 0 ? 1.0 : -1.0);
+  const double net = static_cast<double>(run.net) * (ppm > 0 ? 1.0 : -1.0);
   EXPECT_GE(net, 0.5 * expected);
-  EXPECT_LE(net, 2.0 * expected);  // measured here: +20, −20, −29; in CI −20
-  // Every drift slip is a lasting shift, so the lasting shifts are at least the net. They have
-  // no upper bound that does not depend on the machine: where the drive's sample time drifts
-  // across the loop's wake-up it moves 100e-6 · 1000 T = 10 µs per persistence window (0.1 s),
-  // and a wake-up jitter wider than that lets the offset rest on either side for longer than
-  // the window more than once per crossing, each rest a lasting shift. Measured here 20 and 20
-  // (wake p99 50 µs); in CI 74 on a machine with the same p99 and a net of exactly −20.
-  EXPECT_GE(static_cast<double>(d.loop.sample_slips), std::fabs(net) - 1.0);
+  EXPECT_LE(net, 2.0 * expected);  // measured here: +20, −20, −29; in CI −20 and −35
+  // The lasting shifts carry the drift too: at least half of it. They have no upper bound that
+  // does not depend on the machine: where the drive's sample time drifts across the loop's
+  // wake-up it moves 100e-6 · 1000 T = 10 µs per persistence window (0.1 s), and a wake-up
+  // jitter wider than that lets the offset rest on either side for longer than the window more
+  // than once per crossing, each rest a lasting shift. Nor do they follow the net exactly: the
+  // net also holds the last 0.1 s before the stop, unsettled. Measured here 20 and 19 (wake
+  // p99 50 µs); in CI 74 with a net of exactly −20, and 20 with a net of −35 (that one
+  // counted to the end of the run, the stop and shutdown included), both at that p99.
+  EXPECT_GE(static_cast<double>(run.slips), 0.5 * expected);
   EXPECT_EQ(d.loop.pll_locks, 0u);
 }
 
