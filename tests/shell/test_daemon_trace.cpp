@@ -159,18 +159,24 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   std::filesystem::remove_all(dir);
 }
 
-TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
-  const auto dir = scratch("fault");
+// The drive's fault bit at cycle kFaultCycle, captures into dir: 100 cycles before the trip and
+// 3 from it on (a finite run ends a few cycles after a category-0 trip, once the drive confirms
+// the disable).
+constexpr std::int64_t kFaultCycle = 2000;
+DaemonOptions fault_capture_options(const std::filesystem::path& dir) {
   DaemonOptions o = three_body_lockstep();
-  o.profile = short_profile();
   o.state_dir = dir.string();
-  constexpr std::int64_t kFaultCycle = 2000;
   o.emulator_fault_after_cycles = kFaultCycle;
   o.emulator_fault = EmulatorFault::kFaultBit;
-  // 100 cycles before the trip and 3 from it on: the run ends a few cycles after a category-0
-  // trip (once the drive confirms the disable).
   o.config.trace.pre_trigger_s = 100.0 / o.config.loop.rate_hz;
   o.config.trace.post_trigger_s = 3.0 / o.config.loop.rate_hz;
+  return o;
+}
+
+TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
+  const auto dir = scratch("fault");
+  DaemonOptions o = fault_capture_options(dir);
+  o.profile = short_profile();
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
@@ -210,15 +216,9 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
 // and the newest one's file, which exists and is this fault's.
 TEST(DaemonTrace, StatusReportsTheCapturesWritten) {
   const auto dir = scratch("status");
-  DaemonOptions o = three_body_lockstep();
+  DaemonOptions o = fault_capture_options(dir);
   o.profile.reset();
   o.run_forever = true;  // a service: the fault holds, the daemon answers
-  o.state_dir = dir.string();
-  constexpr std::int64_t kFaultCycle = 2000;
-  o.emulator_fault_after_cycles = kFaultCycle;
-  o.emulator_fault = EmulatorFault::kFaultBit;
-  o.config.trace.pre_trigger_s = 100.0 / o.config.loop.rate_hz;
-  o.config.trace.post_trigger_s = 3.0 / o.config.loop.rate_hz;
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   nlohmann::ordered_json before, after;
