@@ -11,6 +11,14 @@
 //   cc -O2 -o /tmp/cycle-floor tools/cycle-floor.c
 //   /tmp/cycle-floor --period-us 100 --seconds 10 --priority 80 --cpu 1 --work-ns 1600
 //   (--delay-ns N: start the work N ns after the wake-up, spinning until then)
+//   (--grid-phase-us P: deadlines on the grid n·period + P of CLOCK_MONOTONIC, as stagectld's
+//    timer deadlines are, instead of from the start; --frame-us F, default 4000: see below)
+// Where the stretches come from: a cycle whose work took more than its calibrated median + 5 µs
+// counts as stretched, by the place of its deadline in a frame of F µs aligned to multiples of
+// F in CLOCK_MONOTONIC ("stretch_slots", one count per period of the frame). At F = 4000, the
+// period of the kernel's tick at HZ 250, which Linux fires on multiples of its period: a
+// computation that lands on the tick is stretched in one slot of the frame only
+// (docs/performance.md, "The machine's floor").
 // Prints one JSON object: the work's and the wake-up's p50, p99, p99.9 and max in µs, and the
 // calibrated iteration count.
 #define _GNU_SOURCE
@@ -23,7 +31,9 @@
 #include <sys/mman.h>
 #include <time.h>
 
-enum { kBins = 1000000 };  // 10 ns bins up to 10 ms, then one overflow bin
+enum { kBins = 1000000 };   // 10 ns bins up to 10 ms, then one overflow bin
+enum { kMaxSlots = 1000 };  // periods per frame (--frame-us / --period-us)
+static uint64_t stretch_slots[kMaxSlots];
 static uint32_t work_bins[kBins + 1];
 static uint32_t wake_bins[kBins + 1];
 static double state[512];  // 4 KiB of filter state, as the controller's filters and basis
@@ -90,6 +100,7 @@ static int64_t median_ns(long iterations) {
 
 int main(int argc, char** argv) {
   long period_us = 100, seconds = 10, priority = 0, cpu = -1, work_ns = 1600, delay_ns = 0;
+  long grid_phase_us = -1, frame_us = 4000;
   for (int i = 1; i + 1 < argc; i += 2) {
     const long v = strtol(argv[i + 1], NULL, 10);
     if (!strcmp(argv[i], "--period-us"))
@@ -104,6 +115,10 @@ int main(int argc, char** argv) {
       work_ns = v;
     else if (!strcmp(argv[i], "--delay-ns"))
       delay_ns = v;
+    else if (!strcmp(argv[i], "--grid-phase-us"))
+      grid_phase_us = v;
+    else if (!strcmp(argv[i], "--frame-us"))
+      frame_us = v;
     else {
       fprintf(stderr, "cycle-floor: unknown option %s\n", argv[i]);
       return 2;
@@ -111,6 +126,14 @@ int main(int argc, char** argv) {
   }
   if (period_us <= 0 || seconds <= 0 || work_ns <= 0) {
     fprintf(stderr, "cycle-floor: --period-us, --seconds and --work-ns must be positive\n");
+    return 2;
+  }
+  if (grid_phase_us >= period_us || frame_us < period_us || frame_us % period_us != 0 ||
+      frame_us / period_us > kMaxSlots) {
+    fprintf(stderr,
+            "cycle-floor: --grid-phase-us must be below the period, --frame-us a multiple of it "
+            "of at most %d periods\n",
+            kMaxSlots);
     return 2;
   }
   if (cpu >= 0) {
@@ -130,7 +153,11 @@ int main(int argc, char** argv) {
   iterations = (long)((double)iterations * (double)work_ns / (double)median_ns(iterations));
   if (iterations < 1) iterations = 1;
   const int64_t period = period_us * 1000;
+  const int64_t frame = frame_us * 1000;
+  const int64_t stretch_ns = median_ns(iterations) + 5000;
+  uint64_t stretched = 0;
   int64_t deadline = now_ns() + period;
+  if (grid_phase_us >= 0) deadline = (deadline / period + 1) * period + grid_phase_us * 1000;
   const int64_t end = deadline + seconds * 1000000000LL;
   uint64_t cycles = 0;
   while (deadline < end) {
@@ -147,6 +174,10 @@ int main(int argc, char** argv) {
     record(wake_bins, woke - deadline);
     record(work_bins, done - wake);
     ++cycles;
+    if (done - wake > stretch_ns) {
+      ++stretched;
+      ++stretch_slots[(deadline % frame) / period];
+    }
     // As cyclictest and the loop: the next deadline after now, late wake-ups skip periods.
     deadline += period;
     while (deadline <= done) deadline += period;
@@ -154,10 +185,17 @@ int main(int argc, char** argv) {
   printf(
       "{\"cycles\": %llu, \"iterations\": %ld, \"work_ns\": %ld, "
       "\"work_us\": {\"p50\": %.2f, \"p99\": %.2f, \"p99.9\": %.2f, \"max\": %.2f}, "
-      "\"wake_us\": {\"p50\": %.2f, \"p99\": %.2f, \"p99.9\": %.2f, \"max\": %.2f}}\n",
+      "\"wake_us\": {\"p50\": %.2f, \"p99\": %.2f, \"p99.9\": %.2f, \"max\": %.2f}, "
+      "\"stretch_threshold_us\": %.2f, \"stretched\": %llu, \"frame_us\": %ld, "
+      "\"stretch_slots\": [",
       (unsigned long long)cycles, iterations, work_ns, percentile(work_bins, cycles, 0.5),
       percentile(work_bins, cycles, 0.99), percentile(work_bins, cycles, 0.999), max_of(work_bins),
       percentile(wake_bins, cycles, 0.5), percentile(wake_bins, cycles, 0.99),
-      percentile(wake_bins, cycles, 0.999), max_of(wake_bins));
+      percentile(wake_bins, cycles, 0.999), max_of(wake_bins), (double)stretch_ns * 1e-3,
+      (unsigned long long)stretched, frame_us);
+  for (long i = 0; i < frame_us / period_us; ++i) {
+    printf("%s%llu", i ? ", " : "", (unsigned long long)stretch_slots[i]);
+  }
+  printf("]}\n");
   return 0;
 }
