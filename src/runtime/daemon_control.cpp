@@ -203,6 +203,7 @@ ControlOutcome Daemon::status() const {
       [&](const char* key, std::uint64_t v) { encoder[key] = v; });
   j["motion"] = {{"state", motion_state_name(static_cast<MotionState>(s.motion_state.load()))},
                  {"measured_position_m", s.measured_position.load(std::memory_order_relaxed)},
+                 {"measured_velocity_m_s", s.measured_velocity.load(std::memory_order_relaxed)},
                  {"rest_position_m", s.motion_rest_position.load(std::memory_order_relaxed)}};
   j["reload"] = d.reload->status_json();
   j["trace"] = d.trace->status_json();
@@ -245,6 +246,16 @@ ControlOutcome Daemon::enable() {
                                    "): clear-fault first, then enable");
   }
   if (state == MachineState::kFinished) return ControlOutcome::failure("the run has finished");
+  // The loop refuses the enable too (it decides on its own newest samples); asking first says
+  // why, where the queued command would only be counted as refused.
+  const double velocity = s.measured_velocity.load(std::memory_order_relaxed);
+  const double standstill = impl_->options.config.start.standstill_velocity;
+  if (moving_too_fast_to_enable(velocity, standstill)) {
+    return ControlOutcome::failure(
+        fmt::format("the stage is moving at {:.4g} m/s, faster than start.standstill_velocity "
+                    "({:g} m/s): enable it at rest",
+                    velocity, standstill));
+  }
   return queue(*this, LoopCommand::kEnable, s);
 }
 

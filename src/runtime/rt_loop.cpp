@@ -544,6 +544,7 @@ void RtLoop::rt_publish_motion(const LoopRequest& request, const LoopOutput& out
   if (out.profile_done) stats_.profiles_done.fetch_add(1, std::memory_order_relaxed);
   stats_.motion_state.store(static_cast<std::uint8_t>(out.motion), std::memory_order_relaxed);
   stats_.motion_rest_position.store(out.rest_position, std::memory_order_relaxed);
+  stats_.measured_velocity.store(out.measured_velocity, std::memory_order_relaxed);
   // Release: the schedule's owner frees it once it reads another tag (after the last use).
   stats_.motion_profile_tag.store(out.profile_tag, std::memory_order_release);
   if (request.tag != 0) {

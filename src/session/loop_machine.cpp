@@ -43,6 +43,22 @@ std::string_view command_refusal_text(CommandRefusal refusal) {
   return "unknown";
 }
 
+bool moving_too_fast_to_enable(double velocity, double standstill_velocity) noexcept {
+  return std::fabs(velocity) > standstill_velocity;  // false for NaN
+}
+
+double SessionLoop::measured_velocity() const noexcept {
+  if (recent_count_ < kVelocityWindow) return std::numeric_limits<double>::quiet_NaN();
+  const int newest = (recent_next_ + kVelocityWindow - 1) % kVelocityWindow;
+  const int oldest = recent_next_;
+  const auto cycles = recent_cycle_[static_cast<std::size_t>(newest)] -
+                      recent_cycle_[static_cast<std::size_t>(oldest)];
+  if (cycles <= 0) return std::numeric_limits<double>::quiet_NaN();
+  return (recent_position_[static_cast<std::size_t>(newest)] -
+          recent_position_[static_cast<std::size_t>(oldest)]) /
+         (static_cast<double>(cycles) * sample_time_);
+}
+
 std::string_view motion_state_name(MotionState state) {
   switch (state) {
 #define STAGECTL_X(name, json) \
@@ -398,9 +414,20 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
     if (out.refusal == CommandRefusal::kNone) out.refusal = CommandRefusal::kNotApplicable;
     ++refused_commands_;
   }
+  if (in.fresh) {
+    recent_position_[static_cast<std::size_t>(recent_next_)] = in.measured_position;
+    recent_cycle_[static_cast<std::size_t>(recent_next_)] = k;
+    recent_next_ = (recent_next_ + 1) % kVelocityWindow;
+    if (recent_count_ < kVelocityWindow) ++recent_count_;
+  }
+  out.measured_velocity = measured_velocity();
   if (pending_enable_ && in.fresh && state_ == MachineState::kDisabled) {
     pending_enable_ = false;
-    if (!rt_begin_enable(k, in.measured_position)) {
+    if (moving_too_fast_to_enable(out.measured_velocity, machine_.standstill_velocity)) {
+      out.command_refused = true;  // coasting: the servo would have to stop it in one step
+      out.refusal = CommandRefusal::kMoving;
+      ++refused_commands_;
+    } else if (!rt_begin_enable(k, in.measured_position)) {
       out.command_refused = true;  // outside the travel: nothing moves
       ++refused_commands_;
     }

@@ -430,7 +430,8 @@ TEST(LoopMachine, ACategory0CauseDuringTheStopDisablesAtOnce) {
 TEST(LoopMachine, AFaultLatchesAndClearComesUpDisabledHoldingWhereTheStageIs) {
   Bench b(rigid_body_config(), long_move());
   // The fault early in the move, while the set-point is still slow: the disabled stage
-  // coasts (no friction), and the hold after the clear starts where it is measured.
+  // coasts (no friction) at ~0.8 mm/s, below start.standstill_velocity, so the enable after
+  // the clear is taken, and the hold starts where the stage is measured.
   b.step(LoopCommand::kEnable);
   for (int i = 0; i < 20; ++i) b.step();
   const auto fault = [](LoopInput& in) { in.status |= EncoderStatus::kDriveFault; };
@@ -463,6 +464,67 @@ TEST(LoopMachine, AFaultLatchesAndClearComesUpDisabledHoldingWhereTheStageIs) {
     ASSERT_FALSE(o.has_sample);
   }
   EXPECT_FALSE(o.safety.latched);
+}
+
+TEST(LoopMachine, AnEnableIsRefusedWhileTheStageCoastsAndTakenAtRest) {
+  ControllerConfig c = rigid_body_config();
+  c.start.standstill_velocity = 1.0e-3;
+  Bench b(c, long_move());
+  // A drive fault 0.1 s into the move, at 0.2 m/s or more: disabled at once, the stage
+  // coasts (no friction in the plant).
+  b.step(LoopCommand::kEnable);
+  for (int i = 0; i < 1000; ++i) b.step();
+  const auto fault = [](LoopInput& in) { in.status |= EncoderStatus::kDriveFault; };
+  ASSERT_TRUE(b.step(LoopCommand::kNone, fault).safety.tripped);
+  const double coasting = b.velocity();
+  ASSERT_GT(coasting, 0.2);
+  for (int i = 0; i < 50; ++i) b.step();
+  ASSERT_EQ(b.step(LoopCommand::kClear).state, MachineState::kDisabled);
+  // The loop's speed is the plant's (the slope over the last 16 samples of a constant speed).
+  LoopOutput o = b.step();
+  EXPECT_NEAR(o.measured_velocity, coasting, 1e-6 * coasting);
+  // Refused, said why, and nothing enables on its own afterwards.
+  o = b.step(LoopCommand::kEnable);
+  EXPECT_TRUE(o.command_refused);
+  EXPECT_EQ(o.refusal, CommandRefusal::kMoving);
+  EXPECT_FALSE(o.enable);
+  for (int i = 0; i < 100; ++i) {
+    o = b.step();
+    ASSERT_FALSE(o.enable);
+    ASSERT_EQ(o.state, MachineState::kDisabled);
+  }
+  // The same rule the control socket asks before it queues an enable.
+  EXPECT_TRUE(moving_too_fast_to_enable(o.measured_velocity, c.start.standstill_velocity));
+  // Brought to rest (a brake, friction: outside the loop), within 16 samples the speed is known
+  // to be 0 and the enable is taken, holding where the stage is.
+  Eigen::VectorXd position(1), velocity(1);
+  position << b.plant.true_position();
+  velocity << 0.0;
+  b.plant.set_state(position, velocity);
+  for (int i = 0; i < SessionLoop::kVelocityWindow; ++i) o = b.step();
+  EXPECT_EQ(o.measured_velocity, 0.0);
+  EXPECT_FALSE(moving_too_fast_to_enable(o.measured_velocity, c.start.standstill_velocity));
+  o = b.step(LoopCommand::kEnable);
+  EXPECT_FALSE(o.command_refused);
+  ASSERT_TRUE(o.enable);
+  EXPECT_EQ(o.cycle.reference.position, o.cycle.measured);
+  // Just above the limit is refused, just below is taken: the rule is the configured speed.
+  EXPECT_TRUE(moving_too_fast_to_enable(1.01e-3, 1.0e-3));
+  EXPECT_TRUE(moving_too_fast_to_enable(-1.01e-3, 1.0e-3));
+  EXPECT_FALSE(moving_too_fast_to_enable(0.99e-3, 1.0e-3));
+  // Unknown (fewer than 16 samples: the start-up enable at the first one) is not "moving".
+  EXPECT_FALSE(moving_too_fast_to_enable(std::nan(""), 1.0e-3));
+}
+
+TEST(LoopMachine, TheSpeedIsUnknownUntilTheWindowIsFull) {
+  Bench b(rigid_body_config(), long_move());
+  for (int i = 0; i + 1 < SessionLoop::kVelocityWindow; ++i) {
+    ASSERT_TRUE(std::isnan(b.step().measured_velocity)) << i;
+  }
+  EXPECT_EQ(b.step().measured_velocity, 0.0);  // at rest, disabled
+  // Samples that did not come do not count: the slope spans the cycles between them.
+  const LoopOutput stale = b.step(LoopCommand::kNone, [](LoopInput& in) { in.fresh = false; });
+  EXPECT_EQ(stale.measured_velocity, 0.0);
 }
 
 TEST(LoopMachine, ADriveThatNeverConfirmsEnableTrips) {

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -131,6 +132,10 @@ TEST(ControlDaemon, StatusAndTheMachineStateCommands) {
   EXPECT_TRUE(d.at("can").at("encoder_frames").contains("lost_frames"));
   EXPECT_EQ(d.at("clock_sync").at("mode"), "encoder");
   EXPECT_EQ(d.at("theta").at("initial").size(), kBasisCount);
+  // At rest, disabled: the speed the enable rule reads is the noise's, far below 1 mm/s.
+  ASSERT_TRUE(d.at("motion").at("measured_velocity_m_s").is_number()) << d.at("motion").dump();
+  EXPECT_LT(std::abs(d.at("motion").at("measured_velocity_m_s").get<double>()),
+            0.1 * o.config.start.standstill_velocity);
 
   // clear-fault without a fault: an error that says so.
   Json r = call(socket, "clear-fault");

@@ -86,6 +86,9 @@ struct StartParams {
   // profile begins at once (the reference steps by at most this much, a measurement-noise
   // level); farther away an approach move brings it there from where it is.
   double position_tolerance = 1.0e-7;  // [m]
+  // An enable is refused while the stage moves faster than this (a coasting stage caught by
+  // the servo takes the force of stopping it in one step, or trips following_error).
+  double standstill_velocity = 1.0e-3;  // [m/s]
 };
 
 // stop: the controlled (category 1) stop.

@@ -153,6 +153,13 @@ void visit_fields(A& a, P& p) {
   a.number({"position_tolerance", "m",
             "at the profile's start within this: no approach move (a noise-level step)"},
            p.position_tolerance, schema::closed(0.0, 1.0e-3));
+  // The speed over the last 16 encoder samples (1.6 ms at 10 kHz): a 10 nm encoder resolves
+  // 6 µm/s there, so 1 mm/s is far above the noise of a stage at rest and far below a
+  // stage coasting after an immediate stop. Above 1 m/s the check would let a coasting
+  // stage through.
+  a.number(
+      {"standstill_velocity", "m/s", "an enable is refused while the stage moves faster than this"},
+      p.standstill_velocity, schema::above_upto(0.0, 1.0));
 }
 
 template <class A, schema::Is<StopParams> P>

@@ -143,6 +143,8 @@ struct RtStats {
   std::atomic<double> retune_error_step{0.0};
   std::atomic<double> retune_prior_force_step{0.0};
   std::atomic<double> measured_position{0.0};  // y of the last fresh encoder sample [m]
+  // The stage's speed over the session's velocity window [m/s]; NaN until it is full.
+  std::atomic<double> measured_velocity{std::numeric_limits<double>::quiet_NaN()};
   // Commanded motion, stored every cycle: the MotionState; where the set-point rests when idle
   // and enabled (NaN otherwise: the `from` of a move or profile request); the tag of the
   // commanded profile the loop is using (0: none; its owner may free the others it answered).

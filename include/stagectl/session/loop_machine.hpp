@@ -70,23 +70,24 @@ struct LoopRequest {
 static_assert(std::is_trivially_copyable_v<LoopRequest>, "the command queue copies it by value");
 
 // Why the machine refused a command (LoopOutput::refusal), with the words a reply uses.
-#define STAGECTL_COMMAND_REFUSALS(X)                                            \
-  X(kNone, "")                                                                  \
-  X(kNotApplicable, "the command does not apply in this state")                 \
-  X(kNotEnabled, "not enabled")                                                 \
-  X(kFaultLatched, "a fault is latched")                                        \
-  X(kDisabling, "stopping: the drive is being disabled")                        \
-  X(kFiniteRun,                                                                 \
-    "the run plays its start-up profile to its end (commanded motion needs "    \
-    "--run-forever or no profile)")                                             \
-  X(kBusyStartup, "busy: the start-up profile is playing")                      \
-  X(kBusyMove, "busy: a move is running")                                       \
-  X(kBusyProfile, "busy: a profile is playing")                                 \
-  X(kBusyHalting, "busy: the motion is stopping")                               \
-  X(kMovedSinceCheck, "the set-point moved since the request was checked")      \
-  X(kOutsideTravel, "target outside limits.position")                           \
-  X(kBadRequest,                                                                \
-    "bad request (non-finite target, velocity outside (0, trajectory.velocity]" \
+#define STAGECTL_COMMAND_REFUSALS(X)                                                         \
+  X(kNone, "")                                                                               \
+  X(kNotApplicable, "the command does not apply in this state")                              \
+  X(kNotEnabled, "not enabled")                                                              \
+  X(kFaultLatched, "a fault is latched")                                                     \
+  X(kDisabling, "stopping: the drive is being disabled")                                     \
+  X(kFiniteRun,                                                                              \
+    "the run plays its start-up profile to its end (commanded motion needs "                 \
+    "--run-forever or no profile)")                                                          \
+  X(kBusyStartup, "busy: the start-up profile is playing")                                   \
+  X(kBusyMove, "busy: a move is running")                                                    \
+  X(kBusyProfile, "busy: a profile is playing")                                              \
+  X(kBusyHalting, "busy: the motion is stopping")                                            \
+  X(kMovedSinceCheck, "the set-point moved since the request was checked")                   \
+  X(kOutsideTravel, "target outside limits.position")                                        \
+  X(kMoving, "the stage is moving faster than start.standstill_velocity: enable it at rest") \
+  X(kBadRequest,                                                                             \
+    "bad request (non-finite target, velocity outside (0, trajectory.velocity]"              \
     " or no schedule)")
 
 enum class CommandRefusal : std::uint8_t {
@@ -95,6 +96,10 @@ enum class CommandRefusal : std::uint8_t {
 #undef STAGECTL_X
 };
 std::string_view command_refusal_text(CommandRefusal refusal);
+// The enable rule on the stage's speed [m/s] (NaN: not known yet, the start-up enable at the
+// first sample) against start.standstill_velocity. The loop applies it to every enable; the
+// control socket's enable asks it first, on the speed the loop published, to say why.
+bool moving_too_fast_to_enable(double velocity, double standstill_velocity) noexcept;
 
 // What the set-point is doing while the machine is enabled (idle in every other state).
 #define STAGECTL_MOTION_STATES(X)                                             \

@@ -13,6 +13,7 @@
 // through its SPSC ring and triple buffer (src/runtime), `stagectl sim` by direct calls in one
 // thread (src/sim); a θ published after sample k is applied from the loop's next cycle on.
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -69,6 +70,8 @@ struct MachineSettings {
   // move from outside the travel; the profile itself was checked at load).
   double travel_min = -0.5;
   double travel_max = 0.5;
+  // start.standstill_velocity: an enable is refused above it (moving_too_fast_to_enable).
+  double standstill_velocity = 1.0e-3;
   std::int64_t end_cycle = 0;  // SessionOptions::end_cycle
   bool has_profile = true;
 };
@@ -100,6 +103,9 @@ struct LoopOutput {
   std::uint32_t profile_tag = 0;
   bool move_done = false;
   bool profile_done = false;
+  // The stage's speed over the last kVelocityWindow fresh samples [m/s]; NaN until that many
+  // came (SessionLoop::measured_velocity).
+  double measured_velocity = 0.0;
 };
 
 // What the configuration makes of a session.
@@ -200,6 +206,12 @@ class SessionLoop {
   // rests, the `from` a move or profile request must carry (NaN when not idle).
   MotionState motion_state(std::int64_t k) const noexcept;
   double rest_position(std::int64_t k) const noexcept;
+  // The stage's speed [m/s]: the slope between the oldest and the newest of the last
+  // kVelocityWindow fresh samples (16: 1.6 ms at 10 kHz, enough to average the encoder's
+  // quantisation below 10 µm/s). NaN until that many samples came: the start-up enable, at
+  // the first sample, has no speed to check.
+  static constexpr int kVelocityWindow = 16;
+  double measured_velocity() const noexcept;
   // The last commanded move (its plan) and the cycle it began (−1: none yet).
   const Move& commanded_move() const noexcept { return move_; }
   std::int64_t commanded_move_begin_cycle() const noexcept { return move_k0_; }
@@ -255,6 +267,11 @@ class SessionLoop {
   std::uint32_t profile_tag_ = 0;
   bool move_done_ = false;  // set by rt_closed_cycle, reported by rt_step
   bool profile_done_ = false;
+  // The last kVelocityWindow fresh samples, a ring: position [m] and cycle.
+  std::array<double, kVelocityWindow> recent_position_{};
+  std::array<std::int64_t, kVelocityWindow> recent_cycle_{};
+  int recent_count_ = 0;  // up to kVelocityWindow
+  int recent_next_ = 0;   // the slot the next sample goes to (the oldest when full)
 };
 
 class SessionLearning {
