@@ -174,6 +174,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     es.resend_timeout_s = d.options.emulator_resend_timeout_s;
     es.command_timeout_cycles = config.drive.command_timeout_cycles;
     es.clock_ppm = d.options.emulator_clock_ppm;
+    es.lockstep_max_rate_hz = d.options.emulator_lockstep_rate_hz;
     if (d.options.pace_emulator_by_learner) {
       es.pace_consumed = &d.worker->consumed();
       es.pace_produced = &d.stats->learning_samples;

@@ -183,6 +183,54 @@ TEST(ControlDaemon, StatusAndTheMachineStateCommands) {
   EXPECT_NE(::access(socket.c_str(), F_OK), 0) << "the socket is removed at the end";
 }
 
+TEST(ControlDaemon, EnableIsRefusedWhileTheStageCoastsAfterAFault) {
+  TempDir dir;
+  DaemonOptions o = service(dir);
+  // Viscous friction to the ground (the three-body plant has none, so it would coast into its
+  // end stop): τ = m/c = 4 kg / 10 N s/m = 0.4 s, from 0.2 m/s to 2 mm/s in ~1.8 s and over
+  // 8 cm. And the stage's time at the wall's, so that the socket calls after the fault come
+  // well within the coast, on a loaded machine too (a slower loop only makes it longer).
+  o.plant->viscous_friction = 10.0;
+  o.emulator_lockstep_rate_hz = o.config.loop.rate_hz;
+  const std::string socket = *o.control_socket;
+  Running run(o);
+  const RtStats& s = run.daemon().loop_stats();
+  ASSERT_TRUE(wait_until([&] { return s.iterations.load() > 100; }));
+  ASSERT_EQ(call(socket, "enable").at("ok"), true);
+  ASSERT_TRUE(wait_until([&] { return state_of(socket) == "enabled"; }));
+  Json r = call(socket, "move", {{"to", 0.3}, {"velocity", 0.2}});
+  ASSERT_EQ(r.at("ok"), true) << r.dump();
+  // Cruising, then a bus-off (category 0): the drive is disabled at once and the stage coasts.
+  ASSERT_TRUE(wait_until([&] { return s.measured_velocity.load() > 0.15; }));
+  VirtualBus::inject_link_state(run.daemon().loop_transport_for_test(), LinkState::kBusOff);
+  ASSERT_TRUE(wait_until([&] { return state_of(socket) == "fault"; }));
+  VirtualBus::inject_link_state(run.daemon().loop_transport_for_test(), LinkState::kOk);
+  ASSERT_EQ(call(socket, "clear-fault").at("ok"), true);
+  ASSERT_TRUE(wait_until([&] { return state_of(socket) == "disabled"; }));
+  // Still coasting (the speed the loop published says how fast): refused, and why.
+  const double coasting = s.measured_velocity.load();
+  r = call(socket, "enable");
+  if (coasting > 2 * o.config.start.standstill_velocity) {
+    EXPECT_EQ(r.at("ok"), false) << "enabled at " << coasting << " m/s";
+    EXPECT_NE(r.at("error").get<std::string>().find("the stage is moving at"), std::string::npos)
+        << r.dump();
+    EXPECT_NE(r.at("error").get<std::string>().find("start.standstill_velocity"),
+              std::string::npos);
+    std::this_thread::sleep_for(20ms);
+    EXPECT_EQ(state_of(socket), "disabled") << "nothing enabled it";
+  } else {
+    ADD_FAILURE() << "the stage was at " << coasting << " m/s when the enable came: too late";
+  }
+  // At rest it is taken, holding where the stage is.
+  ASSERT_TRUE(wait_until([&] {
+    return std::abs(s.measured_velocity.load()) < 0.5 * o.config.start.standstill_velocity;
+  }));
+  r = call(socket, "enable");
+  ASSERT_EQ(r.at("ok"), true) << r.dump();
+  EXPECT_TRUE(wait_until([&] { return state_of(socket) == "enabled"; }));
+  EXPECT_EQ(run.finish().stop_reason, "stopped");
+}
+
 TEST(ControlDaemon, EveryCommandReachesAHandler) {
   TempDir dir;
   DaemonOptions o = service(dir);

@@ -65,6 +65,10 @@ struct DaemonOptions {
   // Embedded emulator in real time (loop.clock timer): its clock error (EmulatorSettings::
   // clock_ppm; 0: on the host's grid).
   double emulator_clock_ppm = 0.0;
+  // Embedded emulator in lockstep: at most this many samples per second of wall time
+  // (EmulatorSettings::lockstep_max_rate_hz; 0: as fast as the bus allows). loop.rate_hz
+  // makes the stage's time the wall's, for a test that must act while the stage moves.
+  double emulator_lockstep_rate_hz = 0.0;
   // Test mode (virtual lockstep only): the embedded drive waits for the learning thread before
   // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
   // sim` publishes it. The RT loop never waits either way.
