@@ -19,8 +19,8 @@
 // period of the kernel's tick at HZ 250, which Linux fires on multiples of its period: a
 // computation that lands on the tick is stretched in one slot of the frame only
 // (docs/performance.md, "The machine's floor").
-// Prints one JSON object: the work's and the wake-up's p50, p99, p99.9 and max in µs, and the
-// calibrated iteration count.
+// Prints one JSON object: the work's and the wake-up's p50, p99, p99.9 and max in µs, the
+// calibrated iteration count, and the stretched cycles (threshold, count, and by slot).
 #define _GNU_SOURCE
 #include <errno.h>
 #include <sched.h>

@@ -251,10 +251,9 @@ ControlOutcome Daemon::enable() {
   const double velocity = s.measured_velocity.load(std::memory_order_relaxed);
   const double standstill = impl_->options.config.start.standstill_velocity;
   if (moving_too_fast_to_enable(velocity, standstill)) {
-    return ControlOutcome::failure(
-        fmt::format("the stage is moving at {:.4g} m/s, faster than start.standstill_velocity "
-                    "({:g} m/s): enable it at rest",
-                    velocity, standstill));
+    return ControlOutcome::failure(fmt::format("{} (the stage at {:.4g} m/s, the limit {:g} m/s)",
+                                               command_refusal_text(CommandRefusal::kMoving),
+                                               velocity, standstill));
   }
   return queue(*this, LoopCommand::kEnable, s);
 }

@@ -212,10 +212,11 @@ TEST(ControlDaemon, EnableIsRefusedWhileTheStageCoastsAfterAFault) {
   r = call(socket, "enable");
   if (coasting > 2 * o.config.start.standstill_velocity) {
     EXPECT_EQ(r.at("ok"), false) << "enabled at " << coasting << " m/s";
-    EXPECT_NE(r.at("error").get<std::string>().find("the stage is moving at"), std::string::npos)
+    const std::string error = r.at("error").get<std::string>();
+    EXPECT_NE(error.find(command_refusal_text(CommandRefusal::kMoving)), std::string::npos)
         << r.dump();
-    EXPECT_NE(r.at("error").get<std::string>().find("start.standstill_velocity"),
-              std::string::npos);
+    EXPECT_NE(error.find("start.standstill_velocity"), std::string::npos);
+    EXPECT_NE(error.find("the stage at 0."), std::string::npos) << "the speed, in m/s: " << error;
     std::this_thread::sleep_for(20ms);
     EXPECT_EQ(state_of(socket), "disabled") << "nothing enabled it";
   } else {
