@@ -151,6 +151,16 @@ void DaemonTrace::write_capture_locked() {
   const TraceCaptureInfo info = tap_->read_capture(capture_scratch_);
   if (info.trigger == TraceTrigger::kNone) return;
   const std::string dir = capture_directory_locked();
+  if (dir.empty()) {
+    // No trace running and no state_dir: there is no directory the operator chose, and the
+    // process's working directory (/ under systemd) is not one.
+    spdlog::info(
+        "trace capture ({}) at cycle {}: not written: no trace is running and "
+        "state_dir is empty",
+        trigger_label(info), info.trigger_k);
+    tap_->rearm();
+    return;
+  }
   const std::string path = dir + "/" + kCapturePrefix + trigger_label(info) + "-" + utc_stamp() +
                            "-k" + std::to_string(info.trigger_k) + kCaptureSuffix;
   // Appended, never assigned a new string: that would replace the buffer sized at start-up.
@@ -254,9 +264,10 @@ ControlOutcome DaemonTrace::trigger() {
     const std::lock_guard<std::mutex> lock(mutex_);
     dir = capture_directory_locked();
   }
-  o.data = {{"pre_trigger_s", static_cast<double>(s.pre_samples) * s.sample_time},
-            {"post_trigger_s", static_cast<double>(s.post_samples) * s.sample_time},
-            {"directory", dir}};
+  o.data = {
+      {"pre_trigger_s", static_cast<double>(s.pre_samples) * s.sample_time},
+      {"post_trigger_s", static_cast<double>(s.post_samples) * s.sample_time},
+      {"directory", dir.empty() ? nlohmann::ordered_json(nullptr) : nlohmann::ordered_json(dir)}};
   return o;
 }
 

@@ -58,6 +58,7 @@ class DaemonTrace {
   void drain_locked();
   // Under mutex_: a capture (ready, or whatever the loop left at its end) into its file.
   void write_capture_locked();
+  // Under mutex_: where a capture goes (next to the running trace, else state_dir; empty: nowhere).
   std::string capture_directory_locked() const;
 
   Daemon::Impl& d_;

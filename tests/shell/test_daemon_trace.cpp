@@ -173,6 +173,18 @@ DaemonOptions fault_capture_options(const std::filesystem::path& dir) {
   return o;
 }
 
+// The capture files in `where`, by name, sorted (other files, the learned state among them, are
+// not captures).
+std::vector<std::string> capture_names(const std::filesystem::path& where) {
+  std::vector<std::string> names;
+  for (const auto& entry : std::filesystem::directory_iterator(where)) {
+    const std::string name = entry.path().filename().string();
+    if (name.starts_with("trace-capture-")) names.push_back(name);
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
 TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
   const auto dir = scratch("fault");
   DaemonOptions o = fault_capture_options(dir);
@@ -183,17 +195,12 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
   ASSERT_EQ(d.stop_reason, "fault");
   ASSERT_EQ(d.safety_trip_cycle, kFaultCycle);
 
-  std::vector<std::filesystem::path> captures;
-  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
-    if (entry.path().filename().string().rfind("trace-capture-", 0) == 0) {
-      captures.push_back(entry.path());
-    }
-  }
+  const std::vector<std::string> captures = capture_names(dir);
   ASSERT_EQ(captures.size(), 1u);
-  const std::string name = captures[0].filename().string();
+  const std::string& name = captures[0];
   EXPECT_NE(name.find("fault-drive_fault"), std::string::npos) << name;
   EXPECT_NE(name.find("-k2000"), std::string::npos) << name;
-  const Csv c = read_csv(captures[0].string());
+  const Csv c = read_csv((dir / name).string());
   // 100 before the trip, then the trip's cycle and 2 after it, or as many as the run had (the
   // capture is written as far as it got when the run ends first).
   const auto post =
@@ -210,6 +217,30 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
   EXPECT_EQ(c.num(100, "u"), 0.0) << "category 0: enable = 0, zero force, in the trip's cycle";
   EXPECT_NE(c.num(99, "u"), 0.0);
   std::filesystem::remove_all(dir);
+}
+
+// With no trace running and state_dir empty there is no directory to write a capture into: the
+// fault's capture is not written anywhere (not into the file system's root, which the empty
+// directory would name, nor into the working directory), and status counts none.
+TEST(DaemonTrace, AFaultWithNoStateDirWritesNoCapture) {
+  const auto cwd = scratch("nowhere");
+  const std::filesystem::path previous = std::filesystem::current_path();
+  std::filesystem::current_path(cwd);
+  const std::vector<std::string> root_before = capture_names("/");
+  DaemonOptions o = fault_capture_options(cwd);
+  o.state_dir.reset();
+  o.config.state_dir.clear();
+  o.profile = short_profile();
+  Daemon daemon(o);
+  std::atomic<bool> stop{false};
+  const DaemonSummary d = daemon.run(stop);
+  ASSERT_EQ(d.stop_reason, "fault");
+  ASSERT_EQ(d.safety_trip_cycle, kFaultCycle);
+  EXPECT_EQ(daemon.status().data.at("trace").at("captures_written"), 0);
+  EXPECT_EQ(capture_names("/"), root_before);
+  EXPECT_TRUE(capture_names(cwd).empty());
+  std::filesystem::current_path(previous);
+  std::filesystem::remove_all(cwd);
 }
 
 // `status` says what the trace side did: no trace running, the captures written since start,
@@ -274,12 +305,7 @@ TEST(DaemonTrace, ACaptureRemovesTheCapturesBeyondTheNewestKept) {
   ASSERT_EQ(d.stop_reason, "fault");
 
   // The learned state is written there too; it is not a capture.
-  std::vector<std::string> captures;
-  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
-    const std::string name = entry.path().filename().string();
-    if (name.starts_with("trace-capture-")) captures.push_back(name);
-  }
-  std::sort(captures.begin(), captures.end());
+  const std::vector<std::string> captures = capture_names(dir);
   EXPECT_TRUE(std::filesystem::exists(dir / "notes.txt"));
   ASSERT_EQ(captures.size(), 2u);
   EXPECT_EQ(captures[0], "trace-capture-command-20261202T000000.000Z-k20.csv")
