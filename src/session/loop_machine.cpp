@@ -448,7 +448,16 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
   } else if (in.fresh) {
     hold_position_ = in.measured_position;  // disabled: the next enable holds here
   }
-  const bool profile_cycle = out.closed && source_ == Source::kProfile;
+  // Learned from: the start-up profile and its dwells; with learning.from_commanded_motion
+  // also commanded moves and profiles and the holds between them, where each move's settling
+  // tail is (the window counts one horizon past a move as excited, docs/learning.md 4.2: a
+  // move handed over without its hold biased θa by ~0.005 kg per move on the three-body case).
+  // Never the approach to the profile's start (the simulator's samples begin with the profile)
+  // nor a stop, whose deceleration is the stop profile's; the window restarts after it.
+  const bool learning_cycle =
+      out.closed && (source_ == Source::kProfile ||
+                     (machine_.learn_commanded_motion && state_ == MachineState::kEnabled &&
+                      source_ != Source::kApproach && source_ != Source::kStop));
 
   // Safety: the monitor's own checks, the shell's faults, the drive's enabled bit.
   SafetyInput si;
@@ -538,15 +547,13 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
   out.force = out.enable ? out.cycle.force : 0.0;
   out.send = in.fresh || state_ == MachineState::kFault || out.safety.tripped;
   if (out.send) enable_sent_ = out.enable;
-  if (profile_cycle && out.enable &&
+  if (learning_cycle && out.enable &&
       (machine_.end_cycle == 0 || k - profile_k0_ < machine_.end_cycle)) {
+    // Numbered on one monotonic count from the profile's first cycle (from k = −1 without a
+    // profile), so that the learning side sees a hold it was not given (a stop) as a gap.
     out.sample = rt_sample(k - profile_k0_, out.cycle);
     out.has_sample = true;
   }
-  // Commanded motion (move, profile on command) is not handed to the learning side: on the
-  // three-body demo one commanded move after the start-up profile took θa from −0.080 to −1.02
-  // (θa* −0.080), and θ would then be persisted. Until the learner's use of samples outside
-  // its schedule is understood, θ learns from the start-up profile only (docs/stops.md).
   out.state = state_;
   out.motion = motion_state(k);
   out.rest_position = rest_position(k);

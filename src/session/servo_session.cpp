@@ -41,6 +41,7 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
   m.travel_min = config.limits.position_min;
   m.travel_max = config.limits.position_max;
   m.standstill_velocity = config.start.standstill_velocity;
+  m.learn_commanded_motion = config.learning.from_commanded_motion;
   m.end_cycle = options.end_cycle;
   m.has_profile = options.has_profile;
   return m;

@@ -7,8 +7,9 @@
 // at its target within the planner's bounds (with a velocity override), requests the machine
 // refuses and why (outside the travel, busy, disabled, a fault, a stale start), a halt at speed
 // decelerates along the stop profile and holds enabled, kStop still disables, a profile of three
-// moves ends at its last target, commanded cycles do not reach the learner, and no cycle
-// allocates (tests/support/alloc_guard.hpp around every rt_step).
+// moves ends at its last target, by default commanded cycles do not reach the learner, with
+// learning.from_commanded_motion moves and holds teach it (θa → θa*), and no cycle allocates
+// (tests/support/alloc_guard.hpp around every rt_step).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -69,6 +70,11 @@ struct Bench {
   double peak_plant_acceleration = 0.0;
   double previous_velocity = 0.0;
   std::uint64_t allocations = 0;  // in rt_step
+  // The learning side's samples, fed as the simulator feeds them (a published θ applied from
+  // the next cycle on): how many, and how many did not follow the previous one's cycle.
+  std::uint64_t samples = 0;
+  std::uint64_t sample_gaps = 0;
+  std::int64_t last_sample_cycle = -1;
   ~Bench() { EXPECT_EQ(allocations, 0u) << "rt_step allocated"; }
 
   explicit Bench(const ControllerConfig& c, std::optional<Theta> fixed_theta = Theta{})
@@ -96,6 +102,14 @@ struct Bench {
       allocations += guard.stop();
     }
     if (last.send) drive_enabled = last.enable;
+    if (last.has_sample) {
+      if (samples > 0 && last.sample.cycle != last_sample_cycle + 1) ++sample_gaps;
+      last_sample_cycle = last.sample.cycle;
+      ++samples;
+      if (session->learning().consume(last.sample, last.cycle.error)) {
+        loop().rt_apply(session->learning().published());
+      }
+    }
     plant.step(last.send && last.enable ? last.force : 0.0);
     const double v = plant.velocity_of(0);
     peak_plant_velocity = std::max(peak_plant_velocity, std::fabs(v));
@@ -155,7 +169,7 @@ TEST(CommandedMotion, AMoveEndsAtItsTargetWithinThePlannerBounds) {
     // The same move the daemon's check planned, sampled on the loop's cycles.
     EXPECT_NEAR(o.cycle.reference.position,
                 expected.sample(static_cast<double>(b.k - 1 - k0) * b.ts()).position, 1e-12);
-    // Not handed to the learning side (docs/stops.md, "Commanded motion").
+    // Not handed to the learning side by default (docs/stops.md, "Learning").
     ASSERT_FALSE(o.has_sample);
     if (o.cycle.reference.velocity != 0.0) ++moving_samples;
     o = b.step();
@@ -169,7 +183,7 @@ TEST(CommandedMotion, AMoveEndsAtItsTargetWithinThePlannerBounds) {
   EXPECT_LE(b.peak_plant_velocity, 1.02 * kVelocity);
   EXPECT_LE(b.peak_plant_acceleration, 1.05 * c.trajectory.acceleration);
   for (int i = 0; i < 500; ++i) o = b.step();
-  EXPECT_FALSE(o.has_sample) << "the hold after a commanded move is not learned from";
+  EXPECT_FALSE(o.has_sample) << "by default the hold after a commanded move is not learned from";
   EXPECT_NEAR(b.plant.true_position(), kTarget, 1e-6);
   EXPECT_EQ(o.state, MachineState::kEnabled);
 }
@@ -336,18 +350,26 @@ TEST(CommandedMotion, AProfileOfThreeMovesEndsAtTheLastTarget) {
   EXPECT_NEAR(b.plant.true_position(), 0.08, 1e-6);
 }
 
-// Commanded moves do not teach the learner: θ stays where the configuration (or the start-up
-// profile) left it, however many moves run, and the learning side sees no sample of them.
-TEST(CommandedMotion, CommandedMovesDoNotTeachTheLearner) {
+// The rigid body learning θa alone from θa = 0 (θa* = −0.08 kg) with the window estimator, as
+// the learning paper's case (T = 0.01 s, ω_F = 2 rad/s, θ^IV = 1.5 m̂).
+ControllerConfig learning_theta_a_config(bool from_commanded_motion) {
   ControllerConfig c = rigid_body_config();
   c.learning.enabled = true;
+  c.learning.from_commanded_motion = from_commanded_motion;
   c.learning.learn[kA] = true;
   c.learning.estimator = EstimatorKind::kWindow;
   c.learning.horizon = 0.01;
   c.learning.adaptation_rate[kA] = 2.0;
   c.learning.instruments[kA] = 1.5 * c.feedforward.mass;
   c.learning.publish_hz = 1000.0;
-  c.feedforward.theta[kA] = 0.0;  // θa* = −0.08 kg
+  c.feedforward.theta[kA] = 0.0;
+  return c;
+}
+
+// By default commanded moves do not teach the learner: θ stays where the configuration (or the
+// start-up profile) left it, however many moves run, and the learning side sees no sample.
+TEST(CommandedMotion, ByDefaultCommandedMovesDoNotTeachTheLearner) {
+  const ControllerConfig c = learning_theta_a_config(false);
   Bench b(c, std::nullopt);
   ASSERT_TRUE(b.session->learning().learning());
   b.enable();
@@ -366,6 +388,56 @@ TEST(CommandedMotion, CommandedMovesDoNotTeachTheLearner) {
   }
   EXPECT_EQ(b.session->learning().stats().samples, 0u);
   EXPECT_EQ(b.loop().theta(), before);
+}
+
+// learning.from_commanded_motion: moves, and the holds between them where each move's settling
+// tail is, reach the learner as one contiguous stream, as a start-up profile's moves and dwells
+// do, and θa converges from 0 to θa* = m − m̂ on moves alone; the error shrinks with it. A halt's
+// deceleration is not learned from: the stream has a gap there and the window restarts.
+TEST(CommandedMotion, WithFromCommandedMotionMovesAndTheirHoldsTeachTheLearner) {
+  const ControllerConfig c = learning_theta_a_config(true);
+  Bench b(c, std::nullopt);
+  b.enable();
+  EXPECT_TRUE(b.last.has_sample) << "the hold is handed over";
+  const double theta_star = theta_a_optimal(c);
+  const auto move_peak_error = [&b](double target) {
+    EXPECT_FALSE(b.step(b.move(target, 1.0)).command_refused);
+    double peak = 0.0;
+    while (!b.last.move_done) {
+      EXPECT_TRUE(b.last.has_sample) << "a commanded move is handed over";
+      peak = std::max(peak, std::fabs(b.last.cycle.error));
+      b.step();
+    }
+    for (int i = 0; i < 500; ++i) {
+      b.step();  // the settling tail and the hold, handed over
+      EXPECT_TRUE(b.last.has_sample);
+    }
+    return peak;
+  };
+  const double first_peak = move_peak_error(0.1);
+  double last_peak = first_peak;
+  for (int m = 1; m < 24; ++m) last_peak = move_peak_error(m % 2 == 0 ? 0.1 : -0.1);
+  const double theta_a = b.loop().theta()[kA];
+  std::printf("θa %.6f (θa* %.6f), peak error first move %.3g m, last %.3g m\n", theta_a,
+              theta_star, first_peak, last_peak);
+  EXPECT_EQ(b.sample_gaps, 0u) << "one stream across moves and holds";
+  EXPECT_EQ(b.session->learning().learner_status().window_restarts, 0u);
+  EXPECT_NEAR(theta_a, theta_star, 0.02 * std::fabs(theta_star));
+  EXPECT_LT(last_peak, 0.1 * first_peak) << "the error shrinks with θa's mismatch";
+
+  // A halt at speed: its deceleration is not handed over; after it the hold is, with a gap
+  // the learning side restarts its window at.
+  ASSERT_FALSE(b.step(b.move(0.19, 1.0)).command_refused);
+  while (b.last.cycle.reference.velocity < 0.99) b.step();
+  ASSERT_FALSE(b.step(LoopCommand::kHalt).command_refused);
+  while (b.last.motion == MotionState::kHalting) {
+    ASSERT_FALSE(b.last.has_sample) << "a stop is not learned from";
+    b.step();
+  }
+  for (int i = 0; i < 10; ++i) b.step();
+  EXPECT_TRUE(b.last.has_sample);
+  EXPECT_EQ(b.sample_gaps, 1u);
+  EXPECT_EQ(b.session->learning().learner_status().window_restarts, 1u);
 }
 
 }  // namespace

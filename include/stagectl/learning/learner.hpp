@@ -60,6 +60,10 @@ struct LearningParams {
   // Divergence watchdog: freeze when the normalised error grows by this factor while θ moves.
   double divergence_factor = 4.0;
   double publish_hz = 1000.0;
+  // Commanded moves and profiles, and the holds between them, are learned from too (the
+  // session's concern: the learner sees samples either way). Off by default: docs/stops.md,
+  // "Learning".
+  bool from_commanded_motion = false;
   // --- Added by the learning layer (docs/learning.md); defaults need no YAML. ---
   // A learned parameter whose window regressor energy Σφᵢ² is below this fraction of the
   // largest learned one is unexcited in that window (φ are all in metres, IV-scaled).

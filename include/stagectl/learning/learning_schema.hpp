@@ -70,6 +70,10 @@ void visit_fields(A& a, P& p) {
   a.number({"divergence_explained", "", "share of the error energy θ's movement must explain"},
            p.divergence_explained, above_below(0.0, 1.0));
   a.number({"divergence_block_s", "s", "longest watchdog block"}, p.divergence_block_s, positive());
+  a.boolean({"from_commanded_motion", "",
+             "learn from commanded moves and profiles and the holds between them, as from the "
+             "start-up profile (docs/stops.md, Learning)"},
+            p.from_commanded_motion);
   a.number({"publish_hz", "Hz", "θ publication rate (default min(1000, rate_hz))", false,
             "<= loop.rate_hz"},
            p.publish_hz, positive());

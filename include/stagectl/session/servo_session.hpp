@@ -72,6 +72,9 @@ struct MachineSettings {
   double travel_max = 0.5;
   // start.standstill_velocity: an enable is refused above it (moving_too_fast_to_enable).
   double standstill_velocity = 1.0e-3;
+  // learning.from_commanded_motion: commanded motion and the holds between motions are handed
+  // to the learning side, not the start-up profile alone.
+  bool learn_commanded_motion = false;
   std::int64_t end_cycle = 0;  // SessionOptions::end_cycle
   bool has_profile = true;
 };
@@ -259,7 +262,8 @@ class SessionLoop {
   std::int64_t stop_k0_ = -1;
   std::int64_t hold_until_ = 0;
   std::uint64_t refused_commands_ = 0;
-  // Commanded motion (not handed to the learning side: docs/stops.md, "Commanded motion").
+  // Commanded motion (handed to the learning side with learning.from_commanded_motion only:
+  // docs/stops.md, "Learning").
   Move move_{};
   std::int64_t move_k0_ = -1;
   const SetpointSchedule* commanded_ = nullptr;
