@@ -67,6 +67,8 @@ RtSample SessionLoop::rt_sample(std::int64_t k, const ServoCycle& cycle) noexcep
   sample.cycle = k;
   sample.push_sequence = produced_++;
   sample.move_index = cycle.move_index;
+  sample.after_gap = sample_gap_pending_;
+  sample_gap_pending_ = false;
   return sample;
 }
 
@@ -181,9 +183,10 @@ bool SessionLearning::consume(const RtSample& sample, double metric_error) {
   if (!lost && previous_cycle_ >= 0 && sample.cycle != previous_cycle_ + 1) {
     // Nothing lost, but cycles the loop did not close (missed encoder frames, a safe state that
     // cleared in between): beyond max_cycle_gap_ the samples are too far from contiguous for
-    // the receding-horizon window to span them.
+    // the receding-horizon window to span them. Cycles it closed but did not hand over (a
+    // stop's deceleration) restart it however few they were: the set-point moved in them.
     ++stats_.cycle_gaps;
-    if (learner_ && sample.cycle - previous_cycle_ - 1 > max_cycle_gap_) {
+    if (learner_ && (sample.after_gap || sample.cycle - previous_cycle_ - 1 > max_cycle_gap_)) {
       learner_->restart_window();
     }
   }

@@ -403,11 +403,12 @@ TEST(CommandedMotion, WithFromCommandedMotionMovesAndTheirHoldsTeachTheLearner) 
   const auto move_peak_error = [&b](double target) {
     EXPECT_FALSE(b.step(b.move(target, 1.0)).command_refused);
     double peak = 0.0;
-    while (!b.last.move_done) {
+    for (int guard = 0; !b.last.move_done && guard < 100000; ++guard) {
       EXPECT_TRUE(b.last.has_sample) << "a commanded move is handed over";
       peak = std::max(peak, std::fabs(b.last.cycle.error));
       b.step();
     }
+    EXPECT_TRUE(b.last.move_done);
     for (int i = 0; i < 500; ++i) {
       b.step();  // the settling tail and the hold, handed over
       EXPECT_TRUE(b.last.has_sample);
@@ -425,19 +426,31 @@ TEST(CommandedMotion, WithFromCommandedMotionMovesAndTheirHoldsTeachTheLearner) 
   EXPECT_NEAR(theta_a, theta_star, 0.02 * std::fabs(theta_star));
   EXPECT_LT(last_peak, 0.1 * first_peak) << "the error shrinks with θa's mismatch";
 
-  // A halt at speed: its deceleration is not handed over; after it the hold is, with a gap
-  // the learning side restarts its window at.
-  ASSERT_FALSE(b.step(b.move(0.19, 1.0)).command_refused);
-  while (b.last.cycle.reference.velocity < 0.99) b.step();
-  ASSERT_FALSE(b.step(LoopCommand::kHalt).command_refused);
-  while (b.last.motion == MotionState::kHalting) {
-    ASSERT_FALSE(b.last.has_sample) << "a stop is not learned from";
-    b.step();
-  }
-  for (int i = 0; i < 10; ++i) b.step();
-  EXPECT_TRUE(b.last.has_sample);
+  // Halts: a stop's deceleration is not handed over; after it the hold is, and the learning
+  // side restarts its window there, for a stop at speed (longer than a horizon, a gap by its
+  // length alone) and for one just after a move began (shorter than a horizon: the sample
+  // after it says so).
+  const auto halt_after = [&b](int cycles_into_move) {
+    EXPECT_FALSE(
+        b.step(b.move(b.loop().rest_position(b.k) > 0.0 ? -0.19 : 0.19, 1.0)).command_refused);
+    for (int i = 0; i < cycles_into_move; ++i) b.step();
+    EXPECT_FALSE(b.step(LoopCommand::kHalt).command_refused);
+    int stop_cycles = 1;
+    for (; b.last.motion == MotionState::kHalting && stop_cycles < 100000; ++stop_cycles) {
+      EXPECT_FALSE(b.last.has_sample) << "a stop is not learned from";
+      b.step();
+    }
+    for (int i = 0; i < 10; ++i) b.step();
+    EXPECT_TRUE(b.last.has_sample);
+    return stop_cycles;
+  };
+  const auto horizon_cycles = static_cast<int>(std::lround(c.learning.horizon * c.loop.rate_hz));
+  EXPECT_GT(halt_after(2000), horizon_cycles) << "at speed";
   EXPECT_EQ(b.sample_gaps, 1u);
   EXPECT_EQ(b.session->learning().learner_status().window_restarts, 1u);
+  EXPECT_LT(halt_after(2), horizon_cycles) << "just after the start";
+  EXPECT_EQ(b.sample_gaps, 2u);
+  EXPECT_EQ(b.session->learning().learner_status().window_restarts, 2u);
 }
 
 }  // namespace

@@ -224,7 +224,11 @@ TEST(DaemonTrace, AFaultWritesACaptureOfThePreAndPostWindow) {
 // directory would name, nor into the working directory), and status counts none.
 TEST(DaemonTrace, AFaultWithNoStateDirWritesNoCapture) {
   const auto cwd = scratch("nowhere");
-  const std::filesystem::path previous = std::filesystem::current_path();
+  // The working directory is the process's: restored however the test ends.
+  struct WorkingDirectory {
+    std::filesystem::path previous = std::filesystem::current_path();
+    ~WorkingDirectory() { std::filesystem::current_path(previous); }
+  } restore;
   std::filesystem::current_path(cwd);
   const std::vector<std::string> root_before = capture_names("/");
   DaemonOptions o = fault_capture_options(cwd);
@@ -232,14 +236,16 @@ TEST(DaemonTrace, AFaultWithNoStateDirWritesNoCapture) {
   o.config.state_dir.clear();
   o.profile = short_profile();
   Daemon daemon(o);
+  // Where a capture would go: nowhere (the old code named "", i.e. the root).
+  EXPECT_TRUE(daemon.trace_trigger().data.at("directory").is_null());
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
-  ASSERT_EQ(d.stop_reason, "fault");
-  ASSERT_EQ(d.safety_trip_cycle, kFaultCycle);
+  EXPECT_EQ(d.stop_reason, "fault");
+  EXPECT_EQ(d.safety_trip_cycle, kFaultCycle);
   EXPECT_EQ(daemon.status().data.at("trace").at("captures_written"), 0);
   EXPECT_EQ(capture_names("/"), root_before);
   EXPECT_TRUE(capture_names(cwd).empty());
-  std::filesystem::current_path(previous);
+  std::filesystem::current_path(restore.previous);
   std::filesystem::remove_all(cwd);
 }
 

@@ -290,13 +290,14 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   // The drive sent exactly its 3000 samples before it fell silent; each one reached the loop's
   // classifier or was counted dropped by a full receive queue. How many the loop used (fresh)
   // rather than found too old (stale) or drained behind a newer one depends on how late a starved
-  // loop thread woke, but none was used twice, and each fresh one was servoed with the drive
-  // enabled: the silence tripped a closed loop.
+  // loop thread woke, but none was used twice. The loop was closed before the trip (a starved
+  // thread can overrun the timeout before the silence: the fresh cycles after that early trip
+  // are not closed, so closed ≤ fresh).
   ASSERT_TRUE(d.emulator.has_value());
   EXPECT_EQ(d.emulator->encoder_frames, 3000u);
   EXPECT_EQ(d.encoder_frames.total() + d.transport.rx_dropped, 3000u);
-  EXPECT_GE(d.loop.fresh_cycles, 1u);
-  EXPECT_EQ(d.loop.closed_cycles, d.loop.fresh_cycles);
+  EXPECT_GE(d.loop.closed_cycles, 1u);
+  EXPECT_LE(d.loop.closed_cycles, d.loop.fresh_cycles);
   EXPECT_LE(d.loop.fresh_cycles + d.loop.stale_frames, d.encoder_frames.total());
   EXPECT_GE(d.histograms[0].summary.count, d.loop.fresh_cycles);  // a wake-up latency per tick
   EXPECT_EQ(d.stop_reason, "stopped");

@@ -38,6 +38,9 @@ struct RtSample {
   std::int64_t cycle = 0;           // k
   std::uint64_t push_sequence = 0;  // samples produced before this one (a jump: some were lost)
   int move_index = -1;
+  // The loop closed cycles it did not hand over (a stop) since the previous sample: the window
+  // restarts here however short the stop was.
+  bool after_gap = false;
 };
 
 struct LearningEventRecord {
@@ -182,6 +185,9 @@ class SessionLoop {
   // The learning side's input from cycle k, numbered in the order the samples are produced.
   // Call once per cycle whose sample goes to the learning side.
   RtSample rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept;
+  // A closed cycle whose sample is not handed over: the next sample carries after_gap.
+  void rt_mark_sample_gap() noexcept { sample_gap_pending_ = true; }
+  std::uint64_t produced() const noexcept { return produced_; }
   // θ from the learning side: used from the next rt_cycle on.
   void rt_apply(const Theta& theta) noexcept { theta_ = theta; }
   // The slot a wait-free reader copies the newest θ into (TripleBuffer::rt_read).
@@ -243,6 +249,9 @@ class SessionLoop {
   double ff_advance_s_;
   Theta theta_{};
   std::uint64_t produced_ = 0;
+  // A closed cycle went by without a sample after samples had begun (learning.from_commanded_
+  // motion: a stop); the next sample says so (RtSample::after_gap).
+  bool sample_gap_pending_ = false;
 
   MachineState state_ = MachineState::kDisabled;
   RunEnd run_end_ = RunEnd::kNone;
