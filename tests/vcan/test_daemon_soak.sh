@@ -39,7 +39,7 @@ sed -e 's/^viscous_friction: 0.0$/viscous_friction: 40.0/' "$source_dir/config/p
 grep -q "^viscous_friction: 40.0$" "$plant" || fail "could not derive the plant"
 
 # The start-up profile: more random moves than the soak can play, so that it runs until the
-# first fault (the learner learns from it; docs/stops.md, "Commanded motion").
+# first fault (the learner learns from it; docs/stops.md, "Learning").
 startup=$work/startup.yaml
 sed -e 's/count: 60,/count: 5000,/' "$source_dir/config/profiles/three-body.yaml" >"$startup"
 grep -q "count: 5000," "$startup" || fail "could not derive the start-up profile"
