@@ -553,8 +553,8 @@ LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
     // profile), so that the learning side sees a hold it was not given (a stop) as a gap.
     out.sample = rt_sample(k - profile_k0_, out.cycle);
     out.has_sample = true;
-  } else if (out.closed && produced() > 0) {
-    rt_mark_sample_gap();
+  } else if (out.closed && produced_ > 0) {
+    sample_gap_pending_ = true;  // the next sample carries after_gap
   }
   out.state = state_;
   out.motion = motion_state(k);

@@ -240,6 +240,8 @@ TEST(ConfigErrors, SafetyUpgradeKeysOutOfRange) {
       {"stop: {hold_s: -0.1}", "-0.1", "stop.hold_s", "must be a finite number in [0, 60]"},
       {"drive: {command_timeout_cycles: 0}", "0}", "drive.command_timeout_cycles",
        "must be an integer in [1, 1000000] (got 0)"},
+      {"learning: {from_commanded_motion: sometimes}", "sometimes",
+       "learning.from_commanded_motion", "must be true or false (got 'sometimes')"},
   };
   for (const Bad& b : cases) {
     const std::string text = kMinimalController + b.line + "\n";
@@ -257,6 +259,11 @@ TEST(ConfigErrors, SafetyUpgradeKeysOutOfRange) {
   EXPECT_DOUBLE_EQ(ends.safety.max_frame_age_periods, 1000.0);
   EXPECT_DOUBLE_EQ(ends.safety.peer_timeout_s, 3600.0);
   EXPECT_DOUBLE_EQ(ends.stop.hold_s, 0.0);
+  // Commanded-motion learning is off unless asked for.
+  EXPECT_FALSE(ends.learning.from_commanded_motion);
+  EXPECT_TRUE(parse_controller_config(
+                  kMinimalController + "learning: {from_commanded_motion: true}\n", "c.yaml")
+                  .learning.from_commanded_motion);
 }
 
 // The warning stops under control before the limit trips: it must lie below the limit.

@@ -185,9 +185,6 @@ class SessionLoop {
   // The learning side's input from cycle k, numbered in the order the samples are produced.
   // Call once per cycle whose sample goes to the learning side.
   RtSample rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept;
-  // A closed cycle whose sample is not handed over: the next sample carries after_gap.
-  void rt_mark_sample_gap() noexcept { sample_gap_pending_ = true; }
-  std::uint64_t produced() const noexcept { return produced_; }
   // θ from the learning side: used from the next rt_cycle on.
   void rt_apply(const Theta& theta) noexcept { theta_ = theta; }
   // The slot a wait-free reader copies the newest θ into (TripleBuffer::rt_read).
