@@ -71,6 +71,17 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
   add_test(NAME cli_plot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot.sh $<TARGET_FILE:stagectl>
                                  ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_plot PROPERTIES LABELS cli TIMEOUT 180)
+  # Lockstep runs reproduce bit for bit, through a SIGSTOP too; the paced mode (--pace
+  # realtime) beside a CPU hog keeps the wall's time without a trip (docs/daemon.md). The hog
+  # loads every core: it runs alone.
+  add_test(NAME cli_lockstep_reproducible
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lockstep_reproducible.sh
+                   $<TARGET_FILE:stagectld> ${CMAKE_SOURCE_DIR})
+  add_test(NAME cli_paced_beside_hog COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paced_beside_hog.sh
+                                             $<TARGET_FILE:stagectld> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_lockstep_reproducible cli_paced_beside_hog PROPERTIES LABELS cli
+                                                                                 TIMEOUT 120)
+  set_tests_properties(cli_paced_beside_hog PROPERTIES RUN_SERIAL TRUE)
 endif()
 # tools/cycle-floor.c, tools/bench-loop's compute-time baseline: builds, calibrates, refuses.
 add_test(NAME cli_cycle_floor COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cycle_floor.sh

@@ -222,25 +222,25 @@ void EmulatorRunner::run(const std::atomic<bool>* external_stop) noexcept {
 void EmulatorRunner::drive_run_lockstep(const std::atomic<bool>* external_stop) noexcept {
   const auto resend_ns = static_cast<std::int64_t>(core_.settings().resend_timeout_s * 1e9);
   constexpr std::int64_t kPollNs = 10'000'000;  // stop-flag latency while waiting
-  const auto* consumed = core_.settings().pace_consumed;
-  const auto* produced = core_.settings().pace_produced;
   const double max_rate = core_.settings().lockstep_max_rate_hz;
-  const std::int64_t min_period_ns =
-      max_rate > 0.0 ? static_cast<std::int64_t>(std::llround(1e9 / max_rate)) : 0;
-  std::int64_t next_send_ns = monotonic_ns();
+  // The paced grid: sample n at origin + n / rate, kept to a fraction of a nanosecond (an
+  // integer period would be off by up to 5 ppm at 10 kHz).
+  const double period_ns = max_rate > 0.0 ? 1e9 / max_rate : 0.0;
+  std::int64_t origin_ns = monotonic_ns();
+  std::int64_t slot = 0;
   while (!drive_stopping(external_stop)) {
     drive_poll_fault_request();
-    if (min_period_ns > 0) {
-      sleep_until_ns(next_send_ns);
-      // No catch-up bursts after a stall: the next slot is at least a period from now.
-      next_send_ns = std::max(next_send_ns + min_period_ns, monotonic_ns());
-    }
-    if (consumed && produced) {
-      while (consumed->load(std::memory_order_acquire) <
-                 produced->load(std::memory_order_acquire) &&
-             !drive_stopping(external_stop)) {
-        sleep_until_ns(monotonic_ns() + 5'000);
+    if (period_ns > 0.0) {
+      std::int64_t send_ns = origin_ns + static_cast<std::int64_t>(
+                                             std::llround(static_cast<double>(slot) * period_ns));
+      const std::int64_t now = monotonic_ns();
+      if (now - send_ns > kLockstepMaxBehindNs) {
+        origin_ns = now;  // a stall: start over rather than send its samples in a burst
+        slot = 0;
+        send_ns = now;
       }
+      ++slot;
+      if (send_ns > now) sleep_until_ns(send_ns);
     }
     const bool sent = drive_send_encoder();
     if (core_.drive_frame_unanswerable()) {

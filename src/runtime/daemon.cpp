@@ -106,6 +106,13 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   if (d.options.virtual_two_buses && !d.virtual_bus) {
     throw std::invalid_argument("virtual_two_buses is a test mode of can.interface: virtual");
   }
+  if (d.options.emulator_lockstep_rate_hz > 0.0 &&
+      !(d.virtual_bus && config.loop.clock == LoopParams::Clock::kEncoder)) {
+    throw std::invalid_argument(
+        "pacing (--pace realtime) is for the embedded emulator in lockstep: it needs "
+        "can.interface: virtual and loop.clock: encoder (with loop.clock: timer the emulator "
+        "already runs in real time on its own clock)");
+  }
   if (d.virtual_bus && !d.options.plant) {
     throw std::invalid_argument(
         "can.interface is 'virtual': the embedded emulator needs a plant (--plant P.yaml)");
@@ -175,10 +182,6 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     es.command_timeout_cycles = config.drive.command_timeout_cycles;
     es.clock_ppm = d.options.emulator_clock_ppm;
     es.lockstep_max_rate_hz = d.options.emulator_lockstep_rate_hz;
-    if (d.options.pace_emulator_by_learner) {
-      es.pace_consumed = &d.worker->consumed();
-      es.pace_produced = &d.stats->learning_samples;
-    }
     // The in-process bus carries frames in zero time, so this adds nothing; it is the rule
     // `stagectl sim` and stagectl-emu apply, kept in one place (config/derived.hpp).
     d.emulator_core = std::make_unique<EmulatorCore>(
@@ -222,6 +225,12 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   ls.shutdown_frames = d.options.shutdown_frames;
   d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.transport, *d.ring, *d.theta,
                                     *d.commands, *d.stats);
+  if (config.loop.clock == LoopParams::Clock::kEncoder) {
+    // Lockstep: θ and the metrics a function of the sample count alone, as in `stagectl sim`
+    // (docs/daemon.md, "The cycle contract").
+    d.loop->set_lockstep_handover(&d.worker->consumed(),
+                                  d.session->plan().learning ? d.session->plan().publish_every : 0);
+  }
 
   d.reload = std::make_unique<DaemonReload>(*this, d);
 
@@ -336,12 +345,13 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       // learning thread that wakes every millisecond and takes the ten samples queued costs
       // the learning nothing and a tenth of the wake-ups of one per sample (its CPU share at
       // 10 kHz was 4.5-5.7 % at 100 µs, docs/performance.md). At most a quarter of the ring's
-      // span (1.6 s by default), so that the ring never fills while it sleeps. A drive paced by
-      // the learner (the lockstep tests) waits for each sample: there it stays at 100 µs.
+      // span (1.6 s by default), so that the ring never fills while it sleeps. In lockstep the
+      // loop waits for each publication (RtLoop::set_lockstep_handover): there the thread's
+      // wake-up latency sets the pace of a learning run, so it sleeps 100 µs.
       const double ring_span_ns =
           static_cast<double>(config.learning_thread.ring_capacity) / config.loop.rate_hz * 1e9;
       const std::int64_t idle_ns =
-          d.options.pace_emulator_by_learner
+          config.loop.clock == LoopParams::Clock::kEncoder && d.session->plan().learning
               ? 100'000
               : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
       d.worker->run(rt_done, idle_ns);

@@ -145,7 +145,7 @@ void LearningWorker::process(const RtSample& sample) {
   lag_.mean_cycles +=
       (static_cast<double>(lag) - lag_.mean_cycles) / static_cast<double>(processed_);
   // After the publication. This sample is done with either way (learned from or discarded), so
-  // a consumer pacing on consumed() (the lockstep emulator) never stalls on a fault.
+  // the lockstep loop waiting on consumed() never stalls on a fault.
   consumed_.store(sample.push_sequence + 1, std::memory_order_release);
 }
 

@@ -67,7 +67,8 @@ RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTranspor
       node_id_(checked_node_id(settings.node_id)),
       timer_(settings.period_ns),
       pll_(settings.pll),
-      slip_persistence_periods_(std::max<std::int64_t>(1, 100'000'000 / settings.period_ns)) {}
+      slip_persistence_periods_(std::max<std::int64_t>(1, 100'000'000 / settings.period_ns)),
+      ring_slack_(std::max<std::uint64_t>(1, ring.capacity() / 2)) {}
 
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
@@ -387,8 +388,81 @@ SafetyCause RtLoop::rt_shell_fault() noexcept {
   return cause;
 }
 
+namespace {
+
+// A hint to the CPU that this is a spin-wait (it saves power and yields the core's pipeline to
+// a sibling hyper-thread); no system call.
+inline void spin_pause() noexcept {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#elif defined(__aarch64__)
+  asm volatile("yield");
+#endif
+}
+
+}  // namespace
+
+std::int64_t RtLoop::rt_wait_for_learner() noexcept {
+  const std::uint64_t produced = stats_.learning_samples.load(std::memory_order_relaxed);
+  const std::uint64_t consumed = learner_consumed_->load(std::memory_order_acquire);
+  if (consumed >= produced) return 0;
+  // Due: a publication may follow sample `produced`; or the ring is half full (a publication
+  // interval longer than the ring must not overflow it). Waiting otherwise changes nothing
+  // but the speed: the θ in the buffer is already the one published after the last multiple.
+  const bool due = handover_every_ != 0 && produced % handover_every_ == 0;
+  if (!due && produced - consumed < ring_slack_) return 0;
+  stats_.learner_waits.fetch_add(1, std::memory_order_relaxed);
+  // The learning thread takes a batch in a few microseconds once awake: spin that long first
+  // (no system call), then sleep in slices so that a learning thread sharing this CPU (a
+  // SCHED_FIFO loop would starve it by spinning) gets it, and a sleeping one is not raced.
+  constexpr int kSpins = 2000;  // ≈ 10-100 µs of pause instructions
+  constexpr std::int64_t kSliceNs = 20'000;
+  // A slice that took longer than this, the loop itself was not running (SIGSTOP, the host):
+  // that time is not the learning side's.
+  constexpr std::int64_t kStallNs = 10'000'000;
+  for (int i = 0; i < kSpins; ++i) {
+    spin_pause();
+    if (learner_consumed_->load(std::memory_order_acquire) >= produced) return 0;
+  }
+  std::int64_t waited_ns = 0;
+  const std::int64_t began = monotonic_ns();
+  std::int64_t before = began;
+  while (learner_consumed_->load(std::memory_order_acquire) < produced) {
+    if (waited_ns > settings_.learner_wait_timeout_ns) {
+      // A dead learning side: a controlled stop with the cause, and no more waiting this run
+      // (the loop runs on the last θ, as after a learning fault).
+      handover_abandoned_ = true;
+      std::uint8_t none = 0;
+      requested_fault_.compare_exchange_strong(
+          none, static_cast<std::uint8_t>(SafetyCause::kLearningStalled), std::memory_order_release,
+          std::memory_order_relaxed);
+      learner_stall_s_ = static_cast<double>(waited_ns) * 1e-9;
+      break;
+    }
+    sleep_until_ns(before + kSliceNs);
+    const std::int64_t now = monotonic_ns();
+    if (now - before > kSliceNs + kStallNs) {
+      stats_.host_stalls.fetch_add(1, std::memory_order_relaxed);  // as rt_cycle_encoder_clock
+    }
+    waited_ns += std::min(now - before, kSliceNs + kStallNs);
+    before = now;
+  }
+  // The drive cannot send before it has our answer: the peer's silence and the loop's stalls
+  // count from here (rt_cycle_encoder_clock).
+  last_active_ns_ = monotonic_ns();
+  return last_active_ns_ - began;
+}
+
 bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sample_ns) noexcept {
-  // θ applied in this cycle: the newest the learning thread has published (wait-free).
+  // Encoder clock: θ tied to the sample count (set_lockstep_handover); then θ applied in this
+  // cycle is the newest the learning thread has published (wait-free).
+  if (learner_consumed_ != nullptr && !handover_abandoned_ &&
+      settings_.clock == LoopParams::Clock::kEncoder) {
+    // The wait is not the cycle's receive or computation time: its timings leave it out.
+    const std::int64_t waited_ns = rt_wait_for_learner();
+    start_ns += waited_ns;
+    sample_ns += waited_ns;
+  }
   theta_buffer_.rt_read(session_.rt_theta_slot());
   const bool fresh = input.fresh;
   if (!have_first_) {
@@ -423,6 +497,8 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
     input.shell_fault = rt_shell_fault();
     if (input.shell_fault == SafetyCause::kTxFailure) {
       input.shell_fault_value = consecutive_tx_failures_;
+    } else if (input.shell_fault == SafetyCause::kLearningStalled) {
+      input.shell_fault_value = learner_stall_s_;
     }
   }
   // One command per cycle: the stop flag first (and a vanished device, which ends the
@@ -450,9 +526,10 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
   if (out.command_refused) stats_.refused_commands.fetch_add(1, std::memory_order_relaxed);
   rt_publish_motion(input.command, out);
   if (out.has_sample) {
-    ring_.rt_push(out.sample);  // a full ring is counted there; the loop never waits
-    // Before the frame goes out: a paced test drive waits for the learning side to have
-    // consumed every sample counted here.
+    // A full ring is counted there; the push never waits (the lockstep handover waits at the
+    // next cycle's start, before the θ it applies, and keeps the ring from filling).
+    ring_.rt_push(out.sample);
+    // The count the lockstep handover waits on (and the supervisor's stall check reads).
     stats_.learning_samples.fetch_add(1, std::memory_order_release);
   }
   if (out.send) {

@@ -190,7 +190,6 @@ TEST(DaemonState, AnUnwritableStateDirIsAWarningNotAFailure) {
 TEST(DaemonState, FreezeHoldsThetaAndResetReturnsToTheConfiguration) {
   DaemonOptions o = test::three_body_lockstep();
   o.profile = test::short_profile();
-  o.pace_emulator_by_learner = true;  // the loop never runs far ahead of the learner
   Daemon daemon(o);
   ControlOutcome frozen, frozen_again, reset, after_hold, after_reset;
   Theta held{};

@@ -1,5 +1,5 @@
-// Traces of the in-process daemon (virtual bus, lockstep, the drive paced by the learning
-// thread so that the run is `stagectl sim`'s to rounding): trace start/stop writes one row per
+// Traces of the in-process daemon (virtual bus, lockstep, whose θ handover is `stagectl sim`'s,
+// so that the run is the simulator's to rounding): trace start/stop writes one row per
 // cycle whose k is a multiple of the decimation, with the values the simulator computes for
 // that cycle; a safety trip writes a capture file of exactly trace.pre_trigger_s before the
 // trip and trace.post_trigger_s from it on. Service errors are outcomes, not exceptions.
@@ -77,7 +77,6 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   const std::string path = (dir / "trace.csv").string();
   DaemonOptions o = three_body_lockstep();
   o.profile = short_profile();
-  o.pace_emulator_by_learner = true;
   o.state_dir = dir.string();
   Daemon daemon(o);
 

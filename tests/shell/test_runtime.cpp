@@ -1,7 +1,7 @@
 // The daemon runtime end to end over the in-process VirtualBus: the RT loop thread, the
 // learning thread and the embedded emulator thread run the three-body case in lockstep
 // (loop.clock: encoder). Checks: the learned θ and the error metrics agree with `stagectl sim`
-// (the same code in simulated time; only the publication timing may differ), the emulator
+// (the same code in simulated time, with the θ handover at the same sample counts), the emulator
 // going silent trips the safe state after exactly encoder_timeout_cycles missed cycles, a drive
 // fault bit trips and freezes learning, and a stop request ends with enable = 0, zero force.
 
@@ -37,13 +37,13 @@ double relative(double a, double b) {
   return std::fabs(a - b) / std::max(std::fabs(b), 1e-300);
 }
 
-// With the drive paced by the learning thread, θ is published exactly when `stagectl sim`
-// publishes it: the daemon's run must reproduce the simulator to rounding. This proves the
-// cycle contract (sample k, quantisation, LearningSample, publication schedule).
-TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
+// In lockstep the loop applies each θ publication at the sample count `stagectl sim` applies
+// it (RtLoop::set_lockstep_handover): the daemon's run must reproduce the simulator to
+// rounding. This proves the cycle contract (sample k, quantisation, LearningSample, publication
+// schedule, handover).
+TEST(Runtime, LockstepReproducesTheSimulatorExactly) {
   DaemonOptions o = three_body_lockstep();
   o.profile = short_profile();
-  o.pace_emulator_by_learner = true;
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
@@ -106,10 +106,9 @@ TEST(Runtime, PacedLockstepReproducesTheSimulatorExactly) {
   EXPECT_TRUE(dj.at("emulator").contains("tx_failures"));
 }
 
-// Unpaced (the real daemon): the learning thread lags the loop by a few cycles, so θ is applied
-// a few cycles later than in the simulator. Every learned parameter still agrees within 1 %
-// (vcan test 1's criterion; the simulator's own θ moves by 0.2 % between learning.publish_hz
-// 500 and 10000 on this profile), the errors within 10 %.
+// The whole 60-move profile at the machine's full speed, where the learning thread lags the
+// loop and the loop waits for its publications: the handover keeps θ the simulator's to
+// rounding, the errors to the encoder's quantisation.
 TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   DaemonOptions o = three_body_lockstep();
   // The whole 60-move profile: θ converges, so the comparison measures the daemon's fidelity,
@@ -125,9 +124,11 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   const SimResult sim = simulate(o.config, *o.plant, *o.profile, so);
 
   EXPECT_EQ(d.stop_reason, "profile_done");
-  std::printf("learner lag: max %lld mean %.1f cycles; wall %.2f s for %.2f s simulated\n",
-              static_cast<long long>(d.learner_lag.max_cycles), d.learner_lag.mean_cycles, d.wall_s,
-              d.simulated_s);
+  std::printf(
+      "learner lag: max %lld mean %.1f cycles; %llu waits for it; wall %.2f s for %.2f s "
+      "simulated\n",
+      static_cast<long long>(d.learner_lag.max_cycles), d.learner_lag.mean_cycles,
+      static_cast<unsigned long long>(d.loop.learner_waits), d.wall_s, d.simulated_s);
   for (std::size_t i = 0; i < kBasisCount; ++i)
     std::printf("theta %s: daemon %.9g sim %.9g\n", std::string(kBasisNames[i]).c_str(), d.theta[i],
                 sim.theta_final[i]);
@@ -140,22 +141,21 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   EXPECT_EQ(d.encoder_frames.wrong_length + d.encoder_frames.reserved_bits, 0u);
   ASSERT_TRUE(d.learning_enabled);
 
-  // θ moved (learning happened) and agrees with the simulator within 1 % relative on every
-  // learned parameter (the vcan learning test's criterion).
+  // θ moved (learning happened) and is the simulator's to rounding on every learned parameter.
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!o.config.learning.learn[i]) {
       EXPECT_EQ(d.theta[i], o.config.feedforward.theta[i]) << kBasisNames[i];
       continue;
     }
     EXPECT_NE(sim.theta_final[i], o.config.feedforward.theta[i]) << kBasisNames[i];
-    EXPECT_LT(relative(d.theta[i], sim.theta_final[i]), 0.01)
+    EXPECT_LT(relative(d.theta[i], sim.theta_final[i]), 1e-9)
         << kBasisNames[i] << ": daemon " << d.theta[i] << " sim " << sim.theta_final[i];
   }
-  // Error metrics within 10 % (the daemon's are from the measured error, the simulator's from
-  // the true one; they differ by the 0.1 nm encoder quantisation).
-  EXPECT_LT(relative(d.metrics.first10.rms, sim.metrics.first10.rms), 0.10);
-  EXPECT_LT(relative(d.metrics.last10.rms, sim.metrics.last10.rms), 0.10);
-  EXPECT_LT(relative(d.metrics.last10.peak, sim.metrics.last10.peak), 0.10);
+  // The daemon's errors are from the measured error, the simulator's from the true one: they
+  // differ by the 0.1 nm encoder quantisation.
+  EXPECT_NEAR(d.metrics.first10.rms, sim.metrics.first10.rms, 1e-10);
+  EXPECT_NEAR(d.metrics.last10.rms, sim.metrics.last10.rms, 1e-10);
+  EXPECT_NEAR(d.metrics.last10.peak, sim.metrics.last10.peak, 2e-10);
   EXPECT_EQ(d.metrics.moves, sim.metrics.moves);
   // Statistics were recorded per cycle.
 #define STAGECTL_X(name, lo, hi) +1

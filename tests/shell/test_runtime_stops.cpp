@@ -43,10 +43,6 @@ ProfileSpec long_move() {
   return p;
 }
 
-double relative(double a, double b) {
-  return std::fabs(a - b) / std::max(std::fabs(b), 1e-300);
-}
-
 TEST(RuntimeStops, SigtermAtFullSpeedStopsWhereTheStopProfileSays) {
   DaemonOptions o = three_body_lockstep();
   o.profile = long_move();
@@ -197,15 +193,14 @@ TEST(RuntimeStops, ADeviceThatGoesAwayEndsTheRun) {
 
 // The child's stall lies inside the run when the run ends after fork + 0.8 s (the parent's
 // steady clock runs on while it is stopped) and the child exited normally.
-struct PacedRun {
+struct LockstepRun {
   DaemonSummary summary;
   bool stall_inside = false;
 };
 
-PacedRun paced_run(bool stall) {
+LockstepRun lockstep_run(bool stall) {
   DaemonOptions o = three_body_lockstep();
   o.profile = short_profile();
-  o.pace_emulator_by_learner = true;
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   pid_t child = -1;
@@ -228,7 +223,7 @@ PacedRun paced_run(bool stall) {
       _exit(0);
     }
   }
-  PacedRun r;
+  LockstepRun r;
   r.summary = daemon.run(stop);
   const double ran_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - forked).count();
@@ -241,8 +236,8 @@ PacedRun paced_run(bool stall) {
 }
 
 TEST(RuntimeStops, AHostStallChangesNothingInVirtualLockstep) {
-  const DaemonSummary a = paced_run(false).summary;
-  const PacedRun stalled = paced_run(true);
+  const DaemonSummary a = lockstep_run(false).summary;
+  const LockstepRun stalled = lockstep_run(true);
   const DaemonSummary& b = stalled.summary;
   ASSERT_TRUE(stalled.stall_inside) << "the run must outlast the stall: make the profile longer";
   std::printf("host stalls %llu, wall %.2f s (unstalled %.2f s)\n",
@@ -255,13 +250,17 @@ TEST(RuntimeStops, AHostStallChangesNothingInVirtualLockstep) {
   EXPECT_EQ(a.stop_reason, "profile_done");
   EXPECT_EQ(b.stop_reason, "profile_done");
   ASSERT_TRUE(a.learning_enabled);
+  // Bit for bit: in lockstep θ reaches the loop at fixed sample counts (the handover), so
+  // neither the stall nor the threads' scheduling can move it.
   for (std::size_t i = 0; i < kBasisCount; ++i) {
-    EXPECT_LE(relative(b.theta[i], a.theta[i]), 1e-12) << kBasisNames[i];
+    EXPECT_EQ(b.theta[i], a.theta[i]) << kBasisNames[i];
   }
-  EXPECT_LE(relative(b.metrics.first10.rms, a.metrics.first10.rms), 1e-12);
-  EXPECT_LE(relative(b.metrics.last10.rms, a.metrics.last10.rms), 1e-12);
-  EXPECT_LE(relative(b.metrics.last10.peak, a.metrics.last10.peak), 1e-12);
+  EXPECT_EQ(b.metrics.first10.rms, a.metrics.first10.rms);
+  EXPECT_EQ(b.metrics.last10.rms, a.metrics.last10.rms);
+  EXPECT_EQ(b.metrics.first10.peak, a.metrics.first10.peak);
+  EXPECT_EQ(b.metrics.last10.peak, a.metrics.last10.peak);
   EXPECT_EQ(a.learning.samples, b.learning.samples);
+  EXPECT_EQ(a.learning.publications, b.learning.publications);
 }
 
 TEST(RuntimeStops, TheDriveWaitsForTheEnableCommand) {

@@ -171,12 +171,11 @@ TEST(SplitTransport, RtCallsDoNotAllocate) {
   EXPECT_EQ(link, LinkState::kBusOff);
 }
 
-// The daemon over two buses, paced by the learner: exactly what one bus (and `stagectl sim`)
-// gives, every actuator frame on the actuator bus, every encoder frame on the encoder bus.
+// The daemon over two buses, in lockstep: exactly what one bus (and `stagectl sim`) gives,
+// every actuator frame on the actuator bus, every encoder frame on the encoder bus.
 TEST(SplitTransport, DaemonOverTwoVirtualBusesReproducesTheSimulator) {
   DaemonOptions o = test::three_body_lockstep();
   o.profile = test::short_profile();
-  o.pace_emulator_by_learner = true;
   o.virtual_two_buses = true;
   Daemon daemon(o);
   std::atomic<bool> stop{false};

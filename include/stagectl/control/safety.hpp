@@ -37,7 +37,8 @@ namespace stagectl {
   X(kPeerLost, "peer_lost", 0, "s")                            \
   X(kOverruns, "overruns", 0, "cycles")                        \
   X(kTxFailure, "tx_failure", 0, "frames")                     \
-  X(kLearningDiverged, "learning_diverged", 1, "")
+  X(kLearningDiverged, "learning_diverged", 1, "")             \
+  X(kLearningStalled, "learning_stalled", 1, "s")
 
 enum class SafetyCause : std::uint8_t {
   kNone = 0,

@@ -60,8 +60,12 @@ struct EmulatorSettings {
   // the drive disables itself. The controller's drive.command_timeout_cycles. 1..1000000.
   int command_timeout_cycles = 3;
   // Lockstep: at most this many samples per second of wall time (0: as fast as the bus
-  // allows). rate_hz gives real-time lockstep, in which the daemon's learning thread keeps up
-  // as it does on the real stage.
+  // allows). Sample k goes out at origin + k / rate on CLOCK_MONOTONIC (absolute sleeps, no
+  // spinning): a sample that is late (the answer came late) goes out at once and the next ones
+  // catch up, so the drive's time keeps to the wall's; behind by more than
+  // kLockstepMaxBehindNs (a stall: SIGSTOP, a debugger) the grid restarts from now instead of
+  // sending the missed samples in a burst. The sample rate gives real-time lockstep (stagectld
+  // --pace realtime).
   double lockstep_max_rate_hz = 0.0;
   // Real-time mode: the tick phase on the CLOCK_MONOTONIC grid n·Ts + offset (the daemon's
   // timer ticks at offset 0). At each tick the drive steps with the newest force received in
@@ -73,13 +77,12 @@ struct EmulatorSettings {
   // a phase of its own (its start), and never skips a sample: a tick it was late for is served
   // at once, as a drive whose clock does not stop when the host process is descheduled.
   double clock_ppm = 0.0;
-  // Test pacing (lockstep, in-process only): before sending sample k the drive waits until
-  // *pace_consumed ≥ *pace_produced, i.e. the learning thread has consumed every sample the loop
-  // produced. The loop itself never waits; this makes the daemon's θ-publication timing equal to
-  // `stagectl sim`'s, so the two must agree to rounding. Null: no pacing.
-  const std::atomic<std::uint64_t>* pace_consumed = nullptr;
-  const std::atomic<std::uint64_t>* pace_produced = nullptr;
 };
+
+// Paced lockstep (EmulatorSettings::lockstep_max_rate_hz): behind the grid by more than this,
+// the drive was not running (the process stopped): the grid restarts. 0.1 s: far beyond a late
+// answer on a loaded machine, which the grid catches up on.
+inline constexpr std::int64_t kLockstepMaxBehindNs = 100'000'000;
 
 // The emulator's counters, one line each (type, name): EmulatorCounters holds them and the
 // JSON outputs (stagectld's "emulator" object, stagectl-emu's summary) use the names as keys.

@@ -65,14 +65,11 @@ struct DaemonOptions {
   // Embedded emulator in real time (loop.clock timer): its clock error (EmulatorSettings::
   // clock_ppm; 0: on the host's grid).
   double emulator_clock_ppm = 0.0;
-  // Embedded emulator in lockstep: at most this many samples per second of wall time
-  // (EmulatorSettings::lockstep_max_rate_hz; 0: as fast as the bus allows). loop.rate_hz
-  // makes the stage's time the wall's, for a test that must act while the stage moves.
+  // Embedded emulator in lockstep: the drive sends its samples on a grid of this rate
+  // (EmulatorSettings::lockstep_max_rate_hz; 0: as fast as the bus allows). loop.rate_hz is
+  // the paced interactive mode (stagectld --pace realtime): the stage's time is the wall's,
+  // the threads sleep between cycles, and a late cycle is only late.
   double emulator_lockstep_rate_hz = 0.0;
-  // Test mode (virtual lockstep only): the embedded drive waits for the learning thread before
-  // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
-  // sim` publishes it. The RT loop never waits either way.
-  bool pace_emulator_by_learner = false;
   // Test mode (virtual only): two in-process buses instead of one, as with can.tx_interface and
   // can.rx_interface on two real interfaces: the loop sends actuator frames on the first and
   // receives encoder frames from the second (a SplitTransport), the embedded drive the other

@@ -14,7 +14,10 @@
 //   samples_discarded()), so the loop never finds the ring full and runs on the last θ it was
 //   given. Half-updated learner state is never published: the publication follows a consume
 //   that returned.
-// The loop never waits for this thread. This thread may allocate (metrics, event log).
+// With the timer clock the loop never waits for this thread; in lockstep it waits, at the
+// sample counts a publication may follow, until consumed() has caught up (RtLoop::
+// set_lockstep_handover): so consumed() is stored after the publication, and this thread's
+// publications depend on the sample count alone. This thread may allocate (metrics, event log).
 
 #include <atomic>
 #include <cstdint>
@@ -69,7 +72,7 @@ class LearningWorker {
   std::size_t drain();
 
   // Push attempts consumed so far (the last processed push_sequence + 1), whether learned from
-  // or discarded after a fault; any thread.
+  // or discarded after a fault; any thread. The lockstep loop waits on it.
   const std::atomic<std::uint64_t>& consumed() const { return consumed_; }
   // Written by the worker thread; read it after the worker stopped.
   const LearningLag& lag() const { return lag_; }

@@ -16,7 +16,12 @@
 // drives too, so that the daemon in lockstep reproduces it: cycle k uses encoder sample k
 // (quantised in the frame), SessionLoop::rt_step with θ_applied, sends the force and enable bit
 // it decides, and pushes the RtSample of every profile cycle; θ_applied is the newest θ the
-// learning thread published before the cycle started.
+// learning thread published before the cycle started. In the encoder clock (lockstep) that
+// newest θ is a function of the sample count alone, as in `stagectl sim`: before a cycle whose
+// count of samples handed over is a multiple of the publication interval the loop waits until
+// the learning side has consumed them all (RtLoop::set_lockstep_handover), so θ published after
+// sample s is applied from the next cycle on, however the threads were scheduled. The timer
+// clock never waits: θ arrives when the learning thread gets to it.
 
 #include <atomic>
 #include <cstdint>
@@ -73,7 +78,8 @@ class TraceTap;
   X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                    \
   X(shutdown_reads)    /* encoder frames read at shutdown (answered by the shutdown frames) */ \
   X(shutdown_failures) /* shutdown frames the transport refused */                             \
-  X(retunes)           /* live retunes applied at a cycle boundary (reload) */
+  X(retunes)           /* live retunes applied at a cycle boundary (reload) */                 \
+  X(learner_waits)     /* encoder clock: cycles that waited for the learning side's θ */
 
 // The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
 // sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution,
@@ -184,6 +190,12 @@ struct RtLoopSettings {
   int max_consecutive_tx_failures = 3;
   // Enable at the first encoder frame (start.enable: on_start).
   bool enable_on_start = false;
+  // Encoder clock, lockstep handover (set_lockstep_handover): a learning side that has not
+  // consumed what it was given after this much of the loop's own waiting (its stalls, such as
+  // SIGSTOP, left out) is dead: the loop trips learning_stalled and waits no more. Longer than
+  // the supervisor's 2 s stall check, which freezes a slow learner (it then consumes by
+  // discarding, and the wait ends) before this trips.
+  std::int64_t learner_wait_timeout_ns = 5'000'000'000;
 };
 
 // Settings from the configuration.
@@ -241,6 +253,21 @@ class RtLoop {
   const ClockPll& pll() const noexcept { return pll_; }
   const SessionLoop& session() const noexcept { return session_; }
   const RtLoopSettings& settings() const noexcept { return settings_; }
+  // Before the loop starts, encoder clock only: tie the θ handover to the sample count. Before
+  // a cycle whose count N of samples handed over is a multiple of `publish_every` (the
+  // session's SessionPlan::publish_every), or when the ring holds half its capacity, the loop
+  // waits until `consumed` (LearningWorker::consumed(), stored after the publication it
+  // follows) reaches N: then the newest θ is the one published after sample N, exactly when
+  // `stagectl sim` applies it. The wait spins briefly, then sleeps in short slices (the clock:
+  // within the loop's rules), bounded by settings.learner_wait_timeout_ns. In lockstep the drive
+  // waits for the loop's frame anyway, so the wait costs speed only. publish_every 0 (learning
+  // off): only the ring's guard, so that no sample (and no error metric) is lost. The timer
+  // clock ignores it: it never waits for the learning thread.
+  void set_lockstep_handover(const std::atomic<std::uint64_t>* consumed,
+                             std::int64_t publish_every) noexcept {
+    learner_consumed_ = consumed;
+    handover_every_ = publish_every > 0 ? static_cast<std::uint64_t>(publish_every) : 0;
+  }
   // Before the loop starts: every cycle that reaches the session's step is recorded into `tap`
   // (runtime/trace_tap.hpp); nullptr records nothing. The tap must outlive the loop.
   void set_trace_tap(TraceTap* tap) noexcept { trace_ = tap; }
@@ -263,6 +290,10 @@ class RtLoop {
   void rt_count_slips(std::int64_t tick_index) noexcept;
   void rt_follow_drive(const TimerTick& tick, bool fresh) noexcept;
   SafetyCause rt_shell_fault() noexcept;
+  // Encoder clock: waits until the learning side consumed every sample handed over (see
+  // set_lockstep_handover), when a publication is due. Returns how long it slept [ns] (0 when
+  // it did not wait or only spun).
+  std::int64_t rt_wait_for_learner() noexcept;
   void rt_record_retune(const LoopOutput& out, RetuneSet* retuned) noexcept;
 
   RtLoopSettings settings_;
@@ -320,6 +351,12 @@ class RtLoop {
   double last_force_ = 0.0;       // the force of the last frame sent
   double last_error_ = 0.0;       // e of the last closed cycle
   double force_step_peak_ = 0.0;  // decaying peak of |u_k − u_{k−1}|
+  // The lockstep handover (set_lockstep_handover); handover_abandoned_ once the wait timed out.
+  const std::atomic<std::uint64_t>* learner_consumed_ = nullptr;
+  std::uint64_t handover_every_ = 0;
+  std::uint64_t ring_slack_ = 1;  // half the ring's capacity
+  bool handover_abandoned_ = false;
+  double learner_stall_s_ = 0.0;  // how long the abandoned wait lasted (the trip's value)
 };
 
 }  // namespace stagectl

@@ -1,7 +1,8 @@
 // stagectld: the stage-controller daemon (docs/daemon.md).
 //   stagectld --config C.yaml [--profile P.yaml] [--plant P.yaml] [--run-forever]
 //             [--no-realtime] [--tail S] [--fault-after-cycles K --fault
-//             stop|corrupt|fault-bit|jitter|drop] [--socket PATH] [--state-dir DIR]
+//             stop|corrupt|fault-bit|jitter|drop] [--pace fast|realtime] [--socket PATH]
+//             [--state-dir DIR]
 //   stagectld --help, stagectld --version
 // Plays the profile once the loop runs, then exits and prints a JSON summary on stdout
 // (also on SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile it holds
@@ -113,6 +114,13 @@ int main(int argc, char** argv) {
       app.add_option("--emulator-clock-ppm", emulator_clock_ppm,
                      "Embedded emulator, timer clock: the drive's clock error [ppm]")
           ->transform(cli_number(-1e5, 1e5));
+  std::string pace = "fast";
+  app.add_option("--pace", pace,
+                 "Embedded emulator in lockstep (can.interface: virtual, loop.clock: encoder): "
+                 "fast (as fast as the machine allows) or realtime (the drive samples at "
+                 "loop.rate_hz against the wall clock, the threads sleep between cycles: for "
+                 "operating it through the socket)")
+      ->check(CLI::IsMember({"fast", "realtime"}));
   std::string socket_path;
   CLI::Option* socket =
       app.add_option("--socket", socket_path,
@@ -157,6 +165,7 @@ int main(int argc, char** argv) {
     }
     if (fault_kind->count() > 0) options.emulator_fault = parse_emulator_fault(fault);
     if (clock_ppm->count() > 0) options.emulator_clock_ppm = emulator_clock_ppm;
+    if (pace == "realtime") options.emulator_lockstep_rate_hz = options.config.loop.rate_hz;
     if (socket->count() > 0) options.control_socket = socket_path;
     if (state_dir_option->count() > 0) options.state_dir = state_dir;
     options.run_forever = run_forever;
