@@ -221,15 +221,20 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     }
   }
 
+  const bool paced_lockstep = d.options.emulator_lockstep_rate_hz > 0.0;
   RtLoopSettings ls = rt_loop_settings(config);
   ls.shutdown_frames = d.options.shutdown_frames;
   d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.transport, *d.ring, *d.theta,
                                     *d.commands, *d.stats);
   if (config.loop.clock == LoopParams::Clock::kEncoder) {
     // Lockstep: θ and the metrics a function of the sample count alone, as in `stagectl sim`
-    // (docs/daemon.md, "The cycle contract").
-    d.loop->set_lockstep_handover(&d.worker->consumed(),
-                                  d.session->plan().learning ? d.session->plan().publish_every : 0);
+    // (docs/daemon.md, "The cycle contract"). Paced, the run is interactive (an operator's
+    // commands come at moments of the wall clock, so it cannot be reproduced anyway): the loop
+    // takes θ as with the timer clock, as it comes, and only the ring's guard stays, so that
+    // a learning thread descheduled on a loaded machine delays no cycle.
+    d.loop->set_lockstep_handover(
+        &d.worker->consumed(),
+        d.session->plan().learning && !paced_lockstep ? d.session->plan().publish_every : 0);
   }
 
   d.reload = std::make_unique<DaemonReload>(*this, d);
@@ -345,13 +350,14 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
       // learning thread that wakes every millisecond and takes the ten samples queued costs
       // the learning nothing and a tenth of the wake-ups of one per sample (its CPU share at
       // 10 kHz was 4.5-5.7 % at 100 µs, docs/performance.md). At most a quarter of the ring's
-      // span (1.6 s by default), so that the ring never fills while it sleeps. In lockstep the
-      // loop waits for each publication (RtLoop::set_lockstep_handover): there the thread's
-      // wake-up latency sets the pace of a learning run, so it sleeps 100 µs.
+      // span (1.6 s by default), so that the ring never fills while it sleeps. In unpaced
+      // lockstep the loop waits for each publication (RtLoop::set_lockstep_handover): there the
+      // thread's wake-up latency sets the pace of a learning run, so it sleeps 100 µs.
       const double ring_span_ns =
           static_cast<double>(config.learning_thread.ring_capacity) / config.loop.rate_hz * 1e9;
       const std::int64_t idle_ns =
-          config.loop.clock == LoopParams::Clock::kEncoder && d.session->plan().learning
+          config.loop.clock == LoopParams::Clock::kEncoder && d.session->plan().learning &&
+                  d.options.emulator_lockstep_rate_hz <= 0.0
               ? 100'000
               : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
       d.worker->run(rt_done, idle_ns);

@@ -31,7 +31,7 @@ done
 pid=$!
 ticks_per_s=$(getconf CLK_TCK)
 started=$(date +%s.%N)
-sleep 4
+sleep 6
 # utime + stime of the daemon's threads, fields 14 and 15 of /proc/PID/stat (after the comm
 # field, which may hold spaces).
 cpu_ticks=$(sed -e 's/^.*) //' "/proc/$pid/stat" | awk '{print $12 + $13}')

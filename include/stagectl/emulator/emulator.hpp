@@ -82,7 +82,7 @@ struct EmulatorSettings {
 // Paced lockstep (EmulatorSettings::lockstep_max_rate_hz): behind the grid by more than this,
 // the drive was not running (the process stopped): the grid restarts. 0.1 s: far beyond a late
 // answer on a loaded machine, which the grid catches up on.
-inline constexpr std::int64_t kLockstepMaxBehindNs = 100'000'000;
+inline constexpr std::int64_t kLockstepMaxBehindNs = 1'000'000'000;
 
 // The emulator's counters, one line each (type, name): EmulatorCounters holds them and the
 // JSON outputs (stagectld's "emulator" object, stagectl-emu's summary) use the names as keys.

@@ -68,7 +68,9 @@ struct DaemonOptions {
   // Embedded emulator in lockstep: the drive sends its samples on a grid of this rate
   // (EmulatorSettings::lockstep_max_rate_hz; 0: as fast as the bus allows). loop.rate_hz is
   // the paced interactive mode (stagectld --pace realtime): the stage's time is the wall's,
-  // the threads sleep between cycles, and a late cycle is only late.
+  // the threads sleep between cycles, and a late cycle is only late. Paced, the loop does not
+  // wait for θ publications (it takes them as they come, as with the timer clock): the run is
+  // interactive, not reproducible.
   double emulator_lockstep_rate_hz = 0.0;
   // Test mode (virtual only): two in-process buses instead of one, as with can.tx_interface and
   // can.rx_interface on two real interfaces: the loop sends actuator frames on the first and
