@@ -80,8 +80,9 @@ struct EmulatorSettings {
 };
 
 // Paced lockstep (EmulatorSettings::lockstep_max_rate_hz): behind the grid by more than this,
-// the drive was not running (the process stopped): the grid restarts. 0.1 s: far beyond a late
-// answer on a loaded machine, which the grid catches up on.
+// the drive was not running (the process stopped): the grid restarts. 1 s, as the real-time
+// mode's: a loaded machine delays answers by up to a few hundred milliseconds now and then
+// (0.1 s lost 10 % of the wall's time beside a CPU hog), and the grid catches up on those.
 inline constexpr std::int64_t kLockstepMaxBehindNs = 1'000'000'000;
 
 // The emulator's counters, one line each (type, name): EmulatorCounters holds them and the
