@@ -86,6 +86,7 @@ expect_help "$emu" -- --plant --interface --lockstep --config --node-id --classi
 expect_help "$emu" -- --tx-interface --rx-interface --clock-ppm --command-timeout-cycles \
   --burst-frames
 expect_help "$stagectld" -- --emulator-clock-ppm
+expect_help "$stagectld" -- --pace
 for b in "$stagectl" "$stagectld" "$emu"; do expect_version "$b"; done
 
 # --opt=value is --opt value.
@@ -97,6 +98,9 @@ expect_same "stagectl busload --opt=value" "$stagectl" busload --config "$cfg" -
   "$stagectl" busload --config="$cfg"
 # stagectld and stagectl-emu: the value is taken (and refused) the same way in both forms.
 expect "--tail: '-3'" "$stagectld" --config="$demo" --tail=-3
+expect "--pace: slow not in {fast,realtime}" "$stagectld" --config "$demo" --pace slow
+expect "needs can.interface: virtual and loop.clock: encoder" "$stagectld" --config "$cfg" \
+  --plant "$plant" --pace realtime --no-realtime --socket ""
 expect "--cycles: '0'" "$emu" --plant="$plant" --cycles=0
 
 # stagectl: unknown commands and options, missing values, non-numbers, out of range.
