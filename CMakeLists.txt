@@ -5,7 +5,9 @@ project(stagectl VERSION 0.1.0 LANGUAGES CXX)
 # nothing is vendored or downloaded at build time.
 option(STAGECTL_TESTS "Build the unit and integration tests" ON)
 option(STAGECTL_BENCHMARKS "Build the Google Benchmark programs" ON)
-option(STAGECTL_WERROR "Treat compiler warnings as errors" ON)
+# Off for a consumer's build (a newer compiler's new warning must not stop it); tools/build and
+# so CI turn it on.
+option(STAGECTL_WERROR "Treat compiler warnings as errors" OFF)
 set(STAGECTL_SANITIZE "" CACHE STRING "Sanitizers: empty, 'address,undefined' or 'thread'")
 # The libFuzzer harnesses of tests/fuzz (tools/fuzz builds them): Clang only. Everything is
 # built with coverage instrumentation (-fsanitize=fuzzer-no-link) and ASan+UBSan.

@@ -183,10 +183,18 @@ class DocRows {
   }
   template <class E, class Words>
   void choice(const Field& f, const E& v, const Words& words) {
+    // Appended piece by piece: "`" + std::string(w) trips GCC 12's bogus -Wrestrict at -O3
+    // (GCC bug 105329).
+    const auto code = [](std::string_view w) {
+      std::string out;
+      out += '`';
+      out += w;
+      out += '`';
+      return out;
+    };
     std::vector<std::string> list;
-    for (const auto& w : words) list.push_back("`" + std::string(w) + "`");
-    row(f, "`" + std::string(words[static_cast<std::size_t>(v)]) + "`",
-        "one of " + schema::join(list, " | "));
+    for (const auto& w : words) list.push_back(code(w));
+    row(f, code(words[static_cast<std::size_t>(v)]), "one of " + schema::join(list, " | "));
   }
   template <class S>
   void section(const Field& f, S& s) {

@@ -38,12 +38,15 @@ std::string PrometheusWriter::escape_help(std::string_view help) {
 
 std::string PrometheusWriter::sanitize_name(std::string_view name) {
   std::string out;
+  // A name may not be empty or begin with a digit: a leading '_' goes first, so the name is
+  // built by appending only (out.insert(0, "_") trips GCC 12's bogus -Wrestrict at -O3, GCC
+  // bug 105329).
+  if (name.empty() || (name[0] >= '0' && name[0] <= '9')) out += '_';
   for (const char c : name) {
     const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
                     c == '_' || c == ':';
     out += ok ? c : '_';
   }
-  if (out.empty() || (out[0] >= '0' && out[0] <= '9')) out.insert(0, "_");
   return out;
 }
 
