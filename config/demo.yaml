@@ -24,7 +24,10 @@ learning:
   horizon: 0.01
   adaptation_rate: 2.0
   instruments: {acceleration: 6.12, snap: -4.217e-7}
-can: {interface: virtual, fd: true, node_id: 1}
+# Two in-process buses, one per direction, as on a real stage (docs/bus.md, "Two buses"): the
+# encoder frames on `virtual`, the actuator frames on `virtual1`. One bus at 10 kHz would carry
+# 96 % of each cycle, above the 70 % design rule.
+can: {interface: virtual, tx_interface: virtual1, fd: true, node_id: 1}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
 # Lockstep runs in the drive's time: the encoder timeout counts samples the drive sent and the

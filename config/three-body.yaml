@@ -24,6 +24,9 @@ learning:
   horizon: 0.01                 # T [s]: the control bandwidth's time scale (paper: 0.01 s)
   adaptation_rate: 2.0          # ω_F [rad/s], 1/50 of ω_T = 100 rad/s
   instruments: {acceleration: 6.12, snap: -4.217e-7}   # θ^IV = 1.5 m̂ and −m̂²/ω_nt1²
+# A bus per direction (docs/bus.md, "Two buses"): the encoder frames on vcan0, the actuator
+# frames on vcan1; at 10 kHz one bus would carry 96 % of each cycle, above the 70 % rule.
+can: {interface: vcan0, tx_interface: vcan1}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
 # The lockstep tests play a profile with this config, so the drive is enabled at start; a

@@ -19,6 +19,9 @@ learning:
   horizon: 0.01
   adaptation_rate: 2.0
   instruments: {velocity: 50.0, acceleration: 22.3, jerk: 3.0e-3}
+# A bus per direction (docs/bus.md, "Two buses"): the encoder frames on vcan0, the actuator
+# frames on vcan1; at 10 kHz one bus would carry 96 % of each cycle, above the 70 % rule.
+can: {interface: vcan0, tx_interface: vcan1}
 encoder: {counts_per_meter: 1.0e10}
 actuator: {newton_per_count: 1.0e-6}
 # The lockstep tests play a profile with this config, so the drive is enabled at start; a

@@ -1,7 +1,10 @@
 #include "stagectl/config/derived.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <string>
+#include <string_view>
 #include <utility>
 
 #include "stagectl/protocol/codec.hpp"
@@ -110,8 +113,15 @@ std::string bus_load_warning(const BusBudget& b, const ControllerConfig& config)
          " % little is left for error frames, retransmissions and other traffic (docs/bus.md)";
 }
 
+bool in_process_interface(const std::string& interface) {
+  constexpr std::string_view kPrefix = "virtual";
+  if (interface.rfind(kPrefix, 0) != 0) return false;
+  return std::all_of(interface.begin() + static_cast<std::ptrdiff_t>(kPrefix.size()),
+                     interface.end(), [](char c) { return c >= '0' && c <= '9'; });
+}
+
 bool zero_time_interface(const std::string& interface) {
-  return interface == "virtual" || interface.rfind("vcan", 0) == 0;
+  return in_process_interface(interface) || interface.rfind("vcan", 0) == 0;
 }
 
 double transport_delay_s(const ControllerConfig& config) {

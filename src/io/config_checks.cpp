@@ -92,18 +92,26 @@ void check_can_interface(const CanParams& can, const ReadContext& ctx) {
   };
   check("can.rx_interface", can.rx_interface);
   check("can.tx_interface", can.tx_interface);
-  // The in-process bus connects the loop to the embedded emulator: both directions are on it
-  // or neither is, and it is can.interface's.
-  const bool rx_virtual = rx_interface(can) == "virtual";
-  const bool tx_virtual = tx_interface(can) == "virtual";
+  // The in-process buses connect the loop to the embedded emulator: both directions are on
+  // them or neither is, and can.interface is `virtual` (in_process_interface).
   const bool virtual_bus = can.interface == "virtual";
+  if (!virtual_bus && in_process_interface(can.interface)) {
+    ctx.blame("can.interface", "is '" + can.interface +
+                                   "', a second in-process bus: the in-process set-up is "
+                                   "can.interface 'virtual', with can.tx_interface or "
+                                   "can.rx_interface '" +
+                                   can.interface + "' for a bus per direction");
+  }
+  const bool rx_virtual = in_process_interface(rx_interface(can));
+  const bool tx_virtual = in_process_interface(tx_interface(can));
   if (rx_virtual != virtual_bus || tx_virtual != virtual_bus) {
     const char* key = rx_virtual != virtual_bus ? "can.rx_interface" : "can.tx_interface";
     ctx.blame(key, "mixes the in-process bus (virtual) with network interfaces (can.interface '" +
                        can.interface + "', encoder frames on '" + rx_interface(can) +
                        "', actuator frames on '" + tx_interface(can) +
-                       "'); virtual is for can.interface alone, with rx_interface and "
-                       "tx_interface empty or virtual");
+                       "'); the in-process buses need can.interface virtual, with rx_interface "
+                       "and tx_interface empty, virtual, or virtual followed by digits "
+                       "(virtual1: a bus per direction)");
   }
 }
 

@@ -91,10 +91,10 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   const CanLinkUse rx = rx_link(config.can);
   d.tx_interface = tx.interface;
   d.rx_interface = rx.interface;
-  // The in-process bus carries both directions or neither: a real interface cannot reach the
+  // The in-process buses carry both directions or neither: a real interface cannot reach the
   // embedded emulator.
   for (const CanLinkUse& use : {tx, rx}) {
-    if ((use.interface == "virtual") != d.virtual_bus) {
+    if (in_process_interface(use.interface) != d.virtual_bus) {
       const std::string fix =
           "the in-process bus (virtual) carries both directions or neither; "
           "leave " +
@@ -102,9 +102,6 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
       throw std::invalid_argument(use.key + " is '" + use.interface + "' but can.interface is '" +
                                   config.can.interface + "': " + fix);
     }
-  }
-  if (d.options.virtual_two_buses && !d.virtual_bus) {
-    throw std::invalid_argument("virtual_two_buses is a test mode of can.interface: virtual");
   }
   if (d.virtual_bus && !d.options.plant) {
     throw std::invalid_argument(
@@ -146,9 +143,10 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
 
   if (d.virtual_bus) {
     d.bus = std::make_unique<VirtualBus>();
-    if (d.options.virtual_two_buses) {
-      // Actuator frames on `bus`, encoder frames on `bus_rx`. Each side's tx endpoint filters
-      // on its own identifier, which it never receives back: only error frames reach it.
+    if (tx.interface != rx.interface) {
+      // A bus per direction (can.tx_interface: virtual1): actuator frames on `bus`, encoder
+      // frames on `bus_rx`. Each side's tx endpoint filters on its own identifier, which it
+      // never receives back: only error frames reach it.
       d.bus_rx = std::make_unique<VirtualBus>();
       auto split = std::make_unique<SplitTransport>(d.bus->open_endpoint({actuator_id(node)}),
                                                     d.bus_rx->open_endpoint({encoder_id(node)}));
@@ -156,8 +154,6 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
       d.transport = std::move(split);
       d.emulator_transport = std::make_unique<SplitTransport>(
           d.bus_rx->open_endpoint({encoder_id(node)}), d.bus->open_endpoint({actuator_id(node)}));
-      d.tx_interface = "virtual (actuator bus)";
-      d.rx_interface = "virtual (encoder bus)";
     } else {
       d.transport = d.bus->open_endpoint({encoder_id(node)}, 1024);
       d.emulator_transport = d.bus->open_endpoint({actuator_id(node)}, 1024);

@@ -28,7 +28,7 @@ struct Daemon::Impl {
   std::unique_ptr<TripleBuffer<Theta>> theta;
   std::unique_ptr<RtStats> stats;
   std::unique_ptr<VirtualBus> bus;
-  std::unique_ptr<VirtualBus> bus_rx;  // virtual_two_buses: the encoder frames' bus
+  std::unique_ptr<VirtualBus> bus_rx;  // a bus per direction: the encoder frames' bus
   std::unique_ptr<CanTransport> transport;
   std::unique_ptr<CanTransport> emulator_transport;
   std::unique_ptr<EmulatorCore> emulator_core;

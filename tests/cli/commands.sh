@@ -19,15 +19,17 @@ for k in sys.argv[2].split('.'): v=v[k]
 print(v)" "$1" "$2"
 }
 
-# --- check-config: a good file exits 0, or 1 with no warning but the bus load of the CAN
-# defaults on one bus (96 % of each cycle, docs/bus.md); a broken one exits 2 naming
-# file:line:col.
-for good in three-body wafer-stage demo; do
-  out=$("$stagectl" check-config "$src/config/$good.yaml" 2>&1); status=$?
-  others=$(grep -v -e ': OK$' -e ': can.interface: bus .* above 70 %' -e 'error(s),' <<<"$out")
-  check "check-config $good.yaml: status $status, output: $out" \
-    [ "$status" -le 1 -a -z "$others" ]
+# --- check-config: every shipped controller file exits 0 with no warning (at 10 kHz each has
+# a bus per direction, docs/bus.md); a broken one exits 2 naming file:line:col.
+shipped=0
+for good in "$src"/config/*.yaml; do
+  out=$("$stagectl" check-config "$good" 2>&1); status=$?
+  others=$(grep -v -e ': OK$' <<<"$out")
+  check "check-config $good: status $status (want 0), output: $out" \
+    [ "$status" -eq 0 -a -z "$others" ]
+  shipped=$((shipped + 1))
 done
+check "check-config checked the shipped files ($shipped)" [ "$shipped" -ge 3 ]
 sed 's/jerk: 2000.0/jerk: -2000.0/' "$cfg" >"$work/bad.yaml"
 line=$(grep -n 'jerk: -2000.0' "$work/bad.yaml" | head -n 1 | cut -d: -f1)
 check "the broken config differs from the good one" [ -n "$line" ]
@@ -83,7 +85,19 @@ PY
 
 # --- busload: config/three-body.yaml has the CAN defaults (CAN FD, 1/8 Mbit/s) on vcan0 at
 # 10 kHz: per 8-byte frame 30 nominal + 96 data bits, worst case 34 + 113 (docs/bus.md).
-"$stagectl" busload --config "$cfg" --json >"$work/bus.json"; status=$?
+# The file as shipped: a bus per direction, vcan0 and vcan1, 48.125 % each.
+"$stagectl" busload --config "$cfg" --json >"$work/shipped.json"; status=$?
+check "busload --json of the shipped file: status $status" [ "$status" -eq 0 ]
+pycheck "busload: the shipped file's two buses" "$work/shipped.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert [(b["interface"], b["key"], [f["name"] for f in b["frames"]]) for b in j["buses"]] == [
+    ("vcan0", "can.interface", ["encoder"]), ("vcan1", "can.tx_interface", ["actuator"])], j
+assert all(b["verdict"] == "ok" and abs(b["load_worst_case"] - 0.48125) < 1e-12 for b in j["buses"])
+PY
+# The defaults on one bus: both frames, 96.25 %.
+sed 's/^can: .*/can: {interface: vcan0}/' "$cfg" >"$work/one.yaml"
+"$stagectl" busload --config "$work/one.yaml" --json >"$work/bus.json"; status=$?
 check "busload --json: status $status" [ "$status" -eq 0 ]
 pycheck "busload: the defaults on one bus" "$work/bus.json" <<'PY'
 import json, sys
@@ -106,13 +120,12 @@ assert abs(bus["load"] - load) < 1e-12 and abs(bus["load_worst_case"] - worst) <
 assert abs(worst - 0.9625) < 1e-12 and bus["verdict"] == "warning", bus
 assert j["transport_delay_s"] == 0, j  # vcan carries frames in zero time
 PY
-out=$("$stagectl" busload --config "$cfg" 2>&1); status=$?
+out=$("$stagectl" busload --config "$work/one.yaml" 2>&1); status=$?
 check "busload table: status $status, names the bus and its load: $out" \
   grep -q "96.25 % worst case: warning" <<<"$out"
 # Two buses on can0/can1: one frame each, and the transport delay of a real bus:
 # 48.125 us + loop.rx_phase_us 20 us (timer clock) + 48.125 us.
-sed 's/^loop: {rate_hz: 10000}$/loop: {rate_hz: 10000}\ncan: {interface: can0, tx_interface: can1}/' \
-  "$cfg" >"$work/two.yaml"
+sed 's/^can: .*/can: {interface: can0, tx_interface: can1}/' "$cfg" >"$work/two.yaml"
 "$stagectl" busload --config "$work/two.yaml" --json >"$work/two.json"; status=$?
 check "busload two buses: status $status" [ "$status" -eq 0 ]
 pycheck "busload: two buses" "$work/two.json" <<'PY'
@@ -124,12 +137,12 @@ assert all(b["verdict"] == "ok" and abs(b["load_worst_case"] - 0.48125) < 1e-12 
 assert abs(j["transport_delay_s"] - 116.25e-6) < 1e-15, j
 PY
 # A bus that cannot carry the cycle: loading refuses it (status 2), naming the numbers.
-sed 's/^loop: {rate_hz: 10000}$/loop: {rate_hz: 10000}\ncan: {interface: can0, fd: false, bitrate: 125000}/' \
-  "$cfg" >"$work/slow.yaml"
+sed 's/^can: .*/can: {interface: can0, fd: false, bitrate: 125000}/' "$cfg" >"$work/slow.yaml"
+can_line=$(grep -n '^can: ' "$work/slow.yaml" | cut -d: -f1)
 "$stagectl" busload --config "$work/slow.yaml" >/dev/null 2>"$work/err"; status=$?
 check "busload of an overloaded bus: status $status (want 2)" [ "$status" -eq 2 ]
 check "the refusal names the key and the load: $(cat "$work/err")" \
-  grep -q "slow.yaml:5:[0-9]*: can.interface: bus can0 (can.interface) needs 2160 %" "$work/err"
+  grep -q "slow.yaml:$can_line:[0-9]*: can.interface: bus can0 (can.interface) needs 2160 %" "$work/err"
 
 # --- analyze: with the transport delay of a real bus, the second analysis loses phase.
 plant=$src/config/plant/three-body.yaml

@@ -290,6 +290,14 @@ TEST(TransportDelay, IsZeroOnTheInProcessBusAndVcan) {
   }
   EXPECT_FALSE(zero_time_interface("can0"));
   EXPECT_FALSE(zero_time_interface("xvcan0"));
+  // The in-process buses: virtual, and virtual with digits beside it.
+  for (const char* name : {"virtual", "virtual1", "virtual12"}) {
+    EXPECT_TRUE(in_process_interface(name)) << name;
+    EXPECT_TRUE(zero_time_interface(name)) << name;
+  }
+  for (const char* name : {"virtualx", "virtual1a", "xvirtual", "vcan0", "can0", ""}) {
+    EXPECT_FALSE(in_process_interface(name)) << name;
+  }
   // vcan one way, a real bus the other: only the real bus's frame (and the phase) count.
   ControllerConfig c = config_on("vcan0");
   c.loop.clock = LoopParams::Clock::kTimer;

@@ -49,10 +49,10 @@ done
 # The installed binaries run; the example configurations validate from where they are
 # installed (their relative plant and profile paths resolve inside share/stagectl/config).
 version=$("$prefix/bin/stagectld" --version 2>&1) || fail "stagectld --version: $version"
-for c in three-body wafer-stage; do
+for c in three-body wafer-stage demo; do
   out=$("$prefix/bin/stagectl" check-config "$prefix/share/stagectl/config/$c.yaml" 2>&1)
   status=$?
-  [ "$status" -le 1 ] || fail "check-config of the installed $c.yaml: status $status: $out"
+  [ "$status" -eq 0 ] || fail "check-config of the installed $c.yaml: status $status: $out"
 done
 # The README's service configuration for can0 ("On a real stage") passes check-config, and is
 # a service configuration: start.enable command.

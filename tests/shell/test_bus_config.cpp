@@ -98,11 +98,25 @@ TEST(BusConfig, InterfacesOfTheTwoDirectionsAreChecked) {
   EXPECT_EQ(m.rfind(at(mixed, "can1") + "can.rx_interface: mixes the in-process bus", 0), 0u) << m;
   const std::string mixed2 = controller("can: {interface: can0, tx_interface: virtual}");
   expect_parts(load_error(mixed2), {"can.tx_interface: mixes the in-process bus"});
-  // Fifteen characters, and virtual both ways, are fine.
+  // A second in-process bus belongs to the in-process set-up, and is no can.interface itself.
+  const std::string mixed3 = controller("can: {interface: can0, rx_interface: virtual1}");
+  expect_parts(load_error(mixed3), {"can.rx_interface: mixes the in-process bus"});
+  const std::string second = controller("can: {interface: virtual2}");
+  EXPECT_EQ(load_error(second).rfind(at(second, "virtual2") + "can.interface: is 'virtual2', a "
+                                                              "second in-process bus",
+                                     0),
+            0u)
+      << load_error(second);
+  // Fifteen characters, virtual both ways, and an in-process bus per direction are fine.
   EXPECT_NO_THROW(parse_controller_config(
       controller("can: {interface: can0, tx_interface: can0123456789ab}"), "c.yaml"));
   EXPECT_NO_THROW(parse_controller_config(
       controller("can: {interface: virtual, tx_interface: virtual}"), "c.yaml"));
+  EXPECT_NO_THROW(parse_controller_config(
+      controller("can: {interface: virtual, tx_interface: virtual1}"), "c.yaml"));
+  // "virtualx" is no in-process bus: a network interface's name, which virtual cannot reach.
+  expect_parts(load_error(controller("can: {interface: virtual, tx_interface: virtualx}")),
+               {"can.tx_interface: mixes the in-process bus"});
 }
 
 std::string write(const std::string& name, const std::string& text) {
@@ -124,6 +138,14 @@ TEST(BusConfig, CheckConfigWarnsAboveSeventyPercent) {
   const ConfigCheckReport two = check_config_file(
       write("bus_two.yaml", controller("can: {interface: can0, tx_interface: can1}")));
   EXPECT_EQ(two.exit_code(), 0) << (two.diagnostics.empty() ? "" : two.diagnostics[0].message);
+  // The in-process buses are budgeted as the buses they stand for: one warns, two do not.
+  EXPECT_EQ(check_config_file(write("bus_virtual.yaml", controller("can: {interface: virtual}")))
+                .exit_code(),
+            1);
+  const ConfigCheckReport virtual_two = check_config_file(write(
+      "bus_virtual_two.yaml", controller("can: {interface: virtual, tx_interface: virtual1}")));
+  EXPECT_EQ(virtual_two.exit_code(), 0)
+      << (virtual_two.diagnostics.empty() ? "" : virtual_two.diagnostics[0].message);
 }
 
 }  // namespace

@@ -76,8 +76,9 @@ TEST(ConfigDiff, NotchListChangesAreNamedByIndexOrAsAWhole) {
 TEST(ConfigDiff, RestartOnlyKeysAreRefusedByName) {
   const ControllerConfig a = parse(three_body_text());
   std::string text = replaced(three_body_text(), "loop: {rate_hz: 10000}",
-                              "loop: {rate_hz: 8000, priority: 70, cpu: 1}\n"
-                              "can: {interface: vcan1, node_id: 2}");
+                              "loop: {rate_hz: 8000, priority: 70, cpu: 1}");
+  text = replaced(text, "can: {interface: vcan0, tx_interface: vcan1}",
+                  "can: {interface: vcan1, tx_interface: vcan1, node_id: 2}");
   text = replaced(text, "kp: 5.9218e5", "kp: 6.0e5");
   text = replaced(text, "mass: 4.08", "mass: 4.2");
   const ConfigChanges c = diff_config(a, parse(text));

@@ -156,18 +156,25 @@ std::string write(const std::string& name, const std::string& text) {
 }
 
 TEST(ConfigSchema, CheckConfigExitCodes) {
+  // The shipped files have a bus per direction (docs/bus.md) and are clean.
   for (const char* file : {"three-body.yaml", "wafer-stage.yaml", "demo.yaml"}) {
     const ConfigCheckReport r = check_config_file(kRoot + "/config/" + file);
-    EXPECT_FALSE(r.has_errors()) << file << ": "
-                                 << (r.diagnostics.empty() ? "" : r.diagnostics[0].message);
+    EXPECT_EQ(r.exit_code(), 0) << file << ": "
+                                << (r.diagnostics.empty() ? "" : r.diagnostics[0].message);
   }
-  // On one bus the defaults (CAN FD at 1/8 Mbit/s) need 96 % of each cycle and warn
-  // (docs/bus.md); with a bus per direction the file is clean.
-  const std::string base =
-      read(kRoot + "/config/three-body.yaml") + "can: {rx_interface: vcan1, tx_interface: vcan2}\n";
-  const ConfigCheckReport clean = check_config_file(write("cc_clean.yaml", base));
-  EXPECT_EQ(clean.exit_code(), 0) << (clean.diagnostics.empty() ? ""
-                                                                : clean.diagnostics[0].message);
+  const std::string base = read(kRoot + "/config/three-body.yaml");
+  // On one bus the defaults (CAN FD at 1/8 Mbit/s) need 96 % of each cycle and warn.
+  const std::string two_buses = "can: {interface: vcan0, tx_interface: vcan1}";
+  ASSERT_NE(base.find(two_buses), std::string::npos);
+  std::string one_bus = base;
+  one_bus.replace(one_bus.find(two_buses), two_buses.size(), "can: {interface: vcan0}");
+  const ConfigCheckReport loaded = check_config_file(write("cc_one_bus.yaml", one_bus));
+  EXPECT_EQ(loaded.exit_code(), 1);
+  ASSERT_EQ(loaded.diagnostics.size(), 1u);
+  EXPECT_NE(loaded.diagnostics[0].message.find("can.interface: bus vcan0 (can.interface) needs "
+                                               "96.25 %"),
+            std::string::npos)
+      << loaded.diagnostics[0].message;
   // The line and column of a key appended to the file: computed from the text.
   const std::string appended_line = std::to_string(std::count(base.begin(), base.end(), '\n') + 1);
   // 5e-10 m is within 10 encoder counts of 1e-10 m: quantisation alone may trip it.
@@ -216,12 +223,9 @@ TEST(ConfigSchema, CheckConfigChecksTheRunProfileAgainstTheTravel) {
                    "/cc_edge.yaml:" + limits_line + ":20)"),
             std::string::npos)
       << m;
-  // The same profile with room to stop passes (clean with a bus per direction: on one bus
-  // the CAN defaults warn, docs/bus.md).
+  // The same profile with room to stop passes.
   const std::string roomy =
-      base +
-      "limits: {position: [-0.5, 0.6]}\nrun: {profile: cc_edge_profile.yaml}\n"
-      "can: {rx_interface: vcan1, tx_interface: vcan2}\n";
+      base + "limits: {position: [-0.5, 0.6]}\nrun: {profile: cc_edge_profile.yaml}\n";
   EXPECT_EQ(check_config_file(write("cc_roomy.yaml", roomy)).exit_code(), 0);
 }
 

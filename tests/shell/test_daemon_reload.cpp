@@ -64,9 +64,10 @@ class DaemonReloadTest : public ::testing::Test {
     // the file): virtual bus, lockstep, no SCHED_FIFO, enabled at start; learning off, so that θ
     // stays what the file's feedforward.theta says and any change of it would show.
     base_ = read(test::source("config/three-body.yaml"));
+    base_ = replaced(base_, "can: {interface: vcan0, tx_interface: vcan1}",
+                     "can: {interface: virtual}");
     base_ = replaced(base_, "loop: {rate_hz: 10000}",
                      "loop: {rate_hz: 10000, clock: encoder, priority: 0}\n"
-                     "can: {interface: virtual}\n"
                      "safety: {encoder_timeout_cycles: 2000}\n"
                      "control: {socket: \"\"}\n"
                      "state_dir: " +

@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/travel_check.hpp"
@@ -56,10 +57,28 @@ TEST(RepoConfigs, DemoRunSectionResolvesNextToTheConfig) {
   EXPECT_EQ(fs::path(c.run_plant).filename(), "three-body.yaml");
 }
 
+// Every controller file in config/ passes check-config with no finding, the bus load's warning
+// included: at 10 kHz each has a bus per direction (docs/bus.md, "Two buses").
+TEST(RepoConfigs, EveryControllerPassesCheckConfigWithoutAWarning) {
+  int checked = 0;
+  for (const auto& e : fs::directory_iterator(kConfig)) {
+    if (e.path().extension() != ".yaml") continue;
+    const ConfigCheckReport report = check_config_file(e.path().string());
+    EXPECT_EQ(report.exit_code(), 0) << e.path();
+    for (const ConfigDiagnostic& d : report.diagnostics) {
+      ADD_FAILURE() << e.path() << ": " << d.message;
+    }
+    const ControllerConfig c = load_controller_config(e.path().string());
+    if (c.loop.rate_hz >= 10000.0) {
+      EXPECT_NE(rx_interface(c.can), tx_interface(c.can)) << e.path();
+    }
+    ++checked;
+  }
+  EXPECT_GE(checked, 3);
+}
+
 // The demo and the lockstep configs play a profile on their own: they enable the drive at
-// start. check-config passes them with no warning but the bus load of the CAN defaults on one
-// bus (96 % of each cycle, docs/bus.md), and their profiles, stops included, stay inside the
-// travel.
+// start, and their profiles, stops included, stay inside the travel.
 TEST(RepoConfigs, ProfileConfigsEnableOnStartAndStayInsideTheTravel) {
   const std::vector<std::pair<std::string, std::string>> runs = {
       {"demo", ""}, {"wafer-stage", ""}, {"three-body", "profiles/three-body.yaml"}};
@@ -67,12 +86,6 @@ TEST(RepoConfigs, ProfileConfigsEnableOnStartAndStayInsideTheTravel) {
     const std::string path = (kConfig / (name + ".yaml")).string();
     const ControllerConfig c = load_controller_config(path);
     EXPECT_EQ(c.start.enable, StartParams::Enable::kOnStart) << name;
-    const ConfigCheckReport report = check_config_file(path);
-    EXPECT_FALSE(report.has_errors()) << name;
-    for (const ConfigDiagnostic& d : report.diagnostics) {
-      EXPECT_NE(d.message.find("can.interface: bus "), std::string::npos)
-          << name << ": " << d.message;
-    }
     const std::string profile_path = profile.empty() ? c.run_profile : (kConfig / profile).string();
     ASSERT_FALSE(profile_path.empty()) << name;
     const SetpointSchedule schedule(load_profile(profile_path), c.trajectory);

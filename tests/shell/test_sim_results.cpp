@@ -114,11 +114,12 @@ TEST(ThreeBodyDrift, AccelerationTracksAMassDriftWithTheAdaptationLag) {
 // the delay (as the papers' do), takes it up; the shipped [acceleration, snap] cannot.
 TEST(TransportDelay, TheJerkParameterTakesUpTheBusDelay) {
   Case c = three_body();
-  ASSERT_EQ(transport_delay_s(c.config), 0.0);  // vcan0: frames take no time
+  ASSERT_EQ(transport_delay_s(c.config), 0.0);  // vcan0 and vcan1: frames take no time
   const SimResult on_vcan = simulate(c.config, c.plant, c.profile);
   EXPECT_EQ(on_vcan.transport_delay_s, 0.0);
 
-  c.config.can.interface = "can0";
+  c.config.can.interface = "can0";  // and the actuator frames on can1
+  c.config.can.tx_interface = "can1";
   const double tau = transport_delay_s(c.config);
   ASSERT_GT(tau, 0.5 * c.config.loop.sample_time());
   SimOptions without;

@@ -2,7 +2,7 @@
 // instances: sends go on the tx bus only, receives come from the rx bus only, the tx bus's
 // error frames move the link state, the link state is the worse of the two, the counters add
 // up, rt_* allocate nothing; and the daemon with its embedded drive over two buses
-// (DaemonOptions::virtual_two_buses) reproduces `stagectl sim` exactly, as over one bus.
+// (can.tx_interface: virtual1) reproduces `stagectl sim` exactly, as over one bus.
 
 #include <gtest/gtest.h>
 
@@ -177,7 +177,7 @@ TEST(SplitTransport, DaemonOverTwoVirtualBusesReproducesTheSimulator) {
   DaemonOptions o = test::three_body_lockstep();
   o.profile = test::short_profile();
   o.pace_emulator_by_learner = true;
-  o.virtual_two_buses = true;
+  o.config.can.tx_interface = "virtual1";  // the encoder frames stay on can.interface's bus
   Daemon daemon(o);
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
@@ -202,6 +202,8 @@ TEST(SplitTransport, DaemonOverTwoVirtualBusesReproducesTheSimulator) {
   EXPECT_EQ(d.transport.tx_frames, d.transport_tx->counters.tx_frames);
   EXPECT_EQ(d.transport.rx_frames, d.transport_rx->counters.rx_frames);
   ASSERT_TRUE(d.emulator.has_value());
+  EXPECT_EQ(d.transport_tx->interface, "virtual1");
+  EXPECT_EQ(d.transport_rx->interface, "virtual");
 
   const auto j = nlohmann::json::parse(daemon_summary_json(d, o.config));
   EXPECT_EQ(j.at("frames").at("transport_tx").at("tx_frames").get<std::uint64_t>(),

@@ -18,7 +18,10 @@ inline std::string source(const std::string& relative) {
 inline DaemonOptions three_body_lockstep() {
   DaemonOptions o;
   o.config = load_controller_config(source("config/three-body.yaml"));
+  // One in-process bus, whatever buses the file names (the split is test_split_transport's).
   o.config.can.interface = "virtual";
+  o.config.can.tx_interface.clear();
+  o.config.can.rx_interface.clear();
   o.config.loop.clock = LoopParams::Clock::kEncoder;
   o.config.loop.priority = 0;
   o.config.loop.cpu = -1;

@@ -33,15 +33,16 @@ config=$work/three-body-vcan.yaml
 #   time. UML delivers frames on its 1 ms tick and can stall a process for tens of
 #   milliseconds (docs/vcan-harness.md), so 5 s, not the default 0.5 s; the emulator-killed test
 #   measures the trip against it.
-# Every top-level key of three-body.yaml is kept except `loop:`, which is replaced, and `can:`
+# Every top-level key of three-body.yaml is kept except `loop:` and `can:` (the file's two
+# buses; the tests run on vcan0 alone, test_daemon_two_buses.sh splits it), which are replaced,
 # and `safety:`, which this file writes (a second one would be a duplicate key).
 timeout_cycles=${STAGECTL_VCAN_TIMEOUT_CYCLES:-1000}
 peer_timeout_s=${STAGECTL_VCAN_PEER_TIMEOUT_S:-5}
-grep -Eq '^(can|safety):' "$source_dir/config/three-body.yaml" && {
-  echo "daemon_lib: config/three-body.yaml now has a can: or safety: section; merge it here" >&2
+grep -Eq '^safety:' "$source_dir/config/three-body.yaml" && {
+  echo "daemon_lib: config/three-body.yaml now has a safety: section; merge it here" >&2
   exit 1
 }
-sed -e "s/^loop: {rate_hz: 10000}.*/loop: {rate_hz: 10000, clock: encoder, priority: 0}\ncan: {interface: vcan0, fd: true, node_id: 1}\nsafety: {encoder_timeout_cycles: $timeout_cycles, peer_timeout_s: $peer_timeout_s, following_error_limit: 1.0e-3}/" \
+sed -e '/^can: /d' -e "s/^loop: {rate_hz: 10000}.*/loop: {rate_hz: 10000, clock: encoder, priority: 0}\ncan: {interface: vcan0, fd: true, node_id: 1}\nsafety: {encoder_timeout_cycles: $timeout_cycles, peer_timeout_s: $peer_timeout_s, following_error_limit: 1.0e-3}/" \
   "$source_dir/config/three-body.yaml" >"$config"
 grep -q "clock: encoder" "$config" || { echo "daemon_lib: could not derive the vcan config" >&2; exit 1; }
 # The tests play their profile at start: the drive must be enabled without the enable command.

@@ -78,9 +78,11 @@ void visit_fields(A& a, P& p) {
   a.boolean(
       {"brs", "", "CAN FD bit-rate switch: the data phase at data_bitrate; false: all at bitrate"},
       p.brs);
-  a.text({"tx_interface", "", "actuator frames' interface (a second bus); empty: interface"},
+  a.text({"tx_interface", "",
+          "actuator frames' interface (a second bus: can1, virtual1); empty: interface"},
          p.tx_interface);
-  a.text({"rx_interface", "", "encoder frames' interface (a second bus); empty: interface"},
+  a.text({"rx_interface", "",
+          "encoder frames' interface (a second bus: can1, virtual1); empty: interface"},
          p.rx_interface);
 }
 

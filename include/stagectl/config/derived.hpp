@@ -31,6 +31,11 @@ inline constexpr double kBusLoadWarning = 0.7;
 const std::string& rx_interface(const CanParams& can);
 const std::string& tx_interface(const CanParams& can);
 
+// An in-process bus: `virtual`, can.interface's with the embedded emulator, or `virtual`
+// followed by digits (`virtual1`), another in-process bus beside it, for can.rx_interface or
+// can.tx_interface, so that each direction has a bus of its own as on two real interfaces.
+bool in_process_interface(const std::string& interface);
+
 // The frame format and bit rates of can.fd, can.brs, can.bitrate, can.data_bitrate.
 CanBusFormat can_bus_format(const CanParams& can);
 

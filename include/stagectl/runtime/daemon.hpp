@@ -73,11 +73,6 @@ struct DaemonOptions {
   // each sample (EmulatorSettings::pace_consumed), so θ is published exactly when `stagectl
   // sim` publishes it. The RT loop never waits either way.
   bool pace_emulator_by_learner = false;
-  // Test mode (virtual only): two in-process buses instead of one, as with can.tx_interface and
-  // can.rx_interface on two real interfaces: the loop sends actuator frames on the first and
-  // receives encoder frames from the second (a SplitTransport), the embedded drive the other
-  // way round.
-  bool virtual_two_buses = false;
   // Test hook: how the start-up check reads an interface's link (default query_link_info,
   // rtnetlink). Not used for can.interface: virtual.
   std::function<LinkInfo(const std::string&)> link_query;
@@ -116,7 +111,7 @@ struct DaemonSummary {
   FrameCounters encoder_frames{};
   TransportCounters transport{};          // both directions (summed over the two buses when split)
   LinkState link_state = LinkState::kOk;  // the worse of the two when split
-  // Two buses (can.tx_interface ≠ can.rx_interface, or virtual_two_buses): each side alone.
+  // Two buses (can.tx_interface ≠ can.rx_interface): each side alone.
   struct BusSide {
     std::string interface;
     TransportCounters counters{};
