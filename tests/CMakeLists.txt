@@ -90,6 +90,16 @@ set_tests_properties(layers_include_edges layers_check_refuses_violations PROPER
 set_tests_properties(layers_check_refuses_violations PROPERTIES PASS_REGULAR_EXPRESSION
                      "layers: 2 files checked, 2 problems")
 
+# The repository's .clang-format holds for every C and C++ file (tests/format/check_format.sh);
+# and the plain CMake build types compile with warnings as errors (tests/build/build_types.sh:
+# a configure per type and the sources GCC 12 warned about at -O3; about a minute and a half).
+add_test(NAME format_clang_format
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/format/check_format.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(format_clang_format PROPERTIES LABELS format TIMEOUT 120)
+add_test(NAME build_plain_cmake_types
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/build/build_types.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(build_plain_cmake_types PROPERTIES LABELS build TIMEOUT 600)
+
 # docs/results.md against a fresh tools/results run into the build tree (the committed table
 # must be what the code produces; tests/cli/results_match_docs.py states the tolerance).
 if(TARGET stagectl)
