@@ -92,7 +92,7 @@ set_tests_properties(layers_check_refuses_violations PROPERTIES PASS_REGULAR_EXP
 
 # The repository's .clang-format holds for every C and C++ file (tests/format/check_format.sh);
 # and the plain CMake build types compile with warnings as errors (tests/build/build_types.sh:
-# a configure per type and the sources GCC 12 warned about at -O3; about a minute and a half).
+# a configure per type and the sources GCC 12 warned about at -O3; a minute of CPU).
 add_test(NAME format_clang_format
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/format/check_format.sh ${CMAKE_SOURCE_DIR})
 set_tests_properties(format_clang_format PROPERTIES LABELS format TIMEOUT 120)
