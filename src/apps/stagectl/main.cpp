@@ -14,10 +14,14 @@
 //   stagectl [COMMAND] --help, stagectl --version
 // Exit status: 0 success, 1 unstable loop (analyze, with or without the transport delay) or
 // warnings only (check-config) or the daemon answered an error (client commands), 2 bad
-// input (arguments or files; check-config: errors), 3 the daemon's socket cannot be reached.
+// input (arguments or files; check-config: errors), 3 the daemon's socket cannot be reached
+// (client commands) or the run ended in a fault (sim: stop_reason "fault").
+// sim prints its JSON summary with --json or when stdout is not a terminal, else a report of at
+// most 20 lines (io/summary_report.hpp).
 // Results go to stdout, diagnostics to the log (stderr, or the journal under systemd).
 
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cmath>
@@ -40,6 +44,7 @@
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/summary_json.hpp"
+#include "stagectl/io/summary_report.hpp"
 #include "stagectl/io/travel_check.hpp"
 #include "stagectl/os/logging.hpp"
 #include "stagectl/sim/simulator.hpp"
@@ -266,40 +271,8 @@ struct SimArgs {
   bool no_transport_delay = false;
 };
 
-void print_sim_text(const SimResult& r, const ControllerConfig& config, double wall) {
-  std::printf("stagectl sim: %s\n", config.source.c_str());
-  if (r.transport_delay_s > 0.0) {
-    std::printf("  transport delay %.2f µs added to the plant's actuator delay\n",
-                r.transport_delay_s * 1e6);
-  }
-  std::printf("  simulated %.3f s in %.3f s wall (%.0fx real time), %d moves\n", r.simulated_s,
-              wall, wall > 0 ? r.simulated_s / wall : 0.0, r.metrics.moves);
-  std::printf("  %-26s %14s %14s\n", "true error during moves", "RMS [m]", "peak [m]");
-  std::printf("  %-26s %14.4e %14.4e\n", "first 10 moves", r.metrics.first10.rms,
-              r.metrics.first10.peak);
-  std::printf("  %-26s %14.4e %14.4e\n", "last 10 moves", r.metrics.last10.rms,
-              r.metrics.last10.peak);
-  std::printf("  settling [5,15] ms, median of last %d moves: p2p %.4e m, |MA(5ms)| %.4e m\n",
-              r.metrics.settle_windows, r.metrics.settle_p2p_last100,
-              r.metrics.settle_ma5ms_last100);
-  const Theta& opt = r.theta_optimal;
-  std::printf("  %-14s %14s %14s %14s\n", "parameter", "initial", "final", "optimal");
-  for (std::size_t i = 0; i < kBasisCount; ++i) {
-    std::printf("  %-14s %14.6e %14.6e %14.6e\n", std::string(kBasisNames[i]).c_str(),
-                r.theta_initial[i], r.theta_final[i], opt[i]);
-  }
-  if (r.learning_enabled) {
-    std::size_t freezes = 0;
-    for (const auto& e : r.learning_events) {
-      if (e.event != LearnerEvent::kWindowRestarted) ++freezes;
-    }
-    std::printf("  learning converged after %.3f s; %zu freeze event(s)\n", r.converged_s, freezes);
-    for (const auto& e : r.learning_events) {
-      if (e.event == LearnerEvent::kWindowRestarted) continue;
-      std::printf("    t = %.4f s: %s\n", e.t, std::string(learner_event_name(e.event)).c_str());
-    }
-  }
-}
+// The run ended at a fault (stop_reason "fault"), as stagectld's exit status 3.
+constexpr int kExitSimFault = 3;
 
 int cmd_sim(const SimArgs& args) {
   ControllerConfig config = load_controller_config(args.config);
@@ -343,10 +316,21 @@ int cmd_sim(const SimArgs& args) {
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
 
-  if (args.json) {
-    std::cout << sim_summary_json(r, config, wall) << '\n';
+  const std::string json = sim_summary_json(r, config, wall);
+  if (args.json || isatty(STDOUT_FILENO) == 0) {
+    std::cout << json << '\n';
   } else {
-    print_sim_text(r, config, wall);
+    SummaryReportRun run;
+    run.program = "stagectl sim";
+    run.plant = args.plant;
+    run.profile = args.profile;
+    run.written = {args.trace};
+    std::cout << summary_report(Json::parse(json), config, run);
+  }
+  if (r.run_end == RunEnd::kFault) {
+    spdlog::error("sim: the run ended in a fault: {} (exit status {})",
+                  safety_cause_name(r.fault.cause), kExitSimFault);
+    return kExitSimFault;
   }
   return 0;
 }
@@ -403,7 +387,8 @@ int main(int argc, char** argv) {
   sim->add_option("--config", sim_args.config, "Controller configuration (YAML)")->required();
   sim->add_option("--plant", sim_args.plant, "Plant model (YAML)")->required();
   sim->add_option("--profile", sim_args.profile, "Move profile (YAML)")->required();
-  sim->add_flag("--json", sim_args.json, "Print the summary as JSON");
+  sim->add_flag("--json", sim_args.json,
+                "Print the JSON summary even on a terminal (default there: a report)");
   CLI::Option* trace =
       sim->add_option("--trace", sim_args.trace, "Write every sample (decimated) to a CSV file");
   sim->add_option("--trace-decimation", sim_args.trace_decimation,

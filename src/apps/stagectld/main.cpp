@@ -2,9 +2,11 @@
 //   stagectld --config C.yaml [--profile P.yaml] [--plant P.yaml] [--run-forever]
 //             [--no-realtime] [--tail S] [--fault-after-cycles K --fault
 //             stop|corrupt|fault-bit|jitter|drop] [--socket PATH] [--state-dir DIR]
+//             [--json] [--summary FILE] [--trace FILE [--trace-decimation N]]
 //   stagectld --help, stagectld --version
-// Plays the profile once the loop runs, then exits and prints a JSON summary on stdout
-// (also on SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile it holds
+// Plays the profile once the loop runs, then exits and prints its summary on stdout (also on
+// SIGTERM/SIGINT, after zero-force enable = 0 frames): the JSON summary, or on a terminal
+// without --json a report of at most 20 lines (io/summary_report.hpp). Without a profile it holds
 // the start position until stopped. `--plant` (and the fault options) are for
 // `can.interface: virtual`, where the emulator runs as a thread on an in-process bus.
 // Diagnostics go to the log: the journal under systemd, else stderr (os/logging.hpp).
@@ -21,17 +23,21 @@
 //      restartable, the unit waits for the device to come back
 
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <cstdint>
 #include <cstdlib>
 #include <exception>
+#include <fstream>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "stagectl/config/derived.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/summary_report.hpp"
 #include "stagectl/os/logging.hpp"
 #include "stagectl/os/signals.hpp"
 #include "stagectl/runtime/daemon.hpp"
@@ -74,6 +80,57 @@ void log_realtime_report(const RealtimeReport& report) {
       spdlog::error("real-time set-up FAILED: {} ({}); fix: {}", step.what, step.message, step.fix);
     }
   }
+}
+
+// How the summary leaves: the JSON or the report on stdout, a copy of the JSON in a file, and
+// a trace of the whole run (the `trace start` command's, from the first cycle on).
+struct SummaryOutput {
+  bool json = false;
+  std::string summary_file;
+  std::string trace_file;
+  int trace_decimation = 1;
+};
+
+void add_summary_options(CLI::App& app, SummaryOutput& out) {
+  app.add_flag("--json", out.json,
+               "Print the JSON summary even on a terminal (default there: a report)");
+  app.add_option("--summary", out.summary_file, "Also write the JSON summary to this file");
+  CLI::Option* trace =
+      app.add_option("--trace", out.trace_file,
+                     "Trace every N-th cycle into this CSV from the start (docs/traces.md)");
+  app.add_option("--trace-decimation", out.trace_decimation, "Keep every N-th cycle in --trace")
+      ->transform(cli_number(1.0, 1e9, true))
+      ->needs(trace);
+}
+
+// Started before the loop runs, so that the trace begins at the first cycle. Throws
+// std::runtime_error when the file cannot be written.
+void start_trace(Daemon& daemon, const SummaryOutput& out) {
+  if (out.trace_file.empty()) return;
+  const ControlOutcome started = daemon.trace_start(out.trace_file, out.trace_decimation);
+  if (!started.ok) throw std::runtime_error("--trace: " + started.error);
+}
+
+// The JSON on stdout (and into --summary), or the report on a terminal without --json.
+void print_summary(const DaemonSummary& summary, const DaemonOptions& options,
+                   const SummaryOutput& out, const std::string& plant_path) {
+  const std::string json = daemon_summary_json(summary, options.config);
+  if (!out.summary_file.empty()) {
+    std::ofstream file(out.summary_file);
+    file << json << '\n';
+    if (!file) spdlog::error("--summary: cannot write '{}'", out.summary_file);
+  }
+  if (out.json || isatty(STDOUT_FILENO) == 0) {
+    std::cout << json << std::endl;
+    return;
+  }
+  SummaryReportRun run;
+  run.program = "stagectld";
+  run.plant = options.config.can.interface == "virtual" ? plant_path : std::string();
+  run.profile = options.profile_source;
+  run.written = {out.summary_file, out.trace_file};
+  std::cout << summary_report(nlohmann::ordered_json::parse(json), options.config, run)
+            << std::flush;
 }
 
 }  // namespace
@@ -120,6 +177,8 @@ int main(int argc, char** argv) {
   std::string state_dir;
   CLI::Option* state_dir_option = app.add_option(
       "--state-dir", state_dir, "Where the learned state is kept (overrides state_dir)");
+  SummaryOutput summary_output;
+  add_summary_options(app, summary_output);
   if (auto status = cli_parse(app, argc, argv)) return *status;
 
   DaemonOptions options;
@@ -176,6 +235,7 @@ int main(int argc, char** argv) {
           "start.enable: command and enable with `stagectl enable` (docs/service.md)");
     }
     daemon = std::make_unique<Daemon>(options);
+    start_trace(*daemon, summary_output);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return kExitBadInput;
@@ -183,7 +243,7 @@ int main(int argc, char** argv) {
 
   try {
     const DaemonSummary summary = daemon->run(stop_flag());
-    std::cout << daemon_summary_json(summary, options.config) << std::endl;
+    print_summary(summary, options, summary_output, plant_path);
     if (summary.safety_trips > 0) {
       spdlog::error("safe state entered at cycle {}, cause {}", summary.safety_trip_cycle,
                     safety_cause_name(summary.safety_cause));
