@@ -71,6 +71,14 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
   add_test(NAME cli_plot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot.sh $<TARGET_FILE:stagectl>
                                  ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_plot PROPERTIES LABELS cli TIMEOUT 180)
+  # The report a finite run prints on a terminal, the JSON otherwise; sim's exit 3 on a fault.
+  add_test(NAME cli_report COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/report.sh
+                                   $<TARGET_FILE:stagectl> $<TARGET_FILE:stagectld>
+                                   ${CMAKE_SOURCE_DIR})
+  # tools/demo with these programs: its folder, the summary, the trace, the figures, the report.
+  add_test(NAME cli_demo COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo.sh
+                                 $<TARGET_FILE_DIR:stagectld> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_report cli_demo PROPERTIES LABELS cli TIMEOUT 180)
 endif()
 # tools/cycle-floor.c, tools/bench-loop's compute-time baseline: builds, calibrates, refuses.
 add_test(NAME cli_cycle_floor COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cycle_floor.sh
