@@ -154,4 +154,15 @@ on_terminal "$work/daemon2.report" "${daemon[@]}"
 check "a resumed run's report says where θ came from" \
   grep -qF "resumed from $work/state/theta.json" "$work/daemon2.report"
 
+# The new options' bad input: exit 2 with the option named, nothing run.
+"$stagectld" --config "$work/demo.yaml" --no-realtime --socket "" --state-dir "$work/state" \
+  --trace "$work/no/such/folder/t.csv" >"$work/bad1.out" 2>&1
+check "--trace into a folder that does not exist: exit 2" test $? -eq 2
+check "and the refusal names --trace and the file" grep -q -- "--trace: trace start: cannot write '$work/no/such/folder/t.csv'" "$work/bad1.out"
+"$stagectld" --config "$work/demo.yaml" --trace-decimation 2 >"$work/bad2.out" 2>&1
+check "--trace-decimation without --trace: exit 2" test $? -eq 2
+check "and says it needs --trace" grep -q -- "--trace-decimation requires --trace" "$work/bad2.out"
+"$stagectld" --config "$work/demo.yaml" --trace "$work/t.csv" --trace-decimation 0 >"$work/bad3.out" 2>&1
+check "--trace-decimation 0: exit 2" test $? -eq 2
+
 checks_done report
