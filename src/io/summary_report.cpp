@@ -75,6 +75,9 @@ std::vector<std::string> theta_lines(const Json& summary, const ControllerConfig
   std::vector<std::string> lines;
   std::string head = learned ? "θ learned" : "θ fixed (learning off)";
   if (learned && learning.at("frozen").get<bool>()) head += " (frozen)";
+  if (learning.contains("converged_s") && learning.at("converged_s").is_number()) {  // sim's
+    head += format(" (settled after %.2f s)", learning.at("converged_s").get<double>());
+  }
   if (summary.contains("state")) {  // the daemon's: θ at start from the persisted state
     const Json& loaded = summary.at("state").at("loaded_from");
     if (loaded.is_string()) head += ", resumed from " + loaded.get<std::string>();
@@ -155,25 +158,39 @@ std::string summary_report(const Json& summary, const ControllerConfig& config,
                   (run.plant.empty() ? std::string("none (a real drive)") : run.plant));
   lines.push_back("         profile " +
                   (run.profile.empty() ? std::string("none (held)") : run.profile) +
-                  format(", %d moves", summary.at("moves").get<int>()));
+                  format(", %d move%s", summary.at("moves").get<int>(),
+                         summary.at("moves").get<int>() == 1 ? "" : "s"));
   lines.push_back(bus_line(summary, config));
   for (std::string& l : theta_lines(summary, config)) lines.push_back(std::move(l));
 
   const Json& error = summary.at("error");
   const double first = error.at("first10").at("rms_m").get<double>();
   const double last = error.at("last10").at("rms_m").get<double>();
-  std::string ratio;
-  if (last > 0.0 && first > 0.0) {
-    ratio = first >= last ? format(": %.3g x lower", first / last)
-                          : format(": %.3g x higher", last / first);
+  const int moves = summary.at("moves").get<int>();
+  if (moves == 0) {
+    lines.emplace_back("error    no move ended");
+  } else if (moves <= 10) {  // the first and the last ten are the same moves
+    lines.push_back(format("error    RMS during the %d move%s ", moves, moves == 1 ? "" : "s") +
+                    nm(first));
+  } else {
+    std::string ratio;
+    if (last > 0.0 && first > 0.0) {
+      ratio = first >= last ? format(": %.3g x lower", first / last)
+                            : format(": %.3g x higher", last / first);
+    }
+    lines.push_back("error    RMS during the first 10 moves " + nm(first) + ", the last 10 " +
+                    nm(last) + ratio);
   }
-  lines.push_back("error    RMS during the first 10 moves " + nm(first) + ", the last 10 " +
-                  nm(last) + ratio);
   const Json& settle = summary.at("settle");
+  const int windows = settle.at("windows").get<int>();
   // The window is the metrics' fixed [5, 15] ms after each move's end (session/metrics.hpp).
-  lines.push_back("settling peak-to-peak " + nm(settle.at("p2p_last100_m").get<double>()) +
-                  format(" in [5, 15] ms after a move's end, median of the last %d moves",
-                         std::min(settle.at("windows").get<int>(), 100)));
+  if (windows == 0) {
+    lines.emplace_back("settling none: no move's [5, 15] ms after its end was observed whole");
+  } else {
+    lines.push_back("settling peak-to-peak " + nm(settle.at("p2p_last100_m").get<double>()) +
+                    format(" in [5, 15] ms after a move's end, median of the last %d move%s",
+                           std::min(windows, 100), windows == 1 ? "" : "s"));
+  }
   lines.push_back(fault_line(summary));
 
   std::vector<std::string> written = run.written;

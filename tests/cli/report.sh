@@ -58,7 +58,9 @@ check "the report says the bus and how it is simulated" \
   "$work/sim.report"
 # θ: the learned set of config/three-body.yaml (acceleration, snap), each with its unit and
 # θ*; velocity and jerk, not learned, are not listed.
-check "the report gives θ learned against θ*" grep -q "^θ learned, against" "$work/sim.report"
+check "the report gives θ learned against θ*, and when it settled" \
+  grep -qE "^θ learned \(settled after [0-9.]+ s\), against the plant model's optimum θ\*:$" \
+  "$work/sim.report"
 for name in acceleration snap; do
   check "θ $name with its unit and θ*" \
     grep -qE "^  $name +-[0-9.e+-]+ +N s\^[24]/m +θ\* -[0-9.e+-]+ +\([0-9.e+-]+ % off\)$" \
@@ -98,6 +100,10 @@ check "on a terminal too (exit 3)" test $? -eq 3
 check "the report names the fault's cause" grep -qE "^faults   force_limit at cycle [0-9]+" \
   "$work/fault.report"
 check "and the stop reason" grep -q "^stagectl sim: fault after" "$work/fault.report"
+# It stopped in its first move: no first and last ten to compare, no settling window.
+check "a run of fewer than 11 moves gives one RMS, no ratio" \
+  grep -qE "^error +(RMS during the [0-9] moves? [0-9.]+ nm|no move ended)$" "$work/fault.report"
+check "and says no settling window was observed" grep -q "^settling none:" "$work/fault.report"
 
 # --- stagectld: a finite run of the demo's set-up, files here ---------------------------------
 sed -e "s#plant/three-body.yaml#$src/config/plant/three-body.yaml#" \
