@@ -165,6 +165,10 @@ check "a resumed run's report says where θ came from" \
   --trace "$work/no/such/folder/t.csv" >"$work/bad1.out" 2>&1
 check "--trace into a folder that does not exist: exit 2" test $? -eq 2
 check "and the refusal names --trace and the file" grep -q -- "--trace: trace start: cannot write '$work/no/such/folder/t.csv'" "$work/bad1.out"
+"$stagectld" --config "$work/demo.yaml" --no-realtime --socket "" --state-dir "$work/state" \
+  --summary "$work/no/such/folder/s.json" >"$work/bad5.out" 2>&1
+check "--summary into a folder that does not exist: exit 2 at start" test $? -eq 2
+check "and the refusal names --summary" grep -q -- "--summary: cannot write '$work/no/such/folder/s.json'" "$work/bad5.out"
 "$stagectld" --config "$work/demo.yaml" --trace-decimation 2 >"$work/bad2.out" 2>&1
 check "--trace-decimation without --trace: exit 2" test $? -eq 2
 check "and says it needs --trace" grep -q -- "--trace-decimation requires --trace" "$work/bad2.out"

@@ -103,9 +103,13 @@ void add_summary_options(CLI::App& app, SummaryOutput& out) {
       ->needs(trace);
 }
 
-// Started before the loop runs, so that the trace begins at the first cycle. Throws
-// std::runtime_error when the file cannot be written.
-void start_trace(Daemon& daemon, const SummaryOutput& out) {
+// Before the loop runs: the trace starts, so that it begins at the first cycle, and the
+// summary's file is created, so that a path that cannot be written is refused at start, not
+// found at the end. Throws std::runtime_error when either cannot be written.
+void start_outputs(Daemon& daemon, const SummaryOutput& out) {
+  if (!out.summary_file.empty() && !std::ofstream(out.summary_file, std::ios::app)) {
+    throw std::runtime_error("--summary: cannot write '" + out.summary_file + "'");
+  }
   if (out.trace_file.empty()) return;
   const ControlOutcome started = daemon.trace_start(out.trace_file, out.trace_decimation);
   if (!started.ok) throw std::runtime_error("--trace: " + started.error);
@@ -235,7 +239,7 @@ int main(int argc, char** argv) {
           "start.enable: command and enable with `stagectl enable` (docs/service.md)");
     }
     daemon = std::make_unique<Daemon>(options);
-    start_trace(*daemon, summary_output);
+    start_outputs(*daemon, summary_output);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return kExitBadInput;
