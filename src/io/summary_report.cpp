@@ -28,8 +28,8 @@ std::string format(const char* fmt, ...) {
   return std::string(buf, static_cast<std::size_t>(n < 0 ? 0 : std::min<int>(n, sizeof buf - 1)));
 }
 
-// Three significant digits without an exponent in the range a length in nm takes (0.01 nm to
-// 1 m); outside it, %.3g.
+// At least three significant digits and no exponent in the range a length in nm takes (0.01 nm
+// to 1 m: 0.0123, 1.23, 12.3, 123, 1234); outside it, %.3g.
 std::string three_digits(double v) {
   const double a = std::fabs(v);
   if (!std::isfinite(v) || a == 0.0 || a < 0.01 || a >= 1e9) return format("%.3g", v);
