@@ -57,7 +57,7 @@ PY
 for run in sim daemon; do
   facts=$work/$run-check.json
   check "$run: the error figure's time starts at the trace's start, not the loop's t" \
-    figure_facts "$facts" "-0.3 < axes('error', 1)['xlim'][0] <= 0 and 3 < axes('error', 1)['xlim'][1] < 3.5"
+    figure_facts "$facts" "abs(axes('error', 1)['xlim'][0]) < 0.01 and 2.9 < axes('error', 1)['xlim'][1] < 3.1"
   check "$run: the time axis says so" \
     figure_facts "$facts" "axes('error', 1)['xlabel'] == \"time from the trace's start [s]\""
   check "$run: |e| is drawn in nm on a log axis" \
@@ -101,6 +101,17 @@ check "the force panel holds the ±150 N limit" \
   figure_facts "$work/capture-check.json" "axes('fault', 1)['ylim'][0] < -150 and axes('fault', 1)['ylim'][1] > 150 and c['fault']['force_limit_n'] == 150"
 check "the trip is at 0 on the fault figure's time axis (from the trip)" \
   figure_facts "$work/capture-check.json" "abs(c['fault']['trip_t_s'] - 0.0796) < 1e-9 and axes('fault', 1)['xlim'][0] < 0 < axes('fault', 1)['xlim'][1] and 'from the trip' in axes('fault', 1)['xlabel']"
+
+# Disabled throughout (a capture while idle): no r, e, u_ff. The error figure shows the position,
+# and there is no move, settling or spectrum to draw; no crash.
+awk -F, 'BEGIN { OFS = "," } NR == 1 { print $0 ",k,state,fault"; next }
+         NR < 500 { $2 = "nan"; $4 = "nan"; $6 = "nan"; print $0, NR - 2, "disabled", "none" }' \
+  "$work/sim.csv" >"$work/idle.csv"
+"$src/tools/plot" "$work/idle.csv" --out "$work/fig" --check "$work/idle-check.json" \
+  >"$work/plot5.out" 2>&1
+check "tools/plot on a trace disabled throughout exits 0 ($(cat "$work/plot5.out"))" test $? -eq 0
+check "its error figure shows the position y, and no other figure but θ is drawn" \
+  figure_facts "$work/idle-check.json" "axes('error', 0)['ylabel'].startswith('position y') and sorted(c) == ['error', 'theta']"
 
 printf 'a,b\n1,2\n' >"$work/bad.csv"
 "$src/tools/plot" "$work/bad.csv" --out "$work/fig" >"$work/bad.out" 2>&1
