@@ -80,16 +80,17 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
                                  $<TARGET_FILE_DIR:stagectld> ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_report cli_demo PROPERTIES LABELS cli TIMEOUT 180)
   # Lockstep runs reproduce bit for bit, through a SIGSTOP too; the paced mode (--pace
-  # realtime) beside a CPU hog keeps the wall's time without a trip (docs/daemon.md). The hog
-  # loads every core: it runs alone.
+  # realtime) beside a CPU hog keeps the wall's time without a trip (docs/daemon.md).
   add_test(NAME cli_lockstep_reproducible
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/lockstep_reproducible.sh
                    $<TARGET_FILE:stagectld> ${CMAKE_SOURCE_DIR})
   add_test(NAME cli_paced_beside_hog COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/paced_beside_hog.sh
                                              $<TARGET_FILE:stagectld> ${CMAKE_SOURCE_DIR})
-  set_tests_properties(cli_lockstep_reproducible cli_paced_beside_hog PROPERTIES LABELS cli
-                                                                                 TIMEOUT 120)
-  set_tests_properties(cli_paced_beside_hog PROPERTIES RUN_SERIAL TRUE)
+  # Three demo runs: 3 s each when the machine is quiet, 25 s each at a load average of 16.
+  set_tests_properties(cli_lockstep_reproducible PROPERTIES LABELS cli TIMEOUT 300)
+  # Wall-clock rates, as the clock-drift runs: labelled timing, alone. Measured at a load
+  # average of 12 (other builds) plus its two busy loops: 97.8-98.4 %; at 19, 57 %.
+  set_tests_properties(cli_paced_beside_hog PROPERTIES LABELS timing TIMEOUT 120 RUN_SERIAL TRUE)
 endif()
 # tools/cycle-floor.c, tools/bench-loop's compute-time baseline: builds, calibrates, refuses.
 add_test(NAME cli_cycle_floor COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cycle_floor.sh
