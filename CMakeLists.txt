@@ -74,6 +74,9 @@ add_library(stagectl::shell ALIAS stagectl_shell)
 target_link_libraries(stagectl_shell PUBLIC stagectl_core yaml-cpp spdlog::spdlog
                                             nlohmann_json::nlohmann_json Threads::Threads
                                             PkgConfig::SYSTEMD PRIVATE stagectl_warnings)
+# The metrics' stagectl_build_info names the version.
+set_source_files_properties(${CMAKE_SOURCE_DIR}/src/runtime/daemon_control.cpp PROPERTIES
+                            COMPILE_DEFINITIONS STAGECTL_VERSION="${PROJECT_VERSION}")
 
 # --- Executables: thin shells around the core. ---------------------------------------------
 # Command lines on CLI11 (include/stagectl/io/cli.hpp); `--version` prints the project version.

@@ -11,6 +11,15 @@ using Json = nlohmann::ordered_json;
 using T = ControlArgType;
 
 // The argument lists (static storage: the command table points into them).
+constexpr std::array<ControlArgSpec, 1> kStatusArgs{{
+    {"since",
+     T::kInteger,
+     false,
+     "servo window from this block on: the servo.window.next_since of a previous reply "
+     "(default: the last second)",
+     {},
+     0.0},
+}};
 constexpr std::array<ControlArgSpec, 2> kMoveArgs{{
     {"to", T::kNumber, true, "target position [m], inside limits.position"},
     {"velocity", T::kNumber, false, "peak velocity [m/s] (default: trajectory.velocity)", {}, 0.0},
@@ -31,7 +40,10 @@ constexpr std::array<ControlArgSpec, 3> kTraceArgs{{
 }};
 
 constexpr std::array<ControlCommandSpec, 15> kCommands{{
-    {"status", "state, fault cause, θ, counters, latency percentiles, CAN errors, PLL", {}},
+    {"status",
+     "state, fault cause, servo (set-point, position, error, force), θ, counters, latency "
+     "percentiles, CAN errors, PLL",
+     kStatusArgs},
     {"enable", "enable the drive (it holds where the stage is)", {}},
     {"disable", "controlled stop, hold, then disable the drive", {}},
     {"clear-fault", "release a latched fault (the drive comes up disabled)", {}},

@@ -1,5 +1,6 @@
 #include "stagectl/io/prometheus.hpp"
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 
@@ -70,13 +71,16 @@ void PrometheusWriter::family(const std::string& full, std::string_view help,
 void PrometheusWriter::sample(const std::string& full, const PrometheusLabels& labels,
                               double value) {
   text_ += full;
-  if (!labels.empty()) {
+  if (!labels.empty() || !constant_.empty()) {
     text_ += '{';
     bool first = true;
-    for (const auto& [key, v] : labels) {
-      if (!first) text_ += ',';
-      first = false;
-      text_ += sanitize_name(key) + "=\"" + escape_label_value(v) + "\"";
+    const std::array<const PrometheusLabels*, 2> lists{&constant_, &labels};
+    for (const PrometheusLabels* list : lists) {
+      for (const auto& [key, v] : *list) {
+        if (!first) text_ += ',';
+        first = false;
+        text_ += sanitize_name(key) + "=\"" + escape_label_value(v) + "\"";
+      }
     }
     text_ += '}';
   }
@@ -97,23 +101,31 @@ void PrometheusWriter::gauge(std::string_view name, std::string_view help, doubl
   sample(full, labels, value);
 }
 
-void PrometheusWriter::summary(std::string_view name, std::string_view help,
-                               const HistogramSummary& s, double scale,
-                               const PrometheusLabels& labels) {
+void PrometheusWriter::histogram(std::string_view name, std::string_view help,
+                                 const LogHistogram& h, double scale, std::size_t bins_per_bucket,
+                                 const PrometheusLabels& labels) {
   const std::string full = prefix_ + sanitize_name(name);
-  family(full, help, "summary");
-  const std::pair<const char*, double> quantiles[] = {
-      {"0.5", s.p50}, {"0.99", s.p99}, {"0.999", s.p999}};
-  for (const auto& [q, v] : quantiles) {
+  family(full, help, "histogram");
+  bins_per_bucket = bins_per_bucket == 0 ? 1 : bins_per_bucket;
+  // One read of each bin; the bucket at an edge counts every bin up to it (the underflow bin's
+  // edge is lo, the overflow bin's +Inf).
+  std::uint64_t cumulative = 0;
+  const std::size_t overflow = h.bin_count() - 1;
+  for (std::size_t i = 0; i < overflow; ++i) {
+    cumulative += h.bin_value(i);
+    if (i % bins_per_bucket != 0) continue;
+    char le[32];
+    std::snprintf(le, sizeof le, "%.4g", h.upper_edge(i) * scale);
     PrometheusLabels l = labels;
-    l.emplace_back("quantile", q);
-    sample(full, l, v * scale);
+    l.emplace_back("le", le);
+    sample(full + "_bucket", l, static_cast<double>(cumulative));
   }
-  sample(full + "_sum", labels, s.mean * static_cast<double>(s.count) * scale);
-  sample(full + "_count", labels, static_cast<double>(s.count));
-  const std::string max = full + "_max";
-  family(max, std::string(help) + " (largest seen)", "gauge");
-  sample(max, labels, s.max * scale);
+  cumulative += h.bin_value(overflow);
+  PrometheusLabels inf = labels;
+  inf.emplace_back("le", "+Inf");
+  sample(full + "_bucket", inf, static_cast<double>(cumulative));
+  sample(full + "_sum", labels, h.sum() * scale);
+  sample(full + "_count", labels, static_cast<double>(cumulative));
 }
 
 }  // namespace stagectl

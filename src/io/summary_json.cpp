@@ -38,6 +38,10 @@ void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& m) {
                    {"windows", m.settle_windows}};
 }
 
+std::string_view theta_unit(std::size_t basis) {
+  return basis < kThetaUnits.size() ? kThetaUnits[basis] : std::string_view("?");
+}
+
 void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta) {
   nlohmann::ordered_json values = nlohmann::ordered_json::object();
   nlohmann::ordered_json units = nlohmann::ordered_json::object();

@@ -2,7 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include <cmath>
+#include <cstdlib>
 #include <exception>
+#include <filesystem>
+#include <limits>
 
 #include "daemon_reload.hpp"
 #include "daemon_trace.hpp"
@@ -33,6 +37,60 @@ std::pair<std::string, double> exported_name(const std::string& name) {
     return {name.substr(0, name.size() - ns.size()) + "_seconds", 1e-9};
   }
   return {name, 1.0};
+}
+
+// Without `since`, a status window covers the last second of closed cycles.
+constexpr double kDefaultWindowSeconds = 1.0;
+
+// The first block of the window: `since`, or the blocks of the last kDefaultWindowSeconds.
+std::uint64_t window_start(const RtStats& s, std::optional<std::uint64_t> since,
+                           double sample_time) {
+  if (since) return *since;
+  const auto block_cycles =
+      static_cast<double>(s.servo.block_cycles.load(std::memory_order_relaxed));
+  const auto blocks =
+      static_cast<std::uint64_t>(std::ceil(kDefaultWindowSeconds / (block_cycles * sample_time)));
+  const std::uint64_t current = s.servo.current.load().index;
+  return current > blocks ? current - blocks : 0;
+}
+
+// A number, or null where there is none (no closed cycle yet; an infinite peak).
+Json number_or_null(double v, bool valid = true) {
+  return valid && std::isfinite(v) ? Json(v) : Json();
+}
+
+// The servo of the last closed cycle and a window of blocks (RtStats::servo).
+Json servo_json(const RtStats& s, std::optional<std::uint64_t> since, double sample_time) {
+  const ServoValues last = s.servo.last.load();
+  const ServoWindowRead read = read_servo_window(s.servo, window_start(s, since, sample_time));
+  const ServoWindowStats w = window_stats(read.window);
+  const bool closed = last.cycle >= 0;
+  const std::uint64_t block_cycles = s.servo.block_cycles.load(std::memory_order_relaxed);
+  return {{"cycle", last.cycle},
+          {"setpoint_m", number_or_null(last.setpoint, closed)},
+          {"position_m", number_or_null(last.position, closed)},
+          {"error_m", number_or_null(last.error, closed)},
+          {"force_n", number_or_null(last.force, closed)},
+          {"window",
+           {{"since", read.first},
+            {"next_since", read.next_since},
+            {"complete", read.complete},
+            {"block_cycles", block_cycles},
+            {"cycles", w.cycles},
+            {"seconds", static_cast<double>(w.cycles) * sample_time},
+            {"error_rms_m", w.error_rms},
+            {"error_peak_m", number_or_null(w.error_peak)},
+            {"force_rms_n", w.force_rms},
+            {"force_peak_n", number_or_null(w.force_peak)}}}};
+}
+
+// The metrics' stage label: STAGECTL_INSTANCE (the unit's instance name, %i, which
+// systemd/stagectld@.service sets), else the configuration file's stem.
+std::string stage_label(const ControllerConfig& config) {
+  const char* instance = std::getenv("STAGECTL_INSTANCE");
+  if (instance != nullptr && *instance != '\0') return instance;
+  const std::string stem = std::filesystem::path(config.source).stem().string();
+  return stem.empty() ? std::string("stagectl") : stem;
 }
 
 }  // namespace
@@ -114,7 +172,15 @@ std::string DaemonControl::handle(std::string_view line) {
 ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
   const Json& a = r.args;
   const std::string& c = r.cmd;
-  if (c == "status") return daemon_.status();
+  if (c == "status") {
+    std::optional<std::uint64_t> since;
+    if (a.contains("since")) {
+      const double block = a.at("since").get<double>();  // an integer ≥ 0 (the table's check)
+      if (block > 1e18) return ControlOutcome::failure("args.since: at most 1e18");
+      since = static_cast<std::uint64_t>(block);
+    }
+    return daemon_.status(since);
+  }
   if (c == "enable") return daemon_.enable();
   if (c == "disable") return daemon_.disable();
   if (c == "clear-fault") return daemon_.clear_fault();
@@ -147,7 +213,7 @@ ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
   return ControlOutcome::failure("cmd: '" + c + "' has no handler in this daemon");
 }
 
-ControlOutcome Daemon::status() const {
+ControlOutcome Daemon::status(std::optional<std::uint64_t> since) const {
   const Impl& d = *impl_;
   const RtStats& s = *d.stats;
   const ControllerConfig& config = d.options.config;
@@ -205,6 +271,7 @@ ControlOutcome Daemon::status() const {
                  {"measured_position_m", s.measured_position.load(std::memory_order_relaxed)},
                  {"measured_velocity_m_s", s.measured_velocity.load(std::memory_order_relaxed)},
                  {"rest_position_m", s.motion_rest_position.load(std::memory_order_relaxed)}};
+  j["servo"] = servo_json(s, since, config.loop.sample_time());
   j["reload"] = d.reload->status_json();
   j["trace"] = d.trace->status_json();
   const bool timer = config.loop.clock == LoopParams::Clock::kTimer;
@@ -274,63 +341,108 @@ ControlOutcome Daemon::clear_fault() {
 std::string Daemon::metrics_text() const {
   const Impl& d = *impl_;
   const RtStats& s = *d.stats;
-  PrometheusWriter w;
-  s.counters().visit([&](const char* name, std::uint64_t v) {
-    w.counter(std::string("loop_") + name,
-              std::string("the real-time loop's ") + name + " counter (docs/control.md)",
+  const ControllerConfig& config = d.options.config;
+  PrometheusWriter w("stagectl_", {{"stage", stage_label(config)}});
+  w.gauge("build_info", "always 1; the version of stagectld in the label", 1.0,
+          {{"version", STAGECTL_VERSION}});
+  s.counters().visit_documented([&](const char* name, const char* doc, std::uint64_t v) {
+    w.counter(std::string("loop_") + name, std::string("real-time loop: ") + doc,
               static_cast<double>(v));
   });
-  const TransportCounters transport = d.transport->counters();
-  transport.visit([&](const char* name, std::uint64_t v) {
-    w.counter(std::string("can_") + name,
-              std::string("the CAN transport's ") + name + " counter (docs/control.md)",
+  d.transport->counters().visit_documented([&](const char* name, const char* doc, std::uint64_t v) {
+    w.counter(std::string("can_") + name, std::string("CAN transport: ") + doc,
               static_cast<double>(v));
   });
   d.loop->classifier().counters().visit([&](const char* name, std::uint64_t v) {
     w.counter(std::string("encoder_frames_") + name,
-              std::string("encoder frames classified ") + name, static_cast<double>(v));
+              std::string("encoder frames the loop classified as ") + name +
+                  " (docs/protocol.md, \"Encoder frames\")",
+              static_cast<double>(v));
   });
-  w.counter("learning_samples_consumed", "samples the learning thread consumed",
+  w.counter("learning_samples_consumed", "loop samples the learning thread has consumed",
             static_cast<double>(d.worker->consumed().load(std::memory_order_relaxed)));
-  w.counter("learning_ring_overflows", "samples lost to a full learning ring",
+  w.counter("learning_ring_overflows",
+            "loop samples lost to a full learning ring (the learning thread fell behind)",
             static_cast<double>(d.ring->overflows()));
   w.counter("theta_publications", "θ publications of the learning thread to the loop",
             static_cast<double>(d.theta->publications()));
-  w.gauge("learning_diverged", "1 when the learner diverged", d.worker->diverged() ? 1.0 : 0.0);
-  w.counter("safety_trips", "safety trips (a fault latched)",
+  w.gauge("learning_diverged", "1 once the learner diverged (learning stopped, θ held)",
+          d.worker->diverged() ? 1.0 : 0.0);
+  w.counter("safety_trips", "safety trips: faults latched since the start",
             static_cast<double>(s.safety_trips.load(std::memory_order_acquire)));
-  w.gauge("safe_state", "1 while a fault is latched",
+  w.gauge("safe_state", "1 while a fault is latched (zero force, drive disabled)",
           s.safe_state.load(std::memory_order_relaxed) ? 1.0 : 0.0);
   const auto cause = static_cast<SafetyCause>(s.safety_cause.load(std::memory_order_relaxed));
-  w.gauge("safety_last_cause", "the last trip's cause (value 1)", 1.0,
-          {{"cause", std::string(safety_cause_name(cause))}});
+  w.gauge("safety_last_cause", "always 1; the cause of the last trip in the label (none: none yet)",
+          1.0, {{"cause", std::string(safety_cause_name(cause))}});
   const MachineState state = machine_state(s);
-#define STAGECTL_X(name, json)                                      \
-  w.gauge("machine_state", "the loop's machine state (1: current)", \
+#define STAGECTL_X(name, json)                                                         \
+  w.gauge("machine_state", "1 for the loop's current machine state, 0 for the others", \
           state == MachineState::name ? 1.0 : 0.0, {{"state", std::string(json)}});
   STAGECTL_MACHINE_STATES(STAGECTL_X)
 #undef STAGECTL_X
   const auto link = static_cast<LinkState>(s.link_state.load(std::memory_order_relaxed));
-  w.gauge("can_link_state", "the CAN link's state (value 1)", 1.0,
+  w.gauge("can_link_state", "always 1; the CAN link's state in the label", 1.0,
           {{"state", std::string(link_state_name(link))}});
-  w.gauge("running", "1 while the loop runs", s.running.load() ? 1.0 : 0.0);
-  w.gauge("cycle", "the last servo cycle k",
+  w.gauge("running", "1 while the real-time loop runs", s.running.load() ? 1.0 : 0.0);
+  w.gauge("cycle", "the last servo cycle k (loop periods since the drive's first sample)",
           static_cast<double>(s.last_cycle.load(std::memory_order_relaxed)));
-  const ControllerConfig& config = d.options.config;
+
+  // The servo: the last closed cycle (NaN before the first), the last second's window.
+  const ServoValues last = s.servo.last.load();
+  const bool closed = last.cycle >= 0;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  w.gauge("position_meters", "the stage's measured position y of the last encoder sample [m]",
+          s.measured_position.load(std::memory_order_relaxed));
+  w.gauge("servo_cycle", "the last closed servo cycle k, whose values the servo gauges show",
+          static_cast<double>(last.cycle));
+  w.gauge("setpoint_meters", "the set-point r of the last closed cycle [m]",
+          closed ? last.setpoint : nan);
+  w.gauge("following_error_meters", "the following error e = r − y of the last closed cycle [m]",
+          closed ? last.error : nan);
+  w.gauge("force_newtons", "the force u sent in the last closed cycle [N]",
+          closed ? last.force : nan);
+  const ServoWindowStats second = window_stats(
+      read_servo_window(s.servo, window_start(s, std::nullopt, config.loop.sample_time())).window);
+  w.gauge("following_error_rms_meters",
+          "RMS of the following error over the closed cycles of the last second [m]",
+          second.error_rms);
+  w.gauge("following_error_peak_meters", "peak |e| over the closed cycles of the last second [m]",
+          second.error_peak);
+  w.gauge("force_rms_newtons", "RMS of the force over the closed cycles of the last second [N]",
+          second.force_rms);
+  w.gauge("force_peak_newtons", "peak |u| over the closed cycles of the last second [N]",
+          second.force_peak);
+  const Theta applied = d.worker->snapshot().published;
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    w.gauge("theta_applied",
+            "θ the loop applies: the feedforward gain of each set-point derivative (basis), in "
+            "the label's unit",
+            applied[i],
+            {{"basis", std::string(kBasisNames[i])}, {"unit", std::string(theta_unit(i))}});
+  }
+
   if (config.loop.clock == LoopParams::Clock::kTimer &&
       config.loop.clock_sync == LoopParams::ClockSync::kPll) {
     const auto pll = static_cast<PllState>(s.pll_state.load(std::memory_order_relaxed));
-    w.gauge("pll_locked", "1 while the clock PLL is locked to the drive",
+    w.gauge("pll_locked", "1 while the clock PLL is locked to the drive's frames",
             pll == PllState::kLocked ? 1.0 : 0.0);
-    w.gauge("pll_phase_error_seconds", "the clock PLL's last phase error",
+    w.gauge("pll_phase_error_seconds",
+            "the clock PLL's last phase error: frame RX time against its expected time [s]",
             1e-9 * static_cast<double>(s.pll_phase_error_ns.load(std::memory_order_relaxed)));
-    w.gauge("pll_period_ppm", "the clock PLL's period estimate against the host [ppm]",
+    w.gauge("pll_period_ppm",
+            "the drive's period against the host's clock, as the PLL estimates it [ppm]",
             s.pll_period_ppm.load(std::memory_order_relaxed));
   }
-  for (const HistogramReport& h : s.histograms()) {
-    const auto [name, scale] = exported_name(h.name);
-    w.summary(name, "the loop's " + h.name + " histogram (docs/control.md)", h.summary, scale);
-  }
+  // Histograms in buckets of 4 bins: 5 per decade (58 % apart), 37 buckets for 100 ns .. 1 s.
+  constexpr std::size_t kBinsPerBucket = 4;
+  s.visit_histograms([&](const char* raw, const char* doc, const LogHistogram& h) {
+    const auto [name, scale] = exported_name(raw);
+    w.histogram(name, std::string("real-time loop: ") + doc + (scale != 1.0 ? " [s]" : ""), h,
+                scale, kBinsPerBucket);
+    w.gauge(name + "_max", std::string("the largest ") + raw + " since the start (never decays)",
+            h.max() * scale);
+  });
   return w.text();
 }
 

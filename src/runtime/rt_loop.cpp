@@ -9,7 +9,7 @@ namespace stagectl {
 
 RtCounters RtStats::counters() const noexcept {
   RtCounters c;
-#define STAGECTL_X(name) c.name = name.load(std::memory_order_relaxed);
+#define STAGECTL_X(name, doc) c.name = name.load(std::memory_order_relaxed);
   STAGECTL_RT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   return c;
@@ -17,7 +17,7 @@ RtCounters RtStats::counters() const noexcept {
 
 std::vector<HistogramReport> RtStats::histograms() const {
   std::vector<HistogramReport> reports;
-#define STAGECTL_X(name, lo, hi) reports.push_back({#name, name.summary()});
+#define STAGECTL_X(name, lo, hi, doc) reports.push_back({#name, name.summary()});
   STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
 #undef STAGECTL_X
   return reports;
@@ -67,7 +67,11 @@ RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTranspor
       node_id_(checked_node_id(settings.node_id)),
       timer_(settings.period_ns),
       pll_(settings.pll),
-      slip_persistence_periods_(std::max<std::int64_t>(1, 100'000'000 / settings.period_ns)) {}
+      slip_persistence_periods_(std::max<std::int64_t>(1, 100'000'000 / settings.period_ns)),
+      servo_blocks_(static_cast<std::uint64_t>(std::max<std::int64_t>(
+          1, std::llround(kServoBlockSeconds * 1e9 / static_cast<double>(settings.period_ns))))) {
+  stats_.servo.block_cycles.store(servo_blocks_.block_cycles(), std::memory_order_relaxed);
+}
 
 void RtLoop::rt_start() noexcept {
   // Deadlines on the CLOCK_MONOTONIC grid n·T (a real-time drive emulator phases itself to it).
@@ -449,6 +453,9 @@ bool RtLoop::rt_control(LoopInput& input, std::int64_t start_ns, std::int64_t sa
   if (out.cleared) classifier_.rt_reset_sequence();
   if (out.command_refused) stats_.refused_commands.fetch_add(1, std::memory_order_relaxed);
   rt_publish_motion(input.command, out);
+  // The operator's servo: the cycles closed_cycles counts (the servo ran, its force sent with
+  // enable = 1), not the last one of a stop, whose frame is the disable.
+  if (out.closed && out.enable) rt_publish_servo(out);
   if (out.has_sample) {
     ring_.rt_push(out.sample);  // a full ring is counted there; the loop never waits
     // Before the frame goes out: a paced test drive waits for the learning side to have
@@ -553,6 +560,47 @@ void RtLoop::rt_publish_motion(const LoopRequest& request, const LoopOutput& out
         (std::uint64_t{request.tag} << 8) | static_cast<std::uint64_t>(refusal),
         std::memory_order_release);
   }
+}
+
+void RtLoop::rt_publish_servo(const LoopOutput& out) noexcept {
+  ServoPublication& servo = stats_.servo;
+  servo.last.store(ServoValues{k_, out.cycle.reference.position, out.cycle.measured,
+                               out.cycle.error, out.force});
+  // A completed block goes into the ring before the next one is published as current: a reader
+  // that sees block i being filled finds i − 1 in the ring.
+  if (servo_blocks_.add(out.cycle.error, out.force)) {
+    const ServoBlock& done = servo_blocks_.completed();
+    servo.completed[done.index % kServoBlockRing].store(done);
+  }
+  servo.current.store(servo_blocks_.current());
+}
+
+ServoWindowRead read_servo_window(const ServoPublication& servo, std::uint64_t since) noexcept {
+  ServoWindowRead r;
+  const ServoBlock current = servo.current.load();
+  r.next_since = current.index;
+  // The oldest block the ring can still hold; the slot's own index tells whether it does.
+  const std::uint64_t held_from =
+      current.index > kServoBlockRing ? current.index - kServoBlockRing : 0;
+  std::uint64_t first = std::min(since, current.index);
+  if (first < held_from) {
+    first = held_from;
+    r.complete = false;
+  }
+  r.window.index = first;
+  r.first = first;
+  for (std::uint64_t i = first; i < current.index; ++i) {
+    const ServoBlock block = servo.completed[i % kServoBlockRing].load();
+    if (block.index != i) {  // overwritten meanwhile (or never written): start after it
+      r.window = ServoBlock{};
+      r.window.index = r.first = i + 1;
+      r.complete = false;
+      continue;
+    }
+    merge_block(r.window, block);
+  }
+  merge_block(r.window, current);
+  return r;
 }
 
 void RtLoop::rt_shutdown() noexcept {

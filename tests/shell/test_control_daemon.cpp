@@ -270,7 +270,7 @@ void expect_prometheus_text(const std::string& text) {
   while (std::getline(in, line)) {
     std::string kind;
     if (const auto typed = test_support::prometheus_comment_name(line, "TYPE", &kind)) {
-      EXPECT_TRUE(kind == "counter" || kind == "gauge" || kind == "summary") << line;
+      EXPECT_TRUE(kind == "counter" || kind == "gauge" || kind == "histogram") << line;
       EXPECT_TRUE(types.emplace(*typed, kind).second) << "TYPE twice: " << line;
       EXPECT_FALSE(sampled.count(*typed)) << "TYPE after samples: " << line;
       continue;
@@ -279,7 +279,7 @@ void expect_prometheus_text(const std::string& text) {
     const auto name = test_support::prometheus_sample_name(line);
     ASSERT_TRUE(name.has_value()) << "not Prometheus text: '" << line << "'";
     std::string family = *name;
-    for (const char* suffix : {"_sum", "_count"}) {
+    for (const char* suffix : {"_bucket", "_sum", "_count"}) {
       const std::string sfx(suffix);
       if (!types.count(family) && family.size() > sfx.size() &&
           family.compare(family.size() - sfx.size(), sfx.size(), sfx) == 0) {
@@ -297,10 +297,21 @@ void expect_prometheus_text(const std::string& text) {
   EXPECT_GT(samples, 50);
 }
 
+// The stage label every series carries (the configuration file's stem: config/three-body.yaml).
+constexpr const char* kStage = "stage=\"three-body\"";
+
+// The value of the series `name` (its labels but the stage).
 double sample_value(const std::string& text, const std::string& name) {
   std::istringstream in(text);
   std::string line;
+  const std::string stage(kStage);
   while (std::getline(in, line)) {
+    const auto at = line.find(stage);
+    if (at != std::string::npos) {
+      // {stage="…"} goes whole; {stage="…",other} keeps {other}.
+      const bool alone = line.compare(at + stage.size(), 1, "}") == 0;
+      line.erase(alone ? at - 1 : at, stage.size() + (alone ? 2 : 1));
+    }
     if (line.rfind(name + " ", 0) == 0) return std::stod(line.substr(name.size() + 1));
   }
   ADD_FAILURE() << "no sample " << name;
@@ -324,7 +335,9 @@ TEST(ControlDaemon, MetricsAreTextExpositionAndTheTextfileIsReplacedAtomically) 
   EXPECT_GT(sample_value(text, "stagectl_loop_closed_cycles_total"), 1000.0);
   EXPECT_EQ(sample_value(text, "stagectl_machine_state{state=\"enabled\"}"), 1.0);
   EXPECT_EQ(sample_value(text, "stagectl_machine_state{state=\"fault\"}"), 0.0);
-  EXPECT_NE(text.find("stagectl_wake_latency_seconds{quantile=\"0.99\"}"), std::string::npos);
+  EXPECT_NE(
+      text.find("stagectl_wake_latency_seconds_bucket{" + std::string(kStage) + ",le=\"+Inf\"}"),
+      std::string::npos);
   EXPECT_NE(text.find("stagectl_can_rx_frames_total"), std::string::npos);
   EXPECT_EQ(run.daemon().metrics_text().substr(0, 40), text.substr(0, 40));
 
@@ -341,7 +354,7 @@ TEST(ControlDaemon, MetricsAreTextExpositionAndTheTextfileIsReplacedAtomically) 
     const std::string content = read_file(path);
     ASSERT_FALSE(content.empty());
     ASSERT_EQ(content.back(), '\n') << "a partial file was seen";
-    ASSERT_NE(content.find("stagectl_cycle "), std::string::npos);
+    ASSERT_NE(content.find("stagectl_cycle{"), std::string::npos);
     const double closed = sample_value(content, "stagectl_loop_closed_cycles_total");
     if (first < 0) first = closed;
     last = closed;

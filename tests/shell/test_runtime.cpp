@@ -158,7 +158,7 @@ TEST(Runtime, LockstepLearningMatchesTheSimulator) {
   EXPECT_LT(relative(d.metrics.last10.peak, sim.metrics.last10.peak), 0.10);
   EXPECT_EQ(d.metrics.moves, sim.metrics.moves);
   // Statistics were recorded per cycle.
-#define STAGECTL_X(name, lo, hi) +1
+#define STAGECTL_X(name, lo, hi, doc) +1
   constexpr std::size_t kHistograms = 0 STAGECTL_RT_HISTOGRAMS(STAGECTL_X);
 #undef STAGECTL_X
   ASSERT_EQ(d.histograms.size(), kHistograms);

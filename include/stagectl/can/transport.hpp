@@ -47,30 +47,37 @@ constexpr std::string_view link_state_name(LinkState state) noexcept {
 enum class TxStatus : std::uint8_t { kOk = 0, kQueueFull, kError, kNetDown, kNoDevice };
 enum class RxStatus : std::uint8_t { kFrame = 0, kTimeout, kError, kNetDown, kNoDevice };
 
-// The transport counters, one line each (name, meaning); TransportCounters holds them and
-// visit() hands them to the JSON summaries under these names.
-#define STAGECTL_TRANSPORT_COUNTERS(X)                                                       \
-  X(tx_frames)           /* frames handed to the kernel / bus */                             \
-  X(tx_queue_full)       /* sends refused because the TX queue was full (EAGAIN, ENOBUFS) */ \
-  X(tx_errors)           /* failed sends of any other kind */                                \
-  X(rx_frames)           /* data frames received */                                          \
-  X(rx_errors)           /* failed receives */                                               \
-  X(rx_dropped)          /* SO_RXQ_OVFL (kernel drop count) or virtual overflow */           \
-  X(error_frames)        /* CAN error frames received (any class let through) */             \
-  X(bus_off)             /* error frames reporting bus-off */                                \
-  X(error_passive)       /* error frames reporting RX or TX error-passive */                 \
-  X(controller_problems) /* error frames of the controller class */                          \
-  X(restarts)            /* error frames reporting a controller restart after bus-off */     \
-  X(link_changes)        /* changes of rt_link_state() */
+// The transport counters, one line each (name, meaning: the metrics' HELP text);
+// TransportCounters holds them and visit() hands them to the JSON summaries under these names.
+#define STAGECTL_TRANSPORT_COUNTERS(X)                                              \
+  X(tx_frames, "frames handed to the kernel / bus")                                 \
+  X(tx_queue_full, "sends refused because the TX queue was full (EAGAIN, ENOBUFS)") \
+  X(tx_errors, "failed sends of any other kind")                                    \
+  X(rx_frames, "data frames received")                                              \
+  X(rx_errors, "failed receives")                                                   \
+  X(rx_dropped, "SO_RXQ_OVFL (kernel drop count) or virtual overflow")              \
+  X(error_frames, "CAN error frames received (any class let through)")              \
+  X(bus_off, "error frames reporting bus-off")                                      \
+  X(error_passive, "error frames reporting RX or TX error-passive")                 \
+  X(controller_problems, "error frames of the controller class")                    \
+  X(restarts, "error frames reporting a controller restart after bus-off")          \
+  X(link_changes, "changes of rt_link_state()")
 
 struct TransportCounters {
-#define STAGECTL_X(name) std::uint64_t name = 0;
+#define STAGECTL_X(name, doc) std::uint64_t name = 0;
   STAGECTL_TRANSPORT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   // f(name, value) for every counter, in the order above.
   template <typename F>
   void visit(F&& f) const {
-#define STAGECTL_X(name) f(#name, name);
+#define STAGECTL_X(name, doc) f(#name, name);
+    STAGECTL_TRANSPORT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  }
+  // f(name, doc, value) likewise, with what the counter counts.
+  template <typename F>
+  void visit_documented(F&& f) const {
+#define STAGECTL_X(name, doc) f(#name, doc, name);
     STAGECTL_TRANSPORT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   }

@@ -80,6 +80,8 @@ class LogHistogram {
   std::uint64_t count() const noexcept { return count_.load(std::memory_order_relaxed); }
   double max() const noexcept { return count() ? max_.load(std::memory_order_relaxed) : 0.0; }
   double min() const noexcept { return count() ? min_.load(std::memory_order_relaxed) : 0.0; }
+  // The sum of the finite values recorded.
+  double sum() const noexcept { return sum_.load(std::memory_order_relaxed); }
   double mean() const noexcept {
     const std::uint64_t n = count();
     return n ? sum_.load(std::memory_order_relaxed) / static_cast<double>(n) : 0.0;

@@ -5,6 +5,7 @@
 // (runtime/daemon_control.cpp; docs/control.md lists them).
 // Thread contract: a plain value type; one thread at a time. Allocates (never the RT thread).
 
+#include <cstddef>
 #include <cstdint>
 #include <initializer_list>
 #include <set>
@@ -21,8 +22,10 @@ using PrometheusLabels = std::vector<std::pair<std::string, std::string>>;
 
 class PrometheusWriter {
  public:
-  // `prefix` starts every name ("stagectl_").
-  explicit PrometheusWriter(std::string prefix = "stagectl_") : prefix_(std::move(prefix)) {}
+  // `prefix` starts every name ("stagectl_"); `constant` labels go first on every sample (the
+  // daemon's stage label: two stages' textfiles give distinct series).
+  explicit PrometheusWriter(std::string prefix = "stagectl_", PrometheusLabels constant = {})
+      : prefix_(std::move(prefix)), constant_(std::move(constant)) {}
 
   // A counter: the name gets "_total". Each family's HELP and TYPE is written once, before its
   // first sample; samples of one family must be written together (the format requires it).
@@ -30,10 +33,13 @@ class PrometheusWriter {
                const PrometheusLabels& labels = {});
   void gauge(std::string_view name, std::string_view help, double value,
              const PrometheusLabels& labels = {});
-  // A histogram as a summary: quantile 0.5, 0.99, 0.999 and _sum, _count, scaled by `scale`
-  // (1e-9 turns ns into the base unit s), then `<name>_max` as a gauge.
-  void summary(std::string_view name, std::string_view help, const HistogramSummary& s,
-               double scale = 1.0, const PrometheusLabels& labels = {});
+  // A LogHistogram as a Prometheus histogram: cumulative `_bucket{le=...}` counts at every
+  // `bins_per_bucket`-th bin edge (from the lowest, lo), `le="+Inf"`, `_sum` and `_count`,
+  // values scaled by `scale` (1e-9 turns ns into the base unit s). The buckets are read once,
+  // so they rise monotonically and +Inf equals _count even while the loop records.
+  void histogram(std::string_view name, std::string_view help, const LogHistogram& h,
+                 double scale = 1.0, std::size_t bins_per_bucket = 1,
+                 const PrometheusLabels& labels = {});
 
   const std::string& text() const { return text_; }
 
@@ -49,6 +55,7 @@ class PrometheusWriter {
   void family(const std::string& full, std::string_view help, std::string_view type);
   void sample(const std::string& full, const PrometheusLabels& labels, double value);
   std::string prefix_;
+  PrometheusLabels constant_;
   std::string text_;
   std::set<std::string> families_;
 };

@@ -188,7 +188,9 @@ class Daemon {
   // error is an outcome). Each feature's are defined in its own src/runtime/daemon_<feature>.cpp.
   // Control (daemon_control.cpp): the status view, enable, disable (a controlled stop, then
   // the drive disabled), clear-fault, and the Prometheus text of the counters and histograms.
-  ControlOutcome status() const;
+  // status: its "servo" window merges the blocks from `since` (a previous reply's
+  // servo.window.next_since) to now; without it, the last second (docs/control.md).
+  ControlOutcome status(std::optional<std::uint64_t> since = std::nullopt) const;
   ControlOutcome enable();
   ControlOutcome disable();
   ControlOutcome clear_fault();

@@ -21,11 +21,13 @@
 #include <atomic>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "stagectl/can/transport.hpp"
 #include "stagectl/concurrency/histogram.hpp"
+#include "stagectl/concurrency/seqlock.hpp"
 #include "stagectl/concurrency/spsc_ring.hpp"
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/config/config.hpp"
@@ -35,67 +37,80 @@
 #include "stagectl/protocol/codec.hpp"
 #include "stagectl/protocol/scaling.hpp"
 #include "stagectl/session/servo_session.hpp"
+#include "stagectl/session/servo_window.hpp"
 
 namespace stagectl {
 
 class TraceTap;
 
-// The loop's counters, one line each. RtStats holds them as relaxed atomics, RtCounters (the
-// daemon's summary) as plain numbers, and the daemon's JSON "loop" object uses the names as keys.
-#define STAGECTL_RT_COUNTERS(X)                                                                \
-  X(iterations)        /* loop iterations (ticks, or frames and timeouts) */                   \
-  X(fresh_cycles)      /* cycles with a fresh encoder sample */                                \
-  X(closed_cycles)     /* servo cycles with a force sent, enabled */                           \
-  X(learning_samples)  /* samples handed to the learning side (profile, commanded motion) */   \
-  X(safe_cycles)       /* cycles with a fault latched */                                       \
-  X(missed_cycles)     /* cycles without a fresh encoder sample (timer clock) */               \
-  X(lost_samples)      /* encoder samples lost in forward sequence jumps */                    \
-  X(stale_frames)      /* valid encoder frames too old to use (timer clock) */                 \
-  X(ignored_frames)    /* duplicates and frames behind the newest, not acted on */             \
-  X(retransmits)       /* actuator frames resent for a duplicate encoder frame */              \
-  X(tx_queue_full)     /* actuator frames refused by a full transmit queue */                  \
-  X(tx_errors)         /* actuator frames that failed to send */                               \
-  X(overruns)          /* timer clock: cycles that ended after the next deadline */            \
-  X(skipped_periods)   /* timer clock: deadlines skipped after overruns */                     \
-  X(host_stalls)       /* encoder clock: the loop itself was not running (not a fault) */      \
-  X(sample_slips)      /* timer clock: lasting shifts of drive samples against loop periods */ \
-  X(samples_ahead)     /* timer clock: Σ drive samples beyond the loop periods, per cycle */  \
-  X(samples_behind)    /* timer clock: Σ loop periods beyond the drive samples, per cycle */  \
-  X(pll_locks)         /* timer clock, pll: the PLL locked (first lock and re-locks) */        \
-  X(pll_losses)        /* timer clock, pll: the PLL lost its lock */                           \
-  X(commands)          /* commands taken from the command queue */                             \
-  X(refused_commands)  /* commands that did not apply in the machine's state */                \
-  X(moves_started)     /* commanded moves begun (move_to) */                                   \
-  X(moves_done)        /* commanded moves that came to rest on their target */                 \
-  X(profiles_started)  /* commanded profiles begun (play_profile) */                           \
-  X(profiles_done)     /* commanded profiles played to their end */                            \
-  X(motion_halts)      /* motions brought to rest by the halt command (stop_motion) */         \
-  X(shutdown_frames)   /* zero-force, enable = 0 frames sent at shutdown */                    \
-  X(shutdown_reads)    /* encoder frames read at shutdown (answered by the shutdown frames) */ \
-  X(shutdown_failures) /* shutdown frames the transport refused */                             \
-  X(retunes)           /* live retunes applied at a cycle boundary (reload) */
+// The loop's counters, one line each (name, what it counts: the metrics' HELP text). RtStats
+// holds them as relaxed atomics, RtCounters (the daemon's summary) as plain numbers, and the
+// daemon's JSON "loop" object uses the names as keys.
+#define STAGECTL_RT_COUNTERS(X)                                                          \
+  X(iterations, "loop iterations (ticks, or frames and timeouts)")                       \
+  X(fresh_cycles, "cycles with a fresh encoder sample")                                  \
+  X(closed_cycles, "servo cycles with a force sent, enabled")                            \
+  X(learning_samples, "samples handed to the learning side (profile, commanded motion)") \
+  X(safe_cycles, "cycles with a fault latched")                                          \
+  X(missed_cycles, "cycles without a fresh encoder sample (timer clock)")                \
+  X(lost_samples, "encoder samples lost in forward sequence jumps")                      \
+  X(stale_frames, "valid encoder frames too old to use (timer clock)")                   \
+  X(ignored_frames, "duplicates and frames behind the newest, not acted on")             \
+  X(retransmits, "actuator frames resent for a duplicate encoder frame")                 \
+  X(tx_queue_full, "actuator frames refused by a full transmit queue")                   \
+  X(tx_errors, "actuator frames that failed to send")                                    \
+  X(overruns, "timer clock: cycles that ended after the next deadline")                  \
+  X(skipped_periods, "timer clock: deadlines skipped after overruns")                    \
+  X(host_stalls, "encoder clock: the loop itself was not running (not a fault)")         \
+  X(sample_slips, "timer clock: lasting shifts of drive samples against loop periods")   \
+  X(samples_ahead, "timer clock: Σ drive samples beyond the loop periods, per cycle")    \
+  X(samples_behind, "timer clock: Σ loop periods beyond the drive samples, per cycle")   \
+  X(pll_locks, "timer clock, pll: the PLL locked (first lock and re-locks)")             \
+  X(pll_losses, "timer clock, pll: the PLL lost its lock")                               \
+  X(commands, "commands taken from the command queue")                                   \
+  X(refused_commands, "commands that did not apply in the machine's state")              \
+  X(moves_started, "commanded moves begun (move_to)")                                    \
+  X(moves_done, "commanded moves that came to rest on their target")                     \
+  X(profiles_started, "commanded profiles begun (play_profile)")                         \
+  X(profiles_done, "commanded profiles played to their end")                             \
+  X(motion_halts, "motions brought to rest by the halt command (stop_motion)")           \
+  X(shutdown_frames, "zero-force, enable = 0 frames sent at shutdown")                   \
+  X(shutdown_reads, "encoder frames read at shutdown (answered by the shutdown frames)") \
+  X(shutdown_failures, "shutdown frames the transport refused")                          \
+  X(retunes, "live retunes applied at a cycle boundary (reload)")
 
-// The loop's histograms: name (with its unit) and range. 100 ns .. 1 s for times, 1 .. 65536 for
-// sequence gaps (frames, the 16-bit sequence's range); 20 bins per decade (12 % resolution,
-// concurrency/histogram.hpp).
-#define STAGECTL_RT_HISTOGRAMS(X)                                                                 \
-  X(wake_latency_ns, 100.0, 1e9) /* timer: wake − deadline; encoder: start − frame RX time */ \
-  X(compute_ns, 100.0, 1e9)      /* cycle start (wake) → actuator frame handed to the socket */ \
-  X(receive_ns, 100.0, 1e9)      /* cycle start (wake) → sample in hand: the receive part */    \
-  X(control_ns, 100.0, 1e9)      /* sample in hand → the send begins: the computation alone */  \
-  X(send_ns, 100.0, 1e9)         /* the send call → it returned */                              \
-  X(frame_age_ns, 100.0, 1e9)    /* frame RX time → used */                                     \
-  X(sequence_gap, 1.0, 65537.0)  /* consecutive used sequence numbers' difference (1: none) */    \
-  X(encoder_to_actuator_ns, 100.0, 1e9) /* frame RX time → the actuator frame answering it sent */
+// The loop's histograms: name (with its unit), range, and what it measures (the metrics' HELP
+// text). 100 ns .. 1 s for times, 1 .. 65536 for sequence gaps (frames, the 16-bit sequence's
+// range); 20 bins per decade (12 % resolution, concurrency/histogram.hpp).
+#define STAGECTL_RT_HISTOGRAMS(X)                                                              \
+  X(wake_latency_ns, 100.0, 1e9,                                                               \
+    "timer clock: wake-up − deadline; encoder clock: cycle start − frame RX time")             \
+  X(compute_ns, 100.0, 1e9, "cycle start (wake-up) → the actuator frame handed to the socket") \
+  X(receive_ns, 100.0, 1e9,                                                                    \
+    "cycle start (wake-up) → the encoder sample in hand: the receive part")                    \
+  X(control_ns, 100.0, 1e9, "encoder sample in hand → the send begins: the computation alone") \
+  X(send_ns, 100.0, 1e9, "the actuator frame's send call, until it returned")                  \
+  X(frame_age_ns, 100.0, 1e9, "encoder frame RX time → used by a cycle")                       \
+  X(sequence_gap, 1.0, 65537.0,                                                                \
+    "consecutive used encoder sequence numbers' difference (1: none lost)")                    \
+  X(encoder_to_actuator_ns, 100.0, 1e9,                                                        \
+    "encoder frame RX time → the actuator frame answering it sent")
 
 struct RtCounters {
-#define STAGECTL_X(name) std::uint64_t name = 0;
+#define STAGECTL_X(name, doc) std::uint64_t name = 0;
   STAGECTL_RT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   // f(name, value) for every counter, in the order above.
   template <typename F>
   void visit(F&& f) const {
-#define STAGECTL_X(name) f(#name, name);
+#define STAGECTL_X(name, doc) f(#name, name);
+    STAGECTL_RT_COUNTERS(STAGECTL_X)
+#undef STAGECTL_X
+  }
+  // f(name, doc, value) likewise, with what the counter counts.
+  template <typename F>
+  void visit_documented(F&& f) const {
+#define STAGECTL_X(name, doc) f(#name, doc, name);
     STAGECTL_RT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   }
@@ -106,12 +121,51 @@ struct HistogramReport {
   HistogramSummary summary;
 };
 
+// The servo for an operator (status, watch, metrics), written by the loop thread at every
+// closed cycle (as closed_cycles counts them: the servo ran and its force went out enabled),
+// read by any thread: that cycle's values; its e and u summed in blocks of
+// kServoBlockSeconds of closed cycles (session/servo_window.hpp), the block being filled and
+// the last kServoBlockRing completed ones (block i in slot i % kServoBlockRing). A reader merges
+// the blocks since the one it names into its own window (read_servo_window), so any number of
+// watchers ask for windows of their own without touching the loop's side.
+struct ServoValues {
+  std::int64_t cycle = -1;  // k of the last closed cycle (−1: none yet)
+  double setpoint = 0.0;    // r(t_k) [m]
+  double position = 0.0;    // y_k [m]
+  double error = 0.0;       // e_k = r(t_k) − y_k [m]
+  double force = 0.0;       // u_k, the force sent [N]
+};
+// 10 ms blocks: a watch line every 0.25 s (its default) starts within 4 % of its interval of
+// the previous line; 4096 of them hold the last 41 s whatever the rate (229 KB).
+inline constexpr double kServoBlockSeconds = 0.01;
+inline constexpr std::size_t kServoBlockRing = 4096;
+struct ServoPublication {
+  SeqlockCell<ServoValues> last;
+  SeqlockCell<ServoBlock> current;
+  std::unique_ptr<SeqlockCell<ServoBlock>[]> completed =
+      std::make_unique<SeqlockCell<ServoBlock>[]>(kServoBlockRing);
+  std::atomic<std::uint64_t> block_cycles{1};  // closed cycles per block (set by the loop)
+};
+
+// A window read from the publication: blocks [first, next_since] merged (the last one the
+// block being filled), window.index = first. Blocks the ring no longer holds are left out
+// (complete false: the window starts later than asked).
+struct ServoWindowRead {
+  ServoBlock window{};
+  std::uint64_t first = 0;
+  std::uint64_t next_since = 0;  // the block being filled: the next window's `since`
+  bool complete = true;
+};
+// Any thread (not the loop's: it copies up to kServoBlockRing blocks). since > the block being
+// filled reads that block alone.
+ServoWindowRead read_servo_window(const ServoPublication& servo, std::uint64_t since) noexcept;
+
 // Per-cycle statistics, written by the loop thread, read by any thread.
 struct RtStats {
-#define STAGECTL_X(name) std::atomic<std::uint64_t> name{0};
+#define STAGECTL_X(name, doc) std::atomic<std::uint64_t> name{0};
   STAGECTL_RT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
-#define STAGECTL_X(name, lo, hi) LogHistogram name{lo, hi};
+#define STAGECTL_X(name, lo, hi, doc) LogHistogram name{lo, hi};
   STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
 #undef STAGECTL_X
   std::atomic<std::int64_t> last_cycle{-1};    // k of the last servo cycle
@@ -154,9 +208,17 @@ struct RtStats {
   // The answer to the last tagged request the loop took: (tag << 8) | CommandRefusal, stored
   // (release) after the values above, so that a reader that acquires it sees them as of then.
   std::atomic<std::uint64_t> motion_answer{0};
+  ServoPublication servo;
 
   RtCounters counters() const noexcept;             // relaxed snapshot
   std::vector<HistogramReport> histograms() const;  // allocates: not for the loop thread
+  // f(name, doc, histogram) for every histogram, in the order of STAGECTL_RT_HISTOGRAMS.
+  template <typename F>
+  void visit_histograms(F&& f) const {
+#define STAGECTL_X(name, lo, hi, doc) f(#name, doc, name);
+    STAGECTL_RT_HISTOGRAMS(STAGECTL_X)
+#undef STAGECTL_X
+  }
 };
 
 struct RtLoopSettings {
@@ -264,6 +326,8 @@ class RtLoop {
   void rt_follow_drive(const TimerTick& tick, bool fresh) noexcept;
   SafetyCause rt_shell_fault() noexcept;
   void rt_record_retune(const LoopOutput& out, RetuneSet* retuned) noexcept;
+  // A closed cycle's values and its block into RtStats::servo.
+  void rt_publish_servo(const LoopOutput& out) noexcept;
 
   RtLoopSettings settings_;
   SessionLoop& session_;
@@ -317,9 +381,10 @@ class RtLoop {
   TraceTap* trace_ = nullptr;
   std::atomic<RetuneSet*> retune_offer_{nullptr};
   std::atomic<RetuneSet*> retune_retired_{nullptr};
-  double last_force_ = 0.0;       // the force of the last frame sent
-  double last_error_ = 0.0;       // e of the last closed cycle
-  double force_step_peak_ = 0.0;  // decaying peak of |u_k − u_{k−1}|
+  double last_force_ = 0.0;             // the force of the last frame sent
+  double last_error_ = 0.0;             // e of the last closed cycle
+  double force_step_peak_ = 0.0;        // decaying peak of |u_k − u_{k−1}|
+  ServoBlockAccumulator servo_blocks_;  // the operator's blocks (RtStats::servo)
 };
 
 }  // namespace stagectl

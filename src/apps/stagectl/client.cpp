@@ -3,11 +3,14 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <initializer_list>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -112,7 +115,63 @@ std::string fmt_seconds(double ns) {
   return buf;
 }
 
-// The one-line view of a status reply.
+// A following error's scale: nm below 1 µm, µm below 1 mm, else mm; one per line, so that the
+// columns of a window compare at a glance.
+struct LengthUnit {
+  const char* name;
+  double per_meter;
+  const char* format;
+};
+LengthUnit error_unit(double largest_m) {
+  if (!(largest_m < 1e-6)) {
+    return largest_m < 1e-3 ? LengthUnit{"um", 1e6, "%.3f"} : LengthUnit{"mm", 1e3, "%.4f"};
+  }
+  return {"nm", 1e9, "%.1f"};
+}
+
+// A value of a reply that may be null (no closed cycle yet, an infinite peak): "-" then.
+std::string fmt_scaled(const Json& v, double scale, const char* format, const char* unit) {
+  if (!v.is_number()) return "-";
+  char buf[48];
+  std::snprintf(buf, sizeof buf, format, v.get<double>() * scale);
+  return std::string(buf) + unit;
+}
+
+double abs_or_zero(const Json& v) {
+  return v.is_number() ? std::abs(v.get<double>()) : 0.0;
+}
+
+// The servo part of a status reply, scaled for a person: position and set-point in mm; the
+// following error in nm, µm or mm; the force in N; last value, then peak and RMS of the window.
+struct ServoText {
+  std::string setpoint, position, error, error_peak, error_rms, force, force_peak, force_rms;
+  bool window_empty = true;
+};
+ServoText servo_text(const Json& status) {
+  ServoText t;
+  const Json servo = status.value("servo", Json::object());
+  const Json window = servo.value("window", Json::object());
+  t.window_empty = window.value("cycles", 0) == 0;
+  t.setpoint = fmt_scaled(servo.value("setpoint_m", Json()), 1e3, "%.6f", "mm");
+  t.position = fmt_scaled(servo.value("position_m", Json()), 1e3, "%.6f", "mm");
+  const Json peak = window.value("error_peak_m", Json());
+  const LengthUnit u =
+      error_unit(std::max(abs_or_zero(servo.value("error_m", Json())), abs_or_zero(peak)));
+  t.error = fmt_scaled(servo.value("error_m", Json()), u.per_meter, u.format, u.name);
+  const auto windowed = [&](const char* key, double scale, const char* format, const char* unit) {
+    return t.window_empty ? std::string("-")
+                          : fmt_scaled(window.value(key, Json()), scale, format, unit);
+  };
+  t.error_peak = windowed("error_peak_m", u.per_meter, u.format, u.name);
+  t.error_rms = windowed("error_rms_m", u.per_meter, u.format, u.name);
+  t.force = fmt_scaled(servo.value("force_n", Json()), 1.0, "%.3f", "N");
+  t.force_peak = windowed("force_peak_n", 1.0, "%.3f", "N");
+  t.force_rms = windowed("force_rms_n", 1.0, "%.3f", "N");
+  return t;
+}
+
+// The one-line view of a status reply: the servo over the window since the previous line
+// (its peak and RMS), then the loop's health.
 std::string watch_line(const Json& s) {
   auto num = [](const Json& j, const char* a, const char* b) -> Json {
     if (!j.contains(a) || !j.at(a).contains(b)) return Json();
@@ -120,21 +179,92 @@ std::string watch_line(const Json& s) {
   };
   std::string line = "state=" + s.value("state", std::string("?"));
   line += " cycle=" + s.value("cycle", Json(-1)).dump();
+  const ServoText t = servo_text(s);
+  line += " sp=" + t.setpoint + " pos=" + t.position;
+  line += " err=" + t.error + " err_pk=" + t.error_peak + " err_rms=" + t.error_rms;
+  line += " F=" + t.force + " F_pk=" + t.force_peak + " F_rms=" + t.force_rms;
   const Json fault = s.value("fault", Json());
   line += " fault=" + (fault.is_string() ? fault.get<std::string>() : std::string("-"));
   line += " trips=" + num(s, "safety", "trips").dump();
   const Json wake = num(s, "histograms", "wake_latency_ns");
-  if (wake.is_object()) {
-    line += " wake_p99=" + fmt_seconds(wake.value("p99", 0.0)) +
-            " wake_max=" + fmt_seconds(wake.value("max", 0.0));
-  }
-  line += " overruns=" + num(s, "loop", "overruns").dump();
+  if (wake.is_object()) line += " wake_p99=" + fmt_seconds(wake.value("p99", 0.0));
+  line += " over=" + num(s, "loop", "overruns").dump();
   line += " missed=" + num(s, "loop", "missed_cycles").dump();
   if (s.contains("can")) line += " link=" + s.at("can").value("link_state", std::string("?"));
   if (s.contains("clock_sync")) {
     line += " pll=" + s.at("clock_sync").value("state", std::string("?"));
   }
   return line;
+}
+
+// `stagectl status` on a terminal: a dozen lines for a person (--json: the whole reply).
+std::string status_text(const Json& s) {
+  auto at = [](const Json& j, std::initializer_list<const char*> path) -> Json {
+    const Json* p = &j;
+    for (const char* key : path) {
+      if (!p->is_object() || !p->contains(key)) return Json();
+      p = &p->at(key);
+    }
+    return *p;
+  };
+  auto text = [&](const Json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); };
+  char buf[256];
+  std::string out;
+  auto row = [&](const char* label, const std::string& value) {
+    std::snprintf(buf, sizeof buf, "%-10s %s\n", label, value.c_str());
+    out += buf;
+  };
+  row("state", text(at(s, {"state"})) + " (motion " + text(at(s, {"motion", "state"})) +
+                   "), cycle " + text(at(s, {"cycle"})));
+  const Json fault = at(s, {"fault"});
+  row("fault", (fault.is_string() ? fault.get<std::string>() + " at cycle " +
+                                        text(at(s, {"safety", "trip_cycle"})) + " (value " +
+                                        text(at(s, {"safety", "trip_value"})) + " " +
+                                        text(at(s, {"safety", "trip_value_unit"})) + ")"
+                                  : std::string("none")) +
+                   ", " + text(at(s, {"safety", "trips"})) + " trips since the start");
+  const ServoText t = servo_text(s);
+  const std::string window = fmt_scaled(at(s, {"servo", "window", "seconds"}), 1.0, "%.2f", " s");
+  row("set-point", t.setpoint);
+  row("position", t.position + " (measured: " +
+                      fmt_scaled(at(s, {"motion", "measured_position_m"}), 1e3, "%.6f", "mm") +
+                      ")");
+  row("error", t.error + "   last " + window + ": rms " + t.error_rms + ", peak " + t.error_peak);
+  row("force", t.force + "   last " + window + ": rms " + t.force_rms + ", peak " + t.force_peak);
+  std::string theta;
+  const Json applied = at(s, {"theta", "applied"});
+  if (applied.is_object()) {
+    for (const auto& [name, value] : applied.items()) {
+      std::snprintf(buf, sizeof buf, "%s%s=%.6g", theta.empty() ? "" : " ", name.c_str(),
+                    value.is_number() ? value.get<double>() : 0.0);
+      theta += buf;
+    }
+  }
+  row("θ applied", theta);
+  const bool learning = at(s, {"theta", "learning"}) == true;
+  const bool diverged = at(s, {"theta", "learning_diverged"}) == true;
+  row("learning", std::string(diverged   ? "diverged (θ held)"
+                              : learning ? "on"
+                                         : "off") +
+                      ", " + text(at(s, {"theta", "publications"})) + " publications, " +
+                      text(at(s, {"theta", "ring_overflows"})) + " ring overflows");
+  const Json wake = at(s, {"histograms", "wake_latency_ns"});
+  row("loop", "wake p99 " + fmt_seconds(wake.value("p99", 0.0)) + " max " +
+                  fmt_seconds(wake.value("max", 0.0)) + ", overruns " +
+                  text(at(s, {"loop", "overruns"})) + ", missed " +
+                  text(at(s, {"loop", "missed_cycles"})) + ", lost samples " +
+                  text(at(s, {"loop", "lost_samples"})));
+  row("link", text(at(s, {"can", "interface"})) + " " + text(at(s, {"can", "link_state"})) +
+                  ", tx errors " + text(at(s, {"can", "transport", "tx_errors"})) + ", rx errors " +
+                  text(at(s, {"can", "transport", "rx_errors"})));
+  const std::string mode = text(at(s, {"clock_sync", "mode"}));
+  const Json phase = at(s, {"clock_sync", "phase_error_ns"});
+  row("pll", mode == "pll"
+                 ? text(at(s, {"clock_sync", "state"})) + ", phase error " +
+                       fmt_seconds(abs_or_zero(phase)) + ", period " +
+                       fmt_scaled(at(s, {"clock_sync", "period_ppm"}), 1.0, "%+.2f", " ppm")
+                 : "off (" + mode + " clock)");
+  return out;
 }
 
 }  // namespace
@@ -160,6 +290,8 @@ class ClientCommands {
   CLI::App* trace_trigger = nullptr;
   std::string trace_file;
   std::int64_t trace_decimate = 1;
+  CLI::App* status = nullptr;  // one of `simple`, answered by run_status
+  bool status_json = false;
   CLI::App* watch = nullptr;
   double watch_interval = 0.25;
   std::int64_t watch_count = 0;
@@ -208,6 +340,11 @@ std::shared_ptr<ClientCommands> register_client_commands(CLI::App& app) {
                            "freeze-learning", "save", "config", "reload", "metrics"}) {
     c->simple.push_back({c->add(app, name, name), name});
   }
+  for (const auto& s : c->simple) {
+    if (s.cmd == "status") c->status = s.app;
+  }
+  c->status->add_flag("--json", c->status_json,
+                      "The whole reply as JSON (the default when stdout is not a terminal)");
   c->move = c->add(app, "move", "move");
   c->move->add_option("--to", c->move_to, c->arg_doc("move", "to"))
       ->required()
@@ -240,14 +377,33 @@ std::shared_ptr<ClientCommands> register_client_commands(CLI::App& app) {
 
 namespace {
 
+// On a terminal (and without --json) the short form, else the reply as JSON, as scripts read it.
+int run_status(ClientCommands& c) {
+  const Json data = request(socket_of(c.target_of(c.status)), "status", Json::object());
+  if (c.status_json || ::isatty(STDOUT_FILENO) == 0) {
+    print_data(data);
+  } else {
+    std::cout << status_text(data) << std::flush;
+  }
+  return 0;
+}
+
 int run_watch(ClientCommands& c, const std::string& socket) {
   std::signal(SIGINT, on_interrupt);
   std::signal(SIGTERM, on_interrupt);
   const bool tty = ::isatty(STDOUT_FILENO) != 0;
   std::size_t last_width = 0;
+  // Each line's window starts where the previous reply's ended (its servo.window.next_since):
+  // peak and RMS since the previous line, whoever else asks the daemon meanwhile.
+  Json since;
   for (std::int64_t n = 0; c.watch_count == 0 || n < c.watch_count; ++n) {
     if (g_interrupted.load()) break;
-    const std::string line = watch_line(request(socket, "status", Json::object()));
+    const Json args = since.is_number() ? Json{{"since", since}} : Json::object();
+    const Json reply = request(socket, "status", args);
+    if (reply.contains("servo") && reply.at("servo").contains("window")) {
+      since = reply.at("servo").at("window").value("next_since", Json());
+    }
+    const std::string line = watch_line(reply);
     if (tty) {
       // Redraw in place, padding over a longer previous line.
       std::cout << '\r' << line
@@ -270,6 +426,10 @@ int run_watch(ClientCommands& c, const std::string& socket) {
 }
 
 int run_chosen(ClientCommands& c) {
+  if (*c.status) {
+    c.chosen = "status";
+    return run_status(c);
+  }
   for (const auto& s : c.simple) {
     if (*s.app) {
       c.chosen = s.cmd;

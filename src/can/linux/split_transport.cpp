@@ -6,7 +6,7 @@ namespace stagectl {
 
 TransportCounters add_counters(const TransportCounters& a, const TransportCounters& b) noexcept {
   TransportCounters sum;
-#define STAGECTL_X(name) sum.name = a.name + b.name;
+#define STAGECTL_X(name, doc) sum.name = a.name + b.name;
   STAGECTL_TRANSPORT_COUNTERS(STAGECTL_X)
 #undef STAGECTL_X
   return sum;
