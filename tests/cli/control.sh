@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # stagectl's client commands against a running stagectld (the demo's set-up on the in-process
 # bus, disabled until `enable`, its socket in a temp dir): status, enable (the loop reports
-# enabled), watch --count 3, metrics (Prometheus text), --config finding control.socket, a
+# enabled), watch --count 3 and its servo columns, status as JSON and on a terminal, metrics
+# (Prometheus text), --config finding control.socket, a
 # daemon error (exit 1), bad arguments (exit 2), a missing socket (exit 3); then SIGTERM ends
 # the daemon with status 0 and the socket removed.
 # Usage: control.sh STAGECTL STAGECTLD SOURCE_DIR
@@ -56,6 +57,38 @@ done
 lines=$("$stagectl" watch --socket "$sock" --count 3 --interval 0.05)
 [ "$(printf '%s\n' "$lines" | grep -c '^state=enabled cycle=')" -eq 3 ] ||
   fail "watch --count 3 printed: $lines"
+# The servo columns: set-point and position in mm, the following error's last value, peak and
+# RMS scaled to nm or µm, the force's in N (a holding stage: its error within a micrometre).
+unit='-?[0-9]+\.[0-9]+(nm|um)'
+servo="sp=-?[0-9.]+mm pos=-?[0-9.]+mm err=$unit err_pk=$unit err_rms=$unit F=-?[0-9.]+N F_pk=[0-9.]+N F_rms=[0-9.]+N"
+[ "$(printf '%s\n' "$lines" | grep -cE " $servo ")" -eq 3 ] || fail "watch: no servo columns: $lines"
+
+# status: JSON when stdout is not a terminal (scripts), with the servo values; on a terminal a
+# dozen lines for a person, and --json the whole reply there too.
+"$stagectl" status --socket "$sock" >"$work/status.json" || fail "status failed"
+python3 - "$work/status.json" <<'PY' || fail "status JSON without the servo values"
+import json, sys
+s = json.load(open(sys.argv[1]))["servo"]
+for key in ("setpoint_m", "position_m", "error_m", "force_n"):
+    assert isinstance(s[key], float), key
+w = s["window"]
+assert w["cycles"] > 0 and w["error_rms_m"] <= w["error_peak_m"], w
+assert abs(s["error_m"] - (s["setpoint_m"] - s["position_m"])) < 1e-12, s
+PY
+if command -v script >/dev/null; then
+  script -qec "$stagectl status --socket $sock" /dev/null | tr -d '\r' >"$work/status.txt" ||
+    fail "status on a terminal failed"
+  for row in state fault set-point position error force 'θ applied' learning loop link pll; do
+    grep -q "^$row  *[^ ]" "$work/status.txt" ||
+      fail "status on a terminal: no '$row' row: $(cat "$work/status.txt")"
+  done
+  [ "$(wc -l <"$work/status.txt")" -le 12 ] ||
+    fail "status on a terminal: $(wc -l <"$work/status.txt") lines"
+  grep -qE "^error +$unit +last 1\.0[01] s: rms $unit, peak $unit$" "$work/status.txt" ||
+    fail "status on a terminal: error row: $(grep '^error' "$work/status.txt")"
+  script -qec "$stagectl status --json --socket $sock" /dev/null | tr -d '\r' |
+    python3 -c 'import json,sys; json.load(sys.stdin)["servo"]' || fail "status --json on a terminal"
+fi
 
 "$stagectl" metrics --socket "$sock" >"$work/metrics.txt" || fail "metrics failed"
 grep -q '^# TYPE stagectl_loop_closed_cycles_total counter$' "$work/metrics.txt" ||

@@ -210,9 +210,11 @@ std::string status_text(const Json& s) {
   auto text = [&](const Json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); };
   char buf[256];
   std::string out;
-  auto row = [&](const char* label, const std::string& value) {
-    std::snprintf(buf, sizeof buf, "%-10s %s\n", label, value.c_str());
-    out += buf;
+  // Labels padded to 10 columns by characters, not bytes (θ is two bytes of UTF-8).
+  auto row = [&](std::string_view label, const std::string& value) {
+    std::size_t width = 0;
+    for (const char ch : label) width += (static_cast<unsigned char>(ch) & 0xC0U) != 0x80U;
+    out += std::string(label) + std::string(width < 10 ? 11 - width : 1, ' ') + value + '\n';
   };
   row("state", text(at(s, {"state"})) + " (motion " + text(at(s, {"motion", "state"})) +
                    "), cycle " + text(at(s, {"cycle"})));
