@@ -356,7 +356,7 @@ std::string Daemon::metrics_text() const {
   d.loop->classifier().counters().visit([&](const char* name, std::uint64_t v) {
     w.counter(std::string("encoder_frames_") + name,
               std::string("encoder frames the loop classified as ") + name +
-                  " (docs/protocol.md, \"Encoder frames\")",
+                  " (docs/protocol.md, \"Decoding and the receive path\")",
               static_cast<double>(v));
   });
   w.counter("learning_samples_consumed", "loop samples the learning thread has consumed",

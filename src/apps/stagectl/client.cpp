@@ -393,8 +393,6 @@ int run_status(ClientCommands& c) {
 int run_watch(ClientCommands& c, const std::string& socket) {
   std::signal(SIGINT, on_interrupt);
   std::signal(SIGTERM, on_interrupt);
-  const bool tty = ::isatty(STDOUT_FILENO) != 0;
-  std::size_t last_width = 0;
   // Each line's window starts where the previous reply's ended (its servo.window.next_since):
   // peak and RMS since the previous line, whoever else asks the daemon meanwhile.
   Json since;
@@ -406,15 +404,10 @@ int run_watch(ClientCommands& c, const std::string& socket) {
       since = reply.at("servo").at("window").value("next_since", Json());
     }
     const std::string line = watch_line(reply);
-    if (tty) {
-      // Redraw in place, padding over a longer previous line.
-      std::cout << '\r' << line
-                << std::string(line.size() < last_width ? last_width - line.size() : 0, ' ')
-                << std::flush;
-      last_width = line.size();
-    } else {
-      std::cout << line << std::endl;
-    }
+    // One line per refresh, on a terminal too: each line's peak and RMS are since the one
+    // above it, which stays in view (and a line wider than the terminal could not be redrawn
+    // in place).
+    std::cout << line << std::endl;
     if (c.watch_count != 0 && n + 1 >= c.watch_count) break;
     const auto until = std::chrono::steady_clock::now() +
                        std::chrono::duration_cast<std::chrono::steady_clock::duration>(
@@ -423,7 +416,6 @@ int run_watch(ClientCommands& c, const std::string& socket) {
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
   }
-  if (tty) std::cout << std::endl;
   return 0;
 }
 
