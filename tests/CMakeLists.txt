@@ -71,6 +71,14 @@ if(TARGET stagectl AND TARGET stagectld AND TARGET stagectl-emu)
   add_test(NAME cli_plot COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/plot.sh $<TARGET_FILE:stagectl>
                                  ${CMAKE_SOURCE_DIR})
   set_tests_properties(cli_plot PROPERTIES LABELS cli TIMEOUT 180)
+  # The report a finite run prints on a terminal, the JSON otherwise; sim's exit 3 on a fault.
+  add_test(NAME cli_report COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/report.sh
+                                   $<TARGET_FILE:stagectl> $<TARGET_FILE:stagectld>
+                                   ${CMAKE_SOURCE_DIR})
+  # tools/demo with these programs: its folder, the summary, the trace, the figures, the report.
+  add_test(NAME cli_demo COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/demo.sh
+                                 $<TARGET_FILE_DIR:stagectld> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(cli_report cli_demo PROPERTIES LABELS cli TIMEOUT 180)
 endif()
 # tools/cycle-floor.c, tools/bench-loop's compute-time baseline: builds, calibrates, refuses.
 add_test(NAME cli_cycle_floor COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/cli/cycle_floor.sh
@@ -89,6 +97,16 @@ add_test(NAME layers_check_refuses_violations
 set_tests_properties(layers_include_edges layers_check_refuses_violations PROPERTIES LABELS layers)
 set_tests_properties(layers_check_refuses_violations PROPERTIES PASS_REGULAR_EXPRESSION
                      "layers: 2 files checked, 2 problems")
+
+# The repository's .clang-format holds for every C and C++ file (tests/format/check_format.sh);
+# and the plain CMake build types compile with warnings as errors (tests/build/build_types.sh:
+# a configure per type and the sources GCC 12 warned about at -O3; a minute of CPU).
+add_test(NAME format_clang_format
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/format/check_format.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(format_clang_format PROPERTIES LABELS format TIMEOUT 120)
+add_test(NAME build_plain_cmake_types
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/build/build_types.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(build_plain_cmake_types PROPERTIES LABELS build TIMEOUT 600)
 
 # docs/results.md against a fresh tools/results run into the build tree (the committed table
 # must be what the code produces; tests/cli/results_match_docs.py states the tolerance).
