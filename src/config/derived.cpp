@@ -18,6 +18,14 @@ SafetyLimits safety_limits_from_config(const ControllerConfig& config) {
   return limits;
 }
 
+FrameScaling frame_scaling(const ControllerConfig& config) {
+  FrameScaling s;
+  s.counts_per_meter = config.encoder.counts_per_meter;
+  s.newton_per_count = config.actuator.newton_per_count;
+  s.offset_m = config.encoder.offset_m;
+  return s;
+}
+
 const std::string& rx_interface(const CanParams& can) {
   return can.rx_interface.empty() ? can.interface : can.rx_interface;
 }

@@ -42,8 +42,7 @@ EmulatorCore::EmulatorCore(const PlantParams& plant, const EmulatorSettings& set
       classifier_(settings.node_id),
       node_id_(checked_node_id(settings.node_id)),
       jitter_rng_(settings.jitter_seed) {
-  check_counts_per_meter(settings.scaling.counts_per_meter);
-  check_newton_per_count(settings.scaling.newton_per_count);
+  check_frame_scaling(settings.scaling);
   if (!(settings.sample_time > 0.0)) {
     throw std::invalid_argument("emulator: sample time must be > 0");
   }

@@ -124,7 +124,7 @@ void add_warnings(Warner& w, const ControllerConfig& config,
   }
   // One encoder count is the position resolution; a following-error limit within a few counts
   // trips on quantisation alone.
-  const double count = 1.0 / config.encoder.counts_per_meter;
+  const double count = 1.0 / std::fabs(config.encoder.counts_per_meter);
   if (config.safety.following_error_limit < 10.0 * count) {
     warn(w, "safety.following_error_limit",
          "is " + num(config.safety.following_error_limit) + " m, within 10 encoder counts (" +

@@ -4,11 +4,15 @@
 #include "config_checks.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 #include "stagectl/config/derived.hpp"
+#include "stagectl/control/control_schema.hpp"
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/learning/regressor.hpp"
 #include "stagectl/plant/chain_plant.hpp"
@@ -48,9 +52,12 @@ Range below_nyquist(double rate_hz) {
 }  // namespace
 
 void check_pid_form(PidParams& pid, const std::string& path, const ReadContext& ctx) {
-  const auto given = [&](const char* key) { return ctx.has(path + "." + key); };
-  const bool gains = given("ki") || given("kd");
-  const bool freqs = given("wd_hz") || given("wi_hz");
+  const auto given = [&](std::string_view key) { return ctx.has(path + "." + std::string(key)); };
+  const auto any_given = [&](const std::array<std::string_view, 2>& keys) {
+    return std::any_of(keys.begin(), keys.end(), given);
+  };
+  const bool gains = any_given(kPidGainsKeys);
+  const bool freqs = any_given(kPidFrequencyKeys);
   const std::string forms =
       "use exactly one of: {kp, ki, kd} (van Keulen et al., eq. (11)) or {kp, wd_hz, wi_hz} "
       "(van Keulen, Kleefstra, Beerens, eq. (2))";
@@ -63,11 +70,10 @@ void check_pid_form(PidParams& pid, const std::string& path, const ReadContext& 
                         join(present) + "); " + forms);
   }
   if (!gains && !freqs) ctx.blame(path, "names no form; " + forms);
-  const char* needed[2] = {gains ? "ki" : "wd_hz", gains ? "kd" : "wi_hz"};
-  for (const char* k : needed) {
-    if (!given(k)) ctx.blame_missing(path, k);
-  }
   pid.form = gains ? PidParams::Form::kGains : PidParams::Form::kFrequencies;
+  for (const std::string_view k : pid_form_keys(pid.form)) {
+    if (!given(k)) ctx.blame_missing(path, std::string(k));
+  }
   // ωd divides in the frequency form: it must be > 0 there.
   if (!gains && !(pid.wd_hz > 0.0)) {
     ctx.blame(path + ".wd_hz", schema::out_of_range(schema::positive(), pid.wd_hz));
@@ -193,11 +199,13 @@ void check_filters_below_nyquist(const ControllerConfig& config, const ReadConte
 }
 
 void check_force_fits_actuator_field(const ControllerConfig& config, const ReadContext& ctx) {
-  // The actuator frame carries the force as signed 32-bit counts (docs/protocol.md).
-  const double counts = config.feedback.force_limit / config.actuator.newton_per_count;
+  // The actuator frame carries the force as signed 32-bit counts (docs/protocol.md); with
+  // |counts| <= 2³¹ − 1 the force limit fits either sign of the scale.
+  const double scale = std::fabs(config.actuator.newton_per_count);
+  const double counts = config.feedback.force_limit / scale;
   if (counts > 2147483647.0) {
     ctx.blame("actuator.newton_per_count",
-              "must be >= feedback.force_limit / 2147483647 = " +
+              "must be nonzero with |newton_per_count| >= feedback.force_limit / 2147483647 = " +
                   num(config.feedback.force_limit / 2147483647.0) +
                   " N so that the force limit fits the 32-bit force field (got " +
                   num(config.actuator.newton_per_count) + ")");
@@ -205,17 +213,25 @@ void check_force_fits_actuator_field(const ControllerConfig& config, const ReadC
 }
 
 void check_travel_fits_position_field(const ControllerConfig& config, const ReadContext& ctx) {
-  // The encoder frame carries the position as signed 40-bit counts (docs/protocol.md): the
-  // whole travel must be representable, or the position saturates inside limits.position.
-  const double travel =
+  // The encoder frame carries (position − offset_m) · counts_per_meter as signed 40-bit counts
+  // (docs/protocol.md): the whole travel must be representable, or the position saturates
+  // inside limits.position. A negative scale swaps the ends; |·| covers both.
+  const double offset = config.encoder.offset_m;
+  const double reach = std::max(std::fabs(config.limits.position_min - offset),
+                                std::fabs(config.limits.position_max - offset));
+  const double most = static_cast<double>(kPositionMax) / reach;
+  const double scale = std::fabs(config.encoder.counts_per_meter);
+  if (scale <= most) return;
+  // The offset is to blame when the travel would fit without it.
+  const double unshifted =
+      static_cast<double>(kPositionMax) /
       std::max(std::fabs(config.limits.position_min), std::fabs(config.limits.position_max));
-  const double most = static_cast<double>(kPositionMax) / travel;
-  if (config.encoder.counts_per_meter > most) {
-    ctx.blame("encoder.counts_per_meter",
-              "must be <= (2^39 - 1) / max(|limits.position|) = " + approx(most) +
-                  " so that the travel fits the 40-bit position field (got " +
-                  num(config.encoder.counts_per_meter) + ")");
-  }
+  const bool offset_to_blame = ctx.has("encoder.offset_m") && scale <= unshifted;
+  ctx.blame(offset_to_blame ? "encoder.offset_m" : "encoder.counts_per_meter",
+            "|counts_per_meter| must be <= (2^39 - 1) / max(|limits.position - encoder.offset_m|) "
+            "= " +
+                approx(most) + " so that the travel fits the 40-bit position field (got " +
+                num(config.encoder.counts_per_meter) + " with offset_m " + num(offset) + ")");
 }
 
 // The warning starts a controlled stop before the limit's category 0 trip: a warning at or
@@ -392,11 +408,16 @@ void check_learning_model_stable(const ControllerConfig& config, const ReadConte
 }
 
 void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
-  // Files named by run: are relative to the configuration file's folder.
+  // Files named by run: are relative to the configuration file's folder, and kept absolute so
+  // that the running configuration (`stagectl config`) loads from anywhere.
   const auto resolve = [&](std::string& file) {
-    if (file.empty() || file.front() == '/') return;
-    const auto slash = config.source.find_last_of('/');
-    if (slash != std::string::npos) file = config.source.substr(0, slash + 1) + file;
+    if (file.empty()) return;
+    namespace fs = std::filesystem;
+    fs::path path(file);
+    if (path.is_relative()) path = fs::path(config.source).parent_path() / path;
+    std::error_code error;  // no working directory: the path stays as it is
+    const fs::path absolute = fs::absolute(path, error);
+    file = (error ? path : absolute).lexically_normal().string();
   };
   resolve(config.run_plant);
   resolve(config.run_profile);

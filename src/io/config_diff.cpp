@@ -1,8 +1,6 @@
-// Reload diff and the running configuration's YAML, from the schema (config_diff.hpp).
+// Reload diff from the schema (config_diff.hpp).
 
 #include "stagectl/io/config_diff.hpp"
-
-#include <yaml-cpp/yaml.h>
 
 #include <algorithm>
 #include <map>
@@ -110,63 +108,6 @@ std::string without_indices(const std::string& path) {
   return out;
 }
 
-bool is_changed(const std::vector<std::string>& changed, const std::string& path) {
-  return std::find(changed.begin(), changed.end(), path) != changed.end();
-}
-
-void emit_value(YAML::Emitter& out, const nlohmann::json& v, const std::string& path,
-                const std::vector<std::string>& changed);
-
-void emit_scalar(YAML::Emitter& out, const nlohmann::json& v) {
-  if (v.is_boolean()) {
-    out << (v.get<bool>() ? "true" : "false");
-  } else if (v.is_number_integer()) {
-    out << std::to_string(v.get<std::int64_t>());
-  } else if (v.is_number_unsigned()) {
-    out << std::to_string(v.get<std::uint64_t>());
-  } else if (v.is_number()) {
-    out << schema::num(v.get<double>());  // the shortest text that reads back
-  } else if (v.is_string()) {
-    out << YAML::DoubleQuoted << v.get<std::string>();
-  } else {
-    out << YAML::Null;
-  }
-}
-
-bool all_scalars(const nlohmann::json& v) {
-  return std::all_of(v.begin(), v.end(), [](const nlohmann::json& e) {
-    return !e.is_object() && !(e.is_array() && !all_scalars(e));
-  });
-}
-
-void emit_value(YAML::Emitter& out, const nlohmann::json& v, const std::string& path,
-                const std::vector<std::string>& changed) {
-  if (v.is_object()) {
-    out << YAML::BeginMap;
-    for (auto it = v.begin(); it != v.end(); ++it) {
-      if (it->is_null()) continue;  // unset optional values: as in a file that leaves them out
-      const std::string sub = path.empty() ? it.key() : path + "." + it.key();
-      out << YAML::Key << it.key() << YAML::Value;
-      emit_value(out, *it, sub, changed);
-      if (is_changed(changed, sub) && !it->is_object()) {
-        out << YAML::Comment("changed by the last reload");
-      }
-    }
-    out << YAML::EndMap;
-  } else if (v.is_array()) {
-    // Lists of numbers in flow style, as the files write them; lists of sections as blocks.
-    const bool flow = all_scalars(v);
-    if (flow) out << YAML::Flow;
-    out << YAML::BeginSeq;
-    for (std::size_t i = 0; i < v.size(); ++i) {
-      emit_value(out, v[i], path + "[" + std::to_string(i) + "]", changed);
-    }
-    out << YAML::EndSeq;
-  } else {
-    emit_scalar(out, v);
-  }
-}
-
 }  // namespace
 
 Apply key_apply(const std::string& path) {
@@ -203,14 +144,6 @@ ControllerConfig with_live_keys(const ControllerConfig& running, const Controlle
   out.feedback = loaded.feedback;
   out.feedback_location = loaded.feedback_location;
   return out;
-}
-
-std::string config_to_yaml(const ControllerConfig& config,
-                           const std::vector<std::string>& changed) {
-  YAML::Emitter out;
-  out.SetIndent(2);
-  emit_value(out, config_to_json(config), "", changed);
-  return std::string(out.c_str()) + "\n";
 }
 
 }  // namespace stagectl

@@ -65,8 +65,8 @@ FrameKind kind_of(DecodeStatus status) noexcept {
 }
 
 void check_scale(double value, const char* name) {
-  if (!std::isfinite(value) || !(value > 0.0)) {
-    throw std::invalid_argument(std::string(name) + " must be finite and > 0, got " +
+  if (!std::isfinite(value) || value == 0.0) {
+    throw std::invalid_argument(std::string(name) + " must be finite and nonzero, got " +
                                 std::to_string(value));
   }
 }
@@ -181,6 +181,12 @@ void check_counts_per_meter(double counts_per_meter) {
 
 void check_newton_per_count(double newton_per_count) {
   check_scale(newton_per_count, "actuator.newton_per_count");
+}
+
+void check_position_offset(double offset_m) {
+  if (!std::isfinite(offset_m)) {
+    throw std::invalid_argument("encoder.offset_m must be finite, got " + std::to_string(offset_m));
+  }
 }
 
 SequenceResult SequenceTracker::rt_observe(std::uint16_t sequence) noexcept {

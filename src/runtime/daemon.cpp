@@ -165,7 +165,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     EmulatorSettings es;
     es.node_id = config.can.node_id;
     es.fd = config.can.fd;
-    es.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+    es.scaling = frame_scaling(config);
     es.sample_time = ts;
     // Lockstep when the drive is the time master; otherwise a drive on its own clock.
     es.lockstep = config.loop.clock == LoopParams::Clock::kEncoder;

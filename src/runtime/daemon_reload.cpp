@@ -8,6 +8,7 @@
 #include <thread>
 
 #include "stagectl/io/config_diff.hpp"
+#include "stagectl/io/config_dump.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/schema/field.hpp"
 
@@ -30,6 +31,10 @@ nlohmann::ordered_json string_list(const std::vector<std::string>& items) {
 
 DaemonReload::DaemonReload(Daemon& daemon, Daemon::Impl& impl)
     : daemon_(daemon), d_(impl), running_(impl.options.config), file_(impl.options.config) {
+  // What runs: the command line's overrides in place of the file's (`stagectl config` writes a
+  // file that starts this daemon again). Neither is a live key, so a reload keeps them.
+  if (impl.options.control_socket) running_.control.socket = *impl.options.control_socket;
+  if (impl.options.state_dir) running_.state_dir = *impl.options.state_dir;
   // The file as it is now, as the reference of the next reload, so that what the command line
   // (or a test) overrode in the running configuration does not count as a change. A file that
   // is gone or invalid by now: the running configuration is the reference.
@@ -186,7 +191,17 @@ ControlOutcome DaemonReload::running_config() const {
   outcome.data["refused"] = string_list(refused_);
   outcome.data["last_error"] =
       last_error_.empty() ? nlohmann::ordered_json() : nlohmann::ordered_json(last_error_);
-  outcome.data["yaml"] = config_to_yaml(running_, changed_);
+  // The text is a controller file (`stagectl config > run.yaml` loads back); what the reply's
+  // other fields say is repeated in its comments.
+  std::vector<std::string> header = {
+      "the running configuration of stagectld: " +
+      (running_.source.empty() ? std::string("(no file)") : running_.source) + ", generation " +
+      std::to_string(generation_)};
+  if (!changed_.empty()) header.push_back("changed by the last reload: " + schema::join(changed_));
+  if (!refused_.empty()) {
+    header.push_back("refused by the last reload (need a restart): " + schema::join(refused_));
+  }
+  outcome.data["yaml"] = config_to_yaml(running_, changed_, header);
   return outcome;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "stagectl/config/derived.hpp"
 #include "stagectl/runtime/trace_tap.hpp"
 
 namespace stagectl {
@@ -33,7 +34,7 @@ RtLoopSettings rt_loop_settings(const ControllerConfig& config) {
                            static_cast<std::int64_t>(std::llround(config.loop.rx_phase_us * 1e3)));
   s.node_id = config.can.node_id;
   s.fd = config.can.fd;
-  s.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+  s.scaling = frame_scaling(config);
   s.max_frame_age_ns = static_cast<std::int64_t>(
       std::llround(config.safety.max_frame_age_periods * static_cast<double>(s.period_ns)));
   s.max_consecutive_overruns = config.safety.max_consecutive_overruns;

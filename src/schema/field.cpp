@@ -54,7 +54,7 @@ std::string Range::describe() const {
   const bool has_lo = std::isfinite(lo);
   const bool has_hi = std::isfinite(hi);
   std::string text = "a finite number";
-  if (nonzero) text = "a finite, non-zero number";
+  if (nonzero) text = "a finite nonzero number";
   if (has_lo && has_hi) {
     text += std::string(" in ") + (lo_open ? "(" : "[") + num(lo) + ", " + num(hi) +
             (hi_open ? ")" : "]");

@@ -36,7 +36,7 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
   m.disable_confirm_cycles = config.safety.disable_confirm_cycles;
   // Never below half an encoder count: closer than that the encoder cannot tell.
   m.start_tolerance =
-      std::max(config.start.position_tolerance, 0.5 / config.encoder.counts_per_meter);
+      std::max(config.start.position_tolerance, 0.5 / std::fabs(config.encoder.counts_per_meter));
   m.start_position = schedule.start_position();
   m.travel_min = config.limits.position_min;
   m.travel_max = config.limits.position_max;

@@ -72,7 +72,7 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_mode
       options.duration > 0.0 ? options.duration : schedule.duration() + options.tail;
   const auto samples = static_cast<std::int64_t>(std::ceil(duration / ts));
   const auto history_every = static_cast<std::int64_t>(std::max(1.0, std::round(0.01 / ts)));
-  const FrameScaling scaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+  const FrameScaling scaling = frame_scaling(config);
 
   // The drive as the emulator models it, ideally: it applies the force of the frame answering
   // sample k over [t_k, t_(k+1)) and reports its enabled state in the next sample's status.

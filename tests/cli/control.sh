@@ -64,6 +64,12 @@ bad=$(grep -Ev '^(# (HELP|TYPE) .*|[a-zA-Z_:][a-zA-Z0-9_:]*(\{.*\})? [-+0-9.eEIn
   "$work/metrics.txt" || true)
 [ -z "$bad" ] || fail "metrics: not Prometheus text: $bad"
 
+# config: a controller file of what runs (the --socket in use), which check-config accepts.
+"$stagectl" config --socket "$sock" >"$work/run.yaml" || fail "config failed"
+grep -q "^  socket: \"$sock\"$" "$work/run.yaml" || fail "config: not the socket in use"
+(cd / && "$stagectl" check-config "$work/run.yaml" >/dev/null 2>&1) ||
+  [ $? -eq 1 ] || fail "check-config refuses the output of config"
+
 # The daemon's error: exit 1 and its message.
 set +e
 err=$("$stagectl" clear-fault --socket "$sock" 2>&1 >/dev/null); status=$?

@@ -15,6 +15,7 @@
 #include "stagectl/can/frame.hpp"
 #include "stagectl/protocol/codec.hpp"
 #include "stagectl/protocol/messages.hpp"
+#include "stagectl/protocol/scaling.hpp"
 
 namespace stagectl {
 namespace {
@@ -341,10 +342,102 @@ TEST(Conversion, NewtonsToCounts) {
 
 TEST(Conversion, ScaleValidation) {
   EXPECT_NO_THROW(check_counts_per_meter(1e10));
+  EXPECT_NO_THROW(check_counts_per_meter(-1e10));  // an encoder counting the other way
   EXPECT_THROW(check_counts_per_meter(0.0), std::invalid_argument);
-  EXPECT_THROW(check_counts_per_meter(-1.0), std::invalid_argument);
+  EXPECT_THROW(check_counts_per_meter(-0.0), std::invalid_argument);
+  EXPECT_NO_THROW(check_newton_per_count(-1e-6));
+  EXPECT_THROW(check_newton_per_count(0.0), std::invalid_argument);
   EXPECT_THROW(check_newton_per_count(std::nan("")), std::invalid_argument);
   EXPECT_THROW(check_newton_per_count(INFINITY), std::invalid_argument);
+  EXPECT_NO_THROW(check_position_offset(-0.25));
+  EXPECT_THROW(check_position_offset(INFINITY), std::invalid_argument);
+  FrameScaling zero;
+  zero.newton_per_count = 0.0;
+  try {
+    check_frame_scaling(zero);
+    ADD_FAILURE() << "a zero scale was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("actuator.newton_per_count must be finite and nonzero"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+// A reversed encoder (counts_per_meter < 0) with an offset: position = counts / cpm + offset.
+// The bytes are written out by hand from that formula, each case worked in its comment.
+TEST(ReversedScaling, EncoderFrameBytes) {
+  FrameScaling s;
+  s.counts_per_meter = -1.0e10;
+  s.offset_m = 0.25;
+  // 0.25 m is count 0: the offset's position.
+  EXPECT_EQ(position_to_counts(0.25, s), 0);
+  // 0.25 + 1e-10 m: one count toward +x is −1 count: ff ff ff ff ff.
+  EXPECT_EQ(payload(encode_encoder({position_to_counts(0.25 + 1.0e-10, s), 0, 0}, 1, true)),
+            (Bytes{0xff, 0xff, 0xff, 0xff, 0xff, 0x00, 0x00, 0x00}));
+  // 0 m is (0 − 0.25)·(−1e10) = +2.5e9 = 0x009502f900 counts: 00 f9 02 95 00, seq 0x1234,
+  // drive enabled.
+  EXPECT_EQ(payload(encode_encoder({position_to_counts(0.0, s), 0x1234, 0x04}, 1, true)),
+            (Bytes{0x00, 0xf9, 0x02, 0x95, 0x00, 0x34, 0x12, 0x04}));
+  // 0.5 m is −2.5e9 counts = 2^40 − 2.5e9 = 0xff6afd0700: 00 07 fd 6a ff.
+  EXPECT_EQ(payload(encode_encoder({position_to_counts(0.5, s), 0, 0}, 1, true)),
+            (Bytes{0x00, 0x07, 0xfd, 0x6a, 0xff, 0x00, 0x00, 0x00}));
+  // And back: the decoded counts give the positions (the two ends exactly: 2.5e9 / −1e10 is
+  // −0.25 exactly).
+  EncoderMessage m;
+  ASSERT_EQ(decode_encoder(encode_encoder({position_to_counts(0.0, s), 0, 0}, 1, true), 1, m),
+            DecodeStatus::kOk);
+  EXPECT_EQ(m.position_counts, 2500000000);
+  EXPECT_EQ(counts_to_position(m.position_counts, s), 0.0);
+  EXPECT_EQ(counts_to_position(-2500000000, s), 0.5);
+  // The field's range in metres swaps its ends with the sign: count 2^39 − 1 is the lowest
+  // position, −2^39 the highest.
+  EXPECT_LT(counts_to_position(kPositionMax, s), counts_to_position(kPositionMin, s));
+  EXPECT_EQ(position_to_counts(-1.0e3, s), kPositionMax);  // saturates at the far end
+  EXPECT_EQ(position_to_counts(1.0e3, s), kPositionMin);
+}
+
+TEST(ReversedScaling, ActuatorFrameBytes) {
+  FrameScaling s;
+  s.newton_per_count = -1.0e-6;
+  // +1 N is −1e6 counts = 0xfff0bdc0: c0 bd f0 ff.
+  const CanFrame f = encode_actuator({force_to_counts(1.0, s), 0xbeef, true}, 1, true);
+  EXPECT_EQ(payload(f), (Bytes{0xc0, 0xbd, 0xf0, 0xff, 0xef, 0xbe, 0x01, 0x00}));
+  // −2.5e-6 N is +2.5 counts, rounded away from zero to 3.
+  EXPECT_EQ(force_to_counts(-2.5e-6, s), 3);
+  ActuatorMessage m;
+  ASSERT_EQ(decode_actuator(f, 1, m), DecodeStatus::kOk);
+  EXPECT_DOUBLE_EQ(counts_to_force(m.force_counts, s), 1.0);
+  // Saturation: +3000 N goes to the negative end of the field.
+  EXPECT_EQ(force_to_counts(3000.0, s), std::numeric_limits<std::int32_t>::min());
+  EXPECT_EQ(force_to_counts(-3000.0, s), std::numeric_limits<std::int32_t>::max());
+}
+
+// A reversed sign changes the counts and nothing else: the quantised values are the default
+// scaling's bit for bit (round() is symmetric, x / −s = −(x / s) exactly).
+TEST(ReversedScaling, QuantisesBitForBitLikeTheDefault) {
+  const FrameScaling plain;
+  FrameScaling reversed;
+  reversed.counts_per_meter = -plain.counts_per_meter;
+  reversed.newton_per_count = -plain.newton_per_count;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> position(-0.5, 0.5);
+  std::uniform_real_distribution<double> force(-2000.0, 2000.0);
+  for (int i = 0; i < 10000; ++i) {
+    const double x = position(rng);
+    const double f = force(rng);
+    EXPECT_EQ(position_to_counts(x, reversed), -position_to_counts(x, plain));
+    EXPECT_EQ(quantize_position(x, reversed), quantize_position(x, plain));
+    EXPECT_EQ(force_to_counts(f, reversed), -force_to_counts(f, plain));
+    EXPECT_EQ(quantize_force(f, reversed), quantize_force(f, plain));
+  }
+  // An offset moves the grid with it: within half a count of the position, and on the same
+  // grid shifted by offset_m.
+  FrameScaling shifted = reversed;
+  shifted.offset_m = 0.0123;
+  for (int i = 0; i < 1000; ++i) {
+    const double x = position(rng);
+    EXPECT_LE(std::fabs(quantize_position(x, shifted) - x), 0.5e-10 + 4e-16);
+  }
 }
 
 // ---- Error frames (synthesised: vcan cannot carry them) ---------------------------------

@@ -989,7 +989,7 @@ TEST(ConfigBad, ZeroInstrumentIsRefused) {
   // estimate undefined.
   const std::string t = replace(kController, "snap: -4.217e-7}", "snap: 0}");
   expect_error(controller_error(t), at("c.yaml", t, "0}"), "learning.instruments.snap",
-               "must be a finite, non-zero number");
+               "must be a finite nonzero number");
 }
 
 TEST(ConfigBad, AnErrorLosesNothing) {

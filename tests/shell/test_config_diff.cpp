@@ -13,6 +13,7 @@
 #include <string>
 
 #include "stagectl/io/config_diff.hpp"
+#include "stagectl/io/config_dump.hpp"
 #include "stagectl/io/config_loader.hpp"
 #include "support/text_match.hpp"
 

@@ -436,7 +436,8 @@ TEST(ConfigSchema, CrossFieldRulesBlameTheirKey) {
   const std::string fine = with(base, "encoder.counts_per_meter", "1.0e12");
   EXPECT_EQ(error_of(fine), "accepted");
   const std::string e = error_of(with(base, "encoder.counts_per_meter", "1.2e12"));
-  EXPECT_NE(e.find(": encoder.counts_per_meter: must be <= (2^39 - 1) / max(|limits.position|)"),
+  EXPECT_NE(e.find(": encoder.counts_per_meter: |counts_per_meter| must be <= (2^39 - 1) / "
+                   "max(|limits.position - encoder.offset_m|)"),
             std::string::npos)
       << e;
   // A regressor model the feedback cannot stabilise is refused at learning.model (it would

@@ -74,7 +74,7 @@ struct Rig {
     EmulatorSettings es;
     es.node_id = config.can.node_id;
     es.fd = config.can.fd;
-    es.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+    es.scaling = frame_scaling(config);
     es.sample_time = ts;
     es.lockstep = true;
     drive = std::make_unique<EmulatorCore>(plant, es);
@@ -249,7 +249,7 @@ TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
   EmulatorSettings es;
   es.node_id = config.can.node_id;
   es.fd = config.can.fd;
-  es.scaling = FrameScaling{config.encoder.counts_per_meter, config.actuator.newton_per_count};
+  es.scaling = frame_scaling(config);
   es.sample_time = config.loop.sample_time();
   es.lockstep = false;
   es.clock_ppm = 50.0;

@@ -45,8 +45,11 @@ struct CanParams {
   std::string rx_interface;
 };
 
+// position = counts / counts_per_meter + offset_m (stagectl/protocol/scaling.hpp); a negative
+// scale is an encoder or actuator that counts the other way.
 struct EncoderParams {
   double counts_per_meter = 1.0e10;
+  double offset_m = 0.0;  // [m] the position at count 0
 };
 
 struct ActuatorParams {

@@ -84,18 +84,27 @@ void visit_fields(A& a, P& p) {
          p.rx_interface);
 }
 
+// position = counts / counts_per_meter + offset_m, force = counts · newton_per_count
+// (stagectl/protocol/scaling.hpp, docs/protocol.md). A negative scale is a reversed sign (an
+// encoder or an actuator counting the other way); zero is no scale.
 template <class A, schema::Is<EncoderParams> P>
 void visit_fields(A& a, P& p) {
-  a.number({"counts_per_meter", "1/m", "encoder counts per metre", false,
-            "<= (2⁴⁷ − 1) / max(|limits.position|)"},
-           p.counts_per_meter, schema::positive());
+  a.number(
+      {"counts_per_meter", "1/m", "encoder counts per metre; negative: the encoder counts down",
+       false, "|·| <= (2³⁹ − 1) / max(|limits.position − offset_m|)"},
+      p.counts_per_meter, schema::nonzero());
+  a.number({"offset_m", "m", "the position at count 0 (added after the scaling)", false,
+            "limits.position − offset_m in counts fits the 40-bit position field"},
+           p.offset_m, schema::any());
 }
 
 template <class A, schema::Is<ActuatorParams> P>
 void visit_fields(A& a, P& p) {
-  a.number({"newton_per_count", "N", "force per count of the 32-bit force field", false,
-            ">= feedback.force_limit / (2³¹ − 1)"},
-           p.newton_per_count, schema::positive());
+  a.number(
+      {"newton_per_count", "N",
+       "force per count of the 32-bit force field; negative: the actuator pushes the other way",
+       false, "|·| >= feedback.force_limit / (2³¹ − 1)"},
+      p.newton_per_count, schema::nonzero());
 }
 
 inline constexpr std::array<std::string_view, 2> kLearningDivergenceWords = {"freeze", "stop"};

@@ -9,12 +9,17 @@
 #include "stagectl/config/config.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/protocol/scaling.hpp"
 
 namespace stagectl {
 
 // The limits from the configuration (safety.*, feedback.force_limit, loop.rate_hz).
 // Throws std::invalid_argument on a non-positive timeout.
 SafetyLimits safety_limits_from_config(const ControllerConfig& config);
+
+// The frames' scaling (encoder.counts_per_meter, encoder.offset_m, actuator.newton_per_count):
+// the loop, the embedded emulator and `stagectl sim` all take it from here.
+FrameScaling frame_scaling(const ControllerConfig& config);
 
 // ---- The CAN bus budget (docs/bus.md) ---------------------------------------------------
 // The encoder frames go on can.rx_interface, the actuator frames on can.tx_interface; an empty

@@ -7,7 +7,14 @@
 
 namespace stagectl {
 
-// The form (gains or frequencies) is not a key: it follows from which keys are given.
+// The form (gains or frequencies) is not a key: it follows from which keys are given. These
+// are the keys of each form besides kp (the loader's form check, the YAML dump).
+inline constexpr std::array<std::string_view, 2> kPidGainsKeys = {"ki", "kd"};
+inline constexpr std::array<std::string_view, 2> kPidFrequencyKeys = {"wd_hz", "wi_hz"};
+inline const std::array<std::string_view, 2>& pid_form_keys(PidParams::Form form) {
+  return form == PidParams::Form::kGains ? kPidGainsKeys : kPidFrequencyKeys;
+}
+
 template <class A, schema::Is<PidParams> P>
 void visit_fields(A& a, P& p) {
   using schema::nonnegative;

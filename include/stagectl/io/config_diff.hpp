@@ -1,8 +1,8 @@
 #pragma once
 // What a reload changes (docs/reload.md): the keys two controller configurations differ in,
 // split by the schema's Apply flag (stagectl/schema/field.hpp) into those a reload applies
-// live and those that need a restart; and the running configuration as YAML (`stagectl
-// config`). Not real-time code: allocates, may throw.
+// live and those that need a restart (the running configuration as YAML, `stagectl config`, is
+// config_dump.hpp's). Not real-time code: allocates, may throw.
 
 #include <string>
 #include <vector>
@@ -31,12 +31,5 @@ std::vector<std::string> live_keys();
 
 // `running` with the live keys of `loaded` (what a reload applies); the rest stays.
 ControllerConfig with_live_keys(const ControllerConfig& running, const ControllerConfig& loaded);
-
-// The configuration as YAML, in the shape of the controller file (alphabetical within each
-// level; unset optional values left out). Each key path in `changed` gets the comment
-// "# changed by the last reload". A view of the running values (`halcmd show`), not meant as
-// a file to load back: some hand-read shapes (learning.lowpass_gain) are written flattened.
-std::string config_to_yaml(const ControllerConfig& config,
-                           const std::vector<std::string>& changed = {});
 
 }  // namespace stagectl

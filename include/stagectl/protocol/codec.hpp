@@ -80,9 +80,11 @@ PositionCounts meters_to_counts(double meters, double counts_per_meter) noexcept
 double counts_to_meters(std::int64_t counts, double counts_per_meter) noexcept;
 ForceCounts newtons_to_counts(double newtons, double newton_per_count) noexcept;
 double counts_to_newtons(std::int32_t counts, double newton_per_count) noexcept;
-// Validate configured scale factors (finite, > 0); throw std::invalid_argument otherwise.
+// Validate configured scale factors (finite and nonzero: negative reverses the direction) and
+// the encoder's offset (finite); throw std::invalid_argument otherwise.
 void check_counts_per_meter(double counts_per_meter);
 void check_newton_per_count(double newton_per_count);
+void check_position_offset(double offset_m);
 
 // ---- Sequence tracking --------------------------------------------------------------------
 

@@ -100,10 +100,11 @@ int main(int argc, char** argv) {
   CLI::Option* node_id_opt =
       app.add_option("--node-id", node_id, "CAN node ID")->transform(cli_number(0.0, 127.0, true));
   app.add_flag("--classic", classic, "Classic CAN frames (no FD)");
+  // Nonzero, negative for a reversed sign: the emulator refuses zero (check_frame_scaling).
   CLI::Option* cpm = app.add_option("--counts-per-meter", counts_per_meter, "Encoder scaling")
-                         ->transform(cli_number(1e-300));
+                         ->transform(cli_number());
   CLI::Option* npc = app.add_option("--newton-per-count", newton_per_count, "Actuator scaling")
-                         ->transform(cli_number(1e-300));
+                         ->transform(cli_number());
   CLI::Option* rate = app.add_option("--rate-hz", rate_hz, "Sample rate [Hz] (default 10000)")
                           ->transform(cli_number(1.0, 1e6));
   app.add_flag("--lockstep", lockstep, "Step the plant once per actuator frame");
@@ -158,7 +159,7 @@ int main(int argc, char** argv) {
       const ControllerConfig c = load_controller_config(config_path);
       settings.node_id = c.can.node_id;
       settings.fd = c.can.fd;
-      settings.scaling = FrameScaling{c.encoder.counts_per_meter, c.actuator.newton_per_count};
+      settings.scaling = frame_scaling(c);
       sample_rate_hz = c.loop.rate_hz;
       settings.command_timeout_cycles = c.drive.command_timeout_cycles;
       if (c.can.interface != "virtual") config_interface = c.can.interface;

@@ -273,7 +273,10 @@ int run_chosen(ClientCommands& c) {
   for (const auto& s : c.simple) {
     if (*s.app) {
       c.chosen = s.cmd;
-      print_data(request(socket_of(c.target_of(s.app)), s.cmd, Json::object()));
+      const Json data = request(socket_of(c.target_of(s.app)), s.cmd, Json::object());
+      // config: the YAML alone, a file that loads back (its comments carry the reload notes).
+      const bool yaml_only = s.cmd == "config" && data.contains("yaml");
+      print_data(yaml_only ? Json{{"yaml", data.at("yaml")}} : data);
       return 0;
     }
   }
