@@ -53,8 +53,9 @@ check "the report says what ran: config and plant" \
 moves=$(json_value "$work/sim.json" moves)
 check "and profile and moves ($moves)" \
   grep -qE "^ +profile .*profiles/three-body.yaml, $moves moves$" "$work/sim.report"
-check "the report says the bus and how it is simulated" \
-  grep -qE "^bus +vcan0 [0-9]+ % worst-case load \(CAN FD\); simulated as (a [0-9.]+ us transport delay|no transport delay)$" \
+# config/three-body.yaml has a bus per direction (docs/bus.md): 48 % of each cycle on each.
+check "the report says the buses and how they are simulated" \
+  grep -qE "^bus +vcan0 48 %, vcan1 48 % worst-case load \(CAN FD\); simulated as (a [0-9.]+ us transport delay|no transport delay)$" \
   "$work/sim.report"
 # θ: the learned set of config/three-body.yaml (acceleration, snap), each with its unit and
 # θ*; velocity and jerk, not learned, are not listed.
@@ -127,8 +128,8 @@ check "the report says what ran ($moves moves)" \
   grep -qE "^ +profile .*profiles/three-body.yaml, $moves moves$" "$work/daemon.report"
 check "the plant the emulator ran" grep -qE "^ran +config .*, plant .*plant/three-body.yaml$" \
   "$work/daemon.report"
-check "the bus: the virtual bus's load, lockstep" \
-  grep -qE "^bus +virtual [0-9]+ % worst-case load \(CAN FD\); clock encoder" "$work/daemon.report"
+check "the buses: the two in-process buses' load, lockstep" \
+  grep -qE "^bus +virtual 48 %, virtual1 48 % worst-case load \(CAN FD\); clock encoder" "$work/daemon.report"
 for name in acceleration snap; do
   check "θ $name against the plant model's θ*" \
     grep -qE "^  $name +-[0-9.e+-]+ +N s\^[24]/m +θ\* -" "$work/daemon.report"
