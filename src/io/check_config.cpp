@@ -67,8 +67,9 @@ void construct_components(const ControllerConfig& config, const std::optional<Pl
   const SetpointSchedule schedule(profile.value_or(ProfileSpec{}), config.trajectory);
   const ServoController servo(config.feedback, config.feedforward, schedule, ts);
   const SafetyMonitor safety(safety_limits_from_config(config));
-  // A lowpass estimator without lowpass_gain derives C from the profile: without run.profile
-  // the profile comes from the command line, and the daemon checks it then.
+  // A lowpass estimator without lowpass_gain derives C from the profile: run.profile, also
+  // where the daemon does not play it (a --run-forever service: choose_run_profile's nominal).
+  // Without run.profile the profile comes from the command line, and the daemon checks it then.
   const bool gain_from_profile =
       config.learning.estimator == EstimatorKind::kLowpass && config.learning.lowpass_gain.empty();
   if (config.learning.enabled && (profile || !gain_from_profile)) {
@@ -99,7 +100,9 @@ void add_warnings(Warner& w, const ControllerConfig& config,
       config.run_profile.empty()) {
     warn(w, "learning.lowpass_gain",
          "is not given and run.profile names no profile: the lowpass gain C comes from the "
-         "profile given at start, which must move (the learner is not constructed here)");
+         "--profile given at start, which must move; a daemon that holds (--run-forever or "
+         "--profile none, without a profile to play) cannot build its learner (the learner is "
+         "not constructed here)");
   }
   if (l.enabled) {
     for (std::size_t i = 0; i < kBasisCount; ++i) {

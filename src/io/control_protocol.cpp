@@ -30,20 +30,35 @@ constexpr std::array<ControlArgSpec, 3> kTraceArgs{{
     {"decimate", T::kInteger, false, "record every N-th cycle (default 1)", {}, 1.0},
 }};
 
-constexpr std::array<ControlCommandSpec, 15> kCommands{{
+// The command changes the machine state, the motion, the configuration or the learning: the
+// daemon logs each request with the client's uid (ControlCommandSpec::audit).
+constexpr bool kAudit = true;
+
+constexpr std::array<ControlCommandSpec, 17> kCommands{{
     {"status", "state, fault cause, θ, counters, latency percentiles, CAN errors, PLL", {}},
-    {"enable", "enable the drive (it holds where the stage is)", {}},
-    {"disable", "controlled stop, hold, then disable the drive", {}},
-    {"clear-fault", "release a latched fault (the drive comes up disabled)", {}},
-    {"stop", "stop the commanded motion (a controlled stop; stays enabled)", {}},
-    {"move", "a move planned by the daemon to a target", kMoveArgs},
-    {"profile", "play a profile of moves from a file", kProfileArgs},
+    {"enable", "enable the drive; it holds where the stage is and plays no profile", {}, kAudit},
+    {"disable", "controlled stop, hold, then disable the drive", {}, kAudit},
+    {"clear-fault", "release a latched fault (the drive comes up disabled)", {}, kAudit},
+    {"stop", "stop the commanded motion (a controlled stop; stays enabled)", {}, kAudit},
+    {"move", "a move planned by the daemon to a target", kMoveArgs, kAudit},
+    {"profile", "play a profile of moves from a file", kProfileArgs, kAudit},
     {"params", "the learned parameters θ", kParamsArgs},
-    {"reset-learning", "θ back to its initial value", {}},
-    {"freeze-learning", "stop learning; the loop keeps the current θ", {}},
+    {"reset-learning",
+     "θ back to feedforward.theta; the previous θ is kept in state_dir as theta.json.prev",
+     {},
+     kAudit},
+    {"restore-learning",
+     "θ from state_dir's theta.json.prev (kept by reset-learning); learning restarts from it",
+     {},
+     kAudit},
+    {"freeze-learning",
+     "stop learning; the loop keeps the current θ (resume-learning ends it)",
+     {},
+     kAudit},
+    {"resume-learning", "learning continues from the θ held by freeze-learning", {}, kAudit},
     {"save", "write θ to state_dir now", {}},
     {"config", "the running configuration as YAML, with the keys the last reload changed", {}},
-    {"reload", "reload the configuration file (as SIGHUP)", {}},
+    {"reload", "reload the configuration file (as SIGHUP); the daemon validates it", {}, kAudit},
     {"trace", "start or stop a trace recording, or trigger a capture", kTraceArgs},
     {"metrics", "counters and histograms in the Prometheus text format", {}},
 }};
@@ -268,7 +283,8 @@ std::string format_control_error(const Json& id, std::string_view message) {
 std::string control_commands_markdown() {
   std::string out = "| command | argument | type | required | meaning |\n|---|---|---|---|---|\n";
   for (const auto& c : kCommands) {
-    out += "| `" + std::string(c.name) + "` | | | | " + std::string(c.doc) + " |\n";
+    out += "| `" + std::string(c.name) + "` | | | | " + std::string(c.doc) +
+           (c.audit ? " (audited)" : "") + " |\n";
     for (const auto& a : c.args) {
       out += "| | `" + std::string(a.name) + "` | " + describe_type(a) + " | " +
              (a.required ? "yes" : "no") + " | " + std::string(a.doc) + " |\n";

@@ -304,7 +304,7 @@ ThetaFileVerdict check_theta_file(std::string_view bytes, const ControllerConfig
   return v;
 }
 
-ThetaLoad load_theta_file(const std::string& path, const ControllerConfig& config) {
+ThetaLoad read_theta_file(const std::string& path, const ControllerConfig& config) {
   namespace fs = std::filesystem;
   ThetaLoad out;
   std::error_code ec;
@@ -331,6 +331,14 @@ ThetaLoad load_theta_file(const std::string& path, const ControllerConfig& confi
     out.refused = std::move(verdict.refusal);
   }
   out.outcome = ThetaLoad::Outcome::kRefused;
+  return out;
+}
+
+ThetaLoad load_theta_file(const std::string& path, const ControllerConfig& config) {
+  namespace fs = std::filesystem;
+  ThetaLoad out = read_theta_file(path, config);
+  if (out.outcome != ThetaLoad::Outcome::kRefused) return out;
+  std::error_code ec;
   const std::time_t now = std::time(nullptr);
   std::tm tm{};
   gmtime_r(&now, &tm);

@@ -71,8 +71,22 @@ gid_t group_id(const std::string& group) {
   return found->gr_gid;
 }
 
+// The connecting process's credentials (Linux SO_PEERCRED); unset where the kernel refuses.
+ControlPeer peer_of(int fd) {
+  ControlPeer peer;
+  struct ucred cred {};
+  socklen_t length = sizeof cred;
+  if (::getsockopt(fd, SOL_SOCKET, SO_PEERCRED, &cred, &length) == 0 && length == sizeof cred) {
+    peer.uid = static_cast<std::uint32_t>(cred.uid);
+    peer.gid = static_cast<std::uint32_t>(cred.gid);
+    peer.pid = static_cast<std::int64_t>(cred.pid);
+  }
+  return peer;
+}
+
 struct Client {
   int fd = -1;
+  ControlPeer peer;
   std::string in;
   std::string out;
   std::size_t out_offset = 0;
@@ -209,6 +223,7 @@ struct ControlServer::Impl {
       }
       Client c;
       c.fd = fd;
+      c.peer = peer_of(fd);
       c.last_activity = now;
       clients.push_back(std::move(c));
       client_count.store(static_cast<int>(clients.size()), std::memory_order_relaxed);
@@ -220,7 +235,7 @@ struct ControlServer::Impl {
     count(&ControlServerStats::requests);
     std::string reply;
     try {
-      reply = handler(line);
+      reply = handler(line, c.peer);
     } catch (const std::exception&) {
       reply = options.failed_reply;  // the handler must not throw; a reply nonetheless
     }

@@ -126,6 +126,7 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     SessionOptions so;
     so.end_cycle = run_end_cycle(config, schedule.duration(), d.options.tail_s, run_forever);
     so.has_profile = d.options.profile.has_value();
+    if (d.options.nominal_profile) so.nominal_profile = &*d.options.nominal_profile;
     // The loaded θ in place of feedforward.theta, for the session only (the session keeps no
     // reference to the configuration; the running configuration stays as the file says).
     ControllerConfig session_config = config;
@@ -694,6 +695,23 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
                   {"save_error", text_or_null(st.save_error)}};
   }
   return j.dump(2);
+}
+
+bool is_hold_profile(const std::string& profile_option) {
+  return profile_option.empty() || profile_option == "none";
+}
+
+RunProfileChoice choose_run_profile(const std::optional<std::string>& profile_option,
+                                    const std::string& run_profile, bool run_forever) {
+  RunProfileChoice c;
+  if (profile_option && !is_hold_profile(*profile_option)) {
+    c.play = *profile_option;
+  } else if (!profile_option && !run_forever) {
+    c.play = run_profile;
+  } else {
+    c.nominal = run_profile;
+  }
+  return c;
 }
 
 }  // namespace stagectl

@@ -52,7 +52,8 @@ DaemonControl::DaemonControl(Daemon& daemon, Daemon::Impl& impl) : daemon_(daemo
   so.failed_reply = format_control_error(nullptr, "the request failed inside the daemon");
   try {
     server_ = std::make_unique<ControlServer>(
-        std::move(so), [this](std::string_view line) { return handle(line); });
+        std::move(so),
+        [this](std::string_view line, const ControlPeer& peer) { return handle(line, peer); });
   } catch (const ControlSocketError& e) {
     throw std::runtime_error(
         std::string(e.what()) +
@@ -98,7 +99,7 @@ void DaemonControl::write_textfile() {
   }
 }
 
-std::string DaemonControl::handle(std::string_view line) {
+std::string DaemonControl::handle(std::string_view line, const ControlPeer& peer) {
   const ControlParseResult parsed = parse_control_request(line);
   if (!parsed.request) return format_control_error(parsed.id, parsed.error);
   ControlOutcome outcome;
@@ -107,8 +108,27 @@ std::string DaemonControl::handle(std::string_view line) {
   } catch (const std::exception& e) {
     outcome = ControlOutcome::failure(std::string("internal error: ") + e.what());
   }
+  const ControlCommandSpec* spec = find_control_command(parsed.request->cmd);
+  if (spec != nullptr && spec->audit) audit(*parsed.request, peer, outcome);
   if (!outcome.ok) return format_control_error(parsed.id, outcome.error);
   return format_control_ok(parsed.id, outcome.data);
+}
+
+// The audit line of a command that changes something (ControlCommandSpec::audit): who asked
+// (the kernel's word for the peer, not the client's), what, and what came of it.
+void DaemonControl::audit(const ControlRequest& r, const ControlPeer& peer,
+                          const ControlOutcome& outcome) {
+  const std::string who = peer.uid
+                              ? fmt::format("uid {} (pid {})", *peer.uid, peer.pid ? *peer.pid : -1)
+                              : std::string("an unknown peer");
+  const std::string args = r.args.empty()
+                               ? std::string()
+                               : " " + r.args.dump(-1, ' ', false, Json::error_handler_t::replace);
+  if (outcome.ok) {
+    spdlog::info("control: {}{} by {}: done", r.cmd, args, who);
+  } else {
+    spdlog::warn("control: {}{} by {}: refused: {}", r.cmd, args, who, outcome.error);
+  }
 }
 
 ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
@@ -127,7 +147,9 @@ ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
   if (c == "profile") return daemon_.play_profile(a.at("file").get<std::string>());
   if (c == "params") return daemon_.params(a.value("yaml", false));
   if (c == "reset-learning") return daemon_.reset_learning();
+  if (c == "restore-learning") return daemon_.restore_learning();
   if (c == "freeze-learning") return daemon_.freeze_learning();
+  if (c == "resume-learning") return daemon_.resume_learning();
   if (c == "save") return daemon_.save_state();
   if (c == "config") return daemon_.running_config();
   if (c == "reload") return daemon_.reload();

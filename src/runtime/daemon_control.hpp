@@ -29,14 +29,17 @@ class DaemonControl {
   void tick(std::chrono::steady_clock::time_point now);  // every supervisor poll
   void end(DaemonSummary& summary);                      // after the threads stopped
 
-  // One request line → one reply line (the socket thread; any thread in tests).
-  std::string handle(std::string_view line);
+  // One request line → one reply line (the socket thread; any thread in tests). A command the
+  // table marks audit is logged with the peer's uid and its outcome.
+  std::string handle(std::string_view line, const ControlPeer& peer = {});
   // The request → the Daemon method of its command.
   ControlOutcome dispatch(const ControlRequest& request);
   const std::string& socket_path() const { return socket_path_; }
 
  private:
   void write_textfile();
+  static void audit(const ControlRequest& request, const ControlPeer& peer,
+                    const ControlOutcome& outcome);
 
   Daemon& daemon_;
   Daemon::Impl& d_;

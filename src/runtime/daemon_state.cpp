@@ -175,12 +175,8 @@ void DaemonState::end(DaemonSummary& summary) {
   summary.state = report_;
 }
 
-bool DaemonState::save(const char* by, const Theta& theta, std::int64_t cycle, std::string& error) {
-  const std::lock_guard<std::mutex> lock(save_mutex_);
-  if (file_.empty()) {
-    error = "θ is not persisted: " + report_.disabled;
-    return false;
-  }
+std::string DaemonState::write_record(const std::string& path, const char* by, const Theta& theta,
+                                      std::int64_t cycle) {
   ThetaRecord r;
   r.theta = theta;
   r.cycle = cycle;
@@ -189,8 +185,24 @@ bool DaemonState::save(const char* by, const Theta& theta, std::int64_t cycle, s
   r.saved_by = by;
   r.config_source = d_.options.config.source;
   r.fingerprint = fingerprint_;
+  write_file_atomic(path, format_theta_file(r));
+  return r.saved_utc;
+}
+
+std::string DaemonState::previous_file() const {
+  if (file_.empty()) return {};
+  return (fs::path(file_).parent_path() / std::string(kThetaPreviousFileName)).string();
+}
+
+bool DaemonState::save(const char* by, const Theta& theta, std::int64_t cycle, std::string& error) {
+  const std::lock_guard<std::mutex> lock(save_mutex_);
+  if (file_.empty()) {
+    error = "θ is not persisted: " + report_.disabled;
+    return false;
+  }
+  std::string saved_utc;
   try {
-    write_file_atomic(file_, format_theta_file(r));
+    saved_utc = write_record(file_, by, theta, cycle);
   } catch (const std::exception& e) {
     error = std::string("cannot save θ to ") + file_ + ": " + e.what();
     report_.save_error = error;
@@ -198,7 +210,7 @@ bool DaemonState::save(const char* by, const Theta& theta, std::int64_t cycle, s
     return false;
   }
   last_saved_ = theta;
-  last_saved_utc_ = r.saved_utc;
+  last_saved_utc_ = saved_utc;
   report_.saved_to = file_;
   ++report_.saves;
   spdlog::info("learned state: saved θ {} to {} ({}, cycle {})", theta_text(theta), file_, by,
@@ -273,10 +285,31 @@ ControlOutcome DaemonState::params(bool as_yaml) const {
   return o;
 }
 
+bool DaemonState::replace_learner(std::unique_ptr<Learner> learner) {
+  const std::uint64_t before = d_.worker->resets_handled();
+  d_.worker->request_reset(std::move(learner));
+  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
+  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
+    if (d_.worker->resets_handled() > before) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return false;
+}
+
+bool DaemonState::wait_for_hold_ticket(std::uint64_t ticket) {
+  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
+  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
+    if (d_.worker->holds_handled() >= ticket) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return false;
+}
+
 ControlOutcome DaemonState::reset_learning() {
   if (std::string why = learner_unavailable(); !why.empty()) return ControlOutcome::failure(why);
   // Back to the configuration's θ, not to the loaded one: a reset is how a learned θ that went
-  // wrong is dropped without touching files (the next save then records the reset θ).
+  // wrong is dropped. The θ it drops is kept first (theta.json.prev, restore-learning), so that
+  // a reset followed by the interval save never loses a good θ.
   const Theta theta = d_.options.config.feedforward.theta;
   std::unique_ptr<Learner> fresh;
   try {
@@ -285,22 +318,82 @@ ControlOutcome DaemonState::reset_learning() {
     return ControlOutcome::failure(std::string("cannot build a fresh learner: ") + e.what());
   }
   const std::lock_guard<std::mutex> lock(request_mutex_);
-  const std::uint64_t before = d_.worker->resets_handled();
-  d_.worker->request_reset(std::move(fresh));
-  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
-  bool done = false;
-  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
-    if ((done = d_.worker->resets_handled() > before)) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  const LearningSnapshot before = d_.worker->snapshot();
+  const std::string previous = previous_file();
+  std::string kept;
+  if (previous.empty()) {
+    kept = "not kept: θ is not persisted (" + report_.disabled + ")";
+  } else if (same_bits(before.learner, theta)) {
+    // Nothing learned since the last reset: the .prev of that reset is the θ worth keeping.
+    kept = "not rewritten: θ was feedforward.theta already, " + previous + " is unchanged";
+  } else {
+    const std::lock_guard<std::mutex> save_lock(save_mutex_);
+    try {
+      write_record(previous, "reset-learning", before.learner, before.cycle);
+    } catch (const std::exception& e) {
+      return ControlOutcome::failure(std::string("cannot keep the previous θ: ") + e.what() +
+                                     "; nothing was reset");
+    }
+    kept = "kept in " + previous;
   }
+  const bool done = replace_learner(std::move(fresh));
   ControlOutcome o;
   o.data["reset"] = done;
   o.data["message"] = done ? "learning restarted from feedforward.theta on a fresh window; the "
                              "loop applies it from its next cycle"
                            : "requested; the learning thread takes it at its next step";
   put_theta_json(o.data, "theta", theta);
-  spdlog::info("learned state: reset-learning: θ back to feedforward.theta {} ({})",
-               theta_text(theta), done ? "done" : "pending");
+  put_theta_json(o.data, "theta_previous", before.learner);
+  o.data["previous"] = kept;
+  spdlog::info(
+      "learned state: reset-learning: θ back to feedforward.theta {} ({}); the previous θ {} "
+      "{}",
+      theta_text(theta), done ? "done" : "pending", theta_text(before.learner), kept);
+  return o;
+}
+
+ControlOutcome DaemonState::restore_learning() {
+  if (std::string why = learner_unavailable(); !why.empty()) return ControlOutcome::failure(why);
+  const std::string previous = previous_file();
+  if (previous.empty()) {
+    return ControlOutcome::failure("θ is not persisted (" + report_.disabled + "): there is no " +
+                                   std::string(kThetaPreviousFileName));
+  }
+  // Checked as at start-up (checksum, fingerprint, trust region); a refused file stays where it
+  // is and nothing changes.
+  const ThetaLoad loaded = read_theta_file(previous, d_.options.config);
+  if (loaded.outcome == ThetaLoad::Outcome::kMissing) {
+    return ControlOutcome::failure("no previous θ: " + previous +
+                                   " does not exist (reset-learning writes it)");
+  }
+  if (loaded.outcome == ThetaLoad::Outcome::kRefused) {
+    return ControlOutcome::failure(previous + " refused: " + loaded.refused +
+                                   "; nothing changed (the file is left as it is)");
+  }
+  std::unique_ptr<Learner> learner;
+  try {
+    learner = d_.session->learning().make_learner(loaded.theta);
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(std::string("cannot build a learner from ") + previous + ": " +
+                                   e.what());
+  }
+  const std::lock_guard<std::mutex> lock(request_mutex_);
+  const LearningSnapshot before = d_.worker->snapshot();
+  const bool done = replace_learner(std::move(learner));
+  const ThetaRecord& record = *loaded.record;
+  ControlOutcome o;
+  o.data["restored"] = done;
+  o.data["message"] = done ? "learning restarted from the previous θ on a fresh window; the loop "
+                             "applies it from its next cycle"
+                           : "requested; the learning thread takes it at its next step";
+  o.data["from"] = previous;
+  o.data["saved_utc"] = record.saved_utc;
+  put_theta_json(o.data, "theta", loaded.theta);
+  put_theta_json(o.data, "theta_replaced", before.learner);
+  spdlog::info(
+      "learned state: restore-learning: θ {} from {} (kept {} at cycle {}) in place of {} ({})",
+      theta_text(loaded.theta), previous, record.saved_utc, record.cycle,
+      theta_text(before.learner), done ? "done" : "pending");
   return o;
 }
 
@@ -311,25 +404,42 @@ ControlOutcome DaemonState::freeze_learning() {
   ControlOutcome o;
   if (before.held) {
     o.data["frozen"] = true;
-    o.data["message"] = "learning was frozen already; reset-learning or a restart ends it";
+    o.data["message"] = "learning was frozen already; resume-learning ends it";
     put_theta_json(o.data, "theta", before.published);
     return o;
   }
   d_.worker->request_hold();
-  const std::uint64_t ticket = d_.worker->holds_requested();
-  const auto deadline = std::chrono::steady_clock::now() + kRequestWait;
-  bool done = false;
-  while (running_.load(std::memory_order_acquire) && std::chrono::steady_clock::now() < deadline) {
-    if ((done = d_.worker->holds_handled() >= ticket)) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  }
+  const bool done = wait_for_hold_ticket(d_.worker->holds_requested());
   const LearningSnapshot after = d_.worker->snapshot();
   o.data["frozen"] = done;
-  o.data["message"] = done ? "learning frozen: θ held (reset-learning or a restart ends it)"
+  o.data["message"] = done ? "learning frozen: θ held (resume-learning, reset-learning, "
+                             "restore-learning or a restart ends it)"
                            : "requested; the learning thread takes it at its next step";
   put_theta_json(o.data, "theta", after.published);
   spdlog::info("learned state: freeze-learning: θ held at {} ({})", theta_text(after.published),
                done ? "done" : "pending");
+  return o;
+}
+
+ControlOutcome DaemonState::resume_learning() {
+  if (std::string why = learner_unavailable(); !why.empty()) return ControlOutcome::failure(why);
+  const std::lock_guard<std::mutex> lock(request_mutex_);
+  const LearningSnapshot before = d_.worker->snapshot();
+  ControlOutcome o;
+  if (!before.held) {
+    o.data["resumed"] = false;
+    o.data["message"] = "learning was not frozen (freeze-learning freezes it)";
+    put_theta_json(o.data, "theta", before.published);
+    return o;
+  }
+  d_.worker->request_release();
+  const bool done = wait_for_hold_ticket(d_.worker->holds_requested());
+  o.data["resumed"] = done;
+  o.data["message"] = done ? "learning resumed from the held θ on a fresh window"
+                           : "requested; the learning thread takes it at its next step";
+  put_theta_json(o.data, "theta", before.published);
+  spdlog::info("learned state: resume-learning: learning goes on from {} ({})",
+               theta_text(before.published), done ? "done" : "pending");
   return o;
 }
 
@@ -354,9 +464,23 @@ ControlOutcome Daemon::reset_learning() {
     return ControlOutcome::failure(e.what());
   }
 }
+ControlOutcome Daemon::restore_learning() {
+  try {
+    return impl_->state->restore_learning();
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
 ControlOutcome Daemon::freeze_learning() {
   try {
     return impl_->state->freeze_learning();
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(e.what());
+  }
+}
+ControlOutcome Daemon::resume_learning() {
+  try {
+    return impl_->state->resume_learning();
   } catch (const std::exception& e) {
     return ControlOutcome::failure(e.what());
   }

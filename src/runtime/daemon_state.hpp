@@ -3,7 +3,8 @@
 // Thread contract: constructed in Daemon's constructor before the session is built (start-up:
 // it loads the file, so that the loop and the learner start from the loaded θ); begin() and
 // tick() on the supervising thread (run()), end() after every thread stopped. The service
-// operations (save_state, params, reset_learning, freeze_learning) run on any non-RT thread:
+// operations (save_state, params, reset/restore_learning, freeze/resume_learning) run on any
+// non-RT thread:
 // saves are serialised by save_mutex_, requests to the learning thread by request_mutex_;
 // neither is ever taken by the loop or the learning thread. Nothing here runs on the loop.
 
@@ -38,11 +39,22 @@ class DaemonState {
   ControlOutcome save_now();
   ControlOutcome params(bool as_yaml) const;
   ControlOutcome reset_learning();
+  ControlOutcome restore_learning();
   ControlOutcome freeze_learning();
+  ControlOutcome resume_learning();
 
  private:
   // Writes θ; false (and error set) on failure. Serialised by save_mutex_.
   bool save(const char* by, const Theta& theta, std::int64_t cycle, std::string& error);
+  // Writes a θ record to `path` (the caller holds save_mutex_); its saved_utc. Throws what
+  // write_file_atomic throws.
+  std::string write_record(const std::string& path, const char* by, const Theta& theta,
+                           std::int64_t cycle);
+  // Hands `learner` to the learning thread and waits (kRequestWait) until it took it.
+  bool replace_learner(std::unique_ptr<Learner> learner);
+  // Waits (kRequestWait) until the learning thread handled hold/release request `ticket`.
+  bool wait_for_hold_ticket(std::uint64_t ticket);
+  std::string previous_file() const;  // <state_dir>/theta.json.prev ("" : no persistence)
   void load();
   bool learning_on() const;
   // Why the service operations cannot act on the learner (empty: they can).

@@ -54,7 +54,11 @@ void LearningWorker::handle_requests() {
   if (!hold && !reset) return;
   if (!faulted_.load(std::memory_order_relaxed)) {
     try {
-      if (hold && learning_.hold()) theta_.publish(learning_.published());
+      if (hold && hold_wanted_.load(std::memory_order_relaxed)) {
+        if (learning_.hold()) theta_.publish(learning_.published());
+      } else if (hold) {
+        learning_.release_hold();
+      }
       if (fresh) {
         learning_.replace_learner(std::move(fresh));
         theta_.publish(learning_.published());

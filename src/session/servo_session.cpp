@@ -84,8 +84,9 @@ void SessionLoop::rt_retune(RetuneSet& set, std::int64_t cycle) noexcept {
 }
 
 SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
-                                 const SessionPlan& plan)
+                                 const SessionPlan& plan, const SetpointSchedule* nominal)
     : schedule_(schedule),
+      nominal_(nominal != nullptr ? *nominal : schedule),
       learning_params_(config.learning),
       feedback_params_(config.feedback),
       feedforward_params_(config.feedforward),
@@ -109,8 +110,7 @@ void SessionLearning::add_event(double t, LearnerEvent event) {
 std::unique_ptr<Learner> SessionLearning::make_learner(const Theta& theta) const {
   FeedforwardParams ff = feedforward_params_;
   ff.theta = theta;
-  return std::make_unique<Learner>(learning_params_, feedback_params_, ff, sample_time_,
-                                   &schedule_);
+  return std::make_unique<Learner>(learning_params_, feedback_params_, ff, sample_time_, &nominal_);
 }
 
 bool SessionLearning::hold() {
@@ -121,6 +121,16 @@ bool SessionLearning::hold() {
   held_ = true;
   published_ = learner_->theta();
   ++stats_.publications;
+  return true;
+}
+
+bool SessionLearning::release_hold() {
+  if (!learner_ || !held_) return false;
+  held_ = false;
+  if (!frozen_external_) {
+    learner_->unfreeze();
+    learner_->restart_window();
+  }
   return true;
 }
 
@@ -211,9 +221,13 @@ bool SessionLearning::consume(const RtSample& sample, double metric_error) {
 ServoSession::ServoSession(const ControllerConfig& config, const ProfileSpec& profile,
                            const SessionOptions& options)
     : schedule_(profile, config.trajectory),
+      nominal_(options.nominal_profile != nullptr && !options.has_profile
+                   ? std::optional<SetpointSchedule>(std::in_place, *options.nominal_profile,
+                                                     config.trajectory)
+                   : std::nullopt),
       plan_(session_plan(config, options)),
       loop_(config, schedule_, plan_.theta_initial,
             session_machine_settings(config, schedule_, options)),
-      learning_(config, schedule_, plan_) {}
+      learning_(config, schedule_, plan_, nominal_ ? &*nominal_ : nullptr) {}
 
 }  // namespace stagectl

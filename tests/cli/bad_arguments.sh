@@ -73,7 +73,8 @@ expect_help "$stagectl" sim -- --config --plant --profile --json --trace --trace
 expect_help "$stagectl" busload -- --config --json
 expect_help "$stagectl" check-config -- FILE
 expect_help "$stagectl" -- status enable disable clear-fault stop move profile params \
-  reset-learning freeze-learning save config reload trace watch metrics
+  reset-learning restore-learning freeze-learning resume-learning save config reload trace \
+  watch metrics
 expect_help "$stagectl" move -- --to --velocity --socket --config
 expect_help "$stagectl" trace start -- FILE --decimate --socket
 expect_help "$stagectl" watch -- --interval --count --socket

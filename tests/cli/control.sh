@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # stagectl's client commands against a running stagectld (the demo's set-up on the in-process
 # bus, disabled until `enable`, its socket in a temp dir): status, enable (the loop reports
-# enabled), watch --count 3, metrics (Prometheus text), --config finding control.socket, a
-# daemon error (exit 1), bad arguments (exit 2), a missing socket (exit 3); then SIGTERM ends
-# the daemon with status 0 and the socket removed.
+# enabled, and holds: run.profile does not play under --run-forever), watch --count 3, metrics
+# (Prometheus text), --config finding control.socket (STAGECTL_SOCKET first; a file broken
+# elsewhere still gives it, so disable reaches the daemon; reload is validated by the daemon),
+# a daemon error (exit 1), bad arguments (exit 2), a missing socket (exit 3); then SIGTERM ends
+# the daemon with status 0 and the socket removed. Last, --profile none holds.
 # Usage: control.sh STAGECTL STAGECTLD SOURCE_DIR
 set -euo pipefail
 stagectl=$1 stagectld=$2 src=$3
@@ -53,6 +55,26 @@ for _ in $(seq 1 200); do
 done
 [ "$state" = enabled ] || fail "state '$state' after enable"
 
+# A service's enable only enables: demo.yaml's run.profile (60 moves at up to 1 m/s) does not
+# play under --run-forever. The stage stays where it was, the motion idle, while the loop
+# closes thousands of cycles.
+hold_view() {
+  "$stagectl" status --socket "$sock" | python3 -c '
+import json, sys
+d = json.load(sys.stdin)
+print(d["motion"]["measured_position_m"], d["loop"]["closed_cycles"], d["motion"]["state"])'
+}
+read -r p0 c0 m0 <<<"$(hold_view)" || fail "status failed"
+for _ in $(seq 1 400); do
+  read -r p1 c1 m1 <<<"$(hold_view)"
+  [ "$m1" = idle ] || fail "motion '$m1' after a service's enable: something plays"
+  [ "$c1" -gt $((c0 + 5000)) ] && break
+  sleep 0.05
+done
+[ "$c1" -gt $((c0 + 5000)) ] || fail "the loop closed only $((c1 - c0)) cycles"
+python3 -c 'import sys; sys.exit(abs(float(sys.argv[1]) - float(sys.argv[2])) > 1e-8)' "$p0" "$p1" ||
+  fail "the stage moved from $p0 m to $p1 m after enable"
+
 lines=$("$stagectl" watch --socket "$sock" --count 3 --interval 0.05)
 [ "$(printf '%s\n' "$lines" | grep -c '^state=enabled cycle=')" -eq 3 ] ||
   fail "watch --count 3 printed: $lines"
@@ -87,6 +109,41 @@ err=$("$stagectl" status --socket "$work/none.sock" 2>&1); status=$?
 err=$("$stagectl" status --config "$work/demo.yaml" 2>&1); status=$?
 [ "$status" -eq 3 ] && [[ "$err" == *"$work/config.sock"* ]] ||
   fail "status --config: status $status, '$err'"
+# STAGECTL_SOCKET comes before --config.
+STAGECTL_SOCKET=$sock "$stagectl" status --config "$work/demo.yaml" >/dev/null ||
+  fail "STAGECTL_SOCKET not used"
+# A file that is not YAML: exit 2, naming the file.
+printf 'control: {socket: [\n' >"$work/garbage.yaml"
+err=$("$stagectl" status --config "$work/garbage.yaml" 2>&1); status=$?
+[ "$status" -eq 2 ] && [[ "$err" == *"$work/garbage.yaml"* ]] && [[ "$err" == *YAML* ]] ||
+  fail "status --config garbage.yaml: status $status, '$err'"
+# A typo and a bad value elsewhere in the file do not lock the operator out: only
+# control.socket is read. disable reaches the daemon (the loop reports it), stop and status too.
+sed -e "s#^control: {socket: [^}]*}#control: {socket: $sock}#" \
+  -e 's/kp: 5.9218e5/kp: -3/' "$work/demo.yaml" >"$work/broken.yaml"
+printf 'feedbak: {pid: {kp: 1}}\n' >>"$work/broken.yaml"
+grep -q 'kp: -3' "$work/broken.yaml" || fail "could not break the file"
+"$stagectl" check-config "$work/broken.yaml" >/dev/null 2>&1 && fail "broken.yaml passes check-config"
+"$stagectl" status --config "$work/broken.yaml" >/dev/null || fail "status --config broken.yaml"
+"$stagectl" stop --config "$work/broken.yaml" >/dev/null 2>&1
+[ $? -le 1 ] || fail "stop --config broken.yaml did not reach the daemon"
+"$stagectl" disable --config "$work/broken.yaml" >/dev/null || fail "disable --config broken.yaml"
+for _ in $(seq 1 200); do
+  state=$("$stagectl" status --socket "$sock" | json '["state"]')
+  [ "$state" = disabled ] && break
+  sleep 0.05
+done
+[ "$state" = disabled ] || fail "state '$state' after disable --config broken.yaml"
+# reload leaves the validation to the daemon: with its own file broken, the daemon refuses the
+# reload (exit 1, its reason) and records it in status.
+cp "$work/demo.yaml" "$work/demo.yaml.good"
+sed -i 's/kp: 5.9218e5/kp: -3/' "$work/demo.yaml"
+err=$("$stagectl" reload --config "$work/broken.yaml" 2>&1); status=$?
+[ "$status" -eq 1 ] && [[ "$err" == *"feedback.pid.kp"* ]] ||
+  fail "reload of a broken file: status $status, '$err'"
+last=$("$stagectl" status --socket "$sock" | json '["reload"]["last_error"]')
+[[ "$last" == *"feedback.pid.kp"* ]] || fail "the daemon did not record the failed reload: '$last'"
+mv "$work/demo.yaml.good" "$work/demo.yaml"
 set -e
 
 kill -TERM "$pid"
@@ -98,4 +155,33 @@ pid=
 [ ! -e "$sock" ] || fail "the socket stays after the daemon ended"
 python3 -c 'import json,sys; json.load(open(sys.argv[1]))' "$work/summary.json" ||
   fail "no JSON summary"
+
+# --profile none holds (it is no file name): a finite run that plays nothing, enabled at start
+# here, the stage where it was; SIGTERM ends it with status 0.
+sed -i 's/^start: {enable: command}/start: {enable: on_start}/' "$work/demo.yaml"
+"$stagectld" --config "$work/demo.yaml" --socket "$sock" --profile none --no-realtime \
+  >"$work/summary.json" 2>"$work/daemon.log" &
+pid=$!
+for _ in $(seq 1 400); do [ -S "$sock" ] && break; sleep 0.05; done
+[ -S "$sock" ] || fail "--profile none: no socket (the daemon did not start)"
+for _ in $(seq 1 200); do
+  read -r p0 c0 m0 <<<"$(hold_view)"
+  [ "$c0" -gt 100 ] && break
+  sleep 0.05
+done
+for _ in $(seq 1 400); do
+  read -r p1 c1 m1 <<<"$(hold_view)"
+  [ "$m1" = idle ] || fail "--profile none: motion '$m1'"
+  [ "$c1" -gt $((c0 + 5000)) ] && break
+  sleep 0.05
+done
+[ "$c1" -gt $((c0 + 5000)) ] || fail "--profile none: the loop closed only $((c1 - c0)) cycles"
+python3 -c 'import sys; sys.exit(abs(float(sys.argv[1]) - float(sys.argv[2])) > 1e-8)' "$p0" "$p1" ||
+  fail "--profile none: the stage moved from $p0 m to $p1 m"
+kill -TERM "$pid"
+set +e
+wait "$pid"; status=$?
+set -e
+pid=
+[ "$status" -eq 0 ] || fail "stagectld --profile none: exit status $status after SIGTERM"
 echo "control.sh: ok"

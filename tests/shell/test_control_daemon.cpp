@@ -28,6 +28,7 @@
 #include "stagectl/os/control_socket.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "support/daemon_fixture.hpp"
+#include "support/log_capture.hpp"
 #include "support/text_match.hpp"
 
 namespace stagectl {
@@ -256,6 +257,47 @@ TEST(ControlDaemon, EveryCommandReachesAHandler) {
   EXPECT_EQ(bad.at("ok"), false);
   EXPECT_NE(bad.at("error").get<std::string>().find("args.to: required"), std::string::npos);
   EXPECT_EQ(call(socket, "status").at("ok"), true);
+}
+
+// The commands the table marks audit are logged with the client's uid and pid (the kernel's,
+// SO_PEERCRED: this process) and their outcome, and the read-only ones are not.
+TEST(ControlDaemon, StateChangingCommandsAreLoggedWithTheClientsUid) {
+  TempDir dir;
+  DaemonOptions o = service(dir);
+  const std::string socket = *o.control_socket;
+  test::LogCapture log;
+  Running run(o);
+  ASSERT_TRUE(wait_until([&] { return run.daemon().loop_stats().iterations.load() > 10; }));
+  const std::string who =
+      "by uid " + std::to_string(::getuid()) + " (pid " + std::to_string(::getpid()) + ")";
+  int audited = 0;
+  for (const ControlCommandSpec& c : control_commands()) {
+    Json args = Json::object();
+    const std::string name(c.name);
+    if (name == "move") args = {{"to", 0.0}};
+    if (name == "profile") args = {{"file", dir.path + "/none.yaml"}};
+    if (name == "trace") args = {{"action", "stop"}};
+    call(socket, name, args);
+    const std::string line = log.find({"control: " + name + " ", who});
+    if (c.audit) {
+      ++audited;
+      EXPECT_FALSE(line.empty()) << name << " is not in the log with '" << who << "'";
+    } else {
+      EXPECT_TRUE(line.empty()) << name << " is audited: " << line;
+    }
+  }
+  for (const char* name :
+       {"enable", "disable", "clear-fault", "stop", "move", "profile", "reset-learning",
+        "restore-learning", "freeze-learning", "resume-learning", "reload"}) {
+    EXPECT_TRUE(find_control_command(name)->audit) << name;
+  }
+  EXPECT_EQ(audited, 11);
+  // The outcome is in the line: enable from disabled is done, clear-fault without a fault is
+  // refused with the daemon's reason, and a move's arguments are there.
+  EXPECT_NE(log.find({"info control: enable " + who + ": done"}), "");
+  EXPECT_NE(log.find({"warning control: clear-fault " + who + ": refused: no fault is latched"}),
+            "");
+  EXPECT_NE(log.find({"control: move {\"to\":0.0} " + who}), "");
 }
 
 // Every line a comment or `name{labels} value`; each family's TYPE once, before its samples.

@@ -101,7 +101,7 @@ TEST(ControlProtocol, ArgsIsAnObject) {
 }
 
 TEST(ControlProtocol, EveryCommandsArgumentsAreChecked) {
-  ASSERT_EQ(control_commands().size(), 15u);
+  ASSERT_EQ(control_commands().size(), 17u);
   for (const ControlCommandSpec& c : control_commands()) {
     const std::string name(c.name);
     SCOPED_TRACE(name);

@@ -43,15 +43,20 @@ struct TempDir {
   ~TempDir() { std::filesystem::remove_all(path); }
 };
 
-// The fake daemon: validates like the daemon, answers {"cmd": name}; "status" with
-// args {"big": true} is not in the table, so the big reply comes from the "metrics" command.
-std::string fake_handler(std::string_view line) {
+// The fake daemon: validates like the daemon, answers {"cmd": name}, for "status" with the
+// peer's credentials as the server handed them over; the big reply comes from "metrics".
+std::string fake_handler(std::string_view line, const ControlPeer& peer) {
   const ControlParseResult r = parse_control_request(line);
   if (!r.request) return format_control_error(r.id, r.error);
   if (r.request->cmd == "metrics") {
     return format_control_ok(r.id, {{"text", std::string(2 * 1024 * 1024, 'm')}});
   }
-  return format_control_ok(r.id, {{"cmd", r.request->cmd}});
+  nlohmann::ordered_json data = {{"cmd", r.request->cmd}};
+  if (r.request->cmd == "status") {
+    data["uid"] = peer.uid ? nlohmann::ordered_json(*peer.uid) : nlohmann::ordered_json();
+    data["pid"] = peer.pid ? nlohmann::ordered_json(*peer.pid) : nlohmann::ordered_json();
+  }
+  return format_control_ok(r.id, data);
 }
 
 ControlServerOptions options_for(const std::string& path) {
@@ -145,6 +150,14 @@ TEST_F(ControlSocket, AnswersRequestsAndBadInputWithAnError) {
   EXPECT_NE(r.at("error").get<std::string>().find("unknown command 'launch'"), std::string::npos);
   r = ask(path, R"({"id": 4, "cmd": "move", "args": {"to": "far"}})");
   EXPECT_NE(r.at("error").get<std::string>().find("args.to: must be number"), std::string::npos);
+}
+
+// The handler learns who connected from the kernel (SO_PEERCRED): this process.
+TEST_F(ControlSocket, TheHandlerSeesThePeersUidAndPid) {
+  const Json r = ask(path, R"({"id": 1, "cmd": "status"})");
+  ASSERT_EQ(r.at("ok"), true);
+  EXPECT_EQ(r.at("data").at("uid"), static_cast<std::uint32_t>(::getuid()));
+  EXPECT_EQ(r.at("data").at("pid"), static_cast<std::int64_t>(::getpid()));
 }
 
 TEST_F(ControlSocket, SeveralRequestsOnOneConnectionInOrder) {

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -19,6 +20,7 @@
 #include <string>
 #include <thread>
 
+#include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "support/daemon_fixture.hpp"
 
@@ -177,6 +179,106 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
   EXPECT_NEAR(d.final_position, rest_after_halt, 1e-6);
   // Commanded motion does not reach the learning side (docs/stops.md, "Commanded motion").
   EXPECT_EQ(d.learning.samples, 0u);
+}
+
+}  // namespace
+}  // namespace stagectl
+
+namespace stagectl {
+namespace {
+
+// Which profile a stagectld run plays: only what it is told (an explicit --profile, or
+// run.profile on a finite run); --profile none or "" and a --run-forever service hold, with
+// run.profile kept as the learner's nominal profile.
+TEST(DaemonProfileChoice, AProfilePlaysOnlyWhenTold) {
+  const std::string run_profile = "config/profiles/three-body.yaml";
+  const RunProfileChoice service = choose_run_profile(std::nullopt, run_profile, true);
+  EXPECT_EQ(service.play, "");
+  EXPECT_EQ(service.nominal, run_profile);
+  EXPECT_EQ(choose_run_profile(std::nullopt, run_profile, false).play, run_profile);
+  for (const bool forever : {false, true}) {
+    for (const char* hold : {"none", ""}) {
+      const RunProfileChoice c = choose_run_profile(std::string(hold), run_profile, forever);
+      EXPECT_EQ(c.play, "") << hold << forever;
+      EXPECT_EQ(c.nominal, run_profile) << hold << forever;
+    }
+    EXPECT_EQ(choose_run_profile(std::string("p.yaml"), run_profile, forever).play, "p.yaml");
+  }
+  EXPECT_EQ(choose_run_profile(std::nullopt, "", false).play, "");
+}
+
+// A --run-forever service with run.profile in its file: enable enables and holds. The set-point
+// and the stage stay where the stage was for thousands of closed cycles (the profile's first
+// move would carry it millimetres at up to 1 m/s), the motion stays idle, and nothing is
+// played (no move handed to the learning side).
+TEST(DaemonProfileChoice, EnableInARunForeverServiceHoldsWhereTheStageIs) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.config.start.enable = StartParams::Enable::kCommand;
+  const RunProfileChoice choice = choose_run_profile(
+      std::nullopt, test::source("config/profiles/three-body.yaml"), /*run_forever=*/true);
+  ASSERT_EQ(choice.play, "");
+  o.profile.reset();
+  o.nominal_profile = load_profile(choice.nominal);
+  o.run_forever = true;
+  Daemon daemon(o);
+  const RtStats& s = daemon.loop_stats();
+  std::atomic<bool> stop{false};
+  ControlOutcome enabled;
+  double start = 0.0, deviation = 0.0;
+  std::uint64_t closed = 0;
+  bool idle = true, reached = false;
+  std::thread operator_thread([&] {
+    const auto wait = [](const std::function<bool()>& c) {
+      const auto t0 = std::chrono::steady_clock::now();
+      while (!c()) {
+        if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(30)) return false;
+        std::this_thread::sleep_for(std::chrono::microseconds(200));
+      }
+      return true;
+    };
+    wait([&] { return s.fresh_cycles.load() > 200; });
+    start = s.measured_position.load();
+    enabled = daemon.enable();
+    wait([&] {
+      return static_cast<MachineState>(s.machine_state.load()) == MachineState::kEnabled;
+    });
+    const std::uint64_t closed0 = s.closed_cycles.load();
+    reached = wait([&] {
+      deviation = std::max(deviation, std::fabs(s.measured_position.load() - start));
+      idle = idle && static_cast<MotionState>(s.motion_state.load()) == MotionState::kIdle;
+      return s.closed_cycles.load() > closed0 + 5000;
+    });
+    closed = s.closed_cycles.load() - closed0;
+    stop = true;
+  });
+  const DaemonSummary summary = daemon.run(stop);
+  operator_thread.join();
+  ASSERT_TRUE(enabled.ok) << enabled.error;
+  ASSERT_TRUE(reached) << "the loop closed only " << closed << " cycles";
+  EXPECT_EQ(summary.safety_trips, 0u);
+  // One encoder count of the three-body case is 0.1 nm: the hold keeps it within 100 counts.
+  EXPECT_LT(deviation, 1e-8) << "the stage moved " << deviation << " m after enable";
+  EXPECT_TRUE(idle);
+  EXPECT_EQ(summary.metrics.moves, 0) << "a profile played";
+}
+
+// The nominal profile is what a service's learner derives its default lowpass gain C from: the
+// same daemon without it cannot build a lowpass learner (nothing moves), with it it can.
+TEST(DaemonProfileChoice, AServiceDerivesTheLowpassGainFromRunProfileWithoutPlayingIt) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.config.start.enable = StartParams::Enable::kCommand;
+  o.config.learning.estimator = EstimatorKind::kLowpass;
+  o.config.learning.lowpass_gain.clear();
+  o.profile.reset();
+  o.run_forever = true;
+  try {
+    Daemon without(o);
+    ADD_FAILURE() << "a lowpass learner without a gain and without a profile was built";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("lowpass gain C"), std::string::npos) << e.what();
+  }
+  o.nominal_profile = load_profile(test::source("config/profiles/three-body.yaml"));
+  EXPECT_NO_THROW({ Daemon with(o); });
 }
 
 }  // namespace

@@ -2,7 +2,9 @@
 // profile): a run that learns and is stopped by the stop flag (SIGTERM's path) saves the
 // learner's final θ; a restart on the same state_dir starts the loop and the learner from it,
 // bit for bit; a configuration whose θ means something else refuses the file (moved aside);
-// saves at the interval and on request; freeze-learning holds θ, reset-learning drops it.
+// saves at the interval and on request; freeze-learning holds θ and resume-learning ends the
+// hold; reset-learning drops θ, keeping it as theta.json.prev, and restore-learning brings it
+// back.
 
 #include <gtest/gtest.h>
 
@@ -228,6 +230,113 @@ TEST(DaemonState, FreezeHoldsThetaAndResetReturnsToTheConfiguration) {
         << kBasisNames[i];
   }
   EXPECT_FALSE(s.learner_status.frozen);
+}
+
+// reset-learning keeps the θ it drops as theta.json.prev (even after the interval save wrote
+// the reset θ over theta.json), restore-learning brings that θ back to the learner and the loop
+// bit for bit, a second reset with nothing learned in between leaves the kept θ alone, and a
+// missing or corrupt .prev is refused with the reason, changing nothing.
+TEST(DaemonState, ResetKeepsThePreviousThetaAndRestoreBringsItBack) {
+  TempDir dir;
+  DaemonOptions o = options_in(dir.path());
+  o.pace_emulator_by_learner = true;  // the loop never runs far ahead of the learner
+  o.config.learning_state.save_interval_s = 0.01;
+  const std::string prev = dir.path() + "/theta.json.prev";
+  Daemon daemon(o);
+  ControlOutcome none, reset, reset_again, restored, truncated, after_reset, after_restore,
+      after_truncated;
+  std::string kept_bytes, kept_after_second_reset;
+  const DaemonSummary s = run_and_stop(daemon, 6000, [&] {
+    none = daemon.restore_learning();
+    reset = daemon.reset_learning();
+    kept_bytes = fs::exists(prev) ? read_file(prev) : std::string();
+    after_reset = daemon.params(false);
+    reset_again = daemon.reset_learning();
+    kept_after_second_reset = fs::exists(prev) ? read_file(prev) : std::string();
+    // The interval save runs meanwhile and writes the reset θ into theta.json.
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    restored = daemon.restore_learning();
+    after_restore = daemon.params(false);
+    // A .prev cut in half: refused, and neither θ nor the file changes.
+    write_file_atomic(prev, kept_bytes.substr(0, kept_bytes.size() / 2));
+    truncated = daemon.restore_learning();
+    after_truncated = daemon.params(false);
+  });
+  ASSERT_FALSE(none.ok);
+  EXPECT_NE(none.error.find("no previous θ: " + prev + " does not exist"), std::string::npos)
+      << none.error;
+
+  ASSERT_TRUE(reset.ok) << reset.error;
+  EXPECT_EQ(reset.data["reset"], true);
+  EXPECT_EQ(reset.data["previous"], "kept in " + prev);
+  const Theta dropped = theta_of(reset.data["theta_previous"]);
+  ASSERT_FALSE(same_bits(dropped, o.config.feedforward.theta));  // something was learned first
+  ASSERT_FALSE(kept_bytes.empty()) << "no " << prev;
+  const ThetaRecord kept = parse_theta_file(kept_bytes);
+  EXPECT_TRUE(same_bits(kept.theta, dropped));
+  EXPECT_EQ(kept.saved_by, "reset-learning");
+  EXPECT_EQ(check_theta_file(kept_bytes, o.config).refusal, "");
+  EXPECT_TRUE(same_bits(theta_of(after_reset.data["theta"]), o.config.feedforward.theta));
+
+  ASSERT_TRUE(reset_again.ok) << reset_again.error;
+  EXPECT_NE(reset_again.data["previous"].get<std::string>().find("unchanged"), std::string::npos)
+      << reset_again.data.dump();
+  EXPECT_EQ(kept_after_second_reset, kept_bytes);
+
+  ASSERT_TRUE(restored.ok) << restored.error;
+  EXPECT_EQ(restored.data["restored"], true);
+  EXPECT_EQ(restored.data["from"], prev);
+  // The learner restarts from the kept θ and the loop applies it (a θ publication).
+  EXPECT_TRUE(same_bits(theta_of(after_restore.data["theta"]), dropped));
+  EXPECT_TRUE(same_bits(theta_of(after_restore.data["theta_learner"]), dropped));
+  EXPECT_EQ(after_restore.data["learner"]["resets"], 3);
+
+  ASSERT_FALSE(truncated.ok);
+  EXPECT_NE(truncated.error.find(prev + " refused: "), std::string::npos) << truncated.error;
+  EXPECT_NE(truncated.error.find("nothing changed"), std::string::npos) << truncated.error;
+  EXPECT_EQ(after_truncated.data["learner"]["resets"], 3);
+  EXPECT_EQ(read_file(prev), kept_bytes.substr(0, kept_bytes.size() / 2));
+  EXPECT_EQ(s.stop_reason, "stopped");
+}
+
+// freeze-learning holds θ; resume-learning lets the learner go on from the held θ (it learns
+// again: θ leaves the held value), and a resume without a freeze says so.
+TEST(DaemonState, ResumeEndsAFreeze) {
+  DaemonOptions o = test::three_body_lockstep();
+  o.profile = test::short_profile();
+  o.pace_emulator_by_learner = true;
+  Daemon daemon(o);
+  ControlOutcome not_frozen, frozen, resumed, after_resume, later;
+  const auto wait_cycles = [&](std::int64_t n) {
+    const std::int64_t k = daemon.loop_stats().last_cycle.load();
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (daemon.loop_stats().last_cycle.load() < k + n &&
+           std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  };
+  run_and_stop(daemon, 4000, [&] {
+    not_frozen = daemon.resume_learning();
+    frozen = daemon.freeze_learning();
+    wait_cycles(1000);
+    resumed = daemon.resume_learning();
+    after_resume = daemon.params(false);
+    wait_cycles(8000);
+    later = daemon.params(false);
+  });
+  ASSERT_TRUE(not_frozen.ok) << not_frozen.error;
+  EXPECT_EQ(not_frozen.data["resumed"], false);
+  EXPECT_NE(not_frozen.data["message"].get<std::string>().find("not frozen"), std::string::npos);
+  ASSERT_TRUE(frozen.ok) << frozen.error;
+  ASSERT_TRUE(resumed.ok) << resumed.error;
+  EXPECT_EQ(resumed.data["resumed"], true);
+  const Theta held = theta_of(frozen.data["theta"]);
+  EXPECT_TRUE(same_bits(theta_of(resumed.data["theta"]), held));
+  EXPECT_EQ(after_resume.data["learner"]["held"], false);
+  EXPECT_EQ(after_resume.data["learner"]["frozen"], false);
+  // Learning again: the learner's θ moved off the held one.
+  EXPECT_FALSE(same_bits(theta_of(later.data["theta_learner"]), held));
+  EXPECT_EQ(later.data["learner"]["held"], false);
 }
 
 TEST(DaemonState, ParamsYamlIsASnippetOfFeedforwardTheta) {

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <sstream>
 #include <string>
@@ -132,6 +133,33 @@ TEST(ThetaStore, TruncatedAtEveryByteOffsetIsRefusedAndMovedAside) {
   const ThetaLoad whole = load_theta_file(file, c);
   EXPECT_EQ(whole.outcome, ThetaLoad::Outcome::kLoaded) << whole.refused;
   EXPECT_TRUE(fs::exists(file));
+}
+
+// read_theta_file (restore-learning's reader of theta.json.prev) checks as load_theta_file
+// does but leaves a refused file where it is, byte for byte, and nothing beside it.
+TEST(ThetaStore, ReadRefusesWithoutMovingTheFile) {
+  const ControllerConfig c = three_body();
+  const std::string bytes = format_theta_file(record_for(c, {0.0, -0.0812, 0.0, -4.1e-7}));
+  TempDir dir;
+  const std::string file = dir.path() + "/" + std::string(kThetaPreviousFileName);
+  EXPECT_EQ(read_theta_file(file, c).outcome, ThetaLoad::Outcome::kMissing);
+  for (const std::size_t n : {std::size_t{0}, bytes.size() / 3, bytes.size() - 1}) {
+    const std::string cut = bytes.substr(0, n);
+    write(file, cut);
+    const ThetaLoad read = read_theta_file(file, c);
+    ASSERT_EQ(read.outcome, ThetaLoad::Outcome::kRefused) << "cut at " << n;
+    EXPECT_FALSE(read.refused.empty());
+    EXPECT_TRUE(read.moved_aside_to.empty());
+    EXPECT_EQ(slurp(file), cut);
+    EXPECT_EQ(std::distance(fs::directory_iterator(dir.path()), fs::directory_iterator()), 1);
+  }
+  ControllerConfig other = c;
+  other.feedforward.mass = 4.0;
+  write(file, bytes);
+  EXPECT_NE(read_theta_file(file, other).refused.find("feedforward.mass"), std::string::npos);
+  const ThetaLoad read = read_theta_file(file, c);
+  ASSERT_EQ(read.outcome, ThetaLoad::Outcome::kLoaded) << read.refused;
+  EXPECT_TRUE(same_bits(read.theta[1], -0.0812));
 }
 
 TEST(ThetaStore, AnyChangedByteIsRefused) {

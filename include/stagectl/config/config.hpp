@@ -140,7 +140,8 @@ struct ControllerConfig {
   // that the travel check of a profile (check_profile_travel) can point at it.
   std::string limits_location;
   // run: {plant, profile} — the plant the embedded emulator runs (can.interface: virtual) and
-  // the profile the daemon plays when the command line names none. Resolved against the
+  // the profile a finite run plays when the command line names none (choose_run_profile:
+  // a --run-forever service only derives the lowpass gain C from it). Resolved against the
   // config file's folder; empty when not given.
   std::string run_plant;
   std::string run_profile;

@@ -246,7 +246,10 @@ struct RunSection {
 template <class A, class S>
 void visit_fields(A& a, RunSection<S>& s) {
   a.text({"plant", "", "plant file of the embedded emulator (can.interface: virtual)"}, s.plant);
-  a.text({"profile", "", "profile the daemon plays when the command line names none"}, s.profile);
+  a.text({"profile", "",
+          "profile a finite run plays when the command line names none (a --run-forever "
+          "service plays nothing; both derive a default lowpass gain C from it)"},
+         s.profile);
 }
 
 template <class A, schema::Is<ControllerConfig> P>

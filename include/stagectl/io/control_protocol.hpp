@@ -39,6 +39,9 @@ struct ControlCommandSpec {
   std::string_view name;
   std::string_view doc;
   std::span<const ControlArgSpec> args;
+  // The command changes the machine state, the motion, the configuration or the learning: the
+  // daemon logs each request with its client's uid and the outcome (docs/control.md, "Audit").
+  bool audit = false;
 };
 
 // Every command, in the order of docs/control.md.

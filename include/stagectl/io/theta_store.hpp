@@ -20,6 +20,9 @@ namespace stagectl {
 
 inline constexpr int kThetaFileVersion = 1;
 inline constexpr std::string_view kThetaFileName = "theta.json";
+// The θ before the last reset-learning, in the same format, next to kThetaFileName; read back
+// by restore-learning (docs/state.md).
+inline constexpr std::string_view kThetaPreviousFileName = "theta.json.prev";
 
 // A file that cannot be used; what() says why (truncated, checksum, version, ...).
 class ThetaFileError : public std::runtime_error {
@@ -55,7 +58,7 @@ struct ThetaRecord {
   std::int64_t cycle = -1;    // the loop's last cycle when saved (−1: before the first)
   double run_time_s = 0.0;    // the run's time then [s]
   std::string saved_utc;      // "YYYY-MM-DDTHH:MM:SSZ"
-  std::string saved_by;       // "interval", "save", "stop"
+  std::string saved_by;       // "interval", "save", "stop", "reset-learning" (the .prev file)
   std::string config_source;  // the configuration file of the run that saved it
   ThetaFingerprint fingerprint;
 };
@@ -97,6 +100,9 @@ struct ThetaLoad {
   std::string move_error;             // kRefused: why the rename failed
 };
 ThetaLoad load_theta_file(const std::string& path, const ControllerConfig& config);
+// The same checks, but a refused file stays where it is (moved_aside_to empty): restore-learning
+// reads theta.json.prev with it, and a bad one must not be lost to a typo of the operator's.
+ThetaLoad read_theta_file(const std::string& path, const ControllerConfig& config);
 
 // `stagectl params --yaml`: a snippet to fold into the configuration file, e.g.
 //   # <comment>

@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -51,9 +52,18 @@ struct ControlServerStats {
   std::uint64_t output_overflows = 0;
 };
 
+// Who is at the other end of a connection, as the kernel tells it (SO_PEERCRED at accept: the
+// credentials of the process that connected, which a client cannot forge). Unset when the
+// kernel did not say.
+struct ControlPeer {
+  std::optional<std::uint32_t> uid;
+  std::optional<std::uint32_t> gid;
+  std::optional<std::int64_t> pid;
+};
+
 class ControlServer {
  public:
-  using Handler = std::function<std::string(std::string_view line)>;
+  using Handler = std::function<std::string(std::string_view line, const ControlPeer& peer)>;
   // Binds and listens: creates the socket's directory when it is missing (one level, 0755, as
   // systemd's RuntimeDirectory), replaces a stale socket file (one nobody accepts on), refuses
   // a path another server answers on or that is not a socket, sets mode and group. Throws

@@ -54,7 +54,10 @@ struct DaemonOptions {
   ControllerConfig config;
   std::optional<ProfileSpec> profile;  // none: hold where the stage is once enabled
   std::string profile_source;          // the profile's file (for travel-limit errors)
-  std::optional<PlantParams> plant;    // required for can.interface: virtual
+  // Without a profile: the one the learner derives its default lowpass gain C from, not played
+  // (choose_run_profile's nominal: run.profile of a --run-forever run).
+  std::optional<ProfileSpec> nominal_profile;
+  std::optional<PlantParams> plant;  // required for can.interface: virtual
   // Cycles after the profile's end before the daemon exits (the tail `stagectl sim` runs).
   double tail_s = 0.05;
   bool run_forever = false;  // ignore the profile's end; run until stopped
@@ -196,8 +199,13 @@ class Daemon {
   // Persisted learned state (daemon_state.cpp).
   ControlOutcome save_state();
   ControlOutcome params(bool as_yaml) const;
+  // reset-learning keeps the learner's θ as <state_dir>/theta.json.prev; restore-learning
+  // brings it back (the learner restarts from it, the loop gets it as any published θ).
   ControlOutcome reset_learning();
+  ControlOutcome restore_learning();
+  // freeze-learning holds θ; resume-learning lets the learner go on from it.
   ControlOutcome freeze_learning();
+  ControlOutcome resume_learning();
   // Live retuning (daemon_reload.cpp): reload the configuration file; the running configuration.
   ControlOutcome reload();
   ControlOutcome running_config() const;
@@ -228,6 +236,21 @@ class Daemon {
  private:
   std::unique_ptr<Impl> impl_;
 };
+
+// Which profile a stagectld run plays (docs/daemon.md, "Which profile plays"). A profile plays
+// only when told: an explicit --profile FILE, or the configuration's run.profile on a finite
+// run (no --run-forever). --profile none (or "") holds, and so does a --run-forever run that
+// names no profile: its enable only enables. `nominal` is the profile the learner's default
+// lowpass gain C comes from when none plays (run.profile; "" : none), so that a service
+// learns with the same C as its finite runs.
+struct RunProfileChoice {
+  std::string play;     // "" : none, hold once enabled
+  std::string nominal;  // used only when play is ""
+};
+RunProfileChoice choose_run_profile(const std::optional<std::string>& profile_option,
+                                    const std::string& run_profile, bool run_forever);
+// True for the --profile values that mean "no profile, hold": "none" and "".
+bool is_hold_profile(const std::string& profile_option);
 
 // The JSON summary stagectld prints at exit (docs/daemon.md lists the keys).
 std::string daemon_summary_json(const DaemonSummary& summary, const ControllerConfig& config);

@@ -84,15 +84,20 @@ class LearningWorker {
   void request_freeze(const char* cause) noexcept {
     freeze_request_.store(cause, std::memory_order_release);
   }
-  // Operator requests (the daemon's freeze-learning and reset-learning), lock-free from any
-  // thread; the learning thread handles them at its next step (drain), in the order hold, reset.
-  // request_hold: SessionLearning::hold, θ held and published. request_reset: the learner
-  // replaced by `learner` (SessionLearning::make_learner, built by the caller so that the
-  // learning thread does not), its θ published. A reset not yet taken is replaced by a newer
-  // one. Ignored after a fault (the learning side is never called again).
-  void request_hold() noexcept { hold_requests_.fetch_add(1, std::memory_order_release); }
+  // Operator requests (the daemon's freeze-learning, resume-learning, reset-learning and
+  // restore-learning), lock-free from any thread; the learning thread handles them at its next
+  // step (drain), in the order hold or release, then reset.
+  // request_hold: SessionLearning::hold, θ held and published. request_release:
+  // SessionLearning::release_hold. Of a hold and a release not yet taken, the later one wins
+  // (the requesters are serialised by the daemon). request_reset: the learner replaced by
+  // `learner` (SessionLearning::make_learner, built by the caller so that the learning thread
+  // does not), its θ published. A reset not yet taken is replaced by a newer one. Ignored after
+  // a fault (the learning side is never called again).
+  void request_hold() noexcept { request_hold_state(true); }
+  void request_release() noexcept { request_hold_state(false); }
   void request_reset(std::unique_ptr<Learner> learner);
-  // Requests handled so far (a requester waits for these to pass its ticket); any thread.
+  // Hold and release requests (holds_*) and resets handled so far (a requester waits for these
+  // to pass its ticket); any thread.
   std::uint64_t holds_handled() const noexcept {
     return holds_handled_.load(std::memory_order_acquire);
   }
@@ -140,7 +145,13 @@ class LearningWorker {
   std::uint64_t processed_ = 0;  // samples popped (the lag mean's count)
   std::function<void(const RtSample&)> step_hook_;
 
+  void request_hold_state(bool held) noexcept {
+    hold_wanted_.store(held, std::memory_order_relaxed);
+    hold_requests_.fetch_add(1, std::memory_order_release);  // publishes hold_wanted_
+  }
+
   std::atomic<std::uint64_t> hold_requests_{0};
+  std::atomic<bool> hold_wanted_{false};  // the newest hold (true) or release (false) request
   std::atomic<std::uint64_t> holds_handled_{0};
   std::atomic<Learner*> reset_request_{nullptr};  // owned by whoever holds the pointer
   std::atomic<std::uint64_t> resets_handled_{0};

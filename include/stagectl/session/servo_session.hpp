@@ -57,6 +57,10 @@ struct SessionOptions {
   std::int64_t end_cycle = 0;
   // False: no profile; enabling holds where the stage is.
   bool has_profile = true;
+  // Without a profile (has_profile false): the profile whose excitation sets the learner's
+  // default lowpass gain C (learning.estimator lowpass without learning.lowpass_gain), though
+  // it is not played; null: the played one. Read during construction only.
+  const ProfileSpec* nominal_profile = nullptr;
 };
 
 // The machine's settings, from the configuration (session_machine_settings).
@@ -288,8 +292,10 @@ class SessionLearning {
  public:
   // Builds the learner when plan.learning (starting from plan.theta_initial). Throws
   // std::invalid_argument on bad learning parameters.
+  // nominal: the schedule the default lowpass gain C comes from (null: `schedule`); both must
+  // outlive the session.
   SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
-                  const SessionPlan& plan);
+                  const SessionPlan& plan, const SetpointSchedule* nominal = nullptr);
   ~SessionLearning();
   SessionLearning(const SessionLearning&) = delete;
   SessionLearning& operator=(const SessionLearning&) = delete;
@@ -308,6 +314,11 @@ class SessionLearning {
   // (published() is then the θ held). False when there is no learner or it is held already.
   bool hold();
   bool held() const { return held_; }
+  // The operator's hold ends (the daemon's resume-learning): the learner goes on from the θ it
+  // held, on a fresh window after the model loops' hold-off; it stays frozen while a safe state
+  // is in force (and resumes with it). A freeze of the learner's own (divergence, numerics)
+  // ends too: the operator decided. False when there is no learner or it was not held.
+  bool release_hold();
   // A fresh learner starting from theta, built from this session's learning settings. Reads
   // only what the constructor fixed: any thread may call it while the learning thread runs.
   // Throws what Learner's constructor throws (θ outside the trust region, ...).
@@ -339,6 +350,7 @@ class SessionLearning {
   void add_event(double t, LearnerEvent event);
 
   const SetpointSchedule& schedule_;
+  const SetpointSchedule& nominal_;  // make_learner's lowpass gain C
   // The learner's construction settings (make_learner); never changed after construction.
   LearningParams learning_params_;
   FeedbackParams feedback_params_;
@@ -376,6 +388,7 @@ class ServoSession {
 
  private:
   SetpointSchedule schedule_;
+  std::optional<SetpointSchedule> nominal_;  // SessionOptions::nominal_profile's
   SessionPlan plan_;
   SessionLoop loop_;
   SessionLearning learning_;

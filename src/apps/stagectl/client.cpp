@@ -7,6 +7,7 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -14,8 +15,9 @@
 #include <thread>
 #include <vector>
 
+#include "stagectl/config/config.hpp"
 #include "stagectl/io/cli.hpp"
-#include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/config_socket.hpp"
 #include "stagectl/io/control_protocol.hpp"
 #include "stagectl/os/control_socket.hpp"
 
@@ -29,7 +31,9 @@ constexpr int kExitDaemonError = 1;
 constexpr int kExitNoDaemon = 3;
 // The default path: control.socket's default (config/config.hpp), where systemd's
 // RuntimeDirectory=stagectl puts it.
-constexpr const char* kDefaultSocket = "/run/stagectl/control.sock";
+std::string default_socket() {
+  return ControlParams{}.socket;
+}
 
 // The socket options every client command takes.
 struct Target {
@@ -44,17 +48,16 @@ struct DaemonError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// Where the daemon is: --socket, else $STAGECTL_SOCKET, else --config's control.socket (that
+// key alone: a mistake elsewhere in the file must not keep an operator from the daemon), else
+// the default.
 std::string socket_of(const Target& t) {
   if (!t.socket.empty()) return t.socket;
-  if (!t.config.empty()) {
-    const ControllerConfig config = load_controller_config(t.config);
-    if (config.control.socket.empty()) {
-      throw CliUsageError("--config " + t.config +
-                          ": control.socket is empty (the daemon runs without a socket)");
-    }
-    return config.control.socket;
+  if (const char* env = std::getenv("STAGECTL_SOCKET"); env != nullptr && *env != '\0') {
+    return env;
   }
-  return kDefaultSocket;
+  if (!t.config.empty()) return read_control_socket(t.config);
+  return default_socket();
 }
 
 // One request, its reply's data; throws NoDaemon / DaemonError.
@@ -180,11 +183,12 @@ class ClientCommands {
     CLI::App* app = parent.add_subcommand(name, "Daemon: " + doc);
     auto target = std::make_unique<Target>();
     app->add_option("--socket", target->socket,
-                    std::string("The daemon's control socket (default: control.socket of "
-                                "--config, else ") +
-                        kDefaultSocket + ")");
+                    std::string("The daemon's control socket (default: $STAGECTL_SOCKET, else "
+                                "control.socket of --config, else ") +
+                        default_socket() + ")");
     app->add_option("--config", target->config,
-                    "Controller configuration (YAML) whose control.socket to use");
+                    "Controller configuration (YAML) whose control.socket to use (only that "
+                    "key is read)");
     targets.push_back(std::move(target));
     apps_.push_back(app);
     return app;
@@ -204,8 +208,9 @@ class ClientCommands {
 
 std::shared_ptr<ClientCommands> register_client_commands(CLI::App& app) {
   auto c = std::make_shared<ClientCommands>();
-  for (const char* name : {"status", "enable", "disable", "clear-fault", "stop", "reset-learning",
-                           "freeze-learning", "save", "config", "reload", "metrics"}) {
+  for (const char* name :
+       {"status", "enable", "disable", "clear-fault", "stop", "reset-learning", "restore-learning",
+        "freeze-learning", "resume-learning", "save", "config", "reload", "metrics"}) {
     c->simple.push_back({c->add(app, name, name), name});
   }
   c->move = c->add(app, "move", "move");
@@ -344,7 +349,7 @@ std::optional<int> run_client_command(ClientCommands& c) {
   } catch (const DaemonError& e) {
     spdlog::error("{}: the daemon answered: {}", c.chosen, e.what());
     return kExitDaemonError;
-  } catch (const std::exception& e) {  // a --config that does not load
+  } catch (const std::exception& e) {  // a --config whose control.socket cannot be read
     spdlog::error("{}: {}", c.chosen, e.what());
     return kExitBadInput;
   }

@@ -3,12 +3,12 @@
 //             [--no-realtime] [--tail S] [--fault-after-cycles K --fault
 //             stop|corrupt|fault-bit|jitter|drop] [--socket PATH] [--state-dir DIR]
 //   stagectld --help, stagectld --version
-// Plays the profile once the loop runs, then exits and prints a JSON summary on stdout
-// (also on SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile it holds
-// the start position until stopped. `--plant` (and the fault options) are for
-// `can.interface: virtual`, where the emulator runs as a thread on an in-process bus.
-// Diagnostics go to the log: the journal under systemd, else stderr (os/logging.hpp).
-// SIGHUP does not stop it: it reloads the configuration file (docs/reload.md).
+// Plays the profile once enabled, then exits and prints a JSON summary on stdout (also on
+// SIGTERM/SIGINT, after zero-force enable = 0 frames). Without a profile (--profile none, or
+// --run-forever without --profile) it holds where the stage is once enabled, until stopped.
+// `--plant` (and the fault options) are for `can.interface: virtual`, where the emulator runs as a
+// thread on an in-process bus. Diagnostics go to the log: the journal under systemd, else stderr
+// (os/logging.hpp). SIGHUP does not stop it: it reloads the configuration file (docs/reload.md).
 // Exit status (docs/service.md; systemd/stagectld@.service keys its restart policy on it):
 //   0  the run ended normally: profile done, or stopped by SIGTERM/SIGINT or a stop command
 //      (after the controlled stop); the JSON tells the safety state
@@ -92,12 +92,15 @@ int main(int argc, char** argv) {
   bool run_forever = false;
   bool no_realtime = false;
   app.add_option("--config", config_path, "Controller configuration (YAML)")->required();
-  app.add_option("--profile", profile_path,
-                 "Move profile to play (default: the config's run.profile; none: hold)");
+  CLI::Option* profile =
+      app.add_option("--profile", profile_path,
+                     "Move profile to play once enabled (none or \"\": hold; default: the "
+                     "config's run.profile, but none with --run-forever)");
   app.add_option("--plant", plant_path,
                  "Plant model for the embedded emulator (can.interface: virtual; default: the "
                  "config's run.plant)");
-  app.add_flag("--run-forever", run_forever, "Keep holding after the profile until stopped");
+  app.add_flag("--run-forever", run_forever,
+               "Run until stopped (a service): hold once enabled, or after --profile's end");
   app.add_flag("--no-realtime", no_realtime, "Skip SCHED_FIFO, CPU affinity and mlockall");
   CLI::Option* tail = app.add_option("--tail", tail_s, "Seconds to run on after the profile")
                           ->transform(cli_number(0.0, 3600.0));
@@ -131,13 +134,16 @@ int main(int argc, char** argv) {
       const std::string warning = bus_load_warning(b, options.config);
       if (!warning.empty()) spdlog::warn("{}: {}", options.config.source, warning);
     }
-    // The command line wins over the config's run: section.
-    if (!profile_path.empty()) {
-      options.profile = load_profile(profile_path);
-      options.profile_source = profile_path;
-    } else if (!options.config.run_profile.empty()) {
-      options.profile = load_profile(options.config.run_profile);
-      options.profile_source = options.config.run_profile;
+    // The command line wins over the config's run: section; a run-forever service plays
+    // nothing it was not told to (choose_run_profile).
+    const RunProfileChoice choice = choose_run_profile(
+        profile->count() > 0 ? std::optional<std::string>(profile_path) : std::nullopt,
+        options.config.run_profile, run_forever);
+    if (!choice.play.empty()) {
+      options.profile = load_profile(choice.play);
+      options.profile_source = choice.play;
+    } else if (!choice.nominal.empty()) {
+      options.nominal_profile = load_profile(choice.nominal);
     }
     if (plant_path.empty() && !options.config.run_plant.empty() &&
         options.config.can.interface == "virtual") {
@@ -165,7 +171,8 @@ int main(int argc, char** argv) {
     install_signal_handlers();
     spdlog::info("version {}: config {}, interface {}, {}", STAGECTL_VERSION, options.config.source,
                  options.config.can.interface,
-                 options.profile ? "playing a profile" : "holding the start position");
+                 options.profile ? "playing " + options.profile_source + " once enabled"
+                                 : std::string("holding where the stage is once enabled"));
     // A restart must never re-enable a drive (docs/service.md, "Exit status and restart
     // policy"): as a Type=notify systemd service (INVOCATION_ID and NOTIFY_SOCKET set) the drive
     // is enabled only by the enable command.
