@@ -125,7 +125,7 @@ void DaemonControl::audit(const ControlRequest& r, const ControlPeer& peer,
                                ? std::string()
                                : " " + r.args.dump(-1, ' ', false, Json::error_handler_t::replace);
   if (outcome.ok) {
-    spdlog::info("control: {}{} by {}: done", r.cmd, args, who);
+    spdlog::info("control: {}{} by {}: ok", r.cmd, args, who);
   } else {
     spdlog::warn("control: {}{} by {}: refused: {}", r.cmd, args, who, outcome.error);
   }

@@ -292,9 +292,9 @@ TEST(ControlDaemon, StateChangingCommandsAreLoggedWithTheClientsUid) {
     EXPECT_TRUE(find_control_command(name)->audit) << name;
   }
   EXPECT_EQ(audited, 11);
-  // The outcome is in the line: enable from disabled is done, clear-fault without a fault is
-  // refused with the daemon's reason, and a move's arguments are there.
-  EXPECT_NE(log.find({"info control: enable " + who + ": done"}), "");
+  // The outcome is in the line: enable from disabled is ok (queued), clear-fault without a
+  // fault is refused with the daemon's reason, and a move's arguments are there.
+  EXPECT_NE(log.find({"info control: enable " + who + ": ok"}), "");
   EXPECT_NE(log.find({"warning control: clear-fault " + who + ": refused: no fault is latched"}),
             "");
   EXPECT_NE(log.find({"control: move {\"to\":0.0} " + who}), "");
