@@ -238,7 +238,6 @@ TEST(DaemonState, FreezeHoldsThetaAndResetReturnsToTheConfiguration) {
 TEST(DaemonState, ResetKeepsThePreviousThetaAndRestoreBringsItBack) {
   TempDir dir;
   DaemonOptions o = options_in(dir.path());
-  o.pace_emulator_by_learner = true;  // the loop never runs far ahead of the learner
   o.config.learning_state.save_interval_s = 0.01;
   const std::string prev = dir.path() + "/theta.json.prev";
   Daemon daemon(o);
@@ -303,7 +302,6 @@ TEST(DaemonState, ResetKeepsThePreviousThetaAndRestoreBringsItBack) {
 TEST(DaemonState, ResumeEndsAFreeze) {
   DaemonOptions o = test::three_body_lockstep();
   o.profile = test::short_profile();
-  o.pace_emulator_by_learner = true;
   Daemon daemon(o);
   ControlOutcome not_frozen, frozen, resumed, after_resume, later;
   const auto wait_cycles = [&](std::int64_t n) {
