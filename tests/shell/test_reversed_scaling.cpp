@@ -159,7 +159,7 @@ TEST(ReversedScalingRun, DaemonWithTheEmbeddedEmulatorReachesTheDefaultError) {
     DaemonOptions o = test::three_body_lockstep();
     o.config = config;
     o.profile = test::short_profile();
-    o.pace_emulator_by_learner = true;  // θ published as `stagectl sim` publishes it
+    // Lockstep hands θ over at fixed sample counts, so both runs publish it at the same cycles.
     Daemon daemon(o);
     std::atomic<bool> stop{false};
     return daemon.run(stop);
