@@ -1,10 +1,12 @@
 # The README's main job: `stagectld --config config/demo.yaml` runs the daemon with its plant
 # emulator as a thread on an in-process CAN bus (no CAN hardware or kernel support needed),
-# plays a three-body profile with online learning and prints a JSON summary.
+# plays a three-body profile with online learning and ends with a report (JSON when asked).
 # clock: encoder makes the embedded emulator run in lockstep (encoder frame k → actuator frame
-# k → plant step), so the demo is deterministic and runs as fast as the machine allows on any
-# desktop. On the stage controller PC, `clock: timer` with `priority: 80` runs at 10 kHz in
-# real time against the drive.
+# k → plant step), and the learning thread's θ reaches the loop at fixed sample counts: two
+# runs from the same θ give the same θ and errors bit for bit (a run resumes from state_dir's
+# theta.json, so start from an empty state_dir to reproduce one). It runs as fast as the
+# machine allows, or in real time with `stagectld --pace realtime`. On the stage controller
+# PC, `clock: timer` with `priority: 80` runs at 10 kHz in real time against the drive.
 loop: {rate_hz: 10000, clock: encoder, priority: 0, require_realtime: false}
 trajectory: {velocity: 1.0, acceleration: 20.0, jerk: 2000.0, snap: 5.0e5}
 feedback:
