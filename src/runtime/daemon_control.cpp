@@ -179,9 +179,12 @@ void DaemonControl::audit(const ControlRequest& r, const ControlPeer& peer,
   const std::string who = peer.uid
                               ? fmt::format("uid {} (pid {})", *peer.uid, peer.pid ? *peer.pid : -1)
                               : std::string("an unknown peer");
-  const std::string args = r.args.empty()
-                               ? std::string()
-                               : " " + r.args.dump(-1, ' ', false, Json::error_handler_t::replace);
+  // fmt, not " " + dump(): GCC 12 at -O3 reports a bogus -Wrestrict for a literal prepended to a
+  // temporary string (GCC bug 105329).
+  const std::string args =
+      r.args.empty()
+          ? std::string()
+          : fmt::format(" {}", r.args.dump(-1, ' ', false, Json::error_handler_t::replace));
   if (outcome.ok) {
     spdlog::info("control: {}{} by {}: ok", r.cmd, args, who);
   } else {
