@@ -41,6 +41,16 @@ CanLinkUse rx_link(const CanParams& can) {
   return {"can.rx_interface", can.rx_interface};
 }
 
+// Lockstep with the embedded drive, unpaced: the loop waits for each θ publication at its
+// sample count (RtLoop::set_lockstep_handover), so runs reproduce bit for bit. Paced, the run is
+// interactive and cannot be reproduced anyway. A drive in another process (stagectl-emu over
+// vcan) takes θ as it comes too: under User-Mode Linux every wait for the learning thread costs
+// a timer tick or more, and whole 20 ms readiness windows passed without a sample.
+bool handover_by_sample_count(const DaemonOptions& o) {
+  return o.config.loop.clock == LoopParams::Clock::kEncoder &&
+         in_process_interface(o.config.can.interface) && o.emulator_lockstep_rate_hz <= 0.0;
+}
+
 // systemd readiness: READY=1 once the drive answers and the loop keeps its deadlines for
 // `required` consecutive cycles. Judged on the supervising thread from the loop's counters, one
 // poll window at a time: a window counts when it had fresh encoder samples, no overrun and, in
@@ -218,7 +228,6 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     }
   }
 
-  const bool paced_lockstep = d.options.emulator_lockstep_rate_hz > 0.0;
   RtLoopSettings ls = rt_loop_settings(config);
   ls.shutdown_frames = d.options.shutdown_frames;
   d.loop = std::make_unique<RtLoop>(ls, d.session->loop(), *d.transport, *d.ring, *d.theta,
@@ -229,9 +238,10 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
     // commands come at moments of the wall clock, so it cannot be reproduced anyway): the loop
     // takes θ as with the timer clock, as it comes, and only the ring's guard stays, so that
     // a learning thread descheduled on a loaded machine delays no cycle.
-    d.loop->set_lockstep_handover(
-        &d.worker->consumed(),
-        d.session->plan().learning && !paced_lockstep ? d.session->plan().publish_every : 0);
+    d.loop->set_lockstep_handover(&d.worker->consumed(),
+                                  d.session->plan().learning && handover_by_sample_count(d.options)
+                                      ? d.session->plan().publish_every
+                                      : 0);
   }
 
   d.reload = std::make_unique<DaemonReload>(*this, d);
@@ -354,7 +364,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
           static_cast<double>(config.learning_thread.ring_capacity) / config.loop.rate_hz * 1e9;
       const std::int64_t idle_ns =
           config.loop.clock == LoopParams::Clock::kEncoder && d.session->plan().learning &&
-                  d.options.emulator_lockstep_rate_hz <= 0.0
+                  handover_by_sample_count(d.options)
               ? 100'000
               : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
       d.worker->run(rt_done, idle_ns);
