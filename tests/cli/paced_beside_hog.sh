@@ -27,7 +27,8 @@ for _ in 1 2; do
   hogs+=($!)
 done
 "$stagectld" --config "$work/demo.yaml" --socket "" --state-dir "$work/state" --no-realtime \
-  --pace realtime --run-forever >"$work/summary.json" 2>"$work/daemon.log" &
+  --pace realtime --run-forever --profile "$src/config/profiles/three-body.yaml" \
+  >"$work/summary.json" 2>"$work/daemon.log" &
 pid=$!
 ticks_per_s=$(getconf CLK_TCK)
 started=$(date +%s.%N)
