@@ -167,6 +167,25 @@ double adaptation_rate_limit(const LearningParams& p) {
   return p.time_scale_ratio / p.horizon;
 }
 
+double default_handover_s(const LearningParams& p) {
+  // The adaptation moves θ from a mismatch Δθ at most at ω|Δθ| (dθ/dt = −ω_F (θ − θ*)); a
+  // linear ramp over 1/ω is no faster, so the loop sees it as quasi-static as it sees the
+  // learning itself (time-scale separation, van Keulen et al., section 3.4). The slowest
+  // adaptation sets it, so that no parameter ramps faster than its own adaptation would.
+  double slowest = 0.0;
+  for (std::size_t i : learned_bases(p)) {
+    const double rate = p.adaptation_system
+                            ? adaptation_bandwidth((*p.adaptation_system)[i], 1e3 / p.horizon)
+                            : p.adaptation_rate[i];
+    if (std::isfinite(rate) && rate > 0.0) slowest = std::max(slowest, 1.0 / rate);
+  }
+  return slowest;
+}
+
+double handover_s(const LearningParams& p) {
+  return p.handover_s.value_or(default_handover_s(p));
+}
+
 std::string time_scale_text(const LearningParams& p) {
   const double omega_t = 1.0 / p.horizon;
   return "omega_T = 1/horizon = " + schema::approx(omega_t) +
@@ -392,6 +411,7 @@ class LearnerImpl {
     }
     since_moving_ = s.moving ? 0 : std::min<std::uint64_t>(since_moving_ + 1, kNever);
     bool excited = since_moving_ < N_;
+    const double error = s.error + applied_theta_error(phi, s.theta_applied);
     estimate_.fill(0.0);
     if (status_.holdoff_remaining > 0) {
       // After a gap the model loops are out of step with the real loop until their
@@ -405,12 +425,12 @@ class LearnerImpl {
     PackedVector delta = PackedVector::Zero();
     bool updated = false;
     if (p_.estimator == EstimatorKind::kWindow) {
-      window_.noalloc_push(phi, s.error);
+      window_.noalloc_push(phi, error);
       if (!window_.sums_finite()) {
         numeric_failure();
         return;
       }
-      if (excited) {
+      if (excited && estimator_warm()) {
         const GatedSolve sol = gated_solve(window_.gram(), window_.moment(), k_,
                                            p_.collinearity_tolerance, p_.unexcited_ratio,
                                            window_.error_energy(), window_.size(), p_.significance);
@@ -422,13 +442,15 @@ class LearnerImpl {
         updated = sol.rank > 0;
       }
     } else if (excited) {
-      lowpass_.noalloc_push(phi, s.error);
+      lowpass_.noalloc_push(phi, error);
+      ++lowpass_pushed_;
       delta = lowpass_.state();
       if (!delta.allFinite()) {
         numeric_failure();
         return;
       }
-      updated = true;
+      if (!estimator_warm()) delta.setZero();
+      updated = estimator_warm();
     }
     if (updated) {
       ++status_.updates;
@@ -442,7 +464,7 @@ class LearnerImpl {
       estimate_[i] = p_.instruments[i] * d;  // θ̃ = θ^IV θ^δ
     }
 
-    watchdog(phi, s.error, excited);
+    watchdog(phi, error, excited);
     if (status_.frozen) return;
 
     for (std::size_t i : learned_) {
@@ -458,6 +480,31 @@ class LearnerImpl {
         theta_[i] = ad.noalloc_step(input);
       }
     }
+  }
+
+  // The error this sample would have had with the learner's θ in place of the one the loop
+  // applied: by docs/learning.md (1), e ≈ Σ φᵢ (θᵢ − θᵢ*)/θᵢ^IV, so the difference is
+  // Σ φᵢ (θᵢ − θᵢ,applied)/θᵢ^IV. The estimator then estimates θ − θ* (the quantity the
+  // adaptation integrates) even while the loop ramps a handover in (docs/learning.md,
+  // "Bumpless θ changes") or applies a publication a few samples late; without it the
+  // adaptation would integrate the ramp's offset and pull θ towards the θ being replaced.
+  double applied_theta_error(const PackedVector& phi, const Theta& applied) const {
+    double extra = 0.0;
+    for (int a = 0; a < k_; ++a) {
+      const std::size_t i = learned_[static_cast<std::size_t>(a)];
+      extra += phi(a) * (theta_[i] - applied[i]) / p_.instruments[i];
+    }
+    return extra;
+  }
+
+  // The estimator has seen one full horizon since it was cleared (construction, a restart):
+  // a window holding fewer samples, or a low-pass filter that has not yet averaged one
+  // horizon, fits the few samples it has; at the start of a move those are the first samples,
+  // where the error floor (not θ − θ*) dominates the tiny regressors, and the estimate sits at
+  // its bound (docs/learning.md, "A resumed θ stays where it was").
+  bool estimator_warm() const {
+    if (p_.estimator == EstimatorKind::kWindow) return window_.size() >= N_;
+    return lowpass_pushed_ >= N_;
   }
 
   void watchdog(const PackedVector& phi, double error, bool excited) {
@@ -537,6 +584,7 @@ class LearnerImpl {
       window_.reset();
     } else {
       lowpass_.reset();
+      lowpass_pushed_ = 0;
     }
     block_R_.setZero();
     block_g_.setZero();
@@ -589,6 +637,7 @@ class LearnerImpl {
   Theta block_start_theta_{};
   LearnerStatus status_{};
   std::uint64_t since_moving_ = kNever;
+  std::uint64_t lowpass_pushed_ = 0;  // low-pass inputs since the filter was cleared
   std::uint64_t holdoff_ = 1;
   std::uint64_t max_block_ = 1;
   PackedMatrix block_R_ = PackedMatrix::Zero();

@@ -155,7 +155,8 @@ Daemon::Daemon(DaemonOptions options) : impl_(std::make_unique<Impl>()) {
   d.commands = std::make_unique<SpscRing<LoopRequest>>(64);
   d.ring = std::make_unique<SpscRing<RtSample>>(
       static_cast<std::size_t>(config.learning_thread.ring_capacity));
-  d.theta = std::make_unique<TripleBuffer<Theta>>(d.session->plan().theta_initial);
+  d.theta =
+      std::make_unique<TripleBuffer<ThetaTarget>>(ThetaTarget{d.session->plan().theta_initial, 0});
   d.stats = std::make_unique<RtStats>();
   d.worker = std::make_unique<LearningWorker>(d.session->learning(), *d.ring, *d.theta, *d.stats);
 
@@ -598,6 +599,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.theta_initial = d.session->plan().theta_initial;
   summary.theta = learning.published();
   summary.theta_learner = learning.learner_theta();
+  summary.theta_applied = learning.applied();
   summary.learner_status = learning.learner_status();
   summary.learning = learning.stats();
   summary.ring_overflows = d.ring->overflows();

@@ -25,7 +25,7 @@ struct Daemon::Impl {
   std::unique_ptr<SpscRing<RtSample>> ring;
   std::unique_ptr<SpscRing<LoopRequest>> commands;
   std::mutex command_mutex;  // serialises the command queue's producers (never the loop)
-  std::unique_ptr<TripleBuffer<Theta>> theta;
+  std::unique_ptr<TripleBuffer<ThetaTarget>> theta;
   std::unique_ptr<RtStats> stats;
   std::unique_ptr<VirtualBus> bus;
   std::unique_ptr<VirtualBus> bus_rx;  // a bus per direction: the encoder frames' bus

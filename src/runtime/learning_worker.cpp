@@ -11,7 +11,7 @@
 namespace stagectl {
 
 LearningWorker::LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring,
-                               TripleBuffer<Theta>& theta, const RtStats& rt_stats)
+                               TripleBuffer<ThetaTarget>& theta, const RtStats& rt_stats)
     : learning_(learning), ring_(ring), theta_(theta), rt_stats_(rt_stats) {
   publish_snapshot();
 }
@@ -35,6 +35,7 @@ void LearningWorker::publish_snapshot() {
   LearningSnapshot s;
   s.published = learning_.published();
   s.learner = learning_.learner_theta();
+  s.applied = learning_.applied();
   s.status = learning_.learner_status();
   s.cycle = last_cycle_;
   s.time = last_time_;
@@ -55,13 +56,13 @@ void LearningWorker::handle_requests() {
   if (!faulted_.load(std::memory_order_relaxed)) {
     try {
       if (hold && hold_wanted_.load(std::memory_order_relaxed)) {
-        if (learning_.hold()) theta_.publish(learning_.published());
+        if (learning_.hold()) theta_.publish(learning_.target());
       } else if (hold) {
         learning_.release_hold();
       }
       if (fresh) {
         learning_.replace_learner(std::move(fresh));
-        theta_.publish(learning_.published());
+        theta_.publish(learning_.target());
       }
     } catch (const std::exception& e) {
       record_fault("an operator request", last_cycle_, e.what());
@@ -127,7 +128,7 @@ void LearningWorker::process(const RtSample& sample) {
       last_cycle_ = sample.cycle;
       last_time_ = sample.time;
       if (learning_.consume(sample, sample.learning.error)) {
-        theta_.publish(learning_.published());
+        theta_.publish(learning_.target());
         publish_snapshot();
       }
       if (learning_.learner_status().last_event == LearnerEvent::kFrozenDivergence) {

@@ -55,7 +55,7 @@ std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_durat
 }
 
 RtLoop::RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
-               SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
+               SpscRing<RtSample>& ring, TripleBuffer<ThetaTarget>& theta,
                SpscRing<LoopRequest>& commands, RtStats& stats)
     : settings_(settings),
       session_(session),

@@ -407,6 +407,7 @@ ServoCycle SessionLoop::rt_closed_cycle(std::int64_t k, double y) noexcept {
 LoopOutput SessionLoop::rt_step(const LoopInput& in) noexcept {
   LoopOutput out;
   const std::int64_t k = in.cycle;
+  rt_follow_theta();
   move_done_ = false;
   profile_done_ = false;
   if (!rt_apply_command(in, out)) {

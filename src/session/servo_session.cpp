@@ -23,6 +23,8 @@ SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& o
       std::max(1.0, std::round(config.loop.rate_hz / config.learning.publish_hz)));
   plan.max_cycle_gap =
       static_cast<std::int64_t>(std::round(config.learning.horizon * config.loop.rate_hz));
+  plan.handover_cycles =
+      std::max<std::int64_t>(1, std::llround(handover_s(config.learning) * config.loop.rate_hz));
   return plan;
 }
 
@@ -48,15 +50,35 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
 }
 
 SessionLoop::SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
-                         const Theta& theta_initial, const MachineSettings& machine)
+                         const Theta& theta_initial, const MachineSettings& machine,
+                         std::int64_t handover_cycles)
     : servo_(config.feedback, config.feedforward, schedule, config.loop.sample_time()),
       safety_(safety_limits_from_config(config)),
       machine_(machine),
       sample_time_(config.loop.sample_time()),
       ff_advance_s_(config.feedforward.time_advance_samples * config.loop.sample_time()),
-      theta_(theta_initial) {}
+      theta_(theta_initial),
+      target_{theta_initial, 0},
+      handover_cycles_(std::max<std::int64_t>(1, handover_cycles)) {}
+
+void SessionLoop::rt_follow_theta() noexcept {
+  if (target_.handover != handover_seen_) {
+    // A ramp in progress starts over from where it is: the offset is always the applied θ's.
+    handover_seen_ = target_.handover;
+    for (std::size_t i = 0; i < theta_.size(); ++i) ramp_offset_[i] = theta_[i] - target_.theta[i];
+    ramp_remaining_ = handover_cycles_;
+  }
+  if (ramp_remaining_ > 0) --ramp_remaining_;
+  const double weight =
+      static_cast<double>(ramp_remaining_) / static_cast<double>(handover_cycles_);
+  for (std::size_t i = 0; i < theta_.size(); ++i) {
+    theta_[i] =
+        ramp_remaining_ > 0 ? target_.theta[i] + weight * ramp_offset_[i] : target_.theta[i];
+  }
+}
 
 ServoCycle SessionLoop::rt_cycle(std::int64_t k, double measured_position) noexcept {
+  rt_follow_theta();
   return servo_.rt_cycle(k, measured_position, theta_);
 }
 
@@ -93,7 +115,8 @@ SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointS
       sample_time_(config.loop.sample_time()),
       publish_every_(plan.publish_every),
       max_cycle_gap_(plan.max_cycle_gap),
-      published_(plan.theta_initial) {
+      published_(plan.theta_initial),
+      applied_(plan.theta_initial) {
   // The learner starts from the θ the loop starts with.
   if (plan.learning) learner_ = make_learner(plan.theta_initial);
   events_.reserve(kMaxLearningEvents);
@@ -141,6 +164,7 @@ void SessionLearning::replace_learner(std::unique_ptr<Learner> learner) {
   if (frozen_external_) learner_->freeze(LearnerEvent::kFrozenExternal);
   held_ = false;
   published_ = learner_->theta();
+  ++handover_;  // the loop ramps to it (docs/learning.md, "Bumpless θ changes")
   ++stats_.publications;
 }
 
@@ -203,6 +227,7 @@ bool SessionLearning::consume(const RtSample& sample, double metric_error) {
   previous_cycle_ = sample.cycle;
   ++stats_.samples;
   last_time_ = sample.time;
+  applied_ = sample.learning.theta_applied;
 
   if (sample.move_index >= 0) {
     const auto& m = schedule_.moves()[static_cast<std::size_t>(sample.move_index)];
@@ -211,7 +236,10 @@ bool SessionLearning::consume(const RtSample& sample, double metric_error) {
   }
   if (!learner_) return false;
   learner_->step(sample.learning);
-  record_event(sample.time, learner_->status().last_event);
+  const LearnerEvent event = learner_->status().last_event;
+  // The watchdog restored the last good θ: a jump the loop ramps in, not a step.
+  if (event == LearnerEvent::kFrozenDivergence && last_event_ != event) ++handover_;
+  record_event(sample.time, event);
   if (static_cast<std::int64_t>(stats_.samples) % publish_every_ != 0) return false;
   published_ = learner_->theta();
   ++stats_.publications;
@@ -227,7 +255,7 @@ ServoSession::ServoSession(const ControllerConfig& config, const ProfileSpec& pr
                    : std::nullopt),
       plan_(session_plan(config, options)),
       loop_(config, schedule_, plan_.theta_initial,
-            session_machine_settings(config, schedule_, options)),
+            session_machine_settings(config, schedule_, options), plan_.handover_cycles),
       learning_(config, schedule_, plan_, nominal_ ? &*nominal_ : nullptr) {}
 
 }  // namespace stagectl

@@ -113,7 +113,7 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_mode
     // The learning side records the true error; a published θ is applied from cycle k + 1 on,
     // as the daemon's loop picks it up on its next cycle.
     if (out.has_sample && learning.consume(out.sample, e_true)) {
-      loop.rt_apply(learning.published());
+      loop.rt_apply(learning.target());
     }
     plant.step(force);
     if (out.finished || out.safety.latched) {

@@ -107,7 +107,7 @@ struct Bench {
       last_sample_cycle = last.sample.cycle;
       ++samples;
       if (session->learning().consume(last.sample, last.cycle.error)) {
-        loop().rt_apply(session->learning().published());
+        loop().rt_apply(session->learning().target());
       }
     }
     plant.step(last.send && last.enable ? last.force : 0.0);

@@ -805,6 +805,10 @@ TEST(LearningRestart, RestartWindowHoldsOffThenLearns) {
   s.error = 1e-6;
   for (std::uint64_t k = 0; k < learner.restart_holdoff_samples(); ++k) learner.step(s);
   EXPECT_EQ(learner.status().updates, 0u);
+  // Then the window fills for one horizon (100 samples) before the estimate is used: a window
+  // of a few samples is not warm (docs/learning.md, "A resumed θ stays where it was").
+  for (int k = 0; k < 99; ++k) learner.step(s);
+  EXPECT_EQ(learner.status().updates, 0u);
   learner.step(s);
   EXPECT_EQ(learner.status().updates, 1u);
   learner.freeze(LearnerEvent::kFrozenExternal);

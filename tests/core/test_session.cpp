@@ -98,10 +98,10 @@ TEST(ServoSession, PublishesEveryTenSamplesAndTheLoopAppliesItNextCycle) {
     if (publish) {
       ++publications;
       ASSERT_EQ(learning.published(), learning.learner_theta());
-      loop.rt_apply(learning.published());
+      loop.rt_apply(learning.target());
       applied = learning.published();
     }
-    ASSERT_EQ(loop.theta(), applied);
+    ASSERT_EQ(loop.theta_target().theta, applied);
     plant.step(cycle.force);
   }
   EXPECT_EQ(learning.stats().publications, publications);
@@ -124,7 +124,7 @@ TEST(ServoSession, RingAndTripleBufferGiveWhatDirectCallsGive) {
     SessionLoop& loop = session.loop();
     SessionLearning& learning = session.learning();
     SpscRing<RtSample> ring(16);
-    TripleBuffer<Theta> theta(session.plan().theta_initial);
+    TripleBuffer<ThetaTarget> theta(ThetaTarget{session.plan().theta_initial, 0});
     ChainPlant plant(rigid_body(), c.loop.sample_time());
     for (std::int64_t k = 0; k < 3000; ++k) {
       if (through_buffers) theta.rt_read(loop.rt_theta_slot());
@@ -133,10 +133,10 @@ TEST(ServoSession, RingAndTripleBufferGiveWhatDirectCallsGive) {
         EXPECT_TRUE(ring.rt_push(loop.rt_sample(k, cycle)));
         RtSample sample;
         while (ring.pop(sample)) {
-          if (learning.consume(sample, sample.learning.error)) theta.publish(learning.published());
+          if (learning.consume(sample, sample.learning.error)) theta.publish(learning.target());
         }
       } else if (learning.consume(loop.rt_sample(k, cycle), cycle.error)) {
-        loop.rt_apply(learning.published());
+        loop.rt_apply(learning.target());
       }
       plant.step(cycle.force);
     }

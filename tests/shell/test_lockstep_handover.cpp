@@ -42,7 +42,7 @@ struct Rig {
   std::unique_ptr<ServoSession> session;
   SpscRing<LoopRequest> commands{16};
   std::unique_ptr<SpscRing<RtSample>> ring;
-  TripleBuffer<Theta> theta;
+  TripleBuffer<ThetaTarget> theta;
   RtStats stats;
   VirtualBus bus;
   std::unique_ptr<CanTransport> loop_end, drive_end;
@@ -132,7 +132,8 @@ struct StandInLearner {
       if (s.learning.theta_applied[0] != static_cast<double>(tag) * kTagScale) ++wrong_theta;
       ++seen;
       if (every > 0 && seen % every == 0) {
-        rig.theta.publish(Theta{static_cast<double>(seen) * kTagScale, 0.0, 0.0, 0.0});
+        rig.theta.publish(
+            ThetaTarget{Theta{static_cast<double>(seen) * kTagScale, 0.0, 0.0, 0.0}, 0});
       }
       rig.consumed.store(seen, std::memory_order_release);  // after the publication
       if (coin(rng) == 0) std::this_thread::sleep_for(std::chrono::microseconds(pause_us(rng)));

@@ -50,7 +50,7 @@ struct Rig {
   std::unique_ptr<ServoSession> session;
   SpscRing<LoopRequest> commands{16};
   SpscRing<RtSample> ring{1 << 16};
-  TripleBuffer<Theta> theta;
+  TripleBuffer<ThetaTarget> theta;
   RtStats stats;
   VirtualBus bus;
   std::unique_ptr<CanTransport> loop_end, drive_end;
@@ -107,7 +107,7 @@ TEST(NoAlloc, SteadyStateRtCycleAllocatesNothing) {
   AllocGuard guard;
   // Through both moves and their dwells: moving and standstill branches, θ publications.
   for (int i = 0; i < 8000; ++i) {
-    if (i % 10 == 0) rig.theta.publish(Theta{0.0, 0.01 * i, 0.0, 1e-9});
+    if (i % 10 == 0) rig.theta.publish(ThetaTarget{Theta{0.0, 0.01 * i, 0.0, 1e-9}, 0});
     answered += rig.round_trip() ? 1 : 0;
   }
   const std::uint64_t allocations = guard.stop();
@@ -240,7 +240,7 @@ TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
   ServoSession session(config, profile);
   SpscRing<LoopRequest> commands{16};
   SpscRing<RtSample> ring{1 << 16};
-  TripleBuffer<Theta> theta;
+  TripleBuffer<ThetaTarget> theta;
   RtStats stats;
   VirtualBus bus;
   const auto node = static_cast<std::uint32_t>(config.can.node_id);
@@ -281,7 +281,7 @@ TEST(NoAlloc, TimerClockCycleWithPllAllocatesNothing) {
   const std::uint64_t fresh_before = stats.fresh_cycles.load();
   AllocGuard guard;
   for (int i = 0; i < 5000; ++i) {
-    if (i % 10 == 0) theta.publish(Theta{0.0, 0.0, 0.0, 1e-9});
+    if (i % 10 == 0) theta.publish(ThetaTarget{Theta{0.0, 0.0, 0.0, 1e-9}, 0});
     loop.rt_cycle();
     while (ring.pop(sample)) {
     }

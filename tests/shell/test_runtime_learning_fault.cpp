@@ -41,7 +41,7 @@ struct Rig {
   }();
   ServoSession session{config, profile};
   SpscRing<RtSample> ring{64};
-  TripleBuffer<Theta> theta;
+  TripleBuffer<ThetaTarget> theta;
   RtStats stats;
   LearningWorker worker{session.learning(), ring, theta, stats};
   std::uint64_t attempts = 0;

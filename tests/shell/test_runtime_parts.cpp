@@ -361,7 +361,7 @@ TEST(LearningWorker, RingOverflowRestartsTheWindowAndIsCounted) {
   const SetpointSchedule& schedule = session.schedule();
   const double ts = config.loop.sample_time();
   SpscRing<RtSample> ring(16);
-  TripleBuffer<Theta> theta;
+  TripleBuffer<ThetaTarget> theta;
   RtStats stats;
   SessionLearning& learning = session.learning();
   LearningWorker worker(learning, ring, theta, stats);

@@ -64,6 +64,9 @@ struct LearningParams {
   // session's concern: the learner sees samples either way). Off by default: docs/stops.md,
   // "Learning".
   bool from_commanded_motion = false;
+  // θ changes the learner does not make by adaptation (a reset, a restore, the watchdog's
+  // restore) ramp the applied θ over this time [s]; unset: default_handover_s.
+  std::optional<double> handover_s;
   // --- Added by the learning layer (docs/learning.md); defaults need no YAML. ---
   // A learned parameter whose window regressor energy Σφᵢ² is below this fraction of the
   // largest learned one is unexcited in that window (φ are all in metres, IV-scaled).
@@ -181,6 +184,14 @@ std::optional<AdaptationSystemProblem> adaptation_system_problem(const Adaptatio
 // The lowpass gain C (row-major k×k in basis order) must have k² finite entries and be
 // invertible (smallest singular value > 1e-12 × largest).
 std::optional<std::string> lowpass_gain_problem(const std::vector<double>& gain, std::size_t k);
+
+// The handover's default [s]: 1/ω of the slowest learned adaptation (ω_F of an integrator, the
+// bandwidth of F(s) for an adaptation system), so that a ramp moves θ no faster than the
+// adaptation moves it from the same mismatch (docs/learning.md, "Bumpless θ changes"); 0 when
+// nothing is learned (θ never changes).
+double default_handover_s(const LearningParams& params);
+// learning.handover_s, or its default.
+double handover_s(const LearningParams& params);
 
 // --- Added by the learning layer. ---
 // "velocity" | "acceleration" | "jerk" | "snap" → basis; nullopt for an unknown name.

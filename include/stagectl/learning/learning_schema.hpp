@@ -77,6 +77,10 @@ void visit_fields(A& a, P& p) {
   a.number({"publish_hz", "Hz", "θ publication rate (default min(1000, rate_hz))", false,
             "<= loop.rate_hz"},
            p.publish_hz, positive());
+  a.optional_number({"handover_s", "s",
+                     "a reset or restored θ ramps in over this time (default 1/ω_F of the slowest "
+                     "adaptation; docs/learning.md, Bumpless θ changes)"},
+                    p.handover_s, positive());
 }
 
 }  // namespace stagectl

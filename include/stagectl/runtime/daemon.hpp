@@ -138,6 +138,7 @@ struct DaemonSummary {
   bool learning_enabled = false;
   Theta theta{};          // the last θ published (what the loop applied last)
   Theta theta_learner{};  // the learner's current θ
+  Theta theta_applied{};  // the θ the loop applied in the last sample learned from (persisted)
   Theta theta_initial{};
   std::optional<Theta> theta_optimal;  // virtual: from the plant model
   LearnerStatus learner_status{};

@@ -46,6 +46,7 @@ struct LearningLag {
 struct LearningSnapshot {
   Theta published{};  // the last θ published to the loop
   Theta learner{};    // the learner's θ then
+  Theta applied{};    // the θ the loop applied in the last sample consumed (the one persisted)
   LearnerStatus status{};
   std::int64_t cycle = -1;  // the last sample consumed (−1: none yet)
   double time = 0.0;        // its time [s]
@@ -59,8 +60,8 @@ struct LearningSnapshot {
 class LearningWorker {
  public:
   // All references must outlive the worker.
-  LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta,
-                 const RtStats& rt_stats);
+  LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring,
+                 TripleBuffer<ThetaTarget>& theta, const RtStats& rt_stats);
   ~LearningWorker();
   LearningWorker(const LearningWorker&) = delete;
   LearningWorker& operator=(const LearningWorker&) = delete;
@@ -139,7 +140,7 @@ class LearningWorker {
 
   SessionLearning& learning_;
   SpscRing<RtSample>& ring_;
-  TripleBuffer<Theta>& theta_;
+  TripleBuffer<ThetaTarget>& theta_;
   const RtStats& rt_stats_;
   std::atomic<std::uint64_t> consumed_{0};
   std::atomic<bool> diverged_{false};

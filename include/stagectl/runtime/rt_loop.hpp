@@ -273,8 +273,8 @@ class RtLoop {
   // The loop starts with the θ the session's loop side holds. Commands come through
   // `commands` (one producer, any non-RT thread; see Daemon::command).
   RtLoop(const RtLoopSettings& settings, SessionLoop& session, CanTransport& transport,
-         SpscRing<RtSample>& ring, TripleBuffer<Theta>& theta, SpscRing<LoopRequest>& commands,
-         RtStats& stats);
+         SpscRing<RtSample>& ring, TripleBuffer<ThetaTarget>& theta,
+         SpscRing<LoopRequest>& commands, RtStats& stats);
 
   // Arms the clock. Call on the loop thread right before the first rt_cycle.
   void rt_start() noexcept;
@@ -364,7 +364,7 @@ class RtLoop {
   SessionLoop& session_;
   CanTransport& transport_;
   SpscRing<RtSample>& ring_;
-  TripleBuffer<Theta>& theta_buffer_;
+  TripleBuffer<ThetaTarget>& theta_buffer_;
   SpscRing<LoopRequest>& commands_;
   RtStats& stats_;
   EncoderFrameClassifier classifier_;

@@ -118,6 +118,16 @@ struct LoopOutput {
   double measured_velocity = 0.0;
 };
 
+// θ from the learning side to the loop. `theta` is the learner's θ. A handover number the loop
+// has not seen yet marks a θ the adaptation did not move it to (a reset, a restore, the
+// watchdog's restore): the loop ramps from the θ it applies to `theta` over
+// learning.handover_s (SessionLoop::rt_follow_theta). The same number: `theta` follows the
+// adaptation and applies as it comes (docs/learning.md, "Bumpless θ changes").
+struct ThetaTarget {
+  Theta theta{};
+  std::uint64_t handover = 0;
+};
+
 // What the configuration makes of a session.
 struct SessionPlan {
   Theta theta_initial{};  // the loop's θ at k = 0, and the learner's starting point
@@ -129,6 +139,8 @@ struct SessionPlan {
   // learner's window: a few missing samples in a window of horizon/Ts perturb the least squares
   // negligibly, while a restart stops learning for the model loops' hold-off.
   std::int64_t max_cycle_gap = 1;
+  // A handover ramps over this many cycles (learning.handover_s, at least 1: a step).
+  std::int64_t handover_cycles = 1;
 };
 SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& options = {});
 
@@ -178,21 +190,23 @@ class SessionLoop {
  public:
   // Throws std::invalid_argument on bad safety settings.
   SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
-              const Theta& theta_initial, const MachineSettings& machine);
+              const Theta& theta_initial, const MachineSettings& machine,
+              std::int64_t handover_cycles = 1);
 
   // One cycle of the machine (stagectl/session/loop_machine.hpp): commands, the servo step on
   // the set-point of the current state, safety, the frame to send. Never throws.
   LoopOutput rt_step(const LoopInput& input) noexcept;
 
-  // The bare servo cycle k of the profile on y_k, with the θ applied now (no machine).
+  // The bare servo cycle k of the profile on y_k (no machine), with the θ of this cycle
+  // (rt_follow_theta first).
   ServoCycle rt_cycle(std::int64_t k, double measured_position) noexcept;
   // The learning side's input from cycle k, numbered in the order the samples are produced.
   // Call once per cycle whose sample goes to the learning side.
   RtSample rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept;
-  // θ from the learning side: used from the next rt_cycle on.
-  void rt_apply(const Theta& theta) noexcept { theta_ = theta; }
+  // θ from the learning side: followed from the next rt_step or rt_cycle on.
+  void rt_apply(const ThetaTarget& target) noexcept { target_ = target; }
   // The slot a wait-free reader copies the newest θ into (TripleBuffer::rt_read).
-  Theta& rt_theta_slot() noexcept { return theta_; }
+  ThetaTarget& rt_theta_slot() noexcept { return target_; }
   // Re-close the loop from a clean controller state (after the safe state cleared).
   void rt_reset() noexcept;
   // Between cycles: the retune's controller takes over bumplessly from the running one and is
@@ -200,7 +214,11 @@ class SessionLoop {
   // the switch. From the next rt_step on the new gains act. No allocation.
   void rt_retune(RetuneSet& set, std::int64_t cycle) noexcept;
   const FeedbackController& feedback() const noexcept { return servo_.feedback(); }
+  // The θ the loop applies (in the last cycle), and the one it follows.
   const Theta& theta() const noexcept { return theta_; }
+  const ThetaTarget& theta_target() const noexcept { return target_; }
+  // Cycles the handover ramp still has to go (0: θ is the target's).
+  std::int64_t handover_remaining() const noexcept { return ramp_remaining_; }
 
   MachineState state() const noexcept { return state_; }
   RunEnd run_end() const noexcept { return run_end_; }
@@ -237,6 +255,10 @@ class SessionLoop {
   bool rt_apply_command(const LoopInput& input, LoopOutput& out) noexcept;
   ServoCycle rt_closed_cycle(std::int64_t k, double y) noexcept;
   void rt_enter_fault() noexcept;
+  // Once per cycle, before the servo step: the applied θ from the target. A new handover
+  // number starts a ramp from the θ applied now: θ = target + (remaining/N)·(θ₀ − target₀), so
+  // the offset falls by 1/N of itself per cycle while θ follows the target's adaptation.
+  void rt_follow_theta() noexcept;
   // kMove, kProfile, kHalt (the set-point from where it rests, or decelerating to rest).
   bool rt_begin_motion(const LoopRequest& request, std::int64_t k, LoopOutput& out) noexcept;
   bool rt_halt(std::int64_t k, LoopOutput& out) noexcept;
@@ -248,7 +270,12 @@ class SessionLoop {
   MachineSettings machine_;
   double sample_time_;
   double ff_advance_s_;
-  Theta theta_{};
+  Theta theta_{};         // applied
+  ThetaTarget target_{};  // followed (the learning side's)
+  std::uint64_t handover_seen_ = 0;
+  Theta ramp_offset_{};  // θ applied − target when the handover began
+  std::int64_t handover_cycles_ = 1;
+  std::int64_t ramp_remaining_ = 0;
   std::uint64_t produced_ = 0;
   // A closed cycle went by without a sample after samples had begun (learning.from_commanded_
   // motion: a stop); the next sample says so (RtSample::after_gap).
@@ -331,8 +358,13 @@ class SessionLearning {
 
   const Learner* learner() const { return learner_.get(); }
   bool learning() const { return learner_ != nullptr; }
-  // The last θ published (plan.theta_initial before the first publication).
+  // The last θ published (plan.theta_initial before the first publication), and with it its
+  // handover number: what the loop is to follow (SessionLoop::rt_apply).
   const Theta& published() const { return published_; }
+  ThetaTarget target() const { return ThetaTarget{published_, handover_}; }
+  // The θ the loop applied in the last sample consumed (plan.theta_initial before the first):
+  // the one to persist, which the loop has applied whatever handover is in progress.
+  const Theta& applied() const { return applied_; }
   // The learner's current θ (published() without a learner).
   const Theta& learner_theta() const;
   LearnerStatus learner_status() const;
@@ -360,6 +392,8 @@ class SessionLearning {
   std::int64_t publish_every_;
   std::int64_t max_cycle_gap_;
   Theta published_{};
+  Theta applied_{};
+  std::uint64_t handover_ = 0;  // ThetaTarget::handover: one more per θ the adaptation did not make
   MetricsCollector metrics_;
   std::vector<LearningEventRecord> events_;
   SessionLearningStats stats_;
