@@ -12,13 +12,13 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
-#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "stagectl/runtime/daemon.hpp"
 #include "support/daemon_fixture.hpp"
+#include "support/text_match.hpp"
 
 namespace stagectl {
 namespace {
@@ -161,7 +161,7 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
   ASSERT_NE(at, std::string::npos);
   const std::string version =
       text.substr(at + build.size(), text.find('"', at + build.size()) - at - build.size());
-  EXPECT_TRUE(std::regex_match(version, std::regex(R"(\d+\.\d+\.\d+)"))) << version;
+  EXPECT_TRUE(test_support::is_version_triplet(version)) << version;
   EXPECT_EQ(sample(text, build + version + "\"}"), 1.0);
 
   // The loop's eight histograms: buckets rising in le and count, +Inf last and equal to _count,

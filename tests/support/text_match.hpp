@@ -18,6 +18,20 @@ inline std::size_t skip_digits(std::string_view text, std::size_t pos) {
   return pos == first ? std::string_view::npos : pos;
 }
 
+// Whether `text` is MAJOR.MINOR.PATCH, three runs of decimal digits.
+inline bool is_version_triplet(std::string_view text) {
+  std::size_t pos = 0;
+  for (int field = 0; field < 3; ++field) {
+    if (field > 0) {
+      if (pos >= text.size() || text[pos] != '.') return false;
+      ++pos;
+    }
+    pos = skip_digits(text, pos);
+    if (pos == std::string_view::npos) return false;
+  }
+  return pos == text.size();
+}
+
 // Whether `text` starts with "PATH:LINE:COLUMN: " followed by `then` (the form of a
 // configuration error: the file, its line and column, then the key path).
 inline bool starts_with_place(std::string_view text, std::string_view path,
