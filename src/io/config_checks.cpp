@@ -494,6 +494,11 @@ void check_plant_chain(PlantParams& p, const ReadContext& ctx) {
 void run_plant_checks(PlantParams& p, const ReadContext& ctx) {
   check_plant_chain(p, ctx);
   try {
+    validate_force_ripple(p.force_ripple);
+  } catch (const std::invalid_argument& e) {
+    ctx.blame("force_ripple", e.what());
+  }
+  try {
     validate_plant_params(p);
   } catch (const std::invalid_argument& e) {
     ctx.blame("", e.what());

@@ -116,8 +116,29 @@ double fastest_mode_hz(const PlantParams& p) {
   return std::sqrt(std::max(solver.eigenvalues().maxCoeff(), 0.0)) / (2.0 * std::numbers::pi);
 }
 
+// a·sin(θ + φ) + Σ_k a_k·sin(kθ + φ_k), θ = 2π x / P, k = 2, 3, … (docs/plant.md, "Force ripple
+// and cogging"). Allocation-free. With φ = 0 and no harmonics this is a·sin(2π x / P) to the bit.
+template <class Harmonics>
+double periodic_series(double x, double period, double amplitude, double phase,
+                       const Harmonics& harmonics) {
+  const double angle = 2.0 * std::numbers::pi * x / period;
+  double sum = amplitude * std::sin(angle + phase);
+  double order = 2.0;
+  for (const auto& h : harmonics) {
+    sum += h.amplitude * std::sin(order * angle + h.phase);
+    order += 1.0;
+  }
+  return sum;
+}
+
+template <class Effect>
+bool has_amplitude(const Effect& e) {
+  return e.amplitude != 0.0 || std::any_of(e.harmonics.begin(), e.harmonics.end(),
+                                           [](const auto& h) { return h.amplitude != 0.0; });
+}
+
 bool has_nonlinear_effects(const PlantParams& p) {
-  return p.coulomb_friction > 0.0 || p.force_ripple.amplitude != 0.0;
+  return p.coulomb_friction > 0.0 || has_amplitude(p.force_ripple) || has_amplitude(p.cogging);
 }
 
 // docs/plant.md, "Sub-steps": the nonlinear forces are held constant over a sub-step, so the
@@ -151,9 +172,34 @@ std::array<double, 4> theta_from(double mass, double damping, double compliance,
 
 }  // namespace
 
+double ripple_deviation(const ForceRipple& r, double x) {
+  return periodic_series(x, r.period, r.amplitude, r.phase, r.harmonics);
+}
+
+double cogging_force(const Cogging& c, double x) {
+  return periodic_series(x, c.period, c.amplitude, c.phase, c.harmonics);
+}
+
+void validate_force_ripple(const ForceRipple& r) {
+  // The bound of |ripple_deviation| over x: the force constant is positive wherever it is < 1.
+  double bound = std::abs(r.amplitude);
+  for (const RippleHarmonic& h : r.harmonics) bound += std::abs(h.amplitude);
+  if (!(bound < 1.0)) {
+    throw std::invalid_argument(
+        "|amplitude| + Σ |harmonics[i].amplitude| must be < 1, so that the force "
+        "constant stays positive (got " +
+        schema::num(bound) + ")");
+  }
+}
+
 void validate_plant_params(const PlantParams& p) {
   // Every field against its documented range (plant_schema.hpp), as the plant file is checked.
   schema::check_fields(p, "plant: ", "");
+  try {
+    validate_force_ripple(p.force_ripple);
+  } catch (const std::invalid_argument& e) {
+    require(false, std::string("force_ripple: ") + e.what());
+  }
   const std::size_t n = body_count(p);
   require(n >= 1, "masses: at least one body is required");
   require(p.springs.size() == n - 1, "springs: expected " + std::to_string(n - 1) +
@@ -225,6 +271,8 @@ ChainPlant::ChainPlant(const PlantParams& params, double sample_time)
   piece_exponential_ = FixedSizeExponential(2 * n_ + 1);
   state_scale_ = balancing_scale(params_, sample_time_);
   nonlinear_ = has_nonlinear_effects(params_);
+  ripple_ = has_amplitude(params_.force_ripple);
+  cogging_ = has_amplitude(params_.cogging);
   // The sub-step count does not depend on the end stops: a plant whose stops are never reached
   // behaves bit-identically to one without.
   end_stops_ = std::isfinite(params_.travel_min) || std::isfinite(params_.travel_max);
@@ -275,11 +323,10 @@ void ChainPlant::apply_piece(Piece piece, double command) {
     const auto f = static_cast<Eigen::Index>(params_.force_body);
     const double x = state_(f);
     const double v = state_(n_ + f);
-    const auto& ripple = params_.force_ripple;
-    if (ripple.amplitude != 0.0)
-      force *= 1.0 + ripple.amplitude * std::sin(2.0 * std::numbers::pi * x / ripple.period);
+    if (ripple_) force *= 1.0 + ripple_deviation(params_.force_ripple, x);
     if (params_.coulomb_friction > 0.0)
       force -= params_.coulomb_friction * std::tanh(v / params_.coulomb_velocity);
+    if (cogging_) force += cogging_force(params_.cogging, x);
   }
   work_.noalias() = Ad_[piece] * state_;
   work_ += Bd_[piece] * force;

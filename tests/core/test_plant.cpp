@@ -589,6 +589,76 @@ TEST(ChainPlant, ForceRippleScalesTheForceWithPosition) {
   EXPECT_GT(std::abs(0.5 * ve * ve - 2.0 * xe), 1e-4 * work);  // the ripple is visible
 }
 
+// A free body at rest gains F·K(x)·Ts/m in one sample (one sub-step, K held at the start), so
+// the velocity reads the force constant at x: here with a phase and two harmonics.
+TEST(ChainPlant, RipplePhaseAndHarmonicsScaleTheStaticForce) {
+  PlantParams p = single(2.0);
+  const double period = 0.02;
+  p.force_ripple.amplitude = 0.05;
+  p.force_ripple.period = period;
+  p.force_ripple.phase = 0.7;
+  p.force_ripple.harmonics = {{0.02, -1.1}, {0.01, 2.0}};  // orders 2 and 3
+  const double force = 3.0;
+  Eigen::VectorXd x(1), v = Eigen::VectorXd::Zero(1);
+  for (double at : {0.0, 0.0031, 0.0077, 0.0142, -0.0093}) {
+    ChainPlant plant(p, kTs);
+    ASSERT_EQ(plant.substeps(), 1);
+    x << at;
+    plant.set_state(x, v);
+    plant.step(force);
+    const double theta = 2.0 * std::numbers::pi * at / period;
+    const double constant = 1.0 + 0.05 * std::sin(theta + 0.7) + 0.02 * std::sin(2 * theta - 1.1) +
+                            0.01 * std::sin(3 * theta + 2.0);
+    EXPECT_NEAR(plant.velocity_of(0), force * constant * kTs / 2.0, 1e-15) << at;
+    EXPECT_NEAR(ripple_deviation(p.force_ripple, at), constant - 1.0, 1e-15) << at;
+  }
+  // At x = 0 the first order alone gives 1 + a sin φ: the phase moves the ripple, by a·sin(0.7).
+  ForceRipple first = p.force_ripple;
+  first.harmonics.clear();
+  EXPECT_NEAR(ripple_deviation(first, 0.0), 0.05 * std::sin(0.7), 1e-17);
+  EXPECT_GT(ripple_deviation(first, 0.0), 0.03);
+  // The defaults keep the force constant at 1 everywhere.
+  EXPECT_EQ(ripple_deviation(ForceRipple{}, 0.0123), 0.0);
+}
+
+// Cogging is a force without current: a body at rest accelerates by F_cog(x)/m with no command,
+// the command adds to it (not scaled by it), and with damping the body settles in a detent, a
+// zero of F_cog with negative slope.
+TEST(ChainPlant, CoggingPushesTheBodyAtRestByItsPosition) {
+  PlantParams p = single(2.0);
+  const double period = 0.016;
+  p.cogging.amplitude = 0.5;
+  p.cogging.period = period;
+  p.cogging.phase = 0.3;
+  p.cogging.harmonics = {{0.2, 1.0}};  // order 2
+  const auto expected_force = [&](double at) {
+    const double theta = 2.0 * std::numbers::pi * at / period;
+    return 0.5 * std::sin(theta + 0.3) + 0.2 * std::sin(2 * theta + 1.0);
+  };
+  Eigen::VectorXd x(1), v = Eigen::VectorXd::Zero(1);
+  for (double at : {0.0, 0.002, 0.0051, 0.0113, -0.004}) {
+    for (double command : {0.0, 1.0}) {
+      ChainPlant plant(p, kTs);
+      x << at;
+      plant.set_state(x, v);
+      plant.step(command);
+      EXPECT_NEAR(plant.velocity_of(0), (command + expected_force(at)) * kTs / 2.0, 1e-15)
+          << at << " " << command;
+    }
+    EXPECT_NEAR(cogging_force(p.cogging, at), expected_force(at), 1e-15);
+  }
+  // First order only: F = A sin(2πx/P + φ) has its stable zero at 2πx*/P + φ = π.
+  p.cogging.harmonics.clear();
+  p.viscous_friction = 20.0;
+  const double detent = (std::numbers::pi - 0.3) * period / (2.0 * std::numbers::pi);
+  ChainPlant plant(p, kTs);
+  x << detent + 0.3 * period;  // inside the detent's basin, (detent − P/2, detent + P/2)
+  plant.set_state(x, v);
+  for (int k = 0; k < 100000; ++k) plant.step(0.0);
+  EXPECT_NEAR(plant.position_of(0), detent, 1e-9);
+  EXPECT_NEAR(plant.velocity_of(0), 0.0, 1e-9);
+}
+
 TEST(ChainPlant, MassDriftScalesTheAccelerationResponse) {
   PlantParams p = three_body();
   p.mass_drift_per_s = 0.1;
@@ -620,6 +690,8 @@ TEST(ChainPlant, StepAllocatesNothingWithEveryEffectOn) {
   p.viscous_friction = 2.0;
   p.coulomb_friction = 1.0;
   p.force_ripple = {0.01, 0.01};
+  p.force_ripple.harmonics = {{0.002, 0.5}};
+  p.cogging = {.amplitude = 0.1, .period = 0.02, .phase = 0.4, .harmonics = {{0.05, 1.0}}};
   p.mass_drift_per_s = 1e-3;
   p.delay_samples = 1.3;
   p.noise_rms = 1e-9;
@@ -668,6 +740,16 @@ TEST(ChainPlant, RejectsBadParameters) {
   p = three_body();
   p.force_ripple.amplitude = 1.0;
   expect_bad(p, "force_ripple.amplitude");
+  p = three_body();
+  p.force_ripple.amplitude = 0.6;
+  p.force_ripple.harmonics = {{0.3, 0.0}, {-0.2, 1.0}};  // 0.6 + 0.3 + 0.2: K can reach 0
+  expect_bad(p, "force_ripple: |amplitude| + Σ |harmonics[i].amplitude| must be < 1");
+  p = three_body();
+  p.force_ripple.harmonics = {{0.5, std::nan("")}};
+  expect_bad(p, "force_ripple.harmonics[0].phase");
+  p = three_body();
+  p.cogging.period = 0.0;
+  expect_bad(p, "cogging.period");
   p = three_body();
   p.masses.clear();
   p.springs.clear();

@@ -1013,5 +1013,47 @@ TEST(ConfigBad, AnErrorLosesNothing) {
   EXPECT_EQ(profile.moves.size(), 3u);
 }
 
+// The ripple's phase and harmonics and the cogging section are read from the plant file; the
+// ripple's bound over all its orders is blamed at force_ripple's line and column.
+TEST(ConfigValid, PlantRippleHarmonicsAndCogging) {
+  const std::string text = kPlant +
+                           "cogging: {amplitude: 0.3, period: 0.016, phase: -0.5, harmonics: "
+                           "[{amplitude: 0.1, phase: 2.0}]}\n";
+  const std::string with_phase = replace(
+      text, "force_ripple: {amplitude: 0.01, period: 0.02}",
+      "force_ripple: {amplitude: 0.01, period: 0.02, phase: 0.4, harmonics: [{amplitude: 0.003, "
+      "phase: 1.5}, {amplitude: 0.001}]}");
+  const PlantParams p = parse_plant_config(with_phase, "plant.yaml");
+  EXPECT_DOUBLE_EQ(p.force_ripple.phase, 0.4);
+  ASSERT_EQ(p.force_ripple.harmonics.size(), 2u);
+  EXPECT_DOUBLE_EQ(p.force_ripple.harmonics[0].amplitude, 0.003);
+  EXPECT_DOUBLE_EQ(p.force_ripple.harmonics[0].phase, 1.5);
+  EXPECT_DOUBLE_EQ(p.force_ripple.harmonics[1].amplitude, 0.001);
+  EXPECT_DOUBLE_EQ(p.force_ripple.harmonics[1].phase, 0.0);
+  EXPECT_DOUBLE_EQ(p.cogging.amplitude, 0.3);
+  EXPECT_DOUBLE_EQ(p.cogging.period, 0.016);
+  EXPECT_DOUBLE_EQ(p.cogging.phase, -0.5);
+  ASSERT_EQ(p.cogging.harmonics.size(), 1u);
+  EXPECT_DOUBLE_EQ(p.cogging.harmonics[0].amplitude, 0.1);
+  EXPECT_DOUBLE_EQ(p.cogging.harmonics[0].phase, 2.0);
+  // Absent: no phase, no harmonics, no cogging.
+  const PlantParams plain = parse_plant_config(kPlant, "plant.yaml");
+  EXPECT_EQ(plain.force_ripple.phase, 0.0);
+  EXPECT_TRUE(plain.force_ripple.harmonics.empty());
+  EXPECT_EQ(plain.cogging.amplitude, 0.0);
+  EXPECT_TRUE(plain.cogging.harmonics.empty());
+
+  const std::string sum = replace(kPlant, "force_ripple: {amplitude: 0.01, period: 0.02}",
+                                  "force_ripple: {amplitude: 0.7, period: 0.02, harmonics: "
+                                  "[{amplitude: -0.4}]}");
+  expect_error(plant_error(sum), at("p.yaml", sum, "{amplitude: 0.7"), "force_ripple",
+               "|amplitude| + Σ |harmonics[i].amplitude| must be < 1");
+  const std::string bad_key =
+      replace(kPlant, "force_ripple: {amplitude: 0.01, period: 0.02}",
+              "force_ripple: {amplitude: 0.01, period: 0.02, harmonics: [{amplitud: 0.1}]}");
+  expect_error(plant_error(bad_key), at("p.yaml", bad_key, "amplitud:"),
+               "force_ripple.harmonics[0].amplitud", "allowed keys: amplitude, phase");
+}
+
 }  // namespace
 }  // namespace stagectl

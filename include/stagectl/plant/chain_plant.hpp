@@ -16,9 +16,34 @@
 
 namespace stagectl {
 
+// Order k ≥ 2 of the force-constant ripple: a_k·sin(2πk x / P + φ_k).
+struct RippleHarmonic {
+  double amplitude = 0.0;  // a_k, relative to the nominal force constant
+  double phase = 0.0;      // φ_k [rad]
+};
+
+// The force constant along the stroke (docs/plant.md, "Force ripple and cogging"):
+// 1 + a·sin(2π x / P + φ) + Σ_k a_k·sin(2πk x / P + φ_k), k = 2, 3, … in list order.
 struct ForceRipple {
-  double amplitude = 0.0;  // force constant 1 + a·sin(2π x / period)
-  double period = 0.01;    // [m]
+  double amplitude = 0.0;                   // a
+  double period = 0.01;                     // P [m]
+  double phase = 0.0;                       // φ [rad]
+  std::vector<RippleHarmonic> harmonics{};  // orders k = 2, 3, …
+};
+
+// Order k ≥ 2 of the cogging force: A_k·sin(2πk x / P + φ_k).
+struct CoggingHarmonic {
+  double amplitude = 0.0;  // A_k [N]
+  double phase = 0.0;      // φ_k [rad]
+};
+
+// An additive force on the force body, periodic in its position (magnet pitch P), present
+// with no current: A·sin(2π x / P + φ) + Σ_k A_k·sin(2πk x / P + φ_k), k = 2, 3, ….
+struct Cogging {
+  double amplitude = 0.0;                    // A [N]
+  double period = 0.01;                      // P [m]
+  double phase = 0.0;                        // φ [rad]
+  std::vector<CoggingHarmonic> harmonics{};  // orders k = 2, 3, …
 };
 
 struct PlantParams {
@@ -31,6 +56,7 @@ struct PlantParams {
   double coulomb_friction = 0.0;   // [N], smoothed, on the force body
   double coulomb_velocity = 1e-4;  // [m/s] smoothing width of tanh(v / v_c)
   ForceRipple force_ripple;
+  Cogging cogging;
   double mass_drift_per_s = 0.0;  // relative change of every mass per second
   double delay_samples = 0.0;     // actuator delay, fractional samples
   double noise_rms = 0.0;         // [m] white measurement noise
@@ -59,6 +85,18 @@ double flexible_compliance(const PlantParams& plant);
 
 // Throws std::invalid_argument with a message naming the field when params are unusable.
 void validate_plant_params(const PlantParams& params);
+
+// The ripple's rule beyond each field's range: |a| + Σ_k |a_k| < 1, so that the force constant
+// stays positive at every position (the actuator never reverses). Throws std::invalid_argument
+// (the message does not name the key: the plant file's reader blames force_ripple's line and
+// column, validate_plant_params prefixes "force_ripple: ").
+void validate_force_ripple(const ForceRipple& ripple);
+
+// The ripple's relative change of the force constant at position x [m]:
+// a·sin(2π x / P + φ) + Σ_k a_k·sin(2πk x / P + φ_k). Real-time safe.
+double ripple_deviation(const ForceRipple& ripple, double x);
+// The cogging force [N] at position x [m]. Real-time safe.
+double cogging_force(const Cogging& cogging, double x);
 
 // Thread contract: one thread owns a ChainPlant; step() allocates nothing, locks nothing and
 // throws nothing (the emulator thread and the simulator call it every sample).
@@ -143,6 +181,8 @@ class ChainPlant {
   int switch_substep_ = 0;     // sub-step in which the delayed force switches
   bool split_switch_ = false;  // the switch falls strictly inside that sub-step
   bool nonlinear_ = false;
+  bool ripple_ = false;     // a ripple order with a nonzero amplitude
+  bool cogging_ = false;    // a cogging order with a nonzero amplitude
   bool end_stops_ = false;  // a finite travel_min or travel_max
   bool at_end_stop_ = false;
   std::uint64_t end_stop_hits_ = 0;

@@ -16,12 +16,40 @@ inline constexpr double kMaxDelaySamples = 1000.0;
 inline constexpr int kMaxSubsteps = 1000;
 }  // namespace plant_schema
 
+template <class A, schema::Is<RippleHarmonic> P>
+void visit_fields(A& a, P& p) {
+  a.number({"amplitude", "", "a_k of a_k sin(2πk x / period + φ_k), k = 2, 3, … in list order",
+            false, "|a| + Σ |a_k| < 1"},
+           p.amplitude, schema::above_below(-1.0, 1.0));
+  a.number({"phase", "rad", "φ_k"}, p.phase, schema::any());
+}
+
 template <class A, schema::Is<ForceRipple> P>
 void visit_fields(A& a, P& p) {
-  // |a| < 1 keeps the force constant 1 + a sin(…) positive: the actuator never reverses.
-  a.number({"amplitude", "", "force constant 1 + a sin(2π x / period)"}, p.amplitude,
-           schema::above_below(-1.0, 1.0));
+  // |a| < 1 keeps the force constant 1 + a sin(…) positive: the actuator never reverses
+  // (with harmonics, validate_force_ripple asks |a| + Σ|a_k| < 1).
+  a.number({"amplitude", "", "a of the force constant 1 + a sin(2π x / period + phase) + harmonics",
+            false, "|a| + Σ |a_k| < 1"},
+           p.amplitude, schema::above_below(-1.0, 1.0));
   a.number({"period", "m", "ripple period"}, p.period, schema::positive());
+  a.number({"phase", "rad", "phase φ of the first order"}, p.phase, schema::any());
+  a.list({"harmonics", "", "orders k = 2, 3, … in this order"}, p.harmonics);
+}
+
+template <class A, schema::Is<CoggingHarmonic> P>
+void visit_fields(A& a, P& p) {
+  a.number({"amplitude", "N", "A_k of A_k sin(2πk x / period + φ_k), k = 2, 3, … in list order"},
+           p.amplitude, schema::any());
+  a.number({"phase", "rad", "φ_k"}, p.phase, schema::any());
+}
+
+template <class A, schema::Is<Cogging> P>
+void visit_fields(A& a, P& p) {
+  a.number({"amplitude", "N", "A of the force A sin(2π x / period + phase) + harmonics"},
+           p.amplitude, schema::any());
+  a.number({"period", "m", "cogging period (the magnet pitch)"}, p.period, schema::positive());
+  a.number({"phase", "rad", "phase φ of the first order"}, p.phase, schema::any());
+  a.list({"harmonics", "", "orders k = 2, 3, … in this order"}, p.harmonics);
 }
 
 template <class A, schema::Is<PlantParams> P>
@@ -47,6 +75,8 @@ void visit_fields(A& a, P& p) {
   a.number({"coulomb_velocity", "m/s", "smoothing width v_c of tanh(v / v_c)"}, p.coulomb_velocity,
            positive());
   a.section({"force_ripple", "", "position-dependent force constant"}, p.force_ripple);
+  a.section({"cogging", "", "position-periodic force on the force body, without current"},
+            p.cogging);
   // Relative change per second; at -1 the masses would vanish within a second.
   a.number({"mass_drift_per_s", "1/s", "relative change of every mass per second"},
            p.mass_drift_per_s, schema::above_below(-1.0, 1.0));
