@@ -67,10 +67,13 @@ class Running {
   DaemonSummary summary_;
 };
 
+// The reply's timeout is generous: a reload rebuilds the servo session from the file (the loop
+// analysis, the low-pass estimator's gain from the nominal profile), 5.5 s under ASan on a
+// loaded 2-core machine.
 Json call(const std::string& socket, const std::string& cmd, const Json& args = Json::object()) {
   static int id = 0;
   const std::string reply = control_request(
-      socket, format_control_request(++id, cmd, nlohmann::ordered_json(args)), 5000ms);
+      socket, format_control_request(++id, cmd, nlohmann::ordered_json(args)), 30000ms);
   Json j = Json::parse(reply);
   EXPECT_EQ(j.at("id"), id);
   return j;
