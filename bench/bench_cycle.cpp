@@ -1,5 +1,8 @@
 // One controller cycle (set-point sample + feedback + feedforward), the daemon's hot path.
-// Target: < 1 µs per cycle, i.e. < 1 % of the 100 µs period at 10 kHz.
+// Target: < 1 µs per cycle, i.e. < 1 % of the 100 µs period at 10 kHz. With 9 bases in the
+// feedforward (the four, Coulomb friction, ripple and cogging of order 1) the cycle must stay
+// within 1 µs of the four bases' (BM_ControllerCycleNineBasesOverFour: both timed alternately in
+// the same run, nine_minus_four_ns < 1000).
 // Each run also measures a baseline in the same process — one biquad step, the smallest unit of
 // the feedback path — and reports the cycle as a ratio of it, so the figure is comparable
 // across machines. Per-cycle median and p99 come from timing each cycle individually; the
@@ -99,6 +102,56 @@ void BM_ControllerCycleDistribution(benchmark::State& state) {
   state.counters["period_fraction_p99"] = p99 * 1e-9 / config().loop.sample_time();
 }
 BENCHMARK(BM_ControllerCycleDistribution)->Iterations(200000);
+
+// The same cycle with 9 non-zero bases against the papers' four, alternately in one loop so that
+// both see the same machine load: the medians, their difference and ratio.
+void BM_ControllerCycleNineBasesOverFour(benchmark::State& state) {
+  const SetpointSchedule schedule(profile(), config().trajectory);
+  FeedforwardParams nine_ff = config().feedforward;
+  nine_ff.bases.coulomb_band = 1e-3;
+  nine_ff.bases.ripple_period = 0.05;
+  nine_ff.bases.cogging_period = 0.05;
+  ServoController four(config().feedback, config().feedforward, schedule,
+                       config().loop.sample_time());
+  ServoController nine(config().feedback, nine_ff, schedule, config().loop.sample_time());
+  const Theta four_theta{0.0, -0.08, 0.0, -1e-7};
+  Theta nine_theta = four_theta;
+  for (const char* name :
+       {"coulomb", "ripple_sin1", "ripple_cos1", "cogging_sin1", "cogging_cos1"}) {
+    nine_theta[*basis_index(name)] = 1e-3;
+  }
+  const auto period = static_cast<std::int64_t>(schedule.duration() / config().loop.sample_time());
+  const double overhead = clock_overhead_ns();
+  std::vector<double> four_ns, nine_ns;
+  four_ns.reserve(1 << 20);
+  nine_ns.reserve(1 << 20);
+  std::int64_t k = 0;
+  double y4 = 0.0, y9 = 0.0;
+  for (auto _ : state) {
+    const auto t0 = Clock::now();
+    const ServoCycle c4 = four.rt_cycle(k, y4, four_theta);
+    const auto t1 = Clock::now();
+    const ServoCycle c9 = nine.rt_cycle(k, y9, nine_theta);
+    const auto t2 = Clock::now();
+    benchmark::DoNotOptimize(c4);
+    benchmark::DoNotOptimize(c9);
+    y4 = c4.reference.position - 1e-7;
+    y9 = c9.reference.position - 1e-7;
+    k = (k + 1) % period;
+    if (four_ns.size() < four_ns.capacity()) {
+      four_ns.push_back(elapsed_ns(t0, t1) - overhead);
+      nine_ns.push_back(elapsed_ns(t1, t2) - overhead);
+    }
+  }
+  const double four_median = std::max(1.0, percentile(four_ns, 0.5));
+  const double nine_median = percentile(nine_ns, 0.5);
+  state.counters["four_median_ns"] = four_median;
+  state.counters["nine_median_ns"] = nine_median;
+  state.counters["nine_minus_four_ns"] = nine_median - four_median;
+  state.counters["nine_over_four"] = nine_median / four_median;
+  state.counters["nine_p99_ns"] = percentile(nine_ns, 0.99);
+}
+BENCHMARK(BM_ControllerCycleNineBasesOverFour)->Iterations(200000);
 
 }  // namespace
 

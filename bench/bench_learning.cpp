@@ -1,6 +1,8 @@
 // Learning step per sample (regressors, estimator, adaptation) for 4 parameters, next to one
 // FeedbackController::rt_step as the baseline measured in the same run. Target:
-// < 2 µs median, i.e. < 2 % of a core at 10 kHz. Run with
+// < 2 µs median, i.e. < 2 % of a core at 10 kHz. With 9 bases (the four, Coulomb friction,
+// ripple and cogging of order 1: BM_LearnerStepDistribution9) the target is < 5 % of a core
+// at 10 kHz (core_fraction_at_10khz < 0.05). Run with
 //   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
 // BM_LearnerStepDistribution times each step alone: median and p99, and the median over the
 // feedback step's, timed the same way in the same run.
@@ -46,11 +48,41 @@ LearningParams four_parameters(EstimatorKind kind) {
   return p;
 }
 
+// The four, Coulomb friction and order 1 of the ripple and the cogging: the bases a wafer stage
+// with friction, force ripple and cogging learns. The ripple's θ^IV is the table's default.
+LearningParams nine_parameters(EstimatorKind kind) {
+  LearningParams p = four_parameters(kind);
+  const char* extra[] = {"coulomb", "ripple_sin1", "ripple_cos1", "cogging_sin1", "cogging_cos1"};
+  const double ripple = kBasisTable[*basis_index("ripple_sin1")].instrument;
+  const double instrument[] = {2.0, ripple, ripple, 1.0, 1.0};
+  for (std::size_t n = 0; n < 5; ++n) {
+    const std::size_t i = *basis_index(extra[n]);
+    p.learn[i] = true;
+    p.adaptation_rate[i] = 2.0;
+    p.instruments[i] = instrument[n];
+  }
+  if (kind == EstimatorKind::kLowpass) {
+    p.lowpass_gain.assign(81, 0.0);
+    for (std::size_t i = 0; i < 9; ++i) p.lowpass_gain[i * 9 + i] = 1.0;
+  }
+  return p;
+}
+
+FeedforwardParams wafer_feedforward() {
+  FeedforwardParams ff;
+  ff.mass = 4.08;
+  ff.bases.coulomb_band = 1e-3;
+  ff.bases.ripple_period = 0.05;
+  ff.bases.cogging_period = 0.05;
+  return ff;
+}
+
 // A continuously moving synthetic set-point so that every sample is excited and solved.
 LearningSample sample_at(std::int64_t k) {
   const double t = static_cast<double>(k) * kTs;
   const double w = 2.0 * M_PI * 5.0;
   LearningSample s;
+  s.reference.position = 0.1 * std::sin(w * t);
   s.reference.velocity = 0.1 * w * std::cos(w * t);
   s.reference.acceleration = -0.1 * w * w * std::sin(w * t);
   s.reference.jerk = -0.1 * w * w * w * std::cos(w * t);
@@ -99,12 +131,26 @@ void BM_LearnerStepLowpass4(benchmark::State& state) {
 BENCHMARK(BM_LearnerStepWindow4);
 BENCHMARK(BM_LearnerStepLowpass4);
 
+void BM_LearnerStepWindow9(benchmark::State& state) {
+  Learner learner(nine_parameters(EstimatorKind::kWindow), three_body_feedback(),
+                  wafer_feedforward(), kTs);
+  std::vector<LearningSample> samples;
+  for (std::int64_t k = 0; k < 4096; ++k) samples.push_back(sample_at(k));
+  std::size_t i = 0;
+  for (auto _ : state) {
+    learner.step(samples[i]);
+    i = (i + 1) & 4095u;
+    benchmark::DoNotOptimize(learner.theta().data());
+  }
+  if (learner.status().frozen) state.SkipWithError("learner froze during the benchmark");
+}
+BENCHMARK(BM_LearnerStepWindow9);
+
 // The window estimator's step (the configured default) timed one by one: the solve every
 // horizon makes the tail, which the mean of BM_LearnerStepWindow4 hides.
-void BM_LearnerStepDistribution(benchmark::State& state) {
-  FeedforwardParams ff;
-  ff.mass = 4.08;
-  Learner learner(four_parameters(EstimatorKind::kWindow), three_body_feedback(), ff, kTs);
+void learner_step_distribution(benchmark::State& state, const LearningParams& params,
+                               const FeedforwardParams& ff) {
+  Learner learner(params, three_body_feedback(), ff, kTs);
   FeedbackParams fb = three_body_feedback();
   fb.force_limit = 500.0;
   FeedbackController feedback(fb, kTs);
@@ -141,7 +187,18 @@ void BM_LearnerStepDistribution(benchmark::State& state) {
   for (double v : step_ns) sum += v;
   state.counters["core_fraction_at_10khz"] = sum / static_cast<double>(step_ns.size()) * 1e-9 / kTs;
 }
+
+void BM_LearnerStepDistribution(benchmark::State& state) {
+  FeedforwardParams ff;
+  ff.mass = 4.08;
+  learner_step_distribution(state, four_parameters(EstimatorKind::kWindow), ff);
+}
 BENCHMARK(BM_LearnerStepDistribution)->Iterations(200000);
+
+void BM_LearnerStepDistribution9(benchmark::State& state) {
+  learner_step_distribution(state, nine_parameters(EstimatorKind::kWindow), wafer_feedforward());
+}
+BENCHMARK(BM_LearnerStepDistribution9)->Iterations(200000);
 
 }  // namespace
 

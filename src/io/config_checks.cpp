@@ -328,13 +328,37 @@ void check_adaptation_systems(LearningParams& p, const ReadContext& ctx) {
   }
 }
 
-// Instruments θ^IV: required for each learned parameter (non-zero: they scale regressors).
-void check_instruments_given(const LearningParams& p, const ReadContext& ctx) {
+// Instruments θ^IV: required for each learned parameter (non-zero: they scale regressors),
+// unless its basis row has a default.
+void check_instruments_given(LearningParams& p, const ReadContext& ctx) {
   for (std::size_t i : learned_bases(p)) {
-    if (!ctx.has("learning.instruments")) ctx.blame_missing("learning", "instruments");
-    if (!ctx.has(basis_path("instruments", i))) {
-      ctx.blame_missing("learning.instruments", std::string(kBasisNames[i]));
+    if (ctx.has(basis_path("instruments", i))) continue;
+    if (kBasisTable[i].instrument != 0.0) {
+      p.instruments[i] = kBasisTable[i].instrument;
+      continue;
     }
+    if (!ctx.has("learning.instruments")) ctx.blame_missing("learning", "instruments");
+    ctx.blame_missing("learning.instruments", std::string(kBasisNames[i]));
+  }
+}
+
+// A basis that is learned or has a non-zero initial θ needs its constant (its signal is 0
+// without it: a learned basis would never be excited, a fixed one never act).
+void check_basis_constants(const ControllerConfig& config, const ReadContext& ctx) {
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    const BasisRow& row = kBasisTable[i];
+    if (row.constant == nullptr || config.feedforward.bases.*row.constant > 0.0) continue;
+    const bool learned = config.learning.learn[i];
+    if (!learned && config.feedforward.theta[i] == 0.0) continue;
+    const std::string key(basis_constant_key(row.constant));
+    const std::string why = learned ? "learning.parameters names " + std::string(row.name)
+                                    : "feedforward.theta." + std::string(row.name) + " is not 0";
+    if (!ctx.has("feedforward.bases." + key)) {
+      ctx.blame(learned ? "learning.parameters" : "feedforward.theta." + std::string(row.name),
+                "basis " + std::string(row.name) + " needs feedforward.bases." + key + " > 0");
+    }
+    ctx.blame("feedforward.bases." + key,
+              "must be > 0: " + why + " (got " + num(config.feedforward.bases.*row.constant) + ")");
   }
 }
 
@@ -347,7 +371,9 @@ void check_trust_region(LearningParams& p, const Theta& theta0, const ReadContex
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     const std::string path = basis_path("trust_region", i);
     if (!ctx.has(path)) {
-      double half = 10.0 * (std::fabs(p.instruments[i]) + std::fabs(theta0[i]));
+      double half = kBasisTable[i].bound != 0.0
+                        ? kBasisTable[i].bound
+                        : 10.0 * (std::fabs(p.instruments[i]) + std::fabs(theta0[i]));
       if (!(half > 0.0)) half = 1.0;
       p.theta_min[i] = theta0[i] - half;
       p.theta_max[i] = theta0[i] + half;
@@ -452,6 +478,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   check_time_scale_separation(p, ctx);
   check_adaptation_systems(p, ctx);
   check_instruments_given(p, ctx);
+  check_basis_constants(config, ctx);
   check_trust_region(p, config.feedforward.theta, ctx);
   check_lowpass_gain(p, ctx);
   check_publish_rate(config, ctx);

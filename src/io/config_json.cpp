@@ -218,7 +218,7 @@ class DocRows {
   }
   template <class A>
   void per_basis(const Field& f, const A&, const schema::Range& r) {
-    row(f, "0", "mapping of velocity, acceleration, jerk, snap to " + r.describe());
+    row(f, "0", "mapping of a basis name (basis table) to " + r.describe());
   }
   template <class O>
   void custom(const Field& f, const O&, Custom) {
@@ -281,9 +281,28 @@ std::vector<std::string> config_diff(const ControllerConfig& a, const Controller
   return out;
 }
 
+// One row per basis of the basis table (control/basis.hpp): the names that feedforward.theta,
+// learning.parameters, learning.instruments, learning.trust_region and the outputs use.
+std::string basis_table_markdown() {
+  std::string out =
+      "**Bases** (the names of `feedforward.theta`, `learning.parameters` and the per-parameter "
+      "mappings; θ* as `stagectl sim` computes it for the plant model, docs/plant.md)\n\n"
+      "| basis | θ unit | signal ψ | default θ^IV | default trust region | θ* |\n"
+      "|---|---|---|---|---|---|\n";
+  for (const BasisRow& row : kBasisTable) {
+    out += "| `" + std::string(row.name) + "` | " + std::string(row.unit) + " | " +
+           std::string(row.doc) + " | " +
+           (row.instrument != 0.0 ? schema::num(row.instrument) : std::string("required")) + " | " +
+           (row.bound != 0.0 ? "θ₀ ± " + schema::num(row.bound)
+                             : std::string("θ₀ ± 10 (\\|θ^IV\\| + \\|θ₀\\|)")) +
+           " | " + std::string(row.theta_star_doc) + " |\n";
+  }
+  return out;
+}
+
 std::string config_key_tables() {
   ControllerConfig controller;
-  return table_of("Controller file", controller, true) + "\n" +
+  return table_of("Controller file", controller, true) + "\n" + basis_table_markdown() + "\n" +
          table_of("Plant file", PlantParams{}) + "\n" + table_of("Profile file", ProfileSpec{});
 }
 

@@ -33,8 +33,7 @@ void read_parameter_list(const Value& v, LearningParams& p, ReadContext& ctx) {
     for (std::size_t j = 0; j < k; ++j) {
       if (ctx.parameter_order[j] == i) {
         items[k].fail("duplicate parameter '" + std::string(kBasisNames[i]) + "' (already at " +
-                      v.path() + "[" + std::to_string(j) +
-                      "]); each of velocity, acceleration, jerk, snap may appear once");
+                      v.path() + "[" + std::to_string(j) + "]); each basis may appear once");
       }
     }
     ctx.parameter_order.push_back(i);
@@ -55,9 +54,8 @@ void read_rate_or_map(const Value& v, LearningParams& p, ReadContext& ctx) {
     return;
   }
   if (v.node().IsSequence()) {
-    v.fail("must be " + positive().describe() +
-           " or a mapping per parameter with keys: velocity, acceleration, jerk, snap (got a "
-           "sequence)");
+    v.fail("must be " + positive().describe() + " or a mapping per parameter with keys: " +
+           join(Reader::basis_keys()) + " (got a sequence)");
   }
   p.adaptation_rate.fill(v.number(positive()));
 }
@@ -113,7 +111,7 @@ void read_trust_region(const Value& v, LearningParams& p, ReadContext& ctx) {
 }
 
 // Low-pass estimator gain C: k×k over the learned parameters, rows and columns in the order
-// of `parameters`; stored row-major in basis order (velocity, acceleration, jerk, snap).
+// of `parameters`; stored row-major in basis order (the basis table's).
 void read_gain_matrix(const Value& v, LearningParams& p, ReadContext& ctx) {
   const std::vector<std::size_t>& order = ctx.parameter_order;
   const auto k = static_cast<Eigen::Index>(order.size());

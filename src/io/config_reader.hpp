@@ -175,7 +175,7 @@ class Reader {
     if (const auto x = find(f)) {
       const Map m = mapping(*x, basis_keys());
       for (std::size_t i = 0; i < v.size(); ++i) {
-        if (const auto e = m.find(schema::kBasisWords[i])) {
+        if (const auto e = m.find(kBasisNames[i])) {
           ctx_.marks[e->path()] = e->mark();
           v[i] = e->number(r);
         }
@@ -188,7 +188,7 @@ class Reader {
   }
 
   static std::vector<std::string> basis_keys() {
-    return std::vector<std::string>(schema::kBasisWords.begin(), schema::kBasisWords.end());
+    return std::vector<std::string>(kBasisNames.begin(), kBasisNames.end());
   }
   // A mapping with these keys, recorded for blame_missing.
   Map mapping(const Value& v, const std::vector<std::string>& keys) {

@@ -12,10 +12,6 @@ nlohmann::ordered_json error_stats_json(const ErrorStats& stats) {
   return {{"rms_m", stats.rms}, {"peak_m", stats.peak}, {"samples", stats.samples}};
 }
 
-// θᵢ multiplies the i-th set-point derivative (m/s … m/s⁴) to give a force [N].
-constexpr std::array<std::string_view, kBasisCount> kThetaUnits = {"N s/m", "N s^2/m", "N s^3/m",
-                                                                   "N s^4/m"};
-
 }  // namespace
 
 nlohmann::ordered_json summary_header_json(const ControllerConfig& config, double simulated_s,
@@ -39,7 +35,7 @@ void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& m) {
 }
 
 std::string_view theta_unit(std::size_t basis) {
-  return basis < kThetaUnits.size() ? kThetaUnits[basis] : std::string_view("?");
+  return basis < kBasisCount ? kBasisTable[basis].unit : std::string_view("?");
 }
 
 void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta) {
@@ -47,7 +43,7 @@ void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const The
   nlohmann::ordered_json units = nlohmann::ordered_json::object();
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     values[std::string(kBasisNames[i])] = theta[i];
-    units[std::string(kBasisNames[i])] = kThetaUnits[i];
+    units[std::string(kBasisNames[i])] = std::string(kBasisTable[i].unit);
   }
   doc[std::string(key)] = std::move(values);
   doc["theta_units"] = std::move(units);

@@ -29,10 +29,11 @@ constexpr std::size_t kHashDigits = 16;
 // The configuration keys of the fingerprint (theta_store.hpp says why each changes θ's
 // meaning); their values come from config_to_json, so a renamed key fails here, loudly.
 constexpr std::string_view kFingerprintKeys[] = {
-    "feedforward.mass",         "feedforward.damping",       "feedforward.time_advance_samples",
-    "learning.parameters",      "learning.estimator",        "loop.rate_hz",
-    "encoder.counts_per_meter", "actuator.newton_per_count", "can.interface",
-    "can.tx_interface",         "can.rx_interface",          "can.node_id",
+    "feedforward.mass",  "feedforward.damping",      "feedforward.time_advance_samples",
+    "feedforward.bases", "learning.parameters",      "learning.estimator",
+    "loop.rate_hz",      "encoder.counts_per_meter", "actuator.newton_per_count",
+    "can.interface",     "can.tx_interface",         "can.rx_interface",
+    "can.node_id",
 };
 
 std::string hex16(std::uint64_t v) {
@@ -243,7 +244,8 @@ ThetaRecord parse_theta_file(std::string_view bytes) {
     }
     r.theta[i] = hex;
   }
-  if (theta.size() != kBasisCount) refuse("theta has other members than the four bases");
+  if (theta.size() != kBasisCount)
+    refuse("theta has other members than the bases of the basis table");
   const ordered_json& fp = member(j, "fingerprint", "the file");
   const std::string hash = string_member(fp, "hash", "fingerprint");
   const ordered_json& keys = member(fp, "keys", "fingerprint");

@@ -7,6 +7,7 @@
 #include <cfloat>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace stagectl {
 
@@ -174,7 +175,8 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
 
 WindowEstimator::WindowEstimator(int k, std::size_t window_samples)
     : k_(k), window_(window_samples) {
-  if (k < 1 || k > kMaxLearned) throw std::invalid_argument("WindowEstimator: 1 <= k <= 4");
+  if (k < 1 || k > kMaxLearned)
+    throw std::invalid_argument("WindowEstimator: 1 <= k <= " + std::to_string(kMaxLearned));
   if (window_samples < 1) throw std::invalid_argument("WindowEstimator: window must be >= 1");
   ring_.assign(window_ * static_cast<std::size_t>(k_ + 1), 0.0);
 }
@@ -249,7 +251,8 @@ bool WindowEstimator::sums_finite() const {
 LowpassEstimator::LowpassEstimator(int k, const PackedMatrix& gain, double horizon,
                                    double sample_time)
     : k_(k), gain_(gain) {
-  if (k < 1 || k > kMaxLearned) throw std::invalid_argument("LowpassEstimator: 1 <= k <= 4");
+  if (k < 1 || k > kMaxLearned)
+    throw std::invalid_argument("LowpassEstimator: 1 <= k <= " + std::to_string(kMaxLearned));
   // ω_T/(s + ω_T) with ω_T = 1/T, exact ZOH discretisation: a = exp(−Ts/T).
   a_ = std::exp(-sample_time / horizon);
   for (int i = k; i < kMaxLearned; ++i) {

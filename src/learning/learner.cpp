@@ -19,6 +19,9 @@
 
 namespace stagectl {
 
+// Every basis can be learned at once: the packed estimators hold up to θ's capacity.
+static_assert(kMaxLearned >= static_cast<int>(kMaxBases));
+
 namespace {
 
 std::string field(const char* name, std::size_t basis) {
@@ -57,9 +60,11 @@ RegressorModel build_model(const LearningParams& params, const FeedbackParams& f
   FeedbackParams fb = feedback;
   if (params.model.pid) fb.pid = *params.model.pid;
   if (params.model.lowpass) fb.lowpass = *params.model.lowpass;
-  return resolve_regressor_model(params.model.mass.value_or(feedforward.mass),
-                                 params.model.damping.value_or(feedforward.damping), fb,
-                                 params.model.include_notches);
+  RegressorModel model = resolve_regressor_model(params.model.mass.value_or(feedforward.mass),
+                                                 params.model.damping.value_or(feedforward.damping),
+                                                 fb, params.model.include_notches);
+  model.feedforward = feedforward;
+  return model;
 }
 
 std::size_t window_samples(const LearningParams& params, double sample_time) {
@@ -643,7 +648,7 @@ void Learner::freeze(LearnerEvent reason) {
 void Learner::unfreeze() {
   impl_->unfreeze();
 }
-std::array<double, kBasisCount> Learner::regressors() const {
+BasisVector<double> Learner::regressors() const {
   return impl_->bank_.regressors();
 }
 const std::vector<std::size_t>& Learner::learned() const {

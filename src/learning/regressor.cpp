@@ -58,10 +58,9 @@ RegressorModel resolve_regressor_model(double mass, double damping, const Feedba
   return m;
 }
 
-RegressorBank::RegressorBank(const RegressorModel& model,
-                             const std::array<bool, kBasisCount>& learn, const Theta& instruments,
-                             double sample_time)
-    : learn_(learn), instruments_(instruments) {
+RegressorBank::RegressorBank(const RegressorModel& model, const BasisVector<bool>& learn,
+                             const Theta& instruments, double sample_time)
+    : feedforward_(model.feedforward), learn_(learn), instruments_(instruments) {
   if (!(std::isfinite(model.mass) && model.mass > 0.0)) {
     throw std::invalid_argument("learning.model.mass: the regressor model needs a mass > 0, got " +
                                 std::to_string(model.mass));
@@ -116,15 +115,16 @@ RegressorBank::RegressorBank(const RegressorModel& model,
   }
 }
 
-const std::array<double, kBasisCount>& RegressorBank::noalloc_step(const SetpointSample& r) {
-  const std::array<double, kBasisCount> psi = basis_signals(r);
+const BasisVector<double>& RegressorBank::noalloc_step(const SetpointSample& r) {
+  const BasisInput in = basis_input(feedforward_, r);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!learn_[i]) continue;
+    const double psi = kBasisTable[i].signal(in);
     Loop& loop = loops_[i];
     // y_k is the plant output before the sample's force acts (strictly proper ZOH plant),
     // exactly as the servo measures y_k and then applies u_k over [t_k, t_k + Ts).
     const double e_model = -loop.position;
-    const double u = loop.controller.rt_step(e_model, psi[i]).force;
+    const double u = loop.controller.rt_step(e_model, psi).force;
     const double p = loop.position + plant_.a01 * loop.velocity + plant_.b0 * u;
     loop.velocity = plant_.a11 * loop.velocity + plant_.b1 * u;
     loop.position = p;

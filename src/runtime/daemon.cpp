@@ -26,6 +26,7 @@
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/io/travel_check.hpp"
 #include "stagectl/os/signals.hpp"
+#include "stagectl/session/theta_optimal.hpp"
 
 namespace stagectl {
 
@@ -608,8 +609,8 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.metrics = learning.metrics();
   if (d.emulator_runner) {
     summary.emulator = d.emulator_runner->counters();
-    summary.theta_optimal = theta_optimal(*d.options.plant, config.feedforward.mass,
-                                          config.feedforward.damping, config.loop.sample_time());
+    summary.theta_optimal =
+        basis_theta_optimal(*d.options.plant, config.feedforward, config.loop.sample_time());
   }
   // The control socket first (no request reaches a feature that has ended), then the rest.
   d.control->end(summary);

@@ -13,6 +13,7 @@
 
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/os/atomic_file.hpp"
+#include "stagectl/session/theta_optimal.hpp"
 
 namespace stagectl {
 
@@ -42,7 +43,7 @@ std::string theta_text(const Theta& theta) {
 }
 
 bool same_bits(const Theta& a, const Theta& b) {
-  return std::memcmp(a.data(), b.data(), sizeof(Theta)) == 0;
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
 }
 
 }  // namespace
@@ -135,8 +136,7 @@ void DaemonState::load() {
 void DaemonState::begin() {
   if (d_.emulator_runner) {
     const ControllerConfig& c = d_.options.config;
-    theta_optimal_ = theta_optimal(*d_.options.plant, c.feedforward.mass, c.feedforward.damping,
-                                   c.loop.sample_time());
+    theta_optimal_ = basis_theta_optimal(*d_.options.plant, c.feedforward, c.loop.sample_time());
   }
   const double interval = d_.options.config.learning_state.save_interval_s;
   next_save_ = std::chrono::steady_clock::now() +

@@ -10,10 +10,6 @@
 
 namespace stagectl {
 
-// The plant layer returns θ* without seeing Theta; it must be the same type, in basis order.
-static_assert(std::is_same_v<
-              decltype(theta_optimal(std::declval<const PlantParams&>(), 0.0, 0.0, 0.0)), Theta>);
-
 SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& options) {
   SessionPlan plan;
   plan.theta_initial = options.fixed_theta.value_or(config.feedforward.theta);

@@ -6,11 +6,12 @@
 #include "stagectl/config/derived.hpp"
 #include "stagectl/protocol/messages.hpp"
 #include "stagectl/protocol/scaling.hpp"
+#include "stagectl/session/theta_optimal.hpp"
 
 namespace stagectl {
 
 double convergence_time(const std::vector<ThetaEvent>& history, const Theta& initial,
-                        const Theta& final_theta, const std::array<bool, kBasisCount>& learned,
+                        const Theta& final_theta, const BasisVector<bool>& learned,
                         double fraction) {
   // θ keeps moving a little after convergence where the plant is position dependent (the
   // experimental paper's Fig. 4 insets). The band around the final value is therefore the
@@ -62,8 +63,7 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant_mode
   SimResult result;
   result.transport_delay_s =
       (plant_params.delay_samples - plant_model.delay_samples) * config.loop.sample_time();
-  result.theta_optimal =
-      theta_optimal(plant_params, config.feedforward.mass, config.feedforward.damping, ts);
+  result.theta_optimal = basis_theta_optimal(plant_params, config.feedforward, ts);
   result.theta_initial = session.plan().theta_initial;
   result.learning_enabled = session.plan().learning;
   if (result.learning_enabled) result.learned = config.learning.learn;

@@ -269,7 +269,7 @@ TEST(ChainPlant, DiscreteFrequencyResponseMatchesContinuousAtLowFrequency) {
 TEST(ThetaOptimal, ThreeBodyCompliance) {
   const PlantParams p = three_body();
   EXPECT_NEAR(flexible_compliance(p), 5.0 / (8.0 * kK), 1e-12 * 5.0 / (8.0 * kK));
-  const Theta t = theta_optimal(p, 1.02 * 4.0, 0.0, kTs);
+  const auto t = theta_optimal(p, 1.02 * 4.0, 0.0, kTs);
   EXPECT_NEAR(t[1], -0.08, 1e-12);
   EXPECT_NEAR(t[3], -10.0 / kK, 1e-12 * 10.0 / kK);  // −m² 5/(8k) = −2.5e-7
   EXPECT_EQ(t[0], 0.0);
@@ -334,7 +334,7 @@ TEST(ThetaOptimal, MinimisesTheOpenLoopTrackingErrorWithDelayAndViscousFriction)
   p.viscous_friction = 30.0;
   p.delay_samples = 1.5;
   const double m_hat = 4.08, zeta_hat = 10.0;
-  const Theta star = theta_optimal(p, m_hat, zeta_hat, kTs);
+  const auto star = theta_optimal(p, m_hat, zeta_hat, kTs);
   EXPECT_NEAR(star[2], 4.0 * 1.5e-4 + 30.0 * 1.5e-4 * 1.5e-4 / 2, 1e-15);
 
   // Degree-9 rest-to-rest polynomial: derivatives 1..4 vanish at both ends.

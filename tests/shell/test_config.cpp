@@ -847,6 +847,52 @@ TEST(ConfigBad, LearningConsistency) {
   }
 }
 
+// The bases beyond the papers: a basis needs its constant; the ripple's θ^IV and trust region
+// default from its table row, the others' do not.
+TEST(ConfigBases, ABasisNeedsItsConstantAndTakesItsRowsDefaults) {
+  const auto with = [](const std::string& feedforward, const std::string& learning) {
+    return replace(kMinimalController, "feedforward: {mass: 4.08}",
+                   "feedforward: {mass: 4.08" + feedforward + "}\nlearning: {enabled: true, " +
+                       "adaptation_rate: 1.0, " + learning + "}");
+  };
+  const std::string coulomb = "parameters: [acceleration, coulomb], ";
+  const std::string t = with("", coulomb + "instruments: {acceleration: 6.12, coulomb: 2.0}");
+  expect_error(controller_error(t), at("c.yaml", t, "[acceleration, coulomb]"),
+               "learning.parameters", "basis coulomb needs feedforward.bases.coulomb_band > 0");
+  const std::string zero_band = with(", bases: {coulomb_band: 0}",
+                                     coulomb + "instruments: {acceleration: 6.12, coulomb: 2.0}");
+  expect_error(controller_error(zero_band), at("c.yaml", zero_band, "0}}"),
+               "feedforward.bases.coulomb_band",
+               "must be > 0: learning.parameters names coulomb (got 0)");
+  const ControllerConfig c =
+      parse_controller_config(with(", bases: {coulomb_band: 1.0e-3}",
+                                   coulomb + "instruments: {acceleration: 6.12, coulomb: 2.0}"));
+  EXPECT_EQ(c.feedforward.bases.coulomb_band, 1e-3);
+  const std::size_t friction = *basis_index("coulomb");
+  EXPECT_TRUE(c.learning.learn[friction]);
+  EXPECT_EQ(c.learning.instruments[friction], 2.0);
+  // Without a default in its row, coulomb's θ^IV is required.
+  const std::string no_iv =
+      with(", bases: {coulomb_band: 1.0e-3}", coulomb + "instruments: {acceleration: 6.12}");
+  expect_error(controller_error(no_iv), at("c.yaml", no_iv, "{acceleration: 6.12}"),
+               "learning.instruments.coulomb", "missing required key 'coulomb'");
+
+  // ripple_sin1 learned without an instrument or trust region: the row's defaults.
+  const ControllerConfig r = parse_controller_config(
+      with(", bases: {ripple_period: 0.05}",
+           "parameters: [acceleration, ripple_sin1], instruments: {acceleration: 6.12}"));
+  const std::size_t sin1 = *basis_index("ripple_sin1");
+  EXPECT_EQ(r.learning.instruments[sin1], kBasisTable[sin1].instrument);
+  EXPECT_EQ(r.learning.theta_min[sin1], -kBasisTable[sin1].bound);
+  EXPECT_EQ(r.learning.theta_max[sin1], kBasisTable[sin1].bound);
+  // A fixed non-zero cogging θ needs the period too.
+  const std::string fixed = replace(kMinimalController, "feedforward: {mass: 4.08}",
+                                    "feedforward: {mass: 4.08, theta: {cogging_cos1: 0.5}}");
+  expect_error(controller_error(fixed), at("c.yaml", fixed, "0.5}"),
+               "feedforward.theta.cogging_cos1",
+               "basis cogging_cos1 needs feedforward.bases.cogging_period > 0");
+}
+
 TEST(ConfigBad, MixedPidForms) {
   const std::string t = replace(kController, "kd: 1.5708e3}", "kd: 1.5708e3, wd_hz: 30}");
   expect_error(controller_error(t), at("c.yaml", t, "{kp: 5.9218e5"), "feedback.pid",
@@ -863,7 +909,8 @@ TEST(ConfigBad, LearningParameterNames) {
   const std::string t =
       replace(kController, "parameters: [snap, acceleration]", "parameters: [snap, accel]");
   expect_error(controller_error(t), at("c.yaml", t, "accel]"), "learning.parameters[1]",
-               "must be one of: velocity, acceleration, jerk, snap (got 'accel')");
+               "must be one of: velocity, acceleration, jerk, snap, coulomb, ripple_sin1");
+  EXPECT_NE(controller_error(t).find("cogging_cos2 (got 'accel')"), std::string::npos);
   const std::string t2 = replace(kController, "parameters: [snap, acceleration]",
                                  "parameters: [snap, acceleration, snap]");
   expect_error(controller_error(t2), at("c.yaml", t2, "snap]"), "learning.parameters[2]",
@@ -871,7 +918,7 @@ TEST(ConfigBad, LearningParameterNames) {
   const std::string t3 = replace(kController, "adaptation_rate: {acceleration: 2.0, snap: 1.5}",
                                  "adaptation_rate: {acceleration: 2.0, snap: 1.5, snapp: 1}");
   expect_error(controller_error(t3), at("c.yaml", t3, "snapp"), "learning.adaptation_rate.snapp",
-               "allowed keys: velocity, acceleration, jerk, snap");
+               "allowed keys: velocity, acceleration, jerk, snap, coulomb, ripple_sin1");
 }
 
 TEST(ConfigBad, AdaptationRateViolatesTimeScaleSeparation) {

@@ -305,7 +305,7 @@ class KeyCollector {
   }
   template <class A>
   void per_basis(const schema::Field& f, A&, const schema::Range& r) {
-    for (const auto word : schema::kBasisWords) {
+    for (const auto word : kBasisNames) {
       out_.push_back({path(f) + "." + std::string(word), ends_of(r)});
     }
   }

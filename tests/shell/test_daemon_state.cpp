@@ -28,7 +28,7 @@ namespace {
 namespace fs = std::filesystem;
 
 bool same_bits(const Theta& a, const Theta& b) {
-  return std::memcmp(a.data(), b.data(), sizeof(Theta)) == 0;
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
 }
 
 Theta theta_of(const nlohmann::ordered_json& j) {

@@ -98,11 +98,19 @@ TEST(ThetaStore, RoundTripsBitForBit) {
 TEST(ThetaStore, FingerprintNamesWhatThetaMeans) {
   const ThetaFingerprint f = theta_fingerprint(three_body());
   const std::string text = f.text();
-  for (const char* key :
-       {"theta.basis=velocity,acceleration,jerk,snap\n", "feedforward.mass=4.08\n",
-        "learning.parameters=[\"acceleration\",\"snap\"]\n", "learning.estimator=\"window\"\n",
-        "loop.rate_hz=10000.0\n", "encoder.counts_per_meter=10000000000.0\n",
-        "actuator.newton_per_count=1e-06\n"}) {
+  std::string basis = "theta.basis=";
+  for (std::size_t i = 0; i < kBasisCount; ++i)
+    basis += (i ? "," : "") + std::string(kBasisNames[i]);
+  basis += "\n";
+  EXPECT_EQ(basis.rfind("theta.basis=velocity,acceleration,jerk,snap,coulomb,", 0), 0u) << basis;
+  for (const std::string& key :
+       {basis, std::string("feedforward.mass=4.08\n"),
+        std::string("learning.parameters=[\"acceleration\",\"snap\"]\n"),
+        std::string("learning.estimator=\"window\"\n"), std::string("loop.rate_hz=10000.0\n"),
+        std::string("encoder.counts_per_meter=10000000000.0\n"),
+        std::string("actuator.newton_per_count=1e-06\n"),
+        std::string("feedforward.bases={\"cogging_period\":0.0,\"coulomb_band\":0.0,"
+                    "\"ripple_period\":0.0}\n")}) {
     EXPECT_NE(text.find(key), std::string::npos) << key << " not in\n" << text;
   }
   EXPECT_EQ(f.hash(), fnv1a64(text));
@@ -188,6 +196,7 @@ TEST(ThetaStore, FingerprintMismatchNamesTheKey) {
   const Case cases[] = {
       {"feedforward.mass", [](ControllerConfig& x) { x.feedforward.mass = 4.1; }},
       {"feedforward.damping", [](ControllerConfig& x) { x.feedforward.damping = 1.0; }},
+      {"feedforward.bases", [](ControllerConfig& x) { x.feedforward.bases.ripple_period = 0.05; }},
       {"encoder.counts_per_meter", [](ControllerConfig& x) { x.encoder.counts_per_meter = 1e9; }},
       {"actuator.newton_per_count",
        [](ControllerConfig& x) { x.actuator.newton_per_count = 2e-6; }},

@@ -54,6 +54,35 @@ void visit_fields(A& a, P& p) {
   a.number({"force_limit", "N", "|u| <= force_limit", true}, p.force_limit, schema::positive());
 }
 
+template <class A, schema::Is<BasisConstants> P>
+void visit_fields(A& a, P& p) {
+  using schema::nonnegative;
+  a.number({"coulomb_band", "m/s", "velocity band v_b of the coulomb basis tanh(v / v_b)", false,
+            "> 0 when coulomb is used"},
+           p.coulomb_band, nonnegative());
+  a.number({"ripple_period", "m", "period P of the ripple_* bases (the magnet pitch)", false,
+            "> 0 when a ripple_* basis is used"},
+           p.ripple_period, nonnegative());
+  a.number({"cogging_period", "m", "period P of the cogging_* bases", false,
+            "> 0 when a cogging_* basis is used"},
+           p.cogging_period, nonnegative());
+}
+
+// The key of a basis constant (the one its BasisRow::constant points to), for messages.
+inline std::string_view basis_constant_key(double BasisConstants::*constant) {
+  struct Finder {
+    const double* target;
+    std::string_view key;
+    void number(const schema::Field& f, const double& v, const schema::Range&) {
+      if (&v == target) key = f.key;
+    }
+  };
+  const BasisConstants probe{};
+  Finder finder{&(probe.*constant), {}};
+  visit_fields(finder, probe);
+  return finder.key;
+}
+
 template <class A, schema::Is<FeedforwardParams> P>
 void visit_fields(A& a, P& p) {
   a.number({"mass", "kg", "m̂ of ζ̂ s + m̂ s²", true}, p.mass, schema::positive());
@@ -61,6 +90,7 @@ void visit_fields(A& a, P& p) {
   a.per_basis({"theta", "", "initial θ per basis (missing ones 0)"}, p.theta, schema::any());
   a.number({"time_advance_samples", "samples", "set-point advance for the zero-order hold"},
            p.time_advance_samples, schema::closed(0.0, 10.0));
+  a.section({"bases", "", "constants of the bases (the basis table below)"}, p.bases);
 }
 
 }  // namespace stagectl

@@ -1,27 +1,18 @@
 #pragma once
-// Feedforward ζ̂ s + m̂ s² + Σ θᵢ ψᵢ(s), ψ = s, s², s³, s⁴ on the planner's analytic derivatives.
-// van Keulen, Kleefstra, Beerens, eqs. (5)-(7).
+// Feedforward ζ̂ s + m̂ s² + Σ θᵢ ψᵢ(s), the bases ψ of the basis table (control/basis.hpp)
+// on the planner's analytic derivatives. van Keulen, Kleefstra, Beerens, eqs. (5)-(7).
 
 #include <array>
 #include <cstddef>
 #include <string_view>
 
+#include "stagectl/control/basis.hpp"
 #include "stagectl/trajectory/setpoint.hpp"
 
 namespace stagectl {
 
-// Indices of the four basis functions ψ = s, s², s³, s⁴.
+// Indices of the four bases of the papers, ψ = s, s², s³, s⁴ (rows 0-3 of kBasisTable).
 enum class Basis : std::size_t { kVelocity = 0, kAcceleration = 1, kJerk = 2, kSnap = 3 };
-inline constexpr std::size_t kBasisCount = 4;
-inline constexpr std::array<std::string_view, kBasisCount> kBasisNames = {
-    "velocity", "acceleration", "jerk", "snap"};
-
-using Theta = std::array<double, kBasisCount>;
-
-// ψᵢ(s) r: the set-point derivative that basis i multiplies.
-inline std::array<double, kBasisCount> basis_signals(const SetpointSample& r) {
-  return {r.velocity, r.acceleration, r.jerk, r.snap};
-}
 
 struct FeedforwardParams {
   double mass = 0.0;     // m̂ [kg]
@@ -31,12 +22,28 @@ struct FeedforwardParams {
   // half a sample late. The feedforward samples the set-point this many samples ahead of t_k
   // to compensate (0.5 by default; see docs/learning.md, "half-sample delay").
   double time_advance_samples = 0.5;
+  BasisConstants bases{};  // the bases' constants
 };
 
+// The nominal (model) part ζ̂ v + m̂ a.
+inline double nominal_force(const FeedforwardParams& params, const SetpointSample& r) {
+  return params.damping * r.velocity + params.mass * r.acceleration;
+}
+
+// What the basis signals of this axis see at set-point r.
+inline BasisInput basis_input(const FeedforwardParams& params, const SetpointSample& r) {
+  return {std::span<const SetpointSample>(&r, 1), nominal_force(params, r), &params.bases};
+}
+
+// ζ̂ v + m̂ a + Σ θᵢ ψᵢ. A basis with θᵢ = 0 adds nothing and is not evaluated. Real-time safe.
 inline double feedforward_force(const FeedforwardParams& params, const Theta& theta,
                                 const SetpointSample& r) {
-  return params.damping * r.velocity + params.mass * r.acceleration + theta[0] * r.velocity +
-         theta[1] * r.acceleration + theta[2] * r.jerk + theta[3] * r.snap;
+  const BasisInput in = basis_input(params, r);
+  double force = in.nominal_force;
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (theta[i] != 0.0) force += theta[i] * kBasisTable[i].signal(in);
+  }
+  return force;
 }
 
 }  // namespace stagectl

@@ -29,9 +29,9 @@ nlohmann::ordered_json summary_header_json(const ControllerConfig& config, doubl
 // moves; error {first10, last10, all: rms_m, peak_m, samples}; settle {p2p_last100_m,
 // ma5ms_last100_m, windows}.
 void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& metrics);
-// The unit of θ's basis i (kBasisNames[i]): "N s/m" … "N s^4/m".
+// The unit of θ's basis i (the basis table's row i).
 std::string_view theta_unit(std::size_t basis);
-// doc[key] = {velocity, acceleration, jerk, snap}, and doc["theta_units"].
+// doc[key] = {name: θᵢ} over the basis table, and doc["theta_units"] = {name: unit}.
 void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta);
 // enabled, estimator, frozen, the learner's counters, the session's learning-side counters
 // (STAGECTL_LEARNING_COUNTERS) and events [{t_s, event}].

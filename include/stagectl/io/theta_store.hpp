@@ -37,9 +37,10 @@ std::uint64_t fnv1a64(std::string_view bytes);
 
 // What θ means: (key, canonical value) pairs. The keys are configuration key paths (their
 // values as the running configuration's JSON writes them, config_to_json) plus "theta.basis",
-// the order and meaning of the four values. Two configurations whose fingerprints are equal
+// the names of the basis table's rows in order. Two configurations whose fingerprints are equal
 // give θ the same meaning: the same m̂, ζ̂ and set-point advance (θ* = plant − model), the same
-// learned set and estimator, the same sample time (θj* depends on Ts) and scalings (θ in N
+// bases' constants (a ripple θ is an amplitude at one period), the same learned set and
+// estimator, the same sample time (θj* depends on Ts) and scalings (θ in N
 // per unit of ψ r needs the same counts ↔ SI), on the same axis (interface, node).
 struct ThetaFingerprint {
   std::vector<std::pair<std::string, std::string>> keys;

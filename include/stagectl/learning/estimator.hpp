@@ -5,7 +5,7 @@
 //    kept as running compensated sums: O(k²) per sample, never recomputed over the window.
 //  - LowpassEstimator: the first-order low-pass approximation with constant gain C,
 //    van Keulen, Kleefstra, Beerens, eq. (16).
-// Both work on the k ≤ 4 learned parameters in packed order. noalloc_* functions run on
+// Both work on the k ≤ kMaxLearned learned parameters in packed order. noalloc_* functions run on
 // the learning thread, allocate nothing and never throw.
 
 #include <Eigen/Dense>
@@ -15,7 +15,8 @@
 
 namespace stagectl {
 
-inline constexpr int kMaxLearned = 4;
+// θ's capacity (kMaxBases, control/basis.hpp): every loop runs over the k learned entries only.
+inline constexpr int kMaxLearned = 16;
 using PackedMatrix = Eigen::Matrix<double, kMaxLearned, kMaxLearned>;
 using PackedVector = Eigen::Matrix<double, kMaxLearned, 1>;
 

@@ -42,16 +42,16 @@ struct AdaptationSystem {
 
 struct LearningParams {
   bool enabled = false;
-  std::array<bool, kBasisCount> learn{};  // which parameters learn
+  BasisVector<bool> learn{};  // which parameters learn
   EstimatorKind estimator = EstimatorKind::kWindow;
-  double horizon = 0.01;                              // T [s], ω_T = 1/T
-  std::array<double, kBasisCount> adaptation_rate{};  // ω_F per parameter [rad/s]
-  std::array<double, kBasisCount> instruments{};      // θ^IV per parameter
+  double horizon = 0.01;                  // T [s], ω_T = 1/T
+  BasisVector<double> adaptation_rate{};  // ω_F per parameter [rad/s]
+  BasisVector<double> instruments{};      // θ^IV per parameter
   std::optional<std::array<AdaptationSystem, kBasisCount>> adaptation_system;
   double time_scale_ratio = 1.0 / 20.0;  // every adaptation rate ≤ ratio · ω_T
   // Trust region: θᵢ is clamped to [min, max].
-  std::array<double, kBasisCount> theta_min{};
-  std::array<double, kBasisCount> theta_max{};
+  BasisVector<double> theta_min{};
+  BasisVector<double> theta_max{};
   // lowpass estimator gain C (row-major k×k over the learned parameters); empty: derived.
   std::vector<double> lowpass_gain;
   LearningModelParams model;
@@ -141,7 +141,7 @@ class Learner {
   void freeze(LearnerEvent reason);
   void unfreeze();
   // Regressors φᵢ of the last sample (for traces and tests).
-  std::array<double, kBasisCount> regressors() const;
+  BasisVector<double> regressors() const;
 
   // --- Added by the learning layer. ---
   // Learned bases in packed order (index into Theta).
@@ -183,7 +183,7 @@ std::optional<AdaptationSystemProblem> adaptation_system_problem(const Adaptatio
 std::optional<std::string> lowpass_gain_problem(const std::vector<double>& gain, std::size_t k);
 
 // --- Added by the learning layer. ---
-// "velocity" | "acceleration" | "jerk" | "snap" → basis; nullopt for an unknown name.
+// The first four rows of the basis table by name; nullopt for another name.
 std::optional<Basis> basis_from_name(std::string_view name);
 
 // The default lowpass gain C = (mean of φ φᵀ over the excited samples of a nominal profile)⁻¹,

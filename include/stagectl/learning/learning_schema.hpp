@@ -27,8 +27,7 @@ void visit_fields(A& a, P& p) {
   using schema::Custom;
   using schema::positive;
   a.boolean({"enabled", "", "learn online; true needs parameters"}, p.enabled);
-  a.custom({"parameters", "", "distinct names of velocity, acceleration, jerk, snap"}, p,
-           Custom::kParameterList);
+  a.custom({"parameters", "", "distinct basis names (table below)"}, p, Custom::kParameterList);
   a.choice({"estimator", "", "window: eq. (15); lowpass: eq. (16)"}, p.estimator, kEstimatorWords);
   a.number({"horizon", "s", "estimation horizon T, ω_T = 1/T", false, ">= 2 samples"}, p.horizon,
            positive());
@@ -36,8 +35,10 @@ void visit_fields(A& a, P& p) {
             "ω_F: one number or a mapping per parameter; required per learned parameter "
             "without an adaptation system"},
            p, Custom::kRateOrMap);
-  a.per_basis({"instruments", "", "θ^IV per parameter, required per learned parameter"},
-              p.instruments, schema::nonzero());
+  a.per_basis(
+      {"instruments", "",
+       "θ^IV per parameter, required per learned parameter without a default (table below)"},
+      p.instruments, schema::nonzero());
   a.number({"time_scale_ratio", "", "every adaptation rate <= ratio · ω_T"}, p.time_scale_ratio,
            schema::above_upto(0.0, 1.0));
   a.custom({"trust_region", "",

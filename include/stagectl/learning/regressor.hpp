@@ -6,10 +6,10 @@
 // Ŝp(z) = P̂_zoh(z) / (1 + P̂_zoh(z) C(z)) is realised as one model loop per learned
 // parameter: the exact ZOH rigid body 1/(m̂ s² + ζ̂ s) in closed loop with the same discrete
 // FeedbackController the servo runs (force limit removed). The model loop is driven by the
-// extra force fᵢ,k = ψᵢ r_k, with ψ r taken from the time-advanced set-point sample the
-// feedforward used; its error e_model = −y_model is the error response of the loop to that
-// force, so φᵢ = θᵢ^IV e_model,ᵢ.
-// Construction allocates; noalloc_step() allocates nothing and never throws.
+// extra force fᵢ,k = ψᵢ(r_k) (the basis table's signal), with r taken from the time-advanced
+// set-point sample the feedforward used; its error e_model = −y_model is the error response of the
+// loop to that force, so φᵢ = θᵢ^IV e_model,ᵢ. Construction allocates; noalloc_step() allocates
+// nothing and never throws.
 
 #include <array>
 #include <cstddef>
@@ -33,6 +33,9 @@ struct RegressorModel {
   double damping = 0.0;
   FeedbackParams feedback;  // force_limit forced to 0 (unlimited)
   bool include_notches = false;
+  // The feedforward whose bases are learned: F_nom = ζ̂ v + m̂ a and the bases' constants for
+  // the signals ψᵢ (not the model loop's mass, which learning.model may override).
+  FeedforwardParams feedforward{};
 };
 
 // Resolves LearningModelParams-style overrides against the feedforward and feedback.
@@ -45,14 +48,14 @@ class RegressorBank {
   // learn[i]: whether basis i is learned; instruments[i]: θᵢ^IV. Throws std::invalid_argument
   // when the model is not physical (m̂ ≤ 0, ζ̂ < 0) or the model loop is unstable
   // (van Keulen et al., Assumption 2).
-  RegressorBank(const RegressorModel& model, const std::array<bool, kBasisCount>& learn,
+  RegressorBank(const RegressorModel& model, const BasisVector<bool>& learn,
                 const Theta& instruments, double sample_time);
 
   // One sample with the time-advanced set-point r: returns φ (0 for unlearned bases).
   // Real-time safe.
-  const std::array<double, kBasisCount>& noalloc_step(const SetpointSample& r);
+  const BasisVector<double>& noalloc_step(const SetpointSample& r);
   void reset();
-  const std::array<double, kBasisCount>& regressors() const { return phi_; }
+  const BasisVector<double>& regressors() const { return phi_; }
   // Spectral radius of the discrete model loop (its slowest pole), for the restart hold-off.
   double spectral_radius() const { return spectral_radius_; }
 
@@ -62,11 +65,12 @@ class RegressorBank {
     double position = 0.0;
     double velocity = 0.0;
   };
-  std::array<bool, kBasisCount> learn_{};
+  FeedforwardParams feedforward_{};
+  BasisVector<bool> learn_{};
   Theta instruments_{};
   RigidBodyZoh plant_{};
   std::array<Loop, kBasisCount> loops_{};
-  std::array<double, kBasisCount> phi_{};
+  BasisVector<double> phi_{};
   double spectral_radius_ = 0.0;
 };
 

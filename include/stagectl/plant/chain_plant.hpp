@@ -45,8 +45,8 @@ struct PlantParams {
 
 // Theoretical optimum of the feedforward parameters for this plant (docs/plant.md):
 // θv* = ζ − ζ̂, θa* = m − m̂, θj* from the actuator delay, θd* = −m² G_flex(0), in the order
-// velocity, acceleration, jerk, snap. The type is Theta (control/feedforward.hpp, a layer this
-// one may not include), spelled out here; src/session checks that the two are the same type.
+// velocity, acceleration, jerk, snap: the kinematic part of θ*, which session/theta_optimal.hpp
+// maps onto the basis table (control/basis.hpp, a layer this one may not include).
 std::array<double, 4> theta_optimal(const PlantParams& plant, double mass_hat, double damping_hat,
                                     double sample_time);
 

@@ -8,6 +8,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "stagectl/schema/field.hpp"
@@ -65,12 +66,14 @@ class Checker {
       }
     }
   }
-  // Per-basis values: 0 stands for "not given", so only a non-zero value must be in range.
+  // Per-basis values: 0 stands for "not given", so only a non-zero value must be in range. The
+  // vector type names its entries (A::name(i), the basis table of control/basis.hpp).
   template <class A>
   void per_basis(const Field& f, A& values, const Range& range) {
     for (std::size_t i = 0; i < values.size(); ++i) {
       if (values[i] != 0.0 && !range.contains(values[i])) {
-        fail(path(f) + "." + std::string(kBasisWords[i]), out_of_range(range, values[i]));
+        fail(path(f) + "." + std::string(std::remove_cvref_t<A>::name(i)),
+             out_of_range(range, values[i]));
       }
     }
   }

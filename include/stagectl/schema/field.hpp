@@ -12,7 +12,7 @@
 //   choice(f, E&, words)             optional_number(f, std::optional<double>&, Range)
 //   section(f, S&)                   optional_section(f, std::optional<S>&)
 //   list(f, std::vector<S>&)         numbers(f, std::vector<double>&, Range)
-//   per_basis(f, std::array<double, 4>&, Range)
+//   per_basis(f, BasisVector<double>&, Range)  one value per row of the basis table
 //   custom(f, Owner&, Custom)        a shape read and written by hand (Custom says which)
 // where f is a Field. Sections and lists recurse through visit_fields of their element.
 
@@ -82,9 +82,6 @@ std::string num(double x);
 // A computed number for messages, to 6 significant digits.
 std::string approx(double x);
 std::string join(const std::vector<std::string>& items, std::string_view sep = ", ");
-
-inline constexpr std::array<std::string_view, 4> kBasisWords = {"velocity", "acceleration", "jerk",
-                                                                "snap"};
 
 // "must be <allowed> (got <x>)" for a value outside its range.
 std::string out_of_range(const Range& range, double x);

@@ -64,7 +64,7 @@ struct SimResult {
   LearnerStatus learner_status{};
   SessionLearningStats learning_stats{};
   bool learning_enabled = false;
-  std::array<bool, kBasisCount> learned{};
+  BasisVector<bool> learned{};
   double converged_s = -1.0;  // learning.converged_s, see docs/learning.md
   std::uint64_t saturated_samples = 0;
   // The session's machine, as in the daemon: the run is enabled at k = 0 (a commanded start)
@@ -83,7 +83,7 @@ SimResult simulate(const ControllerConfig& config, const PlantParams& plant,
 // `fraction` of its total travel and 4σ of its fluctuation over the last quarter of the run,
 // around that quarter's mean (−1 when nothing learned).
 double convergence_time(const std::vector<ThetaEvent>& history, const Theta& initial,
-                        const Theta& final_theta, const std::array<bool, kBasisCount>& learned,
+                        const Theta& final_theta, const BasisVector<bool>& learned,
                         double fraction = 0.05);
 
 }  // namespace stagectl

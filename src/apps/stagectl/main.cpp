@@ -47,6 +47,7 @@
 #include "stagectl/io/summary_report.hpp"
 #include "stagectl/io/travel_check.hpp"
 #include "stagectl/os/logging.hpp"
+#include "stagectl/session/theta_optimal.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "stagectl/trajectory/planner.hpp"
 
@@ -294,20 +295,22 @@ int cmd_sim(const SimArgs& args) {
   if (args.theta_optimal) {
     // θ* of the plant the run sees: its transport delay included.
     const PlantParams seen = options.transport_delay ? with_transport_delay(plant, config) : plant;
-    options.fixed_theta = theta_optimal(seen, config.feedforward.mass, config.feedforward.damping,
-                                        config.loop.sample_time());
+    options.fixed_theta = basis_theta_optimal(seen, config.feedforward, config.loop.sample_time());
   }
   std::ofstream trace;
   if (!args.trace.empty()) {
     trace.open(args.trace);
     if (!trace) throw CliUsageError("--trace: cannot write '" + args.trace + "'");
     trace.precision(12);
-    trace << "t,r,y,e,u,u_ff,theta_velocity,theta_acceleration,theta_jerk,theta_snap\n";
+    trace << "t,r,y,e,u,u_ff";
+    for (const std::string_view name : kBasisNames) trace << ",theta_" << name;
+    trace << '\n';
     options.trace_decimation = args.trace_decimation;
     options.trace = [&trace](const TraceRow& row) {
       trace << row.t << ',' << row.r << ',' << row.y << ',' << row.e << ',' << row.u << ','
-            << row.u_ff << ',' << row.theta[0] << ',' << row.theta[1] << ',' << row.theta[2] << ','
-            << row.theta[3] << '\n';
+            << row.u_ff;
+      for (const double theta : row.theta) trace << ',' << theta;
+      trace << '\n';
     };
   }
 
