@@ -90,8 +90,14 @@ std::vector<Sample> run(ServoSession& session,
   return out;
 }
 
+// ψ of every basis at a sample, with the test's feedforward (m̂ = 1.02 m, no basis constants).
+Theta psi_at(const SetpointSample& r) {
+  static const FeedforwardParams ff = rigid_body_config().feedforward;
+  return basis_signals(basis_input(ff, r));
+}
+
 double theta_force_step(const std::vector<Sample>& s, std::size_t k, bool target) {
-  const std::array<double, kBasisCount> psi = basis_signals(s[k].reference);
+  const Theta psi = psi_at(s[k].reference);
   double step = 0.0;
   for (std::size_t i = 0; i < psi.size(); ++i) {
     const double d =
@@ -121,12 +127,12 @@ StepCheck check_ramp(const std::vector<Sample>& s, std::size_t first, const Thet
                      std::int64_t handover_cycles) {
   const std::size_t end =
       std::min(s.size(), first + static_cast<std::size_t>(handover_cycles) + 100);
-  std::array<double, kBasisCount> psi_max{};
+  Theta psi_max{};
   double adaptation = 0.0;
   double adaptation_theta = 0.0;
   StepCheck c;
   for (std::size_t k = first; k < end; ++k) {
-    const std::array<double, kBasisCount> psi = basis_signals(s[k].reference);
+    const Theta psi = psi_at(s[k].reference);
     for (std::size_t i = 0; i < psi.size(); ++i)
       psi_max[i] = std::max(psi_max[i], std::fabs(psi[i]));
     c.largest = std::max(c.largest, theta_force_step(s, k, false));
