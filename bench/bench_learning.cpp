@@ -1,8 +1,9 @@
 // Learning step per sample (regressors, estimator, adaptation) for 4 parameters, next to one
 // FeedbackController::rt_step as the baseline measured in the same run. Target:
 // < 2 µs median, i.e. < 2 % of a core at 10 kHz. With 9 bases (the four, Coulomb friction,
-// ripple and cogging of order 1: BM_LearnerStepDistribution9) the target is < 5 % of a core
-// at 10 kHz (core_fraction_at_10khz < 0.05). Run with
+// ripple and cogging of order 1: BM_LearnerStepDistribution9, window, and
+// BM_LearnerStepDistribution9Lowpass) the target is < 5 % of a core at 10 kHz
+// (core_fraction_at_10khz < 0.05). Run with
 //   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
 // BM_LearnerStepDistribution times each step alone: median and p99, and the median over the
 // feedback step's, timed the same way in the same run.
@@ -199,6 +200,12 @@ void BM_LearnerStepDistribution9(benchmark::State& state) {
   learner_step_distribution(state, nine_parameters(EstimatorKind::kWindow), wafer_feedforward());
 }
 BENCHMARK(BM_LearnerStepDistribution9)->Iterations(200000);
+
+// The low-pass estimator of eq. (16) (the wafer-stage configuration's): no solve per sample.
+void BM_LearnerStepDistribution9Lowpass(benchmark::State& state) {
+  learner_step_distribution(state, nine_parameters(EstimatorKind::kLowpass), wafer_feedforward());
+}
+BENCHMARK(BM_LearnerStepDistribution9Lowpass)->Iterations(200000);
 
 }  // namespace
 

@@ -11,6 +11,7 @@
 
 #include "stagectl/control/basis.hpp"
 #include "stagectl/control/feedforward.hpp"
+#include "stagectl/session/theta_optimal.hpp"
 
 namespace stagectl {
 namespace {
@@ -237,6 +238,49 @@ TEST(BasisTable, CoggingThetaStarCancelsTheCoggingForceExactly) {
     EXPECT_NEAR(feedforward_force(ff, cogging_only, sample(x, 0.0, 0.0)) + cogging, 0.0, 1e-14)
         << x;
   }
+}
+
+// θ* from a plant file's fields, against the plant's own force laws (plant/chain_plant.hpp):
+// the cogging force cancelled exactly and the force constant to O(a²), at every position.
+TEST(BasisTable, ThetaOptimalOfAPlantCancelsItsRippleAndCogging) {
+  PlantParams plant;
+  plant.masses = {15.0};
+  plant.coulomb_friction = 1.2;
+  plant.force_ripple = {0.01, 0.05, 0.3, {{0.002, -1.0}, {0.001, 2.5}}};
+  plant.cogging = {0.5, 0.032, 1.0, {{0.2, -0.7}}};
+  FeedforwardParams ff;
+  ff.mass = 15.0;
+  ff.bases = {1e-4, 0.05, 0.032};
+  const Theta star = basis_theta_optimal(plant, ff, 1e-4);
+  EXPECT_EQ(star[index_of("coulomb")], 1.2);
+  EXPECT_DOUBLE_EQ(star[index_of("ripple_sin1")], -0.01 * std::cos(0.3));
+  EXPECT_DOUBLE_EQ(star[index_of("ripple_cos2")], -0.002 * std::sin(-1.0));
+  EXPECT_DOUBLE_EQ(star[index_of("cogging_sin2")], -0.2 * std::cos(-0.7));
+  Theta periodic;
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (kBasisNames[i].starts_with("ripple_") || kBasisNames[i].starts_with("cogging_")) {
+      periodic[i] = star[i];
+    }
+  }
+  double worst_ripple = 0.0;
+  for (int n = 0; n < 300; ++n) {
+    const double x = -0.15 + 0.001 * n;
+    // Standstill: F_nom = 0, only the cogging rows act, and they cancel the cogging force.
+    EXPECT_NEAR(
+        feedforward_force(ff, periodic, sample(x, 0.0, 0.0)) + cogging_force(plant.cogging, x), 0.0,
+        1e-14)
+        << x;
+    // Accelerating at 1 m/s²: the plant delivers (1 + ρ) u + cogging; θ* leaves ρ² F_nom.
+    const double f_nom = 15.0;
+    const double rho = ripple_deviation(plant.force_ripple, x);
+    const double delivered = (1.0 + rho) * feedforward_force(ff, periodic, sample(x, 0.0, 1.0)) +
+                             cogging_force(plant.cogging, x);
+    const double residual = delivered - f_nom;
+    // The cogging rows' force is modulated by the ripple too: (1 + ρ)(−cogging) + cogging.
+    EXPECT_NEAR(residual, -rho * rho * f_nom - rho * cogging_force(plant.cogging, x), 1e-12) << x;
+    worst_ripple = std::fmax(worst_ripple, std::fabs(rho * rho * f_nom));
+  }
+  EXPECT_GT(worst_ripple, 1e-4);
 }
 
 }  // namespace

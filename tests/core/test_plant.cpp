@@ -334,7 +334,8 @@ TEST(ThetaOptimal, MinimisesTheOpenLoopTrackingErrorWithDelayAndViscousFriction)
   p.viscous_friction = 30.0;
   p.delay_samples = 1.5;
   const double m_hat = 4.08, zeta_hat = 10.0;
-  const auto star = theta_optimal(p, m_hat, zeta_hat, kTs);
+  const std::array<double, 4> kinematic = theta_optimal(p, m_hat, zeta_hat, kTs);
+  const Theta star{kinematic[0], kinematic[1], kinematic[2], kinematic[3]};
   EXPECT_NEAR(star[2], 4.0 * 1.5e-4 + 30.0 * 1.5e-4 * 1.5e-4 / 2, 1e-15);
 
   // Degree-9 rest-to-rest polynomial: derivatives 1..4 vanish at both ends.
@@ -677,7 +678,7 @@ TEST(ChainPlant, MassDriftScalesTheAccelerationResponse) {
   EXPECT_NEAR(plant.mass_scale(), 1.0 + 0.1 * 1.005, 1e-12);
   const double a = (centre_of_mass_velocity(plant) - v0) / (100 * kTs);
   EXPECT_NEAR(a / (force / 4.0), 1.0 / (1.0 + 0.1 * 1.005), 1e-7);
-  const Theta now = plant.theta_optimal_now(4.08, 0.0);
+  const std::array<double, 4> now = plant.theta_optimal_now(4.08, 0.0);
   EXPECT_NEAR(now[1], 4.0 * plant.mass_scale() - 4.08, 1e-12);
   EXPECT_NEAR(now[3], -std::pow(4.0 * plant.mass_scale(), 2) * 5.0 / (8.0 * kK), 1e-18);
 }
