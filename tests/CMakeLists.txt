@@ -127,6 +127,12 @@ if(TARGET stagectl)
            COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/results_match_docs.py
                    $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/results-test)
   set_tests_properties(results_match_docs PROPERTIES LABELS results TIMEOUT 1200)
+  # The wafer-stage figures with the friction and ripple bases, asserted against the plant
+  # files (two plants, eight sim runs, ~20 s of CPU).
+  add_test(NAME results_wafer_stage_bases
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/wafer_stage_bases.py
+                   $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(results_wafer_stage_bases PROPERTIES LABELS results TIMEOUT 600)
 endif()
 
 # Installation (label install): `cmake --install` into a scratch prefix puts every file where
