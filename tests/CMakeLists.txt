@@ -40,6 +40,13 @@ function(stagectl_add_test_dir dir lib)
                            PROPERTIES LABELS ${dir})
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "NoAlloc.TimerClock*"
                            PROPERTIES LABELS ${dir} RUN_SERIAL TRUE)
+    elseif(name STREQUAL "test_production_learning")
+      # The few-hundred-move daemon run takes minutes of stage time: the soak tier (label soak,
+      # left out by STAGECTL_LONG=0); the shorter run and the rest stay in the normal tiers.
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Soak*"
+                           PROPERTIES LABELS ${dir})
+      gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 TEST_FILTER "*Soak*"
+                           PROPERTIES LABELS soak)
     else()
       gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES LABELS ${dir})
     endif()

@@ -71,6 +71,27 @@ nlohmann::ordered_json learning_json(bool enabled, EstimatorKind estimator,
   return j;
 }
 
+nlohmann::ordered_json excitation_json(const LearnerStatus& status,
+                                       const std::array<bool, kBasisCount>& learn) {
+  nlohmann::ordered_json share = nlohmann::ordered_json::object();
+  nlohmann::ordered_json now = nlohmann::ordered_json::array();
+  for (std::size_t i = 0; i < learn.size(); ++i) {
+    if (!learn[i]) continue;
+    const std::string name(kBasisNames[i]);
+    share[name] = status.excited_samples > 0 ? static_cast<double>(status.held_samples[i]) /
+                                                   static_cast<double>(status.excited_samples)
+                                             : 0.0;
+    if (status.held_now[i]) now.push_back(name);
+  }
+  nlohmann::ordered_json throughout = nlohmann::ordered_json::array();
+  for (std::size_t i : held_throughout(status, learn))
+    throughout.push_back(std::string(kBasisNames[i]));
+  return {{"excited_samples", status.excited_samples},
+          {"held_share", std::move(share)},
+          {"held_now", std::move(now)},
+          {"held", std::move(throughout)}};
+}
+
 std::string sim_summary_json(const SimResult& r, const ControllerConfig& config, double wall_s) {
   nlohmann::ordered_json j = summary_header_json(config, r.simulated_s, wall_s);
   put_metrics_json(j, r.metrics);
@@ -80,6 +101,7 @@ std::string sim_summary_json(const SimResult& r, const ControllerConfig& config,
   nlohmann::ordered_json& learning = j["learning"] =
       learning_json(r.learning_enabled, config.learning.estimator, r.learner_status,
                     r.learning_stats, r.learning_events);
+  learning["excitation"] = excitation_json(r.learner_status, config.learning.learn);
   learning["converged_s"] = r.converged_s >= 0 ? nlohmann::ordered_json(r.converged_s) : nullptr;
   j["saturated_samples"] = r.saturated_samples;
   // As the daemon's: the run ends at the profile's end or at a fault, which stops it.

@@ -94,6 +94,14 @@ std::vector<std::string> theta_lines(const Json& summary, const ControllerConfig
       line += format("  θ* %-11.4g", star);
       if (star != 0.0) line += format(" (%.2g %% off)", std::fabs(value / star - 1.0) * 100.0);
     }
+    if (learned && learning.contains("excitation")) {
+      // The excitation rule held it in every solved window: the moves never excited it, and
+      // its θ is the one it started from (docs/learning.md, 4.2 "Excitation").
+      const Json& held = learning.at("excitation").at("held");
+      if (std::find(held.begin(), held.end(), Json(name)) != held.end()) {
+        line += "  held: not excited";
+      }
+    }
     while (!line.empty() && line.back() == ' ') line.pop_back();
     lines.push_back(line);
   }

@@ -74,8 +74,9 @@ bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
 
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
                        double collinearity_tolerance, double unexcited_ratio, double error_energy,
-                       std::size_t samples, double min_t) {
+                       std::size_t samples, double min_t, const ExcitationRule& rule) {
   GatedSolve out;
+  for (int i = 0; i < k; ++i) out.held[static_cast<std::size_t>(i)] = true;
   double max_diag = 0.0;
   for (int i = 0; i < k; ++i) {
     if (!std::isfinite(g(i))) out.finite = false;
@@ -101,6 +102,8 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
     }
   }
   if (m == 0) return out;
+  for (int a = 0; a < m; ++a)
+    out.held[static_cast<std::size_t>(index[static_cast<std::size_t>(a)])] = false;
 
   // Normalise by the diagonal: Rn = D R D, b = D g with D = diag(R)^(-1/2). Rn is a
   // correlation matrix (unit diagonal), so the collinearity tolerance is scale-free.
@@ -138,11 +141,35 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
     explained += pj * pj / lambda(j);
     ++kept;
   }
-  if (min_t > 0.0 && samples > static_cast<std::size_t>(kept)) {
-    // Residual variance of the fit and the t-statistic of each direction's coefficient:
-    // c_j = p_j/λ_j with variance σ̂²/λ_j, so t_j² = p_j²/(λ_j σ̂²).
+  double sigma2 = -1.0;
+  if (samples > static_cast<std::size_t>(kept)) {
     const double rss = std::fmax(error_energy - explained, 0.0);
-    const double sigma2 = rss / static_cast<double>(samples - static_cast<std::size_t>(kept));
+    sigma2 = rss / static_cast<double>(samples - static_cast<std::size_t>(kept));
+    out.residual_variance = sigma2;
+  }
+  if (rule.max_standard_error > 0.0) {
+    // Var(θ^δ_a) = σ² [R⁺]_aa = σ² D_a² Σ_{j kept} V_aj²/λ_j: the information the window holds
+    // on parameter a once the other identifiable directions are accounted for, against the
+    // noise. A parameter the kept directions do not reach has no finite variance: held.
+    const double s2 = std::fmax(sigma2, rule.noise_variance);
+    const double bound2 = rule.max_standard_error * rule.max_standard_error;
+    for (int a = 0; a < m; ++a) {
+      const auto sa = static_cast<std::size_t>(a);
+      double inverse = 0.0;
+      double reach = 0.0;
+      for (int j = 0; j < m; ++j) {
+        if (!keep[static_cast<std::size_t>(j)]) continue;
+        inverse += V(a, j) * V(a, j) / lambda(j);
+        reach += V(a, j) * V(a, j);
+      }
+      const double variance = s2 * inverse * inv_sqrt[sa] * inv_sqrt[sa];
+      if (!(reach > 1e-12) || (s2 > 0.0 && !(variance <= bound2)))
+        out.held[static_cast<std::size_t>(index[sa])] = true;
+    }
+  }
+  if (min_t > 0.0 && sigma2 >= 0.0) {
+    // The t-statistic of each direction's coefficient: c_j = p_j/λ_j with variance σ̂²/λ_j, so
+    // t_j² = p_j²/(λ_j σ̂²), with σ̂² the residual variance of the fit.
     if (sigma2 > 0.0) {
       for (int j = 0; j < m; ++j) {
         const auto sj = static_cast<std::size_t>(j);
@@ -162,9 +189,15 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
   }
   for (int a = 0; a < m; ++a) {
     const auto sa = static_cast<std::size_t>(a);
-    out.delta(index[sa]) = y(a) * inv_sqrt[sa];
+    // A held parameter keeps its θ; the others keep their joint estimate, which accounts for
+    // the held one's regressor (dropping it from the fit would bias them by the correlation).
+    out.delta(index[sa]) =
+        out.held[static_cast<std::size_t>(index[sa])] ? 0.0 : y(a) * inv_sqrt[sa];
     if (!std::isfinite(out.delta(index[sa]))) out.finite = false;
   }
+  bool any_learns = false;
+  for (int i = 0; i < k; ++i) any_learns = any_learns || !out.held[static_cast<std::size_t>(i)];
+  if (!any_learns) out.rank = 0;
   if (!out.finite) {
     out.delta.setZero();
     out.rank = 0;

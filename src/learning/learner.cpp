@@ -334,6 +334,8 @@ class LearnerImpl {
     bank_ = RegressorBank(build_model(params, feedback, feedforward), params.learn,
                           params.instruments, sample_time);
     holdoff_ = holdoff_samples(bank_.spectral_radius(), N_, sample_time);
+    // The residual floor's time constant: θ moves no faster than time_scale_ratio · ω_T.
+    noise_alpha_ = std::min(1.0, sample_time * params.time_scale_ratio / params.horizon);
     max_block_ = static_cast<std::uint64_t>(
         std::max(1.0, std::round(params.divergence_block_s / sample_time)));
     theta_ = feedforward.theta;
@@ -392,6 +394,7 @@ class LearnerImpl {
     }
     since_moving_ = s.moving ? 0 : std::min<std::uint64_t>(since_moving_ + 1, kNever);
     bool excited = since_moving_ < N_;
+    excited_run_ = excited ? std::min<std::uint64_t>(excited_run_ + 1, N_) : 0;
     estimate_.fill(0.0);
     if (status_.holdoff_remaining > 0) {
       // After a gap the model loops are out of step with the real loop until their
@@ -411,9 +414,7 @@ class LearnerImpl {
         return;
       }
       if (excited) {
-        const GatedSolve sol = gated_solve(window_.gram(), window_.moment(), k_,
-                                           p_.collinearity_tolerance, p_.unexcited_ratio,
-                                           window_.error_energy(), window_.size(), p_.significance);
+        const GatedSolve sol = solve_window();
         if (!sol.finite) {
           numeric_failure();
           return;
@@ -458,6 +459,59 @@ class LearnerImpl {
         theta_[i] = ad.noalloc_step(input);
       }
     }
+  }
+
+  // The window's gated solve with the excitation rule (docs/learning.md, 4.2 "Excitation"):
+  // the degrees of freedom are the window's excited samples only (standstill samples before a
+  // move carry no information and would shrink σ̂), and the residual variance has a floor, the
+  // running mean of σ̂² over full excited windows: a window of a few samples fits its few
+  // samples exactly (σ̂ ≈ 0) and would otherwise claim any estimate. Records which parameters
+  // were held. Real-time safe.
+  GatedSolve solve_window() {
+    const std::size_t samples = excited_samples();
+    ExcitationRule rule;
+    if (p_.significance > 0.0 && p_.estimate_limit > 0.0) {
+      // Excited: an estimate at the bound would be significant, |limit| / se ≥ significance.
+      rule.max_standard_error = p_.estimate_limit / p_.significance;
+      // Before the first full window that excites something there is no floor: a shorter
+      // window's own σ̂ is not trusted (a fit of a few samples is exact, σ̂ ≈ 0), and every
+      // parameter is held until one horizon of excitation has been seen.
+      rule.noise_variance = have_noise_variance_ ? noise_variance_
+                            : samples < N_       ? std::numeric_limits<double>::infinity()
+                                                 : 0.0;
+    }
+    const GatedSolve sol =
+        gated_solve(window_.gram(), window_.moment(), k_, p_.collinearity_tolerance,
+                    p_.unexcited_ratio, window_.error_energy(), samples, p_.significance, rule);
+    if (!sol.finite) return sol;
+    bool informative = false;
+    for (int a = 0; a < k_; ++a)
+      informative = informative || !sol.held[static_cast<std::size_t>(a)];
+    // Only windows that excite some parameter set the floor: a window of constant velocity (all
+    // regressors ≈ 0, the error too) fits nothing and would pull the floor towards 0, and the
+    // first windows of the next acceleration would then look precise again.
+    if (informative && samples == N_ && sol.residual_variance >= 0.0 &&
+        std::isfinite(sol.residual_variance)) {
+      // The floor follows θ no faster than θ can move: the time-scale bound ratio · ω_T.
+      noise_variance_ =
+          have_noise_variance_
+              ? noise_variance_ + noise_alpha_ * (sol.residual_variance - noise_variance_)
+              : sol.residual_variance;
+      have_noise_variance_ = true;
+      status_.noise_variance = noise_variance_;
+    }
+    ++status_.excited_samples;
+    for (int a = 0; a < k_; ++a) {
+      const std::size_t i = learned_[static_cast<std::size_t>(a)];
+      const bool held = sol.held[static_cast<std::size_t>(a)];
+      status_.held_now[i] = held;
+      if (held) ++status_.held_samples[i];
+    }
+    return sol;
+  }
+
+  std::size_t excited_samples() const {
+    return std::min<std::size_t>(window_.size(), static_cast<std::size_t>(excited_run_));
   }
 
   void watchdog(const PackedVector& phi, double error, bool excited) {
@@ -589,6 +643,10 @@ class LearnerImpl {
   Theta block_start_theta_{};
   LearnerStatus status_{};
   std::uint64_t since_moving_ = kNever;
+  std::uint64_t excited_run_ = 0;  // consecutive excited samples, at most one window
+  double noise_variance_ = 0.0;
+  bool have_noise_variance_ = false;
+  double noise_alpha_ = 0.0;
   std::uint64_t holdoff_ = 1;
   std::uint64_t max_block_ = 1;
   PackedMatrix block_R_ = PackedMatrix::Zero();
@@ -657,6 +715,16 @@ std::uint64_t Learner::restart_holdoff_samples() const {
 }
 void Learner::inject_adaptation_sign_fault_for_test() {
   impl_->sign_ = -1.0;
+}
+
+std::vector<std::size_t> held_throughout(const LearnerStatus& status,
+                                         const std::array<bool, kBasisCount>& learned) {
+  std::vector<std::size_t> out;
+  if (status.excited_samples == 0) return out;
+  for (std::size_t i = 0; i < learned.size(); ++i) {
+    if (learned[i] && status.held_samples[i] == status.excited_samples) out.push_back(i);
+  }
+  return out;
 }
 
 std::string_view learner_event_name(LearnerEvent event) {

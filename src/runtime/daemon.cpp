@@ -598,6 +598,7 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
   summary.theta_initial = d.session->plan().theta_initial;
   summary.theta = learning.published();
   summary.theta_learner = learning.learner_theta();
+  summary.theta_applied = d.worker->last_applied();
   summary.learner_status = learning.learner_status();
   summary.learning = learning.stats();
   summary.ring_overflows = d.ring->overflows();
@@ -639,6 +640,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   nlohmann::ordered_json& learning = j["learning"] =
       learning_json(s.learning_enabled, config.learning.estimator, s.learner_status, s.learning,
                     s.learning_events);
+  learning["excitation"] = excitation_json(s.learner_status, config.learning.learn);
   learning["ring_overflows"] = s.ring_overflows;
   learning["max_lag_cycles"] = s.learner_lag.max_cycles;
   learning["mean_lag_cycles"] = s.learner_lag.mean_cycles;

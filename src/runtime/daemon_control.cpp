@@ -269,6 +269,8 @@ ControlOutcome Daemon::status(std::optional<std::uint64_t> since) const {
   put_theta_json(theta, "initial", d.session->plan().theta_initial);
   theta["learning"] = learned.learning;
   theta["held"] = learned.held;
+  // Which learned parameters the excitation rule holds (docs/learning.md, 4.2 "Excitation").
+  theta["excitation"] = excitation_json(learned.status, d.options.config.learning.learn);
   theta["learning_diverged"] = d.worker->diverged();
   theta["samples_consumed"] = d.worker->consumed().load(std::memory_order_relaxed);
   theta["ring_overflows"] = d.ring->overflows();

@@ -154,22 +154,22 @@ void DaemonState::tick(std::chrono::steady_clock::time_point now) {
   {
     // An unchanged θ is not written again (months of a held θ would be needless writes).
     const std::lock_guard<std::mutex> lock(save_mutex_);
-    if (last_saved_ && same_bits(*last_saved_, snap.learner)) return;
-    if (!last_saved_ && same_bits(d_.session->plan().theta_initial, snap.learner)) return;
+    if (last_saved_ && same_bits(*last_saved_, snap.applied)) return;
+    if (!last_saved_ && same_bits(d_.session->plan().theta_initial, snap.applied)) return;
   }
+  // The θ the loop applied, not the learner's newer one: a saved θ is always one the loop ran.
   std::string error;
-  save("interval", snap.learner, snap.cycle, error);
+  save("interval", snap.applied, snap.cycle, error);
 }
 
 void DaemonState::end(DaemonSummary& summary) {
   running_.store(false, std::memory_order_release);
   if (!file_.empty() && learning_on()) {
-    // Every thread has stopped: the learner's final θ, read directly. After a learning fault
-    // the learner may have stopped mid-step: the last θ published is the one to keep then.
-    const SessionLearning& learning = d_.session->learning();
-    const Theta theta = d_.worker->faulted() ? learning.published() : learning.learner_theta();
+    // Every thread has stopped: the θ the loop applied in the last sample the learning thread
+    // consumed (also after a learning fault), read directly. The learner's own θ may be newer
+    // than anything the loop ran with.
     std::string error;
-    save("stop", theta, summary.last_cycle, error);
+    save("stop", d_.worker->last_applied(), summary.last_cycle, error);
   }
   const std::lock_guard<std::mutex> lock(save_mutex_);
   summary.state = report_;
@@ -233,11 +233,11 @@ ControlOutcome DaemonState::save_now() {
   }
   const LearningSnapshot snap = d_.worker->snapshot();
   std::string error;
-  if (!save("save", snap.learner, snap.cycle, error)) return ControlOutcome::failure(error);
+  if (!save("save", snap.applied, snap.cycle, error)) return ControlOutcome::failure(error);
   ControlOutcome o;
   o.data["path"] = file_;
   o.data["cycle"] = snap.cycle;
-  put_theta_json(o.data, "theta", snap.learner);
+  put_theta_json(o.data, "theta", snap.applied);
   return o;
 }
 

@@ -12,7 +12,11 @@ namespace stagectl {
 
 LearningWorker::LearningWorker(SessionLearning& learning, SpscRing<RtSample>& ring,
                                TripleBuffer<Theta>& theta, const RtStats& rt_stats)
-    : learning_(learning), ring_(ring), theta_(theta), rt_stats_(rt_stats) {
+    : learning_(learning),
+      ring_(ring),
+      theta_(theta),
+      rt_stats_(rt_stats),
+      last_applied_(learning.published()) {
   publish_snapshot();
 }
 
@@ -35,6 +39,7 @@ void LearningWorker::publish_snapshot() {
   LearningSnapshot s;
   s.published = learning_.published();
   s.learner = learning_.learner_theta();
+  s.applied = last_applied_;
   s.status = learning_.learner_status();
   s.cycle = last_cycle_;
   s.time = last_time_;
@@ -126,6 +131,7 @@ void LearningWorker::process(const RtSample& sample) {
       // The daemon has no true position: its metrics record the measured error.
       last_cycle_ = sample.cycle;
       last_time_ = sample.time;
+      last_applied_ = sample.learning.theta_applied;
       if (learning_.consume(sample, sample.learning.error)) {
         theta_.publish(learning_.published());
         publish_snapshot();

@@ -7,7 +7,8 @@
 // at its target within the planner's bounds (with a velocity override), requests the machine
 // refuses and why (outside the travel, busy, disabled, a fault, a stale start), a halt at speed
 // decelerates along the stop profile and holds enabled, kStop still disables, a profile of three
-// moves ends at its last target, by default commanded cycles do not reach the learner, with
+// moves ends at its last target, with learning.from_commanded_motion off commanded cycles do not
+// reach the learner, with
 // learning.from_commanded_motion moves and holds teach it (θa → θa*), and no cycle allocates
 // (tests/support/alloc_guard.hpp around every rt_step).
 #include <gtest/gtest.h>
@@ -169,8 +170,8 @@ TEST(CommandedMotion, AMoveEndsAtItsTargetWithinThePlannerBounds) {
     // The same move the daemon's check planned, sampled on the loop's cycles.
     EXPECT_NEAR(o.cycle.reference.position,
                 expected.sample(static_cast<double>(b.k - 1 - k0) * b.ts()).position, 1e-12);
-    // Not handed to the learning side by default (docs/stops.md, "Learning").
-    ASSERT_FALSE(o.has_sample);
+    // Handed to the learning side by default (docs/stops.md, "Learning").
+    ASSERT_TRUE(o.has_sample);
     if (o.cycle.reference.velocity != 0.0) ++moving_samples;
     o = b.step();
   }
@@ -183,7 +184,7 @@ TEST(CommandedMotion, AMoveEndsAtItsTargetWithinThePlannerBounds) {
   EXPECT_LE(b.peak_plant_velocity, 1.02 * kVelocity);
   EXPECT_LE(b.peak_plant_acceleration, 1.05 * c.trajectory.acceleration);
   for (int i = 0; i < 500; ++i) o = b.step();
-  EXPECT_FALSE(o.has_sample) << "by default the hold after a commanded move is not learned from";
+  EXPECT_TRUE(o.has_sample) << "by default the hold after a commanded move is learned from";
   EXPECT_NEAR(b.plant.true_position(), kTarget, 1e-6);
   EXPECT_EQ(o.state, MachineState::kEnabled);
 }
@@ -335,7 +336,7 @@ TEST(CommandedMotion, AProfileOfThreeMovesEndsAtTheLastTarget) {
     ASSERT_LT(b.k - k0, 200000);
     ASSERT_FALSE(o.safety.latched) << safety_cause_name(o.safety.detected);
     ASSERT_EQ(o.profile_tag, 7u);
-    ASSERT_FALSE(o.has_sample);
+    ASSERT_TRUE(o.has_sample) << "handed to the learning side by default";
     EXPECT_EQ(o.cycle.reference.position,
               schedule.sample(static_cast<double>(b.k - 1 - k0) * b.ts()).position);
     bounds_ok = bounds_ok && within(o.cycle.reference, c.trajectory);
@@ -366,9 +367,10 @@ ControllerConfig learning_theta_a_config(bool from_commanded_motion) {
   return c;
 }
 
-// By default commanded moves do not teach the learner: θ stays where the configuration (or the
-// start-up profile) left it, however many moves run, and the learning side sees no sample.
-TEST(CommandedMotion, ByDefaultCommandedMovesDoNotTeachTheLearner) {
+// With learning.from_commanded_motion: false commanded moves do not teach the learner: θ stays
+// where the configuration (or the start-up profile) left it, however many moves run, and the
+// learning side sees no sample.
+TEST(CommandedMotion, WithTheKeyOffCommandedMovesDoNotTeachTheLearner) {
   const ControllerConfig c = learning_theta_a_config(false);
   Bench b(c, std::nullopt);
   ASSERT_TRUE(b.session->learning().learning());

@@ -385,7 +385,10 @@ TEST(LearningGating, MicrometreAndLongMovesBothLearn) {
     TestLoop loop(m, ff);
     Profile prof;
     prof.add(0.0, 0.0, 0.01);
-    prof.add(distance, distance < 1e-3 ? 0.006 : 0.3, 0.05);
+    // The 1 µm move lasts 30 ms, longer than one horizon: a fresh learner holds every
+    // parameter until its window has seen one horizon of excitation (the noise floor of the
+    // excitation rule, docs/learning.md 4.2 item 5), and the check is on the move's second half.
+    prof.add(distance, distance < 1e-3 ? 0.03 : 0.3, 0.05);
     double max_rel = 0.0;
     std::uint64_t checked = 0;
     const auto n = static_cast<std::int64_t>(prof.end / kTs);
@@ -805,8 +808,18 @@ TEST(LearningRestart, RestartWindowHoldsOffThenLearns) {
   s.error = 1e-6;
   for (std::uint64_t k = 0; k < learner.restart_holdoff_samples(); ++k) learner.step(s);
   EXPECT_EQ(learner.status().updates, 0u);
-  learner.step(s);
-  EXPECT_EQ(learner.status().updates, 1u);
+  // The fresh window has no noise floor yet: the excitation rule holds every parameter until
+  // the window holds one horizon of excited samples (docs/learning.md, 4.2 item 5).
+  // An error the regressor explains (a mismatch of 0.1 θ^IV), so that the full window learns.
+  const auto window = static_cast<std::uint64_t>(std::lround(p.horizon / kTs));
+  std::uint64_t first_update = 0;
+  for (std::uint64_t k = 1; k <= 3 * window && first_update == 0; ++k) {
+    s.error = 0.1 * learner.regressors()[kA];
+    learner.step(s);
+    if (learner.status().updates > 0) first_update = k;
+  }
+  EXPECT_GE(first_update, window);
+  EXPECT_LE(first_update, window + 1);
   learner.freeze(LearnerEvent::kFrozenExternal);
   const Theta th = learner.theta();
   for (int k = 0; k < 100; ++k) learner.step(s);

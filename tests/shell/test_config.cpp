@@ -259,11 +259,11 @@ TEST(ConfigErrors, SafetyUpgradeKeysOutOfRange) {
   EXPECT_DOUBLE_EQ(ends.safety.max_frame_age_periods, 1000.0);
   EXPECT_DOUBLE_EQ(ends.safety.peer_timeout_s, 3600.0);
   EXPECT_DOUBLE_EQ(ends.stop.hold_s, 0.0);
-  // Commanded-motion learning is off unless asked for.
-  EXPECT_FALSE(ends.learning.from_commanded_motion);
-  EXPECT_TRUE(parse_controller_config(
-                  kMinimalController + "learning: {from_commanded_motion: true}\n", "c.yaml")
-                  .learning.from_commanded_motion);
+  // Commanded-motion learning is on unless turned off.
+  EXPECT_TRUE(ends.learning.from_commanded_motion);
+  EXPECT_FALSE(parse_controller_config(
+                   kMinimalController + "learning: {from_commanded_motion: false}\n", "c.yaml")
+                   .learning.from_commanded_motion);
 }
 
 // The warning stops under control before the limit trips: it must lie below the limit.

@@ -67,7 +67,7 @@ learning:
   divergence_blocks: 4
   divergence_explained: 0.6
   divergence_block_s: 0.3
-  from_commanded_motion: true
+  from_commanded_motion: false
   publish_hz: 500
   save_interval_s: 30
   thread: {priority: 10, ring_capacity: 4096}

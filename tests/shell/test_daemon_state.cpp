@@ -90,7 +90,8 @@ TEST(DaemonState, StopThenRestartResumesWithTheSameThetaBitForBit) {
   // Learning moved θ away from the configuration's zeros (otherwise this proves nothing).
   ASSERT_FALSE(same_bits(first.theta_learner, first.theta_initial));
   const ThetaRecord saved = parse_theta_file(read_file(file));
-  EXPECT_TRUE(same_bits(saved.theta, first.theta_learner));
+  // The θ the loop applied last, never one the learner had and the loop did not run with.
+  EXPECT_TRUE(same_bits(saved.theta, first.theta_applied));
   EXPECT_EQ(saved.cycle, first.last_cycle);
   EXPECT_EQ(saved.saved_by, "stop");
 
@@ -100,12 +101,12 @@ TEST(DaemonState, StopThenRestartResumesWithTheSameThetaBitForBit) {
   Daemon daemon(o);
   const ControlOutcome before = daemon.params(false);
   ASSERT_TRUE(before.ok) << before.error;
-  EXPECT_TRUE(same_bits(theta_of(before.data["theta"]), first.theta_learner));
-  EXPECT_TRUE(same_bits(theta_of(before.data["theta_learner"]), first.theta_learner));
-  EXPECT_TRUE(same_bits(theta_of(before.data["theta_initial"]), first.theta_learner));
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta"]), first.theta_applied));
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta_learner"]), first.theta_applied));
+  EXPECT_TRUE(same_bits(theta_of(before.data["theta_initial"]), first.theta_applied));
   EXPECT_EQ(before.data["state"]["loaded_from"], file);
   const DaemonSummary second = run_and_stop(daemon, 500);
-  EXPECT_TRUE(same_bits(second.theta_initial, first.theta_learner));
+  EXPECT_TRUE(same_bits(second.theta_initial, first.theta_applied));
   EXPECT_EQ(second.state.loaded_from, file);
   EXPECT_TRUE(second.state.refused.empty()) << second.state.refused;
   // The JSON summary says it too.

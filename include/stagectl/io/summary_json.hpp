@@ -38,6 +38,12 @@ void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const The
 nlohmann::ordered_json learning_json(bool enabled, EstimatorKind estimator,
                                      const LearnerStatus& status, const SessionLearningStats& stats,
                                      const std::vector<LearningEventRecord>& events);
+// The excitation rule's report (docs/learning.md, 4.2 "Excitation") over the learned
+// parameters `learn`: {excited_samples, held_share {name: share of the solved windows in which
+// it was held}, held_now [names held in the last solved window], held [names held in every
+// solved window: they never learned]}.
+nlohmann::ordered_json excitation_json(const LearnerStatus& status,
+                                       const std::array<bool, kBasisCount>& learn);
 
 // `stagectl sim --json`: the shared parts plus learning.converged_s and saturated_samples;
 // wall_s is the wall-clock time the simulation took.

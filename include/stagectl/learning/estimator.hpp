@@ -43,6 +43,21 @@ struct GatedSolve {
   PackedVector delta = PackedVector::Zero();  // θ^δ; zero in gated directions
   int rank = 0;                               // number of directions updated
   bool finite = true;                         // false: non-finite sums or solve
+  // Per parameter (packed order): not excited in this window, so held (δᵢ = 0). See the
+  // excitation rule below.
+  std::array<bool, kMaxLearned> held{};
+  // σ̂² = (Σe² − gᵀR⁺g)/(samples − rank of the identifiable block): the window's residual
+  // variance per sample; negative when it could not be formed (too few samples).
+  double residual_variance = -1.0;
+};
+
+// The per-parameter excitation rule (docs/learning.md, 4.2 "Excitation"): parameter i is
+// excited in the window when the standard error of its estimate, σ √[R⁺]ᵢᵢ with
+// σ² = max(σ̂², noise_variance), is at most max_standard_error (in units of θᵢ^IV, like θ^δ).
+// R⁺ is the pseudo-inverse over the identifiable eigen-directions. 0 disables a term.
+struct ExcitationRule {
+  double noise_variance = 0.0;      // floor of the per-sample residual variance [m²]
+  double max_standard_error = 0.0;  // largest standard error of an excited θᵢ^δ
 };
 
 // Solves R δ = g over the first k entries with scale-free excitation gating:
@@ -55,9 +70,12 @@ struct GatedSolve {
 // the residual variance σ̂² = (Σe² − gᵀR⁺g)/(samples − rank) gives each eigen-direction's
 // standard error; a direction whose estimate is below min_t standard errors (|t| < min_t)
 // gets no update. The t-statistic is scale-free. Real-time safe.
+// Excitation rule (when rule.max_standard_error > 0): a parameter whose estimate's standard
+// error exceeds the bound is held (δᵢ = 0, held[i]), the others keep their joint estimate.
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
                        double collinearity_tolerance, double unexcited_ratio,
-                       double error_energy = 0.0, std::size_t samples = 0, double min_t = 0.0);
+                       double error_energy = 0.0, std::size_t samples = 0, double min_t = 0.0,
+                       const ExcitationRule& rule = {});
 
 // Eigen-decomposition of the leading k×k block of a symmetric matrix by cyclic Jacobi.
 // Returns false if it did not converge or met non-finite values. Real-time safe.

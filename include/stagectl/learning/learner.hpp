@@ -61,9 +61,10 @@ struct LearningParams {
   double divergence_factor = 4.0;
   double publish_hz = 1000.0;
   // Commanded moves and profiles, and the holds between them, are learned from too (the
-  // session's concern: the learner sees samples either way). Off by default: docs/stops.md,
-  // "Learning".
-  bool from_commanded_motion = false;
+  // session's concern: the learner sees samples either way). On by default: a machine in
+  // production learns from the moves it is told to make (docs/stops.md, "Learning";
+  // docs/learning.md, "Learning from the production moves").
+  bool from_commanded_motion = true;
   // --- Added by the learning layer (docs/learning.md); defaults need no YAML. ---
   // A learned parameter whose window regressor energy Σφᵢ² is below this fraction of the
   // largest learned one is unexcited in that window (φ are all in metres, IV-scaled).
@@ -118,7 +119,20 @@ struct LearnerStatus {
   double last_rho = 0.0;                // Σe²/Σ‖φ‖² of the last block (scale-free)
   double best_rho = 0.0;                // best block so far (0: none yet)
   std::uint64_t holdoff_remaining = 0;  // samples still gated after a restart
+  // The excitation rule (docs/learning.md, 4.2 "Excitation"), window estimator: samples whose
+  // window was excited and solved, and per basis the ones among them in which the parameter
+  // was held (its θ kept: the window did not excite it against the noise), and whether it was
+  // held in the last solved window.
+  std::uint64_t excited_samples = 0;
+  std::array<std::uint64_t, kBasisCount> held_samples{};
+  std::array<bool, kBasisCount> held_now{};
+  double noise_variance = 0.0;  // the residual-variance floor the rule uses [m²]
 };
+
+// The learned parameters the excitation rule held in every solved window (they never learned),
+// in basis order; empty when no window was solved.
+std::vector<std::size_t> held_throughout(const LearnerStatus& status,
+                                         const std::array<bool, kBasisCount>& learned);
 
 class LearnerImpl;
 

@@ -138,6 +138,8 @@ struct DaemonSummary {
   bool learning_enabled = false;
   Theta theta{};          // the last θ published (what the loop applied last)
   Theta theta_learner{};  // the learner's current θ
+  // The θ the loop applied in the last sample the learning thread consumed: the one persisted.
+  Theta theta_applied{};
   Theta theta_initial{};
   std::optional<Theta> theta_optimal;  // virtual: from the plant model
   LearnerStatus learner_status{};

@@ -46,6 +46,9 @@ struct LearningLag {
 struct LearningSnapshot {
   Theta published{};  // the last θ published to the loop
   Theta learner{};    // the learner's θ then
+  // The θ the loop applied in the last sample consumed (the session's initial θ before the
+  // first): what is persisted, so that a saved θ is always one the loop has run with.
+  Theta applied{};
   LearnerStatus status{};
   std::int64_t cycle = -1;  // the last sample consumed (−1: none yet)
   double time = 0.0;        // its time [s]
@@ -113,6 +116,9 @@ class LearningWorker {
   // The newest snapshot; any non-RT thread (readers are serialised by a mutex the learning
   // thread never takes: its publication is wait-free).
   LearningSnapshot snapshot() const;
+  // The θ the loop applied in the last sample consumed. The learning thread's own state: read
+  // it from another thread only once the worker has returned (the daemon's end).
+  const Theta& last_applied() const { return last_applied_; }
 
   // The cause ("<what> at cycle <k>: <exception text>"), once faulted(); nullopt before.
   // Any thread: the text is written once, before faulted() turns true (release/acquire).
@@ -160,6 +166,7 @@ class LearningWorker {
   std::atomic<std::uint64_t> resets_handled_{0};
   std::int64_t last_cycle_ = -1;  // the learning thread's
   double last_time_ = 0.0;
+  Theta last_applied_{};
   mutable TripleBuffer<LearningSnapshot> snapshot_;
   mutable std::mutex snapshot_readers_;
   mutable LearningSnapshot snapshot_read_{};
