@@ -42,16 +42,16 @@ struct AdaptationSystem {
 
 struct LearningParams {
   bool enabled = false;
-  std::array<bool, kBasisCount> learn{};  // which parameters learn
+  BasisVector<bool> learn{};  // which parameters learn
   EstimatorKind estimator = EstimatorKind::kWindow;
-  double horizon = 0.01;                              // T [s], ω_T = 1/T
-  std::array<double, kBasisCount> adaptation_rate{};  // ω_F per parameter [rad/s]
-  std::array<double, kBasisCount> instruments{};      // θ^IV per parameter
+  double horizon = 0.01;                  // T [s], ω_T = 1/T
+  BasisVector<double> adaptation_rate{};  // ω_F per parameter [rad/s]
+  BasisVector<double> instruments{};      // θ^IV per parameter
   std::optional<std::array<AdaptationSystem, kBasisCount>> adaptation_system;
   double time_scale_ratio = 1.0 / 20.0;  // every adaptation rate ≤ ratio · ω_T
   // Trust region: θᵢ is clamped to [min, max].
-  std::array<double, kBasisCount> theta_min{};
-  std::array<double, kBasisCount> theta_max{};
+  BasisVector<double> theta_min{};
+  BasisVector<double> theta_max{};
   // lowpass estimator gain C (row-major k×k over the learned parameters); empty: derived.
   std::vector<double> lowpass_gain;
   LearningModelParams model;
@@ -124,15 +124,15 @@ struct LearnerStatus {
   // was held (its θ kept: the window did not excite it against the noise), and whether it was
   // held in the last solved window.
   std::uint64_t excited_samples = 0;
-  std::array<std::uint64_t, kBasisCount> held_samples{};
-  std::array<bool, kBasisCount> held_now{};
+  BasisVector<std::uint64_t> held_samples{};
+  BasisVector<bool> held_now{};
   double noise_variance = 0.0;  // the residual-variance floor the rule uses [m²]
 };
 
 // The learned parameters the excitation rule held in every solved window (they never learned),
 // in basis order; empty when no window was solved.
 std::vector<std::size_t> held_throughout(const LearnerStatus& status,
-                                         const std::array<bool, kBasisCount>& learned);
+                                         const BasisVector<bool>& learned);
 
 class LearnerImpl;
 
@@ -155,7 +155,7 @@ class Learner {
   void freeze(LearnerEvent reason);
   void unfreeze();
   // Regressors φᵢ of the last sample (for traces and tests).
-  std::array<double, kBasisCount> regressors() const;
+  BasisVector<double> regressors() const;
 
   // --- Added by the learning layer. ---
   // Learned bases in packed order (index into Theta).
@@ -197,7 +197,7 @@ std::optional<AdaptationSystemProblem> adaptation_system_problem(const Adaptatio
 std::optional<std::string> lowpass_gain_problem(const std::vector<double>& gain, std::size_t k);
 
 // --- Added by the learning layer. ---
-// "velocity" | "acceleration" | "jerk" | "snap" → basis; nullopt for an unknown name.
+// The first four rows of the basis table by name; nullopt for another name.
 std::optional<Basis> basis_from_name(std::string_view name);
 
 // The default lowpass gain C = (mean of φ φᵀ over the excited samples of a nominal profile)⁻¹,
