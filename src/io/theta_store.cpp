@@ -2,6 +2,7 @@
 
 #include "stagectl/io/theta_store.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstring>
@@ -12,6 +13,7 @@
 #include <sstream>
 #include <system_error>
 
+#include "stagectl/control/control_schema.hpp"
 #include "stagectl/io/config_json.hpp"
 
 namespace stagectl {
@@ -29,12 +31,42 @@ constexpr std::size_t kHashDigits = 16;
 // The configuration keys of the fingerprint (theta_store.hpp says why each changes θ's
 // meaning); their values come from config_to_json, so a renamed key fails here, loudly.
 constexpr std::string_view kFingerprintKeys[] = {
-    "feedforward.mass",  "feedforward.damping",      "feedforward.time_advance_samples",
-    "feedforward.bases", "learning.parameters",      "learning.estimator",
-    "loop.rate_hz",      "encoder.counts_per_meter", "actuator.newton_per_count",
-    "can.interface",     "can.tx_interface",         "can.rx_interface",
-    "can.node_id",
+    "feedforward.mass",         "feedforward.damping",       "feedforward.time_advance_samples",
+    "learning.parameters",      "learning.estimator",        "loop.rate_hz",
+    "encoder.counts_per_meter", "actuator.newton_per_count", "can.interface",
+    "can.tx_interface",         "can.rx_interface",          "can.node_id",
 };
+// The keys come in this order; the constants of the recorded bases (feedforward.bases.*) follow
+// feedforward.time_advance_samples, so that a file of the papers' four bases has exactly the
+// keys it had before the basis table.
+constexpr std::size_t kKeysBeforeBasisConstants = 3;
+
+// Whether the state file records basis i: the papers' four always (every state file since the
+// first has them), any other basis when it is learned or starts from a θ other than 0. An
+// unrecorded basis is 0 and not learned, so leaving it out loses nothing, and a configuration
+// that adds nothing to the papers' bases reads and writes the files it always did (an upgrade
+// keeps what was learned).
+// The papers' bases are the table's first rows, velocity to snap (control/feedforward.hpp).
+constexpr std::size_t kPaperBasisCount = static_cast<std::size_t>(Basis::kSnap) + 1;
+
+bool recorded_basis(std::size_t i, const ControllerConfig& config) {
+  return i < kPaperBasisCount || config.learning.learn[i] || config.feedforward.theta[i] != 0.0;
+}
+
+// The recorded bases' names, in table order, from a fingerprint's "theta.basis".
+std::vector<std::string> recorded_names(const ThetaFingerprint& f) {
+  std::vector<std::string> names;
+  for (const auto& [key, value] : f.keys) {
+    if (key != "theta.basis") continue;
+    std::size_t from = 0;
+    while (from <= value.size()) {
+      const std::size_t comma = std::min(value.find(',', from), value.size());
+      names.push_back(value.substr(from, comma - from));
+      from = comma + 1;
+    }
+  }
+  return names;
+}
 
 std::string hex16(std::uint64_t v) {
   char buf[kHashDigits + 1];
@@ -121,19 +153,41 @@ std::uint64_t ThetaFingerprint::hash() const {
 ThetaFingerprint theta_fingerprint(const ControllerConfig& config) {
   ThetaFingerprint f;
   std::string basis;
+  std::vector<std::string_view> constants;  // the recorded bases' constants, each once
   for (std::size_t i = 0; i < kBasisCount; ++i) {
-    basis += (i ? "," : "") + std::string(kBasisNames[i]);
+    if (!recorded_basis(i, config)) continue;
+    basis += (basis.empty() ? "" : ",") + std::string(kBasisNames[i]);
+    if (kBasisTable[i].constant == nullptr) continue;
+    const std::string_view key = basis_constant_key(kBasisTable[i].constant);
+    if (std::find(constants.begin(), constants.end(), key) == constants.end()) {
+      constants.push_back(key);
+    }
   }
   f.keys.emplace_back("theta.basis", basis);
   const nlohmann::json all = config_to_json(config);
-  for (const std::string_view key : kFingerprintKeys) {
-    const auto dot = key.find('.');
-    const std::string section(key.substr(0, dot));
-    const std::string name(key.substr(dot + 1));
-    if (!all.contains(section) || !all[section].contains(name)) {
-      throw std::logic_error("theta fingerprint: no configuration key " + std::string(key));
+  const auto value_of = [&](std::string_view key) {
+    const nlohmann::json* node = &all;
+    std::size_t from = 0;
+    while (from <= key.size()) {
+      const std::size_t dot = std::min(key.find('.', from), key.size());
+      const std::string part(key.substr(from, dot - from));
+      if (!node->is_object() || !node->contains(part)) {
+        throw std::logic_error("theta fingerprint: no configuration key " + std::string(key));
+      }
+      node = &(*node)[part];
+      from = dot + 1;
     }
-    f.keys.emplace_back(std::string(key), all[section][name].dump());
+    return node->dump();
+  };
+  std::size_t n = 0;
+  for (const std::string_view key : kFingerprintKeys) {
+    f.keys.emplace_back(std::string(key), value_of(key));
+    if (++n == kKeysBeforeBasisConstants) {
+      for (const std::string_view c : constants) {
+        const std::string path = "feedforward.bases." + std::string(c);
+        f.keys.emplace_back(path, value_of(path));
+      }
+    }
   }
   return f;
 }
@@ -172,7 +226,9 @@ std::string format_theta_file(const ThetaRecord& record) {
   j["cycle"] = record.cycle;
   j["run_time_s"] = record.run_time_s;
   ordered_json& theta = j["theta"] = ordered_json::object();
+  const std::vector<std::string> names = recorded_names(record.fingerprint);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (std::find(names.begin(), names.end(), kBasisNames[i]) == names.end()) continue;
     const double v = record.theta[i];
     const std::string hex = hex_double(v);
     // Both spellings must read back to the very same double, or the file would lie.
@@ -233,19 +289,6 @@ ThetaRecord parse_theta_file(std::string_view bytes) {
   if (!cycle.is_number_integer() || !time.is_number()) refuse("cycle or run_time_s not numbers");
   r.cycle = cycle.get<std::int64_t>();
   r.run_time_s = time.get<double>();
-  const ordered_json& theta = member(j, "theta", "the file");
-  for (std::size_t i = 0; i < kBasisCount; ++i) {
-    const std::string name(kBasisNames[i]);
-    const ordered_json& entry = member(theta, name.c_str(), "theta");
-    const double hex = parse_hex_double(string_member(entry, "hex", ("theta." + name).c_str()));
-    const ordered_json& value = member(entry, "value", ("theta." + name).c_str());
-    if (!value.is_number() || !same_bits(value.get<double>(), hex)) {
-      refuse("theta." + name + ": its hex and decimal values differ");
-    }
-    r.theta[i] = hex;
-  }
-  if (theta.size() != kBasisCount)
-    refuse("theta has other members than the bases of the basis table");
   const ordered_json& fp = member(j, "fingerprint", "the file");
   const std::string hash = string_member(fp, "hash", "fingerprint");
   const ordered_json& keys = member(fp, "keys", "fingerprint");
@@ -254,6 +297,21 @@ ThetaRecord parse_theta_file(std::string_view bytes) {
     if (!value.is_string()) refuse("fingerprint key " + key + " is not a string");
     r.fingerprint.keys.emplace_back(key, value.get<std::string>());
   }
+  // The values of the bases the file records (its fingerprint's theta.basis); the others are 0.
+  const ordered_json& theta = member(j, "theta", "the file");
+  const std::vector<std::string> names = recorded_names(r.fingerprint);
+  for (const std::string& name : names) {
+    const std::optional<std::size_t> i = basis_index(name);
+    if (!i) refuse("theta.basis names '" + name + "', which is not a basis of this stagectld");
+    const ordered_json& entry = member(theta, name.c_str(), "theta");
+    const double hex = parse_hex_double(string_member(entry, "hex", ("theta." + name).c_str()));
+    const ordered_json& value = member(entry, "value", ("theta." + name).c_str());
+    if (!value.is_number() || !same_bits(value.get<double>(), hex)) {
+      refuse("theta." + name + ": its hex and decimal values differ");
+    }
+    r.theta[*i] = hex;
+  }
+  if (theta.size() != names.size()) refuse("theta has other members than its theta.basis names");
   if (hash != "fnv1a64:" + hex16(r.fingerprint.hash())) {
     refuse("the fingerprint's hash does not match its keys");
   }

@@ -697,7 +697,7 @@ class LearnerImpl {
   LearnerStatus status_{};
   std::uint64_t since_moving_ = kNever;
   std::uint64_t lowpass_pushed_ = 0;  // low-pass inputs since the filter was cleared
-  std::uint64_t excited_run_ = 0;  // consecutive excited samples, at most one window
+  std::uint64_t excited_run_ = 0;     // consecutive excited samples, at most one window
   double noise_variance_ = 0.0;
   bool have_noise_variance_ = false;
   double noise_alpha_ = 0.0;

@@ -30,10 +30,16 @@ check "to a pipe it prints the JSON summary, profile_done" \
 check "it names its folder" grep -qF "tools/demo: files in $out" "$work/demo.err"
 check "the folder holds the summary, the same JSON" cmp -s "$work/demo.json" "$out/summary.json"
 check "the learned state" test -s "$out/theta.json"
+# The daemon trace's header: the simulator's columns, one θ per row of the basis table, then
+# k, state and fault.
+k_column=$(head -n 1 "$out/trace.csv" | tr ',' '\n' | grep -nx k | cut -d: -f1)
 check "the trace, from the first cycle (k = 0)" \
-  test "$(sed -n 2p "$out/trace.csv" | cut -d, -f11)" = 0
+  test "$(sed -n 2p "$out/trace.csv" | cut -d, -f"${k_column:-0}")" = 0
 check "the trace's header is the daemon trace's" \
-  test "$(head -n 1 "$out/trace.csv")" = "t,r,y,e,u,u_ff,theta_velocity,theta_acceleration,theta_jerk,theta_snap,k,state,fault"
+  python3 -c 'import sys; h = open(sys.argv[1]).readline().strip().split(",")
+sys.exit(not (h[:10] == "t,r,y,e,u,u_ff,theta_velocity,theta_acceleration,theta_jerk,theta_snap".split(",")
+              and all(c.startswith("theta_") for c in h[6:-3]) and h[-3:] == ["k", "state", "fault"]))' \
+  "$out/trace.csv"
 for figure in error theta moves settling cpsd; do
   check "demo-$figure.png drawn" is_drawn_png "$out/demo-$figure.png"
 done

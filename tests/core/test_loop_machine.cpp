@@ -428,7 +428,11 @@ TEST(LoopMachine, ACategory0CauseDuringTheStopDisablesAtOnce) {
 }
 
 TEST(LoopMachine, AFaultLatchesAndClearComesUpDisabledHoldingWhereTheStageIs) {
-  Bench b(rigid_body_config(), long_move());
+  // Learning from the start-up profile only, so that the hold after the clear hands the
+  // learning side no sample (with learning.from_commanded_motion, the default, it would).
+  ControllerConfig config = rigid_body_config();
+  config.learning.from_commanded_motion = false;
+  Bench b(config, long_move());
   // The fault early in the move, while the set-point is still slow: the disabled stage
   // coasts (no friction) at ~0.8 mm/s, below start.standstill_velocity, so the enable after
   // the clear is taken, and the hold starts where the stage is measured.

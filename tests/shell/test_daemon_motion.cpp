@@ -177,8 +177,11 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
   // The run ended (SIGTERM) with the stage held at the halt's rest: the measured position.
   std::printf("halt rest %.9f m, measured at the end %.9f m\n", rest_after_halt, d.final_position);
   EXPECT_NEAR(d.final_position, rest_after_halt, 1e-6);
-  // Commanded motion does not reach the learning side (docs/stops.md, "Commanded motion").
-  EXPECT_EQ(d.learning.samples, 0u);
+  // Commanded motion reaches the learning side, by default (docs/learning.md, "Learning from
+  // the production moves"); with learning.from_commanded_motion: false it does not
+  // (LoopMachine.AFaultLatchesAndClearComesUpDisabledHoldingWhereTheStageIs,
+  // test_commanded_motion).
+  EXPECT_GT(d.learning.samples, 0u);
 }
 
 }  // namespace

@@ -96,9 +96,11 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   EXPECT_EQ(stopped.data.at("dropped"), 0u);
 
   const Csv trace = read_csv(path);
-  const std::vector<std::string> sim_columns = {
-      "t",          "r",         "y", "e", "u", "u_ff", "theta_velocity", "theta_acceleration",
-      "theta_jerk", "theta_snap"};
+  // One θ column per row of the basis table, in its order.
+  std::vector<std::string> sim_columns = {"t", "r", "y", "e", "u", "u_ff"};
+  for (const auto name : kBasisNames) sim_columns.push_back("theta_" + std::string(name));
+  ASSERT_EQ(sim_columns[6], "theta_velocity");
+  ASSERT_EQ(sim_columns[9], "theta_snap");
   ASSERT_GE(trace.header.size(), sim_columns.size() + 3);
   for (std::size_t i = 0; i < sim_columns.size(); ++i) EXPECT_EQ(trace.header[i], sim_columns[i]);
   EXPECT_EQ(trace.header[sim_columns.size()], "k");

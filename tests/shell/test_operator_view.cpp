@@ -205,7 +205,7 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
         << basis;
     ++bases;
   }
-  EXPECT_EQ(bases, 4);
+  EXPECT_EQ(bases, static_cast<int>(kBasisCount));  // every row of the basis table
   EXPECT_NE(gauge("theta_applied", ",basis=\"acceleration\",unit=\"N s^2/m\""), 0.0)
       << "the θ the loop applies";
 

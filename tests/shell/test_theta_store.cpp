@@ -98,24 +98,73 @@ TEST(ThetaStore, RoundTripsBitForBit) {
 TEST(ThetaStore, FingerprintNamesWhatThetaMeans) {
   const ThetaFingerprint f = theta_fingerprint(three_body());
   const std::string text = f.text();
-  std::string basis = "theta.basis=";
-  for (std::size_t i = 0; i < kBasisCount; ++i)
-    basis += (i ? "," : "") + std::string(kBasisNames[i]);
-  basis += "\n";
-  EXPECT_EQ(basis.rfind("theta.basis=velocity,acceleration,jerk,snap,coulomb,", 0), 0u) << basis;
+  // The papers' four bases only (the three-body case learns acceleration and snap): no basis
+  // constant, so the keys are those of every state file before the basis table.
   for (const std::string& key :
-       {basis, std::string("feedforward.mass=4.08\n"),
+       {std::string("theta.basis=velocity,acceleration,jerk,snap\n"),
+        std::string("feedforward.mass=4.08\n"),
         std::string("learning.parameters=[\"acceleration\",\"snap\"]\n"),
         std::string("learning.estimator=\"window\"\n"), std::string("loop.rate_hz=10000.0\n"),
         std::string("encoder.counts_per_meter=10000000000.0\n"),
-        std::string("actuator.newton_per_count=1e-06\n"),
-        std::string("feedforward.bases={\"cogging_period\":0.0,\"coulomb_band\":0.0,"
-                    "\"ripple_period\":0.0}\n")}) {
+        std::string("actuator.newton_per_count=1e-06\n")}) {
     EXPECT_NE(text.find(key), std::string::npos) << key << " not in\n" << text;
   }
+  EXPECT_EQ(text.find("feedforward.bases"), std::string::npos) << text;
   EXPECT_EQ(f.hash(), fnv1a64(text));
   // FNV-1a 64 of "a" (the published test vector): the constants are the standard ones.
   EXPECT_EQ(fnv1a64("a"), 0xaf63dc4c8601ec8cULL);
+}
+
+// A learned basis beyond the papers' four is recorded, and so is the constant that gives its θ
+// a meaning (a ripple θ is an amplitude at one magnet pitch); a basis neither learned nor
+// started from θ ≠ 0 is not, and neither is a constant only unrecorded bases use.
+TEST(ThetaStore, ARecordedBasisBringsItsConstantIntoTheFingerprint) {
+  ControllerConfig c = three_body();
+  const std::size_t coulomb = *basis_index("coulomb");
+  const std::size_t ripple = *basis_index("ripple_sin1");
+  c.feedforward.bases.coulomb_band = 1e-4;
+  c.feedforward.bases.ripple_period = 0.05;
+  c.learning.learn[coulomb] = true;
+  const std::string text = theta_fingerprint(c).text();
+  EXPECT_NE(text.find("theta.basis=velocity,acceleration,jerk,snap,coulomb\n"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("feedforward.bases.coulomb_band=0.0001\n"), std::string::npos) << text;
+  EXPECT_EQ(text.find("ripple_period"), std::string::npos) << text;
+  // A changed band changes what the coulomb θ means: the file is refused, naming the key.
+  Theta theta{0.0, -0.08, 0.0, -2.5e-7};
+  theta[coulomb] = 0.98;
+  const std::string bytes = format_theta_file(record_for(c, theta));
+  const ThetaFileVerdict same = check_theta_file(bytes, c);
+  ASSERT_TRUE(same.record.has_value()) << same.refusal;
+  EXPECT_TRUE(same_bits(same.record->theta[coulomb], 0.98));
+  ControllerConfig wider = c;
+  wider.feedforward.bases.coulomb_band = 2e-4;
+  const ThetaFileVerdict other = check_theta_file(bytes, wider);
+  EXPECT_FALSE(other.record.has_value());
+  EXPECT_NE(other.refusal.find("feedforward.bases.coulomb_band"), std::string::npos)
+      << other.refusal;
+  // Started from θ ≠ 0 without being learned: recorded too.
+  ControllerConfig started = three_body();
+  started.feedforward.bases.ripple_period = 0.05;
+  started.feedforward.theta[ripple] = -0.01;
+  EXPECT_NE(theta_fingerprint(started).text().find("snap,ripple_sin1\n"), std::string::npos);
+}
+
+// A file the daemon wrote before the basis table (the demo's θ after a run, kept verbatim in
+// tests/data/state) loads into today's daemon with the same configuration: an upgrade keeps
+// what was learned, bit for bit, and a save writes the same bytes back.
+TEST(ThetaStore, AStateFileFromBeforeTheBasisTableStillLoads) {
+  std::ifstream in(source("tests/data/state/demo-theta-before-basis-table.json"), std::ios::binary);
+  const std::string bytes{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+  ASSERT_FALSE(bytes.empty());
+  const ControllerConfig c = load_controller_config(source("config/demo.yaml"));
+  const ThetaFileVerdict v = check_theta_file(bytes, c);
+  ASSERT_TRUE(v.record.has_value()) << v.refusal;
+  EXPECT_TRUE(same_bits(v.record->theta[1], -0x1.47c344fff1aedp-4));
+  EXPECT_TRUE(same_bits(v.record->theta[3], -0x1.0ee1aecad11a6p-22));
+  for (std::size_t i = static_cast<std::size_t>(Basis::kSnap) + 1; i < kBasisCount; ++i)
+    EXPECT_EQ(v.record->theta[i], 0.0);
+  EXPECT_EQ(format_theta_file(*v.record), bytes);
 }
 
 TEST(ThetaStore, TruncatedAtEveryByteOffsetIsRefusedAndMovedAside) {
@@ -196,7 +245,6 @@ TEST(ThetaStore, FingerprintMismatchNamesTheKey) {
   const Case cases[] = {
       {"feedforward.mass", [](ControllerConfig& x) { x.feedforward.mass = 4.1; }},
       {"feedforward.damping", [](ControllerConfig& x) { x.feedforward.damping = 1.0; }},
-      {"feedforward.bases", [](ControllerConfig& x) { x.feedforward.bases.ripple_period = 0.05; }},
       {"encoder.counts_per_meter", [](ControllerConfig& x) { x.encoder.counts_per_meter = 1e9; }},
       {"actuator.newton_per_count",
        [](ControllerConfig& x) { x.actuator.newton_per_count = 2e-6; }},
