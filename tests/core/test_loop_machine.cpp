@@ -22,24 +22,16 @@
 #include "stagectl/sim/simulator.hpp"
 #include "stagectl/trajectory/planner.hpp"
 #include "stagectl/trajectory/stop_profile.hpp"
+#include "support/rigid_body.hpp"
 
 namespace stagectl {
 namespace {
 
 constexpr std::size_t kA = static_cast<std::size_t>(Basis::kAcceleration);
-constexpr double kMass = 4.0;
+constexpr double kMass = test::kRigidBodyMass;
 
 ControllerConfig rigid_body_config() {
-  ControllerConfig c;
-  c.loop.rate_hz = 10000.0;
-  c.trajectory = MotionBounds{1.0, 20.0, 2000.0, 5.0e5};
-  c.feedback.pid.kp = 5.9218e5;
-  c.feedback.pid.ki = 3.10e7;
-  c.feedback.pid.kd = 1.5708e3;
-  c.feedback.lowpass = LowpassParams{250.0, 0.5};
-  c.feedback.force_limit = 500.0;
-  c.feedforward.mass = 1.02 * kMass;
-  c.learning.enabled = false;
+  ControllerConfig c = test::rigid_body_servo_config();
   c.safety.following_error_limit = 1e-3;
   return c;
 }

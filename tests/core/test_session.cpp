@@ -13,31 +13,16 @@
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/session/servo_session.hpp"
+#include "support/rigid_body.hpp"
 
 namespace stagectl {
 namespace {
 
 constexpr std::size_t kA = static_cast<std::size_t>(Basis::kAcceleration);
-constexpr double kMass = 4.0;
+constexpr double kMass = test::kRigidBodyMass;
 
 ControllerConfig rigid_body_config() {
-  ControllerConfig c;
-  c.loop.rate_hz = 10000.0;
-  c.trajectory = MotionBounds{1.0, 20.0, 2000.0, 5.0e5};
-  c.feedback.pid.kp = 5.9218e5;
-  c.feedback.pid.ki = 3.10e7;
-  c.feedback.pid.kd = 1.5708e3;
-  c.feedback.lowpass = LowpassParams{250.0, 0.5};
-  c.feedback.force_limit = 500.0;
-  c.feedforward.mass = 1.02 * kMass;
-  c.learning.enabled = true;
-  c.learning.learn[kA] = true;
-  c.learning.estimator = EstimatorKind::kWindow;
-  c.learning.horizon = 0.01;
-  c.learning.adaptation_rate[kA] = 2.0;
-  c.learning.instruments[kA] = 1.5 * c.feedforward.mass;
-  c.learning.publish_hz = 1000.0;
-  return c;
+  return test::rigid_body_learning_config();
 }
 
 ProfileSpec two_moves() {
