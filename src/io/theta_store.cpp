@@ -156,7 +156,8 @@ ThetaFingerprint theta_fingerprint(const ControllerConfig& config) {
   std::vector<std::string_view> constants;  // the recorded bases' constants, each once
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     if (!recorded_basis(i, config)) continue;
-    basis += (basis.empty() ? "" : ",") + std::string(kBasisNames[i]);
+    if (!basis.empty()) basis += ',';
+    basis += kBasisNames[i];
     if (kBasisTable[i].constant == nullptr) continue;
     const std::string_view key = basis_constant_key(kBasisTable[i].constant);
     if (std::find(constants.begin(), constants.end(), key) == constants.end()) {
