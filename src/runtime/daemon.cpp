@@ -637,6 +637,7 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   put_metrics_json(j, s.metrics);  // from the measured error r − y_measured
   put_theta_json(j, "theta", s.theta);
   put_theta_json(j, "theta_learner", s.theta_learner);
+  put_theta_json(j, "theta_applied", s.theta_applied);  // the one persisted
   put_theta_json(j, "theta_initial", s.theta_initial);
   if (s.theta_optimal) put_theta_json(j, "theta_optimal", *s.theta_optimal);
   nlohmann::ordered_json& learning = j["learning"] =

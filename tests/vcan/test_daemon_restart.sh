@@ -2,8 +2,9 @@
 # vcan test: the learned θ survives a SIGTERM and a restart, bit for bit (docs/state.md).
 # stagectld learns over vcan0 against stagectl-emu (lockstep) with state_dir in the work
 # folder, is stopped by SIGTERM mid-profile (a controlled stop, exit 0, θ saved at the stop),
-# then starts again on the same state_dir: its JSON summary's theta_initial must be the first
-# run's final learner θ (theta_learner) exactly, and state.loaded_from the file.
+# then starts again on the same state_dir: its JSON summary's theta_initial must be the θ the
+# first run's loop applied last (theta_applied, the one persisted: never a learner's θ the loop
+# did not run with) exactly, and state.loaded_from the file.
 # Usage: test_daemon_restart.sh STAGECTLD STAGECTL_EMU STAGECTL SOURCE_DIR
 here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 source "$here/daemon_lib.sh"
@@ -47,9 +48,9 @@ import json, struct, sys
 first = json.load(open(sys.argv[1]))
 second = json.load(open(sys.argv[2]))
 bits = lambda x: struct.pack("<d", x)  # -0.0 and 0.0 differ here, as they do in the loop
-saved = first["theta_learner"]
+saved = first["theta_applied"]
 resumed = second["theta_initial"]
-print("first run's learner theta:", saved)
+print("first run's applied theta:", saved)
 print("second run's initial theta:", resumed)
 learned = [k for k in saved if bits(saved[k]) != bits(first["theta_initial"][k])]
 if not learned:
