@@ -306,7 +306,9 @@ ProductionRun production_run(int moves) {
       }
     }
     const Json params = call(socket, "params").at("data");
-    EXPECT_EQ(call(socket, "trace", {{"action", "stop"}}).at("ok"), true);
+    // The trace runs on to the daemon's end (which writes every row the loop recorded): the
+    // hold after the last move is learned from too, so θ goes on changing until the stop, and
+    // the θ saved then must be among the traced ones (under ASan a trace stopped here missed it).
     for (std::size_t i = 0; i < kBasisCount; ++i) {
       out.theta[i] = params.at("theta").at(std::string(kBasisNames[i])).get<double>();
       out.star[i] = params.at("theta_optimal").at(std::string(kBasisNames[i])).get<double>();
