@@ -37,35 +37,8 @@ namespace {
 using Json = nlohmann::json;
 using namespace std::chrono_literals;
 
-struct TempDir {
-  std::string path;
-  TempDir() {
-    char tmpl[] = "/tmp/stagectl-ctld-XXXXXX";
-    path = ::mkdtemp(tmpl);
-  }
-  ~TempDir() { std::filesystem::remove_all(path); }
-};
-
-// A daemon running on its own thread until stopped.
-class Running {
- public:
-  explicit Running(const DaemonOptions& o) : daemon_(o) {
-    thread_ = std::thread([this] { summary_ = daemon_.run(stop_); });
-  }
-  ~Running() { finish(); }
-  const DaemonSummary& finish() {
-    stop_ = true;
-    if (thread_.joinable()) thread_.join();
-    return summary_;
-  }
-  Daemon& daemon() { return daemon_; }
-
- private:
-  Daemon daemon_;
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-  DaemonSummary summary_;
-};
+using test::Running;
+using test::TempDir;
 
 // The reply's timeout is generous: a reload rebuilds the servo session from the file (the loop
 // analysis, the low-pass estimator's gain from the nominal profile), 5.5 s under ASan on a

@@ -152,33 +152,8 @@ TEST(ProductionLearning, AnUnexcitedParameterIsHeldWhileTheOthersConverge) {
 
 // --- The daemon, over its control socket. ---
 
-struct TempDir {
-  std::string path;
-  TempDir() {
-    char tmpl[] = "/tmp/stagectl-prod-XXXXXX";
-    path = ::mkdtemp(tmpl);
-  }
-  ~TempDir() { std::filesystem::remove_all(path); }
-};
-
-class Running {
- public:
-  explicit Running(const DaemonOptions& o) : daemon_(o) {
-    thread_ = std::thread([this] { summary_ = daemon_.run(stop_); });
-  }
-  ~Running() { finish(); }
-  const DaemonSummary& finish() {
-    stop_ = true;
-    if (thread_.joinable()) thread_.join();
-    return summary_;
-  }
-
- private:
-  Daemon daemon_;
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
-  DaemonSummary summary_;
-};
+using test::Running;
+using test::TempDir;
 
 Json call(const std::string& socket, const std::string& cmd, const Json& args = Json::object()) {
   static int id = 0;

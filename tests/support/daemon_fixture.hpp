@@ -2,7 +2,12 @@
 // The in-process daemon set-ups the runtime tests share: the repository's three-body case on
 // the virtual bus with the embedded emulator in lockstep, and a short version of its profile.
 
+#include <stdlib.h>
+
+#include <atomic>
+#include <filesystem>
 #include <string>
+#include <thread>
 
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/runtime/daemon.hpp"
@@ -46,5 +51,40 @@ inline ProfileSpec short_profile() {
   if (p.random) p.random->count = 12;
   return p;
 }
+
+// A fresh directory under /tmp, removed with everything in it at the end of the scope.
+struct TempDir {
+  std::string path;
+  TempDir() {
+    char tmpl[] = "/tmp/stagectl-test-XXXXXX";
+    path = ::mkdtemp(tmpl);
+  }
+  ~TempDir() { std::filesystem::remove_all(path); }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+};
+
+// A daemon running on its own thread until finish() (or the end of the scope) stops it.
+class Running {
+ public:
+  explicit Running(const DaemonOptions& o) : daemon_(o) {
+    thread_ = std::thread([this] { summary_ = daemon_.run(stop_); });
+  }
+  ~Running() { finish(); }
+  Running(const Running&) = delete;
+  Running& operator=(const Running&) = delete;
+  const DaemonSummary& finish() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    return summary_;
+  }
+  Daemon& daemon() { return daemon_; }
+
+ private:
+  Daemon daemon_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+  DaemonSummary summary_;
+};
 
 }  // namespace stagectl::test
