@@ -140,6 +140,12 @@ if(TARGET stagectl)
            COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/wafer_stage_bases.py
                    $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR})
   set_tests_properties(results_wafer_stage_bases PROPERTIES LABELS results TIMEOUT 600)
+  # The papers' three-body case prints, digit for digit, the rows it printed before the basis
+  # table (tests/data/three-body-rows.md; three sim runs, ~2 s).
+  add_test(NAME results_three_body_unchanged
+           COMMAND Python3::Interpreter ${CMAKE_CURRENT_SOURCE_DIR}/cli/three_body_unchanged.py
+                   $<TARGET_FILE_DIR:stagectl> ${CMAKE_SOURCE_DIR})
+  set_tests_properties(results_three_body_unchanged PROPERTIES LABELS results TIMEOUT 300)
 endif()
 
 # Installation (label install): `cmake --install` into a scratch prefix puts every file where

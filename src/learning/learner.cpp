@@ -418,7 +418,8 @@ class LearnerImpl {
     }
     since_moving_ = s.moving ? 0 : std::min<std::uint64_t>(since_moving_ + 1, kNever);
     bool excited = since_moving_ < N_;
-    const double error = s.error + applied_theta_error(phi, s.theta_applied);
+    const double error =
+        s.in_handover ? s.error + applied_theta_error(phi, s.theta_applied) : s.error;
     excited_run_ = excited ? std::min<std::uint64_t>(excited_run_ + 1, N_) : 0;
     estimate_.fill(0.0);
     if (status_.holdoff_remaining > 0) {
@@ -449,14 +450,12 @@ class LearnerImpl {
       }
     } else if (excited) {
       lowpass_.noalloc_push(phi, error);
-      ++lowpass_pushed_;
       delta = lowpass_.state();
       if (!delta.allFinite()) {
         numeric_failure();
         return;
       }
-      if (!estimator_warm()) delta.setZero();
-      updated = estimator_warm();
+      updated = true;
     }
     if (updated) {
       ++status_.updates;
@@ -490,10 +489,12 @@ class LearnerImpl {
 
   // The error this sample would have had with the learner's θ in place of the one the loop
   // applied: by docs/learning.md (1), e ≈ Σ φᵢ (θᵢ − θᵢ*)/θᵢ^IV, so the difference is
-  // Σ φᵢ (θᵢ − θᵢ,applied)/θᵢ^IV. The estimator then estimates θ − θ* (the quantity the
-  // adaptation integrates) even while the loop ramps a handover in (docs/learning.md,
-  // "Bumpless θ changes") or applies a publication a few samples late; without it the
-  // adaptation would integrate the ramp's offset and pull θ towards the θ being replaced.
+  // Σ φᵢ (θᵢ − θᵢ,applied)/θᵢ^IV. Added while the loop ramps a handover in (docs/learning.md,
+  // "Bumpless θ changes"): the estimator then estimates θ − θ* (the quantity the adaptation
+  // integrates), where the adaptation would otherwise integrate the ramp's offset and pull θ
+  // towards the θ being replaced. Outside a ramp the applied θ is the learner's of a
+  // publication ago, the error is the papers' (van Keulen, Kleefstra, Beerens, eq. (13): the
+  // error of the applied parameters), and the learner's results are those from before the ramp.
   double applied_theta_error(const PackedVector& phi, const Theta& applied) const {
     double extra = 0.0;
     for (int a = 0; a < k_; ++a) {
@@ -503,15 +504,13 @@ class LearnerImpl {
     return extra;
   }
 
-  // The estimator has seen one full horizon since it was cleared (construction, a restart):
-  // a window holding fewer samples, or a low-pass filter that has not yet averaged one
-  // horizon, fits the few samples it has; at the start of a move those are the first samples,
-  // where the error floor (not θ − θ*) dominates the tiny regressors, and the estimate sits at
-  // its bound (docs/learning.md, "A resumed θ stays where it was").
-  bool estimator_warm() const {
-    if (p_.estimator == EstimatorKind::kWindow) return window_.size() >= N_;
-    return lowpass_pushed_ >= N_;
-  }
+  // The window has seen one full horizon since it was cleared (construction, a restart): a
+  // window holding fewer samples fits the few samples it has; at the start of a move those are
+  // the first samples, where the error floor (not θ − θ*) dominates the tiny regressors, and
+  // the estimate sits at its bound (docs/learning.md, "A resumed θ stays where it was"). The
+  // low-pass filter needs no such hold: it starts from zero, so its cold estimate leans
+  // towards no update, not towards the bound.
+  bool estimator_warm() const { return window_.size() >= N_; }
 
   // The window's gated solve with the excitation rule (docs/learning.md, 4.2 "Excitation"):
   // the degrees of freedom are the window's excited samples only (standstill samples before a
@@ -643,7 +642,6 @@ class LearnerImpl {
       window_.reset();
     } else {
       lowpass_.reset();
-      lowpass_pushed_ = 0;
     }
     block_R_.setZero();
     block_g_.setZero();
@@ -696,8 +694,7 @@ class LearnerImpl {
   Theta block_start_theta_{};
   LearnerStatus status_{};
   std::uint64_t since_moving_ = kNever;
-  std::uint64_t lowpass_pushed_ = 0;  // low-pass inputs since the filter was cleared
-  std::uint64_t excited_run_ = 0;     // consecutive excited samples, at most one window
+  std::uint64_t excited_run_ = 0;  // consecutive excited samples, at most one window
   double noise_variance_ = 0.0;
   bool have_noise_variance_ = false;
   double noise_alpha_ = 0.0;

@@ -80,7 +80,8 @@ ServoCycle SessionLoop::rt_cycle(std::int64_t k, double measured_position) noexc
 
 RtSample SessionLoop::rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept {
   RtSample sample;
-  sample.learning = LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving};
+  sample.learning =
+      LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving, ramp_remaining_ > 0};
   sample.time = cycle.time;
   sample.cycle = k;
   sample.push_sequence = produced_++;

@@ -94,6 +94,9 @@ struct LearningSample {
   double error = 0.0;        // measured e = r − y
   Theta theta_applied{};     // θ the loop applied in this sample
   bool moving = false;       // the set-point is inside a move
+  // The loop is ramping a handover in (docs/learning.md, "Bumpless θ changes"): θ_applied is
+  // not the learner's θ of a publication ago but on its way from the θ being replaced.
+  bool in_handover = false;
 };
 
 enum class LearnerEvent : std::uint8_t {
