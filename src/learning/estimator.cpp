@@ -301,6 +301,85 @@ void LowpassEstimator::noalloc_push(const PackedVector& phi, double error) {
     for (int j = 0; j < k_; ++j) u += gain_(i, j) * phi(j) * error;
     state_(i) = a_ * state_(i) + w * u;
   }
+  for (int i = 0; i < k_; ++i) {
+    const double wi = w * phi(i);
+    for (int j = 0; j <= i; ++j) information_(i, j) = a_ * information_(i, j) + wi * phi(j);
+  }
+}
+
+int LowpassEstimator::noalloc_held(const ExcitationRule& rule, double collinearity_tolerance,
+                                   double unexcited_ratio,
+                                   std::array<bool, kMaxLearned>& held) const {
+  for (int i = 0; i < k_; ++i) held[static_cast<std::size_t>(i)] = false;
+  if (!(rule.max_standard_error > 0.0 && rule.noise_variance > 0.0)) return 0;
+  double max_diag = 0.0;
+  for (int i = 0; i < k_; ++i) max_diag = std::fmax(max_diag, information_(i, i));
+  // The parameters with information at all, and D = diag(R_T)^(−1/2) over them.
+  std::array<int, kMaxLearned> index{};
+  std::array<double, kMaxLearned> inv_sqrt{};
+  int m = 0;
+  int count = 0;
+  for (int i = 0; i < k_; ++i) {
+    const double d = information_(i, i);
+    if (std::isfinite(d) && d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
+      index[static_cast<std::size_t>(m)] = i;
+      inv_sqrt[static_cast<std::size_t>(m)] = 1.0 / std::sqrt(d);
+      ++m;
+    } else {
+      held[static_cast<std::size_t>(i)] = true;
+      ++count;
+    }
+  }
+  // Cholesky factor L of M = D R_T D + τ I (unit diagonal plus the collinearity tolerance τ:
+  // positive definite, and an unresolved direction's [M⁻¹]ᵢᵢ is bounded by 1/τ). Fixed size.
+  PackedMatrix L = PackedMatrix::Zero();
+  bool factored = true;
+  for (int c = 0; c < m && factored; ++c) {
+    for (int r = c; r < m; ++r) {
+      const int hi = index[static_cast<std::size_t>(std::max(r, c))];
+      const int lo = index[static_cast<std::size_t>(std::min(r, c))];
+      double v = r == c ? 1.0 + collinearity_tolerance
+                        : information_(hi, lo) * inv_sqrt[static_cast<std::size_t>(r)] *
+                              inv_sqrt[static_cast<std::size_t>(c)];
+      for (int j = 0; j < c; ++j) v -= L(r, j) * L(c, j);
+      if (r == c) {
+        if (!(v > 0.0 && std::isfinite(v))) {
+          factored = false;
+          break;
+        }
+        L(c, c) = std::sqrt(v);
+      } else {
+        L(r, c) = v / L(c, c);
+      }
+    }
+  }
+  // [M⁻¹]ᵢᵢ = ‖L⁻¹ eᵢ‖²: W = L⁻¹ column by column (forward substitution, lower triangular).
+  PackedMatrix W = PackedMatrix::Zero();
+  for (int c = 0; c < m && factored; ++c) {
+    W(c, c) = 1.0 / L(c, c);
+    for (int r = c + 1; r < m; ++r) {
+      double v = 0.0;
+      for (int j = c; j < r; ++j) v -= L(r, j) * W(j, c);
+      W(r, c) = v / L(r, r);
+    }
+  }
+  // The exponentially weighted least squares over the horizon, weights aⁿ: its covariance is
+  // σ² G⁻¹ H G⁻¹ with G = Σ aⁿ φφᵀ = R_T/(1 − a) and H = Σ a²ⁿ φφᵀ ≈ R_T/(1 − a²) for an
+  // excitation that varies slowly over the horizon, i.e. σ² (1 − a)/(1 + a) R_T⁻¹: the window's
+  // σ² R⁺ (4.2) with (1 + a)/(1 − a) ≈ 2T/Ts samples.
+  const double scale = rule.noise_variance * (1.0 - a_) / (1.0 + a_);
+  const double bound2 = rule.max_standard_error * rule.max_standard_error;
+  for (int c = 0; c < m; ++c) {
+    double inverse = 0.0;
+    for (int r = c; r < m; ++r) inverse += W(r, c) * W(r, c);
+    const auto sc = static_cast<std::size_t>(c);
+    const double variance = scale * inverse * inv_sqrt[sc] * inv_sqrt[sc];
+    if (!factored || !(variance <= bound2)) {
+      held[static_cast<std::size_t>(index[sc])] = true;
+      ++count;
+    }
+  }
+  return count;
 }
 
 }  // namespace stagectl

@@ -455,7 +455,9 @@ class LearnerImpl {
         numeric_failure();
         return;
       }
-      updated = true;
+      updated = hold_unexcited_lowpass(delta);
+    } else {
+      note_rest_error(s.error);
     }
     if (updated) {
       ++status_.updates;
@@ -559,6 +561,46 @@ class LearnerImpl {
       if (held) ++status_.held_samples[i];
     }
     return sol;
+  }
+
+  // The lowpass estimator's excitation rule (docs/learning.md, 4.3 "Excitation"): a parameter
+  // the horizon does not resolve against the noise is held (δᵢ = 0, its θ kept); the others keep
+  // their estimate. Inactive until the noise at rest has been measured (note_rest_error).
+  // Returns whether any parameter learns. Real-time safe.
+  bool hold_unexcited_lowpass(PackedVector& delta) {
+    if (!have_rest_noise_ || !(p_.significance > 0.0 && p_.estimate_limit > 0.0)) return true;
+    ExcitationRule rule;
+    rule.max_standard_error = p_.estimate_limit / p_.significance;
+    rule.noise_variance = rest_noise_;
+    std::array<bool, kMaxLearned> held{};
+    const int count =
+        lowpass_.noalloc_held(rule, p_.collinearity_tolerance, p_.unexcited_ratio, held);
+    ++status_.excited_samples;
+    for (int a = 0; a < k_; ++a) {
+      const std::size_t i = learned_[static_cast<std::size_t>(a)];
+      const bool h = held[static_cast<std::size_t>(a)];
+      status_.held_now[i] = h;
+      if (h) {
+        ++status_.held_samples[i];
+        delta(a) = 0.0;
+      }
+    }
+    return count < k_;
+  }
+
+  // σ² of the lowpass estimator's excitation rule: the error's mean square at rest, once the
+  // loop's response to the last move has decayed as far as the model loops' (the restart
+  // hold-off, at least one horizon): what is left is the measurement noise and the disturbances
+  // no basis represents, which drive θ^δ during a move as well. The running mean follows the
+  // residual floor's time constant (horizon/time_scale_ratio), a plain mean until it has that
+  // many samples.
+  void note_rest_error(double error) {
+    if (p_.estimator != EstimatorKind::kLowpass || since_moving_ < holdoff_) return;
+    ++rest_samples_;
+    const double alpha = std::max(noise_alpha_, 1.0 / static_cast<double>(rest_samples_));
+    rest_noise_ += alpha * (error * error - rest_noise_);
+    have_rest_noise_ = rest_noise_ > 0.0;
+    status_.noise_variance = rest_noise_;
   }
 
   std::size_t excited_samples() const {
@@ -697,6 +739,9 @@ class LearnerImpl {
   std::uint64_t excited_run_ = 0;  // consecutive excited samples, at most one window
   double noise_variance_ = 0.0;
   bool have_noise_variance_ = false;
+  double rest_noise_ = 0.0;  // lowpass: σ², the error's mean square at rest [m²]
+  bool have_rest_noise_ = false;
+  std::uint64_t rest_samples_ = 0;
   double noise_alpha_ = 0.0;
   std::uint64_t holdoff_ = 1;
   std::uint64_t max_block_ = 1;

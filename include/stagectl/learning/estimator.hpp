@@ -115,17 +115,36 @@ class LowpassEstimator {
   // gain: k×k constant C; horizon T: ω_T = 1/T, discretised exactly: a = exp(−Ts/T).
   LowpassEstimator(int k, const PackedMatrix& gain, double horizon, double sample_time);
 
-  // θ^δ ← a θ^δ + (1 − a) C φ e. Real-time safe.
+  // θ^δ ← a θ^δ + (1 − a) C φ e, and the horizon's information R_T ← a R_T + (1 − a) φ φᵀ.
+  // Real-time safe.
   void noalloc_push(const PackedVector& phi, double error);
-  void reset() { state_.setZero(); }
+  void reset() {
+    state_.setZero();
+    information_.setZero();
+  }
   const PackedVector& state() const { return state_; }
   const PackedMatrix& gain() const { return gain_; }
+  // R_T: φ φᵀ low-passed over the horizon, as θ^δ is (lower triangle filled).
+  const PackedMatrix& information() const { return information_; }
+
+  // The excitation rule (docs/learning.md, 4.3 "Excitation"): parameter i is held when the
+  // standard error of the best estimate the horizon's data allow,
+  //   se(θᵢ^δ)² = σ² (1 − a)/(1 + a) [R_T⁻¹]ᵢᵢ,   σ² = rule.noise_variance,
+  // exceeds rule.max_standard_error. R_T is inverted in normalised coordinates (unit diagonal)
+  // with collinearity_tolerance added to the diagonal, so that a direction the horizon does not
+  // resolve carries no information; a parameter with R_T,ii below unexcited_ratio × the largest
+  // (or not a positive normal number) is held outright. Sets held[0..k) and returns the number
+  // held; with rule.max_standard_error or rule.noise_variance ≤ 0 nothing is held. Real-time
+  // safe.
+  int noalloc_held(const ExcitationRule& rule, double collinearity_tolerance,
+                   double unexcited_ratio, std::array<bool, kMaxLearned>& held) const;
 
  private:
   int k_ = 0;
   double a_ = 0.0;
   PackedMatrix gain_ = PackedMatrix::Zero();
   PackedVector state_ = PackedVector::Zero();
+  PackedMatrix information_ = PackedMatrix::Zero();
 };
 
 }  // namespace stagectl

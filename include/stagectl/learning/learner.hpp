@@ -73,7 +73,9 @@ struct LearningParams {
   // largest learned one is unexcited in that window (φ are all in metres, IV-scaled).
   double unexcited_ratio = 1e-12;
   // Window estimator: an eigen-direction whose estimate is below this many standard errors
-  // (from the window's own residual) gets no update; 0 disables (docs/learning.md, 4.2).
+  // (from the window's own residual) gets no update; 0 disables (docs/learning.md, 4.2). Both
+  // estimators' excitation rule holds a parameter whose estimate at estimate_limit would be
+  // below this many standard errors (4.2, 4.3); 0 disables it.
   double significance = 10.0;
   // Bound on each estimate |θᵢ^δ| = |θ̃ᵢ/θᵢ^IV| (0: none). The linear error model holds for
   // small |θ − θ*| and θ^IV is chosen larger than the expected mismatch (van Keulen et al.,
@@ -125,14 +127,14 @@ struct LearnerStatus {
   double last_rho = 0.0;                // Σe²/Σ‖φ‖² of the last block (scale-free)
   double best_rho = 0.0;                // best block so far (0: none yet)
   std::uint64_t holdoff_remaining = 0;  // samples still gated after a restart
-  // The excitation rule (docs/learning.md, 4.2 "Excitation"), window estimator: samples whose
-  // window was excited and solved, and per basis the ones among them in which the parameter
-  // was held (its θ kept: the window did not excite it against the noise), and whether it was
-  // held in the last solved window.
+  // The excitation rule (docs/learning.md, 4.2 "Excitation"; 4.3 for the lowpass estimator):
+  // samples whose window was excited and solved (lowpass: in which the rule was evaluated), and
+  // per basis the ones among them in which the parameter was held (its θ kept: the horizon did
+  // not excite it against the noise), and whether it was held in the last one.
   std::uint64_t excited_samples = 0;
   BasisVector<std::uint64_t> held_samples{};
   BasisVector<bool> held_now{};
-  double noise_variance = 0.0;  // the residual-variance floor the rule uses [m²]
+  double noise_variance = 0.0;  // the noise variance the rule uses [m²] (lowpass: at rest)
 };
 
 // The learned parameters the excitation rule held in every solved window (they never learned),
