@@ -266,6 +266,28 @@ TEST(ConfigErrors, SafetyUpgradeKeysOutOfRange) {
                    .learning.from_commanded_motion);
 }
 
+// learning.handover_s is the time a reset or restored θ ramps in over: anything but a finite
+// time > 0 is refused at the value, with its key path and what is allowed; a good one is kept.
+TEST(ConfigErrors, LearningHandoverIsAPositiveTime) {
+  struct Bad {
+    std::string value;  // as written
+    std::string got;    // as the message quotes it
+  };
+  const std::vector<Bad> cases = {{"-0.5", "(got -0.5)"},   {"0", "(got 0)"},
+                                  {"soon", "(got 'soon')"}, {".nan", "(got nan)"},
+                                  {".inf", "(got inf)"},    {"[0.5]", ""}};
+  for (const Bad& b : cases) {
+    const std::string text = kMinimalController + "learning: {handover_s: " + b.value + "}\n";
+    expect_error(controller_error(text),
+                 at_after("c.yaml", text, b.value, kMinimalController.size()),
+                 "learning.handover_s", "must be a finite number > 0 " + b.got);
+  }
+  const ControllerConfig kept =
+      parse_controller_config(kMinimalController + "learning: {handover_s: 0.25}\n", "c.yaml");
+  ASSERT_TRUE(kept.learning.handover_s.has_value());
+  EXPECT_EQ(*kept.learning.handover_s, 0.25);
+}
+
 // The warning stops under control before the limit trips: it must lie below the limit.
 TEST(ConfigErrors, FollowingErrorWarningBelowTheLimit) {
   const auto with = [](const std::string& safety) {
