@@ -9,6 +9,7 @@
 #include <optional>
 
 #include "stagectl/config/config_schema.hpp"
+#include "stagectl/io/config_json.hpp"
 
 namespace stagectl {
 
@@ -17,16 +18,6 @@ namespace {
 using Json = nlohmann::ordered_json;
 using schema::Custom;
 using schema::Field;
-
-Json matrix_json(const Eigen::MatrixXd& m) {
-  Json rows = Json::array();
-  for (Eigen::Index r = 0; r < m.rows(); ++r) {
-    Json row = Json::array();
-    for (Eigen::Index c = 0; c < m.cols(); ++c) row.push_back(m(r, c));
-    rows.push_back(row);
-  }
-  return rows;
-}
 
 // The integrator the loader fills in for a learned parameter without a system of its own
 // (config_checks.cpp, check_adaptation_systems): A = 0, B = ω_F, C = 1.
@@ -150,8 +141,9 @@ class DumpWriter {
         for (std::size_t i = 0; i < kBasisCount; ++i) {
           const AdaptationSystem& s = (*p.adaptation_system)[i];
           if (!p.learn[i] || is_default_integrator(s, p.adaptation_rate[i])) continue;
-          m[std::string(kBasisNames[i])] = {
-              {"A", matrix_json(s.A)}, {"B", matrix_json(s.B)}, {"C", matrix_json(s.C)}};
+          m[std::string(kBasisNames[i])] = {{"A", matrix_rows_json<Json>(s.A)},
+                                            {"B", matrix_rows_json<Json>(s.B)},
+                                            {"C", matrix_rows_json<Json>(s.C)}};
         }
         return put(f, std::move(m));  // {} when every learned parameter has the integrator
       }

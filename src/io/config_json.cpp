@@ -18,16 +18,6 @@ using nlohmann::json;
 using schema::Custom;
 using schema::Field;
 
-json matrix_json(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (Eigen::Index r = 0; r < m.rows(); ++r) {
-    json row = json::array();
-    for (Eigen::Index c = 0; c < m.cols(); ++c) row.push_back(m(r, c));
-    rows.push_back(row);
-  }
-  return rows;
-}
-
 // Writes a struct's fields into a JSON object (reads only).
 class JsonWriter {
  public:
@@ -105,8 +95,9 @@ class JsonWriter {
         json m = json::object();
         for (std::size_t i = 0; i < kBasisCount; ++i) {
           const AdaptationSystem& s = (*p.adaptation_system)[i];
-          m[std::string(kBasisNames[i])] = {
-              {"A", matrix_json(s.A)}, {"B", matrix_json(s.B)}, {"C", matrix_json(s.C)}};
+          m[std::string(kBasisNames[i])] = {{"A", matrix_rows_json<json>(s.A)},
+                                            {"B", matrix_rows_json<json>(s.B)},
+                                            {"C", matrix_rows_json<json>(s.C)}};
         }
         return put(f, m);
       }
