@@ -30,7 +30,7 @@ ALLOWED = {
     "sim": ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
             "learning", "config", "session"],
     "os": ["schema"],
-    "can/linux": ["schema", "can", "protocol", "concurrency", "os"],
+    "can/linux": ["schema", "can", "concurrency", "os"],
     "io": CORE,
     "emulator": CORE + ["os", "can/linux"],
     # The daemon runs the servo session, not the simulator: it includes nothing from sim.

@@ -17,7 +17,6 @@
 #include <stdexcept>
 #include <string>
 
-#include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {
 

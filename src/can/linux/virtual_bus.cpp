@@ -15,7 +15,6 @@
 #include <string>
 
 #include "stagectl/can/linux/socketcan.hpp"
-#include "stagectl/protocol/codec.hpp"
 
 namespace stagectl {
 
