@@ -1,7 +1,6 @@
 #include "stagectl/runtime/daemon.hpp"
 
 #include <spdlog/spdlog.h>
-#include <systemd/sd-daemon.h>
 
 #include <algorithm>
 #include <chrono>
@@ -17,6 +16,7 @@
 #include "daemon_motion.hpp"
 #include "daemon_reload.hpp"
 #include "daemon_state.hpp"
+#include "daemon_supervisor.hpp"
 #include "daemon_trace.hpp"
 #include "stagectl/can/linux/link_info.hpp"
 #include "stagectl/can/linux/socketcan.hpp"
@@ -51,44 +51,6 @@ bool handover_by_sample_count(const DaemonOptions& o) {
   return o.config.loop.clock == LoopParams::Clock::kEncoder &&
          in_process_interface(o.config.can.interface) && o.emulator_lockstep_rate_hz <= 0.0;
 }
-
-// systemd readiness: READY=1 once the drive answers and the loop keeps its deadlines for
-// `required` consecutive cycles. Judged on the supervising thread from the loop's counters, one
-// poll window at a time: a window counts when it had fresh encoder samples, no overrun and, in
-// the timer clock, a fresh sample in at least half its cycles (the watchdog's rule); any other
-// window starts the count again. Once ready, always ready (the watchdog judges from then on).
-class ReadinessGate {
- public:
-  enum class Stage { kWaitingForDrive, kCheckingDeadlines, kReady };
-  ReadinessGate(std::uint64_t required, bool timer_clock, const RtCounters& start)
-      : required_(required), timer_(timer_clock), last_(start) {}
-  Stage judge(const RtCounters& c) {
-    const std::uint64_t fresh = c.fresh_cycles - last_.fresh_cycles;
-    const std::uint64_t cycles = c.iterations - last_.iterations;
-    const std::uint64_t overruns = c.overruns - last_.overruns;
-    const std::uint64_t missed = c.missed_cycles - last_.missed_cycles;
-    last_ = c;
-    if (stage_ == Stage::kReady) return stage_;
-    if (fresh == 0) {
-      good_ = 0;
-      stage_ = Stage::kWaitingForDrive;
-    } else if (overruns > 0 || (timer_ && 2 * missed > cycles)) {
-      good_ = 0;
-      stage_ = Stage::kCheckingDeadlines;
-    } else {
-      good_ += fresh;
-      stage_ = good_ >= required_ ? Stage::kReady : Stage::kCheckingDeadlines;
-    }
-    return stage_;
-  }
-
- private:
-  std::uint64_t required_;
-  bool timer_;
-  RtCounters last_;
-  std::uint64_t good_ = 0;
-  Stage stage_ = Stage::kWaitingForDrive;
-};
 
 }  // namespace
 
@@ -276,290 +238,210 @@ const DaemonOptions& Daemon::options() const {
   return impl_->options;
 }
 
-DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
-  Impl& d = *impl_;
-  const ControllerConfig& config = d.options.config;
-  DaemonSummary summary;
-  const auto wall_start = std::chrono::steady_clock::now();
+namespace {
 
-  // Process-wide first: lock memory before the threads' stacks exist.
+// The process-wide real-time set-up, before any thread of the run exists: memory locked before
+// the threads' stacks are, and the CPU mask that keeps every thread but the loop off loop.cpu.
+void apply_process_realtime(const DaemonOptions& options, DaemonSummary& summary) {
+  const ControllerConfig& config = options.config;
   const bool realtime_requested =
-      d.options.apply_realtime && (config.loop.priority > 0 || config.loop.require_realtime);
+      options.apply_realtime && (config.loop.priority > 0 || config.loop.require_realtime);
   if (realtime_requested) summary.realtime.steps.push_back(lock_process_memory());
-  if (d.options.apply_realtime && config.loop.cpu >= 0) {
-    // Every thread but the loop keeps off loop.cpu: this one first, so that the threads it
-    // starts inherit the mask (the loop's own thread then takes loop.cpu). The kernel here
-    // does not preempt a task in kernel mode (PREEMPT_NONE; Debian's kernel: voluntary only):
-    // any task's system call on the loop's CPU delays the loop's wake-up until the call
-    // returns (a status client and a shell on that CPU: ~20 wake-ups a second later than a
-    // period; with the process and its clients off it, 2; docs/performance.md). Not a set-up
-    // failure when loop.cpu is the only CPU allowed (nothing can keep off it then): a warning.
-    ThreadRealtimeRequest helpers;
-    helpers.prefault_stack_bytes = 0;
-    helpers.timer_slack_ns = 0;
-    helpers.avoid_cpu = config.loop.cpu;
-    for (const RealtimeStep& step : apply_thread_realtime(helpers).steps) {
-      if (step.ok) {
-        summary.realtime.steps.push_back(step);
-      } else {
-        spdlog::warn("real-time set-up: {}: {}: the loop shares its CPU with the other threads",
-                     step.what, step.message);
-      }
+  if (!options.apply_realtime || config.loop.cpu < 0) return;
+  // This thread first, so that the threads it starts inherit the mask (the loop's own thread
+  // then takes loop.cpu). The kernel here does not preempt a task in kernel mode (PREEMPT_NONE;
+  // Debian's kernel: voluntary only): any task's system call on the loop's CPU delays the
+  // loop's wake-up until the call returns (a status client and a shell on that CPU: ~20
+  // wake-ups a second later than a period; with the process and its clients off it, 2;
+  // docs/performance.md). Not a set-up failure when loop.cpu is the only CPU allowed (nothing
+  // can keep off it then): a warning.
+  ThreadRealtimeRequest helpers;
+  helpers.prefault_stack_bytes = 0;
+  helpers.timer_slack_ns = 0;
+  helpers.avoid_cpu = config.loop.cpu;
+  for (const RealtimeStep& step : apply_thread_realtime(helpers).steps) {
+    if (step.ok) {
+      summary.realtime.steps.push_back(step);
+    } else {
+      spdlog::warn("real-time set-up: {}: {}: the loop shares its CPU with the other threads",
+                   step.what, step.message);
     }
   }
+}
 
-  std::atomic<bool> go{false};
-  std::atomic<bool> abort{false};
-  std::atomic<bool> rt_done{false};
-  std::atomic<bool> emulator_stop{false};
-  std::promise<RealtimeReport> rt_report_promise;
-  auto rt_report_future = rt_report_promise.get_future();
+}  // namespace
 
-  std::thread rt_thread, learn_thread, emu_thread;
-  {
+// The run's three threads (the loop, the learning, the embedded drive) and their hand-shakes.
+// Started and joined by the supervising thread (Daemon::run); the loop thread waits for go()
+// so that nothing moves before the service features have begun.
+class Daemon::RunThreads {
+ public:
+  explicit RunThreads(Daemon::Impl& d) : d_(d), config_(d.options.config) {}
+  RunThreads(const RunThreads&) = delete;
+  RunThreads& operator=(const RunThreads&) = delete;
+  ~RunThreads() { abandon(); }
+
+  // The loop thread, with its real-time set-up; returns that set-up's report.
+  RealtimeReport start_loop(const std::atomic<bool>& stop) {
+    auto report_future = report_promise_.get_future();
     SignalBlock block;  // the threads inherit a mask without our signals
-    rt_thread = std::thread([&] {
+    rt_thread_ = std::thread([this, &stop] {
       RealtimeReport report;
-      if (d.options.apply_realtime) {
-        report = apply_thread_realtime(ThreadRealtimeRequest{config.loop.priority, config.loop.cpu,
-                                                             256 * 1024, "stagectl-rt"});
+      if (d_.options.apply_realtime) {
+        report = apply_thread_realtime(ThreadRealtimeRequest{
+            config_.loop.priority, config_.loop.cpu, 256 * 1024, "stagectl-rt"});
       } else {
         // Name and a 1 ns timer slack only (the deadlines of a SCHED_OTHER loop would otherwise
         // be served up to 50 µs late); nothing to report.
         apply_thread_realtime(ThreadRealtimeRequest{0, -1, 0, "stagectl-rt"});
       }
-      rt_report_promise.set_value(report);
-      while (!go.load(std::memory_order_acquire) && !abort.load(std::memory_order_acquire)) {
+      report_promise_.set_value(report);
+      while (!go_.load(std::memory_order_acquire) && !abort_.load(std::memory_order_acquire)) {
         sleep_until_ns(monotonic_ns() + 1'000'000);
       }
-      if (!abort.load(std::memory_order_acquire)) d.loop->rt_run(stop);
-      rt_done.store(true, std::memory_order_release);
+      if (!abort_.load(std::memory_order_acquire)) d_.loop->rt_run(stop);
+      rt_done_.store(true, std::memory_order_release);
     });
+    return report_future.get();
   }
-  RealtimeReport rt_report = rt_report_future.get();
-  for (auto& step : rt_report.steps) summary.realtime.steps.push_back(step);
-  if (d.options.on_realtime_report) d.options.on_realtime_report(summary.realtime);
-  try {
-    enforce_realtime(summary.realtime, config.loop.require_realtime, "stagectld");
-  } catch (...) {
-    abort.store(true, std::memory_order_release);
-    rt_thread.join();
-    throw;
-  }
-  {
+
+  // The learning thread and, with the embedded emulator, the drive's.
+  void start_learning_and_drive() {
     SignalBlock block;
-    learn_thread = std::thread([&] {
+    learn_thread_ = std::thread([this] {
       ThreadRealtimeRequest request;
       request.priority =
-          d.options.apply_realtime ? std::max(0, config.learning_thread.priority) : 0;
+          d_.options.apply_realtime ? std::max(0, config_.learning_thread.priority) : 0;
       request.prefault_stack_bytes = 0;
       request.name = "stagectl-learn";
       apply_thread_realtime(request);
-      // Time-scale separation (van Keulen, Oomen, Heemels, Sec. 3.4): θ moves over seconds, so a
-      // learning thread that wakes every millisecond and takes the ten samples queued costs
-      // the learning nothing and a tenth of the wake-ups of one per sample (its CPU share at
-      // 10 kHz was 4.5-5.7 % at 100 µs, docs/performance.md). At most a quarter of the ring's
-      // span (1.6 s by default), so that the ring never fills while it sleeps. In unpaced
-      // lockstep the loop waits for each publication (RtLoop::set_lockstep_handover): there the
-      // thread's wake-up latency sets the pace of a learning run, so it sleeps 100 µs.
-      const double ring_span_ns =
-          static_cast<double>(config.learning_thread.ring_capacity) / config.loop.rate_hz * 1e9;
-      const std::int64_t idle_ns =
-          config.loop.clock == LoopParams::Clock::kEncoder && d.session->plan().learning &&
-                  handover_by_sample_count(d.options)
-              ? 100'000
-              : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
-      d.worker->run(rt_done, idle_ns);
+      d_.worker->run(rt_done_, learning_idle_ns());
     });
-    if (d.emulator_runner) {
-      emu_thread = std::thread([&] {
-        // The embedded drive stands for hardware: with a real-time loop it gets a real-time
-        // priority just below the loop's (and, like every thread but the loop, keeps off
-        // loop.cpu).
-        ThreadRealtimeRequest request;
-        request.priority =
-            d.options.apply_realtime && config.loop.priority > 1 ? config.loop.priority - 1 : 0;
-        request.prefault_stack_bytes = 64 * 1024;
-        request.name = "stagectl-emu";
-        apply_thread_realtime(request);
-        d.emulator_runner->run(&emulator_stop);
-      });
-    }
+    if (!d_.emulator_runner) return;
+    emu_thread_ = std::thread([this] {
+      // The embedded drive stands for hardware: with a real-time loop it gets a real-time
+      // priority just below the loop's (and, like every thread but the loop, keeps off
+      // loop.cpu).
+      ThreadRealtimeRequest request;
+      request.priority =
+          d_.options.apply_realtime && config_.loop.priority > 1 ? config_.loop.priority - 1 : 0;
+      request.prefault_stack_bytes = 64 * 1024;
+      request.name = "stagectl-emu";
+      apply_thread_realtime(request);
+      d_.emulator_runner->run(&emulator_stop_);
+    });
   }
-  try {
-    d.state->begin();
-    d.reload->begin();
-    d.trace->begin();
-    d.motion->begin();
-    d.control->begin();
-  } catch (...) {
-    // Nothing moved yet: the loop never ran. Stop the threads and report the start-up failure.
-    abort.store(true, std::memory_order_release);
-    rt_thread.join();
-    learn_thread.join();
-    emulator_stop.store(true, std::memory_order_relaxed);
-    if (emu_thread.joinable()) emu_thread.join();
-    throw;
-  }
-  go.store(true, std::memory_order_release);
 
-  // Supervision: systemd readiness and watchdog. The watchdog is fed only when, over the last
-  // interval, the loop ran, the drive answered (fresh samples) and, in the timer clock, the
-  // loop closed at least half of its periods without a run of overruns: a loop that runs but
-  // has lost its drive or its deadlines is not healthy, and systemd should see it.
-  std::uint64_t watchdog_usec = 0;
-  const bool watchdog = d.options.systemd_notify && sd_watchdog_enabled(0, &watchdog_usec) > 0;
-  // READY=1 waits for the drive and for the loop's deadlines (ReadinessGate); STATUS= says
-  // which of the two it waits for meanwhile.
-  ReadinessGate readiness(
-      static_cast<std::uint64_t>(std::max<std::int64_t>(d.options.ready_cycles, 1)),
-      config.loop.clock == LoopParams::Clock::kTimer, d.stats->counters());
-  ReadinessGate::Stage reported_stage = ReadinessGate::Stage::kWaitingForDrive;
-  if (d.options.systemd_notify) {
-    sd_notify(0, "STATUS=starting: waiting for the drive's encoder frames");
-  }
-  const auto ping_every =
-      std::chrono::microseconds(watchdog ? static_cast<std::int64_t>(watchdog_usec / 2) : 100'000);
-  const auto poll = std::min<std::chrono::microseconds>(ping_every, std::chrono::milliseconds(20));
-  RtCounters last_judged = d.stats->counters();
-  auto last_ping = std::chrono::steady_clock::now();
-  bool reported_safe = false;
-  std::uint64_t logged_trips = 0;
-  // The PLL's lock and loss edges, logged here from the loop's counters (never on the loop).
-  const bool pll = config.loop.clock == LoopParams::Clock::kTimer &&
-                   config.loop.clock_sync == LoopParams::ClockSync::kPll;
-  std::uint64_t logged_locks = 0;
-  std::uint64_t logged_losses = 0;
-  auto log_pll_edges = [&] {
-    if (!pll) return;
-    const std::uint64_t locks = d.stats->pll_locks.load(std::memory_order_relaxed);
-    const std::uint64_t losses = d.stats->pll_losses.load(std::memory_order_relaxed);
-    const auto error = d.stats->pll_phase_error_ns.load(std::memory_order_relaxed);
-    const double ppm = d.stats->pll_period_ppm.load(std::memory_order_relaxed);
-    // systemd's STATUS= shows the clock sync too (the safe state's STATUS= replaces it).
-    const bool edge = losses != logged_losses || locks != logged_locks;
-    if (losses != logged_losses) {
-      logged_losses = losses;
-      spdlog::warn(
-          "clock sync: lost the drive's clock (loss {}); holding over at period {:+.1f} ppm",
-          losses, ppm);
-    }
-    if (locks != logged_locks) {
-      logged_locks = locks;
-      spdlog::info("clock sync: {} to the drive (lock {}): phase error {} ns, period {:+.1f} ppm",
-                   locks == 1 ? "locked" : "re-locked", locks, error, ppm);
-    }
-    if (edge && d.options.systemd_notify && reported_stage == ReadinessGate::Stage::kReady &&
-        !d.stats->safe_state.load(std::memory_order_relaxed)) {
-      const auto state = static_cast<PllState>(d.stats->pll_state.load(std::memory_order_relaxed));
-      sd_notify(0, state == PllState::kLocked ? "STATUS=loop running, clock sync locked"
-                                              : "STATUS=loop running, clock sync lost");
-    }
-  };
-  // A trip is one log record, written here (never on the loop thread) when it is first seen.
-  auto log_new_trip = [&] {
-    const std::uint64_t trips = d.stats->safety_trips.load(std::memory_order_acquire);
-    if (trips == logged_trips) return;
-    logged_trips = trips;
-    const auto cause =
-        static_cast<SafetyCause>(d.stats->safety_cause.load(std::memory_order_relaxed));
-    spdlog::error("safety trip: cause={} (category {}) cycle={} value={} {}",
-                  safety_cause_name(cause), static_cast<int>(stop_category(cause)),
-                  d.stats->safety_trip_cycle.load(std::memory_order_relaxed),
-                  d.stats->safety_trip_value.load(std::memory_order_relaxed),
-                  safety_cause_unit(cause));
-  };
-  const double periods_per_ping =
-      std::chrono::duration<double>(ping_every).count() * config.loop.rate_hz;
-  std::uint32_t seen_hups = hup_count();
-  bool escalated_divergence = false;
-  // The learning thread stalls when it consumes nothing for this long while the loop produces:
-  // learning then stops with that cause and the loop runs on the last θ.
-  constexpr auto kLearningStall = std::chrono::seconds(2);
-  std::uint64_t last_consumed = 0;
-  auto consumed_since = std::chrono::steady_clock::now();
-  bool stall_reported = false;
-  while (!rt_done.load(std::memory_order_acquire)) {
-    std::this_thread::sleep_for(poll);
-    const auto now = std::chrono::steady_clock::now();
-    d.control->tick(now);
-    d.state->tick(now);
-    d.reload->tick(now);
-    d.trace->tick(now);
-    d.motion->tick(now);
-    if (const std::uint32_t hups = hup_count(); hups != seen_hups) {
-      seen_hups = hups;
-      d.reload->on_sighup();  // a reload of the configuration file (docs/reload.md)
-    }
-    if (!escalated_divergence && d.worker->diverged() &&
-        config.safety.on_learning_divergence == SafetyParams::LearningDivergence::kStop) {
-      escalated_divergence = true;
-      d.loop->request_fault(SafetyCause::kLearningDiverged);  // category 1: a controlled stop
-    }
-    const std::uint64_t consumed = d.worker->consumed().load(std::memory_order_acquire);
-    const std::uint64_t produced = d.stats->learning_samples.load(std::memory_order_acquire);
-    if (consumed != last_consumed || produced == consumed) {
-      last_consumed = consumed;
-      consumed_since = now;
-    } else if (!stall_reported && now - consumed_since > kLearningStall) {
-      stall_reported = true;
-      d.worker->request_freeze("the learning thread stalled (nothing consumed for 2 s)");
-      spdlog::error("learning thread stalled: {} samples waiting; learning stops, the loop runs on",
-                    produced - consumed);
-    }
-    if (const ReadinessGate::Stage stage = readiness.judge(d.stats->counters());
-        stage != reported_stage) {
-      reported_stage = stage;
-      if (stage == ReadinessGate::Stage::kReady) {
-        spdlog::info("ready: the drive answers and the loop kept its deadlines for {} cycles",
-                     d.options.ready_cycles);
-      }
-      if (d.options.systemd_notify) {
-        const bool safe_now = d.stats->safe_state.load(std::memory_order_relaxed);
-        sd_notify(0, stage == ReadinessGate::Stage::kWaitingForDrive
-                         ? "STATUS=starting: waiting for the drive's encoder frames"
-                     : stage == ReadinessGate::Stage::kCheckingDeadlines
-                         ? "STATUS=starting: the drive answers; checking the loop's deadlines"
-                     : safe_now ? "READY=1\nSTATUS=safe state: waiting for the clear command"
-                                : "READY=1\nSTATUS=loop running");
-        reported_safe = safe_now;
-      }
-    }
-    if (watchdog && now - last_ping >= ping_every) {
-      const RtCounters c = d.stats->counters();
-      const std::uint64_t fresh = c.fresh_cycles - last_judged.fresh_cycles;
-      bool healthy = c.iterations != last_judged.iterations && fresh > 0;
-      if (config.loop.clock == LoopParams::Clock::kTimer) {
-        healthy = healthy && static_cast<double>(fresh) >= 0.5 * periods_per_ping &&
-                  c.overruns - last_judged.overruns <
-                      static_cast<std::uint64_t>(config.safety.max_consecutive_overruns);
-      }
-      if (healthy) sd_notify(0, "WATCHDOG=1");
-      last_judged = c;
-      last_ping = now;
-    }
-    log_new_trip();
-    log_pll_edges();
-    const bool safe = d.stats->safe_state.load(std::memory_order_relaxed);
-    if (d.options.systemd_notify && safe != reported_safe &&
-        reported_stage == ReadinessGate::Stage::kReady) {
-      sd_notify(0,
-                safe ? "STATUS=safe state: waiting for the clear command" : "STATUS=loop running");
-      reported_safe = safe;
-    }
-  }
-  if (d.options.systemd_notify) sd_notify(0, "STOPPING=1");
-  rt_thread.join();
-  log_new_trip();  // one in the loop's last cycles
-  learn_thread.join();
-  emulator_stop.store(true, std::memory_order_relaxed);
-  if (emu_thread.joinable()) emu_thread.join();
+  void go() { go_.store(true, std::memory_order_release); }
+  bool loop_done() const { return rt_done_.load(std::memory_order_acquire); }
 
-  // Summary (every thread has stopped: plain reads).
-  const RtStats& s = *d.stats;
-  const SessionLearning& learning = d.session->learning();
+  // After the loop's end: the loop's thread, the trip of its last cycles, then the others.
+  void join(DaemonSupervisor& supervisor) {
+    rt_thread_.join();
+    supervisor.log_new_trip();  // one in the loop's last cycles
+    if (learn_thread_.joinable()) learn_thread_.join();
+    stop_drive();
+  }
+
+  // A start-up failure: nothing moved (the loop never ran); every thread stops.
+  void abandon() {
+    abort_.store(true, std::memory_order_release);
+    if (rt_thread_.joinable()) rt_thread_.join();
+    rt_done_.store(true, std::memory_order_release);  // the learning thread's end
+    if (learn_thread_.joinable()) learn_thread_.join();
+    stop_drive();
+  }
+
+ private:
+  // Time-scale separation (van Keulen, Oomen, Heemels, Sec. 3.4): θ moves over seconds, so a
+  // learning thread that wakes every millisecond and takes the ten samples queued costs the
+  // learning nothing and a tenth of the wake-ups of one per sample (its CPU share at 10 kHz
+  // was 4.5-5.7 % at 100 µs, docs/performance.md). At most a quarter of the ring's span (1.6 s
+  // by default), so that the ring never fills while it sleeps. In unpaced lockstep the loop
+  // waits for each publication (RtLoop::set_lockstep_handover): there the thread's wake-up
+  // latency sets the pace of a learning run, so it sleeps 100 µs.
+  std::int64_t learning_idle_ns() const {
+    const double ring_span_ns =
+        static_cast<double>(config_.learning_thread.ring_capacity) / config_.loop.rate_hz * 1e9;
+    return config_.loop.clock == LoopParams::Clock::kEncoder && d_.session->plan().learning &&
+                   handover_by_sample_count(d_.options)
+               ? 100'000
+               : std::min<std::int64_t>(1'000'000, std::llround(0.25 * ring_span_ns));
+  }
+
+  void stop_drive() {
+    emulator_stop_.store(true, std::memory_order_relaxed);
+    if (emu_thread_.joinable()) emu_thread_.join();
+  }
+
+  Daemon::Impl& d_;
+  const ControllerConfig& config_;
+  std::atomic<bool> go_{false};
+  std::atomic<bool> abort_{false};
+  std::atomic<bool> rt_done_{false};
+  std::atomic<bool> emulator_stop_{false};
+  // A member, not start_loop's: the loop thread may still be inside set_value when the
+  // supervising thread's get() returns.
+  std::promise<RealtimeReport> report_promise_;
+  std::thread rt_thread_, learn_thread_, emu_thread_;
+};
+
+DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
+  Impl& d = *impl_;
+  DaemonSummary summary;
+  const auto wall_start = std::chrono::steady_clock::now();
+
+  apply_process_realtime(d.options, summary);
+  RunThreads threads(d);  // abandons the threads if start-up throws
+  const RealtimeReport rt_report = threads.start_loop(stop);
+  for (const auto& step : rt_report.steps) summary.realtime.steps.push_back(step);
+  if (d.options.on_realtime_report) d.options.on_realtime_report(summary.realtime);
+  enforce_realtime(summary.realtime, d.options.config.loop.require_realtime, "stagectld");
+  threads.start_learning_and_drive();
+  begin_features();
+  threads.go();
+
+  DaemonSupervisor supervisor(d);
+  while (!threads.loop_done()) {
+    std::this_thread::sleep_for(supervisor.poll_interval());
+    supervisor.poll(std::chrono::steady_clock::now());
+  }
+  supervisor.stopping();
+  threads.join(supervisor);
+
+  collect_summary(summary);
   summary.wall_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+  end_features(summary);
+  return summary;
+}
+
+// Before the loop starts, in this order; a failure leaves nothing moved.
+void Daemon::begin_features() {
+  Impl& d = *impl_;
+  d.state->begin();
+  d.reload->begin();
+  d.trace->begin();
+  d.motion->begin();
+  d.control->begin();
+}
+
+// The control socket first (no request reaches a feature that has ended), then the rest.
+void Daemon::end_features(DaemonSummary& summary) {
+  Impl& d = *impl_;
+  d.control->end(summary);
+  d.motion->end(summary);
+  d.trace->end(summary);
+  d.reload->end(summary);
+  d.state->end(summary);
+}
+
+// The run's summary, once every thread has stopped (plain reads).
+void Daemon::collect_summary(DaemonSummary& summary) const {
+  const Impl& d = *impl_;
+  const ControllerConfig& config = d.options.config;
+  const RtStats& s = *d.stats;
+  const SessionLearning& learning = d.session->learning();
   const SessionLoop& loop_side = d.session->loop();
   summary.machine_state = loop_side.state();
   summary.stop_reason = std::string(run_end_name(loop_side.run_end()));
@@ -614,13 +496,6 @@ DaemonSummary Daemon::run(const std::atomic<bool>& stop) {
     summary.theta_optimal =
         basis_theta_optimal(*d.options.plant, config.feedforward, config.loop.sample_time());
   }
-  // The control socket first (no request reaches a feature that has ended), then the rest.
-  d.control->end(summary);
-  d.motion->end(summary);
-  d.trace->end(summary);
-  d.reload->end(summary);
-  d.state->end(summary);
-  return summary;
 }
 
 std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& config) {

@@ -231,6 +231,12 @@ class Daemon {
   struct Impl;
 
  private:
+  class RunThreads;  // the loop, learning and drive threads of one run (daemon.cpp)
+  // The named steps of run() (daemon.cpp).
+  void begin_features();
+  void collect_summary(DaemonSummary& summary) const;
+  void end_features(DaemonSummary& summary);
+
   std::unique_ptr<Impl> impl_;
 };
 
