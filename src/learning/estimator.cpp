@@ -11,71 +11,214 @@
 
 namespace stagectl {
 
-bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
-                  PackedMatrix& eigenvectors) {
-  // Cyclic Jacobi: exact to working precision on small symmetric matrices, with relative
-  // accuracy for the small eigenvalues of a well-scaled (unit-diagonal) matrix, which is what
-  // the collinearity gate inspects. Fixed size: no allocation.
-  PackedMatrix a = A;
-  eigenvectors.setIdentity();
-  eigenvalues.setZero();
-  double scale = 0.0;
-  for (int i = 0; i < k; ++i) {
-    for (int j = 0; j < k; ++j) {
-      if (!std::isfinite(a(i, j))) return false;
-      scale += a(i, j) * a(i, j);
-    }
-  }
-  if (scale == 0.0) return true;  // zero matrix: all eigenvalues 0
-  const double tolerance = 1e-32 * scale;
-  bool converged = false;
+namespace {
+
+// Jacobi sweeps on the leading k×k block of the symmetric a, of which they read and write the
+// upper triangle and the diagonal only, accumulating the rotations into v (a ← Jᵀ a J,
+// v ← v J), until the off-diagonal energy is at most tolerance. Returns whether it
+// converged within the sweep limit.
+// Each sweep visits every pair once in the round-robin ("tournament") order: a round rotates
+// disjoint pairs, whose angles depend only on their own 2×2 blocks, which the other rotations
+// of the round do not touch (they commute). So a round's angles are computed together before
+// any is applied, and the CPU overlaps their divisions and square roots, which in the
+// row-by-row cyclic order form one dependent chain: with nine parameters this ordering took
+// the step from 6.6 to 3.9 µs (bench_learning, BM_LearnerStepWindow9), in as many sweeps.
+// (Brent, Luk 1985; Golub, Van Loan, Matrix Computations, "Parallel Jacobi".)
+// An entry whose square is below tolerance / (number of pairs) is not rotated: when all are,
+// the sweeps have converged anyway, so this only saves the rotations of the last sweeps.
+bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
+  const int players = k + (k & 1);  // even; when k is odd, player k sits the round out
+  const int per_round = players / 2;
+  const double entry_tolerance = tolerance / (0.5 * k * (k - 1) + 1.0);
+  std::array<int, kMaxLearned / 2> ps{}, qs{};
+  std::array<double, kMaxLearned / 2> ts{}, cs{}, ss{};
   for (int sweep = 0; sweep < 16; ++sweep) {
     double off = 0.0;
     for (int p = 0; p < k; ++p) {
       for (int q = p + 1; q < k; ++q) off += a(p, q) * a(p, q);
     }
-    if (off <= tolerance) {
-      converged = true;
-      break;
-    }
-    for (int p = 0; p < k; ++p) {
-      for (int q = p + 1; q < k; ++q) {
+    if (off <= tolerance) return true;
+    for (int round = 0; round + 1 < players; ++round) {
+      // The circle method: player players−1 stays, the others move one seat per round.
+      int rotations = 0;
+      for (int i = 0; i < per_round; ++i) {
+        int p = i == 0 ? players - 1 : (round + i) % (players - 1);
+        int q = (round - i + players - 1) % (players - 1);
+        if (p > q) std::swap(p, q);
+        if (q >= k) continue;  // the bye
         const double apq = a(p, q);
-        if (std::fabs(apq) < DBL_MIN) continue;
+        if (std::fabs(apq) < DBL_MIN || apq * apq <= entry_tolerance) continue;
         const double theta = (a(q, q) - a(p, p)) / (2.0 * apq);
         const double t =
             (theta >= 0.0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
         const double c = 1.0 / std::sqrt(t * t + 1.0);
-        const double s = t * c;
+        const auto n = static_cast<std::size_t>(rotations++);
+        ps[n] = p;
+        qs[n] = q;
+        ts[n] = t;
+        cs[n] = c;
+        ss[n] = t * c;
+      }
+      for (int n = 0; n < rotations; ++n) {
+        const auto sn = static_cast<std::size_t>(n);
+        const int p = ps[sn];
+        const int q = qs[sn];
+        const double t = ts[sn];
+        const double c = cs[sn];
+        const double s = ss[sn];
+        const double apq = a(p, q);
         a(p, p) -= t * apq;
         a(q, q) += t * apq;
-        a(p, q) = a(q, p) = 0.0;
-        for (int r = 0; r < k; ++r) {
-          if (r == p || r == q) continue;
-          const double arp = a(r, p);
-          const double arq = a(r, q);
-          a(r, p) = a(p, r) = c * arp - s * arq;
-          a(r, q) = a(q, r) = s * arp + c * arq;
+        a(p, q) = 0.0;
+        // (x, y) = (a_rp, a_rq) ← (c x − s y, s x + c y) for r ∉ {p, q}, on the upper triangle.
+        for (int r = 0; r < p; ++r) {
+          const double x = a(r, p);
+          const double y = a(r, q);
+          a(r, p) = c * x - s * y;
+          a(r, q) = s * x + c * y;
+        }
+        for (int r = p + 1; r < q; ++r) {
+          const double x = a(p, r);
+          const double y = a(r, q);
+          a(p, r) = c * x - s * y;
+          a(r, q) = s * x + c * y;
+        }
+        for (int r = q + 1; r < k; ++r) {
+          const double x = a(p, r);
+          const double y = a(q, r);
+          a(p, r) = c * x - s * y;
+          a(q, r) = s * x + c * y;
         }
         for (int r = 0; r < k; ++r) {
-          const double vrp = eigenvectors(r, p);
-          const double vrq = eigenvectors(r, q);
-          eigenvectors(r, p) = c * vrp - s * vrq;
-          eigenvectors(r, q) = s * vrp + c * vrq;
+          const double x = v(r, p);
+          const double y = v(r, q);
+          v(r, p) = c * x - s * y;
+          v(r, q) = s * x + c * y;
         }
       }
     }
   }
+  return false;
+}
+
+// ‖A‖_F² over the leading k×k block, or a negative value when an entry is not finite.
+double frobenius2(const PackedMatrix& A, int k) {
+  double scale = 0.0;
+  for (int i = 0; i < k; ++i) {
+    for (int j = 0; j < k; ++j) {
+      if (!std::isfinite(A(i, j))) return -1.0;
+      scale += A(i, j) * A(i, j);
+    }
+  }
+  return scale;
+}
+
+// The sweeps stop when the off-diagonal energy is at most this fraction of ‖A‖_F²: the
+// rotations' own round-off, so the eigenvalues are those of A to working precision.
+constexpr double kOffDiagonalTolerance = 1e-32;
+
+bool diagonal_finite(const PackedMatrix& a, int k, PackedVector& eigenvalues) {
   for (int i = 0; i < k; ++i) {
     eigenvalues(i) = a(i, i);
     if (!std::isfinite(eigenvalues(i))) return false;
   }
-  return converged;
+  return true;
 }
+
+}  // namespace
+
+bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
+                  PackedMatrix& eigenvectors) {
+  // Cyclic Jacobi (jacobi_sweeps) from the identity: exact to working precision on small
+  // symmetric matrices, with relative accuracy for the small eigenvalues of a well-scaled
+  // (unit-diagonal) matrix, which is what the collinearity gate inspects. Fixed size: no
+  // allocation.
+  PackedMatrix a = A;
+  eigenvectors.setIdentity();
+  eigenvalues.setZero();
+  const double scale = frobenius2(A, k);
+  if (scale < 0.0) return false;
+  if (scale == 0.0) return true;  // zero matrix: all eigenvalues 0
+  const bool converged = jacobi_sweeps(a, k, kOffDiagonalTolerance * scale, eigenvectors);
+  return diagonal_finite(a, k, eigenvalues) && converged;
+}
+
+bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
+                       PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
+  eigenvalues.setZero();
+  const double scale = frobenius2(A, k);
+  if (scale <= 0.0) return false;  // not finite, or zero: the cold start's business
+  // Re-orthonormalise the guess (modified Gram-Schmidt): the rotations accumulated over many
+  // warm starts would otherwise let VᵀV drift from I by a few ulps per sample, and the
+  // eigenvalues of VᵀAV are those of A only up to that drift (Ostrowski).
+  PackedMatrix& v = eigenvectors;
+  v = start;
+  for (int j = 0; j < k; ++j) {
+    for (int i = 0; i < j; ++i) {
+      double dot = 0.0;
+      for (int r = 0; r < k; ++r) dot += v(r, i) * v(r, j);
+      for (int r = 0; r < k; ++r) v(r, j) -= dot * v(r, i);
+    }
+    double norm2 = 0.0;
+    for (int r = 0; r < k; ++r) norm2 += v(r, j) * v(r, j);
+    if (!(norm2 > 0.25)) return false;  // not a basis (a column nearly in the others' span)
+    const double inv = 1.0 / std::sqrt(norm2);
+    for (int r = 0; r < k; ++r) v(r, j) *= inv;
+  }
+  // a = Vᵀ A V (its upper triangle): nearly diagonal when A is near the matrix V diagonalised.
+  // Column by column, so that the inner loops run along contiguous columns.
+  PackedMatrix av;
+  for (int j = 0; j < k; ++j) {
+    for (int r = 0; r < k; ++r) av(r, j) = 0.0;
+    for (int c = 0; c < k; ++c) {
+      const double vcj = v(c, j);
+      for (int r = 0; r < k; ++r) av(r, j) += A(r, c) * vcj;
+    }
+  }
+  PackedMatrix a;
+  for (int j = 0; j < k; ++j) {
+    for (int i = 0; i <= j; ++i) {
+      double sum = 0.0;
+      for (int r = 0; r < k; ++r) sum += v(r, i) * av(r, j);
+      a(i, j) = sum;
+    }
+  }
+  const bool converged = jacobi_sweeps(a, k, kOffDiagonalTolerance * scale, v);
+  return diagonal_finite(a, k, eigenvalues) && converged;
+}
+
+namespace {
+
+// The eigen-decomposition of the normalised block Rn of the excited parameters index[0..m):
+// from the warm start's vectors when they belong to the same parameters, else (or when the
+// warm sweeps do not converge) from the identity. Records the result as the next warm start.
+bool normalised_eigen(const PackedMatrix& Rn, int m, const std::array<int, kMaxLearned>& index,
+                      EigenWarmStart* warm, PackedVector& lambda, PackedMatrix& V) {
+  if (warm == nullptr) return jacobi_eigen(Rn, m, lambda, V);
+  bool same = warm->size == m;
+  for (int a = 0; same && a < m; ++a)
+    same = warm->index[static_cast<std::size_t>(a)] == index[static_cast<std::size_t>(a)];
+  if (same && jacobi_eigen_from(Rn, m, warm->vectors, lambda, V)) {
+    ++warm->warm_solves;
+  } else {
+    ++warm->cold_solves;
+    if (!jacobi_eigen(Rn, m, lambda, V)) {
+      warm->size = 0;
+      return false;
+    }
+  }
+  warm->vectors = V;
+  warm->index = index;
+  warm->size = m;
+  return true;
+}
+
+}  // namespace
 
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
                        double collinearity_tolerance, double unexcited_ratio, double error_energy,
-                       std::size_t samples, double min_t, const ExcitationRule& rule) {
+                       std::size_t samples, double min_t, const ExcitationRule& rule,
+                       EigenWarmStart* warm_start) {
   GatedSolve out;
   for (int i = 0; i < k; ++i) out.held[static_cast<std::size_t>(i)] = true;
   double max_diag = 0.0;
@@ -121,7 +264,7 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
   }
   PackedVector lambda;
   PackedMatrix V;
-  if (!jacobi_eigen(Rn, m, lambda, V)) {
+  if (!normalised_eigen(Rn, m, index, warm_start, lambda, V)) {
     out.finite = false;
     return out;
   }

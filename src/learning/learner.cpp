@@ -532,9 +532,9 @@ class LearnerImpl {
                             : samples < N_       ? std::numeric_limits<double>::infinity()
                                                  : 0.0;
     }
-    const GatedSolve sol =
-        gated_solve(window_.gram(), window_.moment(), k_, p_.collinearity_tolerance,
-                    p_.unexcited_ratio, window_.error_energy(), samples, p_.significance, rule);
+    const GatedSolve sol = gated_solve(
+        window_.gram(), window_.moment(), k_, p_.collinearity_tolerance, p_.unexcited_ratio,
+        window_.error_energy(), samples, p_.significance, rule, &eigen_warm_start_);
     if (!sol.finite) return sol;
     bool informative = false;
     for (int a = 0; a < k_; ++a)
@@ -641,6 +641,7 @@ class LearnerImpl {
     if (k_ == 0) return;
     if (p_.estimator == EstimatorKind::kWindow) {
       window_.reset();
+      eigen_warm_start_.reset();
     } else {
       lowpass_.reset();
       lowpass_pushed_ = 0;
@@ -687,6 +688,7 @@ class LearnerImpl {
   std::size_t N_ = 1;
   RegressorBank bank_;
   WindowEstimator window_;
+  EigenWarmStart eigen_warm_start_;  // the last window solve's eigenvectors, for the next
   LowpassEstimator lowpass_;
   std::vector<double> gain_;
   std::array<Adaptation, kBasisCount> adapt_{};

@@ -11,6 +11,7 @@
 #include <Eigen/Dense>
 #include <array>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 namespace stagectl {
@@ -61,6 +62,20 @@ struct ExcitationRule {
   double max_standard_error = 0.0;  // largest standard error of an excited θᵢ^δ
 };
 
+// The eigenvectors of the last gated solve, kept by the caller for the next one (one per
+// estimator, on the learning thread; fixed size, no allocation). Consecutive windows differ by
+// one sample, so the previous eigenvectors nearly diagonalise the next normalised Gram matrix
+// and the warm-started Jacobi needs a sweep or two instead of a dozen. Used only when the next
+// solve normalises the same excited parameters; the counters say how often it was.
+struct EigenWarmStart {
+  PackedMatrix vectors = PackedMatrix::Identity();
+  std::array<int, kMaxLearned> index{};  // the excited parameters the vectors belong to
+  int size = 0;                          // their number; 0: nothing to start from
+  std::uint64_t warm_solves = 0;         // solves that converged from the warm start
+  std::uint64_t cold_solves = 0;         // solves from the identity (no start, or fallback)
+  void reset() { size = 0; }
+};
+
 // Solves R δ = g over the first k entries with scale-free excitation gating:
 // a parameter whose R_ii is not a positive normal number, or whose regressor energy is below
 // unexcited_ratio × the largest one, is unexcited (δ_i = 0); the rest is normalised by the
@@ -71,17 +86,25 @@ struct ExcitationRule {
 // the residual variance σ̂² = (Σe² − gᵀR⁺g)/(samples − rank) gives each eigen-direction's
 // standard error; a direction whose estimate is below min_t standard errors (|t| < min_t)
 // gets no update. The t-statistic is scale-free. Real-time safe.
+// warm_start (optional): the previous solve's eigenvectors, updated here (EigenWarmStart).
 // Excitation rule (when rule.max_standard_error > 0): a parameter whose estimate's standard
 // error exceeds the bound is held (δᵢ = 0, held[i]), the others keep their joint estimate.
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
                        double collinearity_tolerance, double unexcited_ratio,
                        double error_energy = 0.0, std::size_t samples = 0, double min_t = 0.0,
-                       const ExcitationRule& rule = {});
+                       const ExcitationRule& rule = {}, EigenWarmStart* warm_start = nullptr);
 
 // Eigen-decomposition of the leading k×k block of a symmetric matrix by cyclic Jacobi.
 // Returns false if it did not converge or met non-finite values. Real-time safe.
 bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
                   PackedMatrix& eigenvectors);
+
+// The same, started from a guess of the eigenvectors (the leading k×k block of start's
+// columns, re-orthonormalised here): the sweeps run on startᵀ A start, to the same convergence
+// test as the cold start. Returns false if it did not converge, met non-finite values, A is
+// zero or start is not a basis; the caller then starts cold. Real-time safe.
+bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
+                       PackedVector& eigenvalues, PackedMatrix& eigenvectors);
 
 class WindowEstimator {
  public:
