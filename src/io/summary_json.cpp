@@ -2,6 +2,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/sim/simulator.hpp"
 
 namespace stagectl {
@@ -38,10 +39,12 @@ std::string_view theta_unit(std::size_t basis) {
   return basis < kBasisCount ? kBasisTable[basis].unit : std::string_view("?");
 }
 
-void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta) {
+void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta,
+                    const BasisVector<bool>& listed) {
   nlohmann::ordered_json values = nlohmann::ordered_json::object();
   nlohmann::ordered_json units = nlohmann::ordered_json::object();
   for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (!listed[i]) continue;
     values[std::string(kBasisNames[i])] = theta[i];
     units[std::string(kBasisNames[i])] = std::string(kBasisTable[i].unit);
   }
@@ -91,9 +94,10 @@ nlohmann::ordered_json excitation_json(const LearnerStatus& status,
 std::string sim_summary_json(const SimResult& r, const ControllerConfig& config, double wall_s) {
   nlohmann::ordered_json j = summary_header_json(config, r.simulated_s, wall_s);
   put_metrics_json(j, r.metrics);
-  put_theta_json(j, "theta", r.theta_final);
-  put_theta_json(j, "theta_initial", r.theta_initial);
-  put_theta_json(j, "theta_optimal", r.theta_optimal);
+  const BasisVector<bool> listed = listed_bases(config.learning.learn, r.theta_initial);
+  put_theta_json(j, "theta", r.theta_final, listed);
+  put_theta_json(j, "theta_initial", r.theta_initial, listed);
+  put_theta_json(j, "theta_optimal", r.theta_optimal, listed);
   nlohmann::ordered_json& learning = j["learning"] =
       learning_json(r.learning_enabled, config.learning.estimator, r.learner_status,
                     r.learning_stats, r.learning_events);

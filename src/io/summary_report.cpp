@@ -85,6 +85,7 @@ std::vector<std::string> theta_lines(const Json& summary, const ControllerConfig
   lines.push_back(head + (optimal != nullptr ? ", against the plant model's optimum θ*:" : ":"));
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     const std::string name(kBasisNames[i]);
+    if (!theta.contains(name)) continue;  // not in use (listed_bases): 0, not learned
     const double value = theta.at(name).get<double>();
     if (learned ? !config.learning.learn[i] : value == 0.0) continue;
     std::string line = format("  %-13s %-11.4g %-9s", name.c_str(), value,

@@ -15,6 +15,7 @@
 
 #include "stagectl/control/control_schema.hpp"
 #include "stagectl/io/config_json.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 
 namespace stagectl {
 
@@ -44,13 +45,11 @@ constexpr std::size_t kKeysBeforeBasisConstants = 3;
 // The papers' bases are the table's first rows, velocity to snap (control/feedforward.hpp).
 constexpr std::size_t kPaperBasisCount = static_cast<std::size_t>(Basis::kSnap) + 1;
 
-// Whether the state file records basis i: the papers' four always (every state file since the
-// first has them), any other basis when it is learned or starts from a θ other than 0. An
-// unrecorded basis is 0 and not learned, so leaving it out loses nothing, and a configuration
-// that adds nothing to the papers' bases reads and writes the files it always did (an upgrade
-// keeps what was learned).
+// Whether the state file records basis i: the rule of every listing (listed_bases), so that a
+// configuration that adds nothing to the papers' bases reads and writes the files it always did
+// (an upgrade keeps what was learned).
 bool recorded_basis(std::size_t i, const ControllerConfig& config) {
-  return i < kPaperBasisCount || config.learning.learn[i] || config.feedforward.theta[i] != 0.0;
+  return listed_bases(config.learning.learn, config.feedforward.theta)[i];
 }
 
 // The recorded bases' names, in table order, from a fingerprint's "theta.basis".

@@ -25,6 +25,7 @@
 #include "stagectl/config/derived.hpp"
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/io/travel_check.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/signals.hpp"
 #include "stagectl/session/theta_optimal.hpp"
 
@@ -510,11 +511,12 @@ std::string daemon_summary_json(const DaemonSummary& s, const ControllerConfig& 
   j["clock"] = config.loop.clock == LoopParams::Clock::kEncoder ? "encoder" : "timer";
   j["last_cycle"] = s.last_cycle;
   put_metrics_json(j, s.metrics);  // from the measured error r − y_measured
-  put_theta_json(j, "theta", s.theta);
-  put_theta_json(j, "theta_learner", s.theta_learner);
-  put_theta_json(j, "theta_applied", s.theta_applied);  // the one persisted
-  put_theta_json(j, "theta_initial", s.theta_initial);
-  if (s.theta_optimal) put_theta_json(j, "theta_optimal", *s.theta_optimal);
+  const BasisVector<bool> listed = listed_bases(config.learning.learn, config.feedforward.theta);
+  put_theta_json(j, "theta", s.theta, listed);
+  put_theta_json(j, "theta_learner", s.theta_learner, listed);
+  put_theta_json(j, "theta_applied", s.theta_applied, listed);  // the one persisted
+  put_theta_json(j, "theta_initial", s.theta_initial, listed);
+  if (s.theta_optimal) put_theta_json(j, "theta_optimal", *s.theta_optimal, listed);
   nlohmann::ordered_json& learning = j["learning"] =
       learning_json(s.learning_enabled, config.learning.estimator, s.learner_status, s.learning,
                     s.learning_events);

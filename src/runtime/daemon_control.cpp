@@ -12,6 +12,7 @@
 #include "daemon_trace.hpp"
 #include "stagectl/io/prometheus.hpp"
 #include "stagectl/io/summary_json.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/atomic_file.hpp"
 
 namespace stagectl {
@@ -264,9 +265,10 @@ ControlOutcome Daemon::status(std::optional<std::uint64_t> since) const {
   const LearningSnapshot learned = d.worker->snapshot();
   Json theta = Json::object();
   theta["publications"] = d.theta->publications();
-  put_theta_json(theta, "applied", learned.published);
-  put_theta_json(theta, "learner", learned.learner);
-  put_theta_json(theta, "initial", d.session->plan().theta_initial);
+  const BasisVector<bool> listed = listed_bases(config.learning.learn, config.feedforward.theta);
+  put_theta_json(theta, "applied", learned.published, listed);
+  put_theta_json(theta, "learner", learned.learner, listed);
+  put_theta_json(theta, "initial", d.session->plan().theta_initial, listed);
   theta["learning"] = learned.learning;
   theta["held"] = learned.held;
   // Which learned parameters the excitation rule holds (docs/learning.md, 4.2 "Excitation").
@@ -441,7 +443,9 @@ std::string Daemon::metrics_text() const {
   w.gauge("force_peak_newtons", "peak |u| over the closed cycles of the last second [N]",
           second.force_peak);
   const Theta applied = d.worker->snapshot().published;
+  const BasisVector<bool> listed = listed_bases(config.learning.learn, config.feedforward.theta);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (!listed[i]) continue;
     w.gauge("theta_applied",
             "θ the loop applies: the feedforward gain of each set-point derivative (basis), in "
             "the label's unit",

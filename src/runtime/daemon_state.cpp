@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "stagectl/io/summary_json.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/atomic_file.hpp"
 #include "stagectl/session/theta_optimal.hpp"
 
@@ -237,7 +238,9 @@ ControlOutcome DaemonState::save_now() {
   ControlOutcome o;
   o.data["path"] = file_;
   o.data["cycle"] = snap.cycle;
-  put_theta_json(o.data, "theta", snap.applied);
+  put_theta_json(
+      o.data, "theta", snap.applied,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   return o;
 }
 
@@ -245,12 +248,22 @@ ControlOutcome DaemonState::params(bool as_yaml) const {
   const ControllerConfig& config = d_.options.config;
   const LearningSnapshot snap = d_.worker->snapshot();
   ControlOutcome o;
-  put_theta_json(o.data, "theta", snap.published);
-  put_theta_json(o.data, "theta_learner", snap.learner);
-  put_theta_json(o.data, "theta_initial", d_.session->plan().theta_initial);
-  put_theta_json(o.data, "theta_config", config.feedforward.theta);
+  put_theta_json(
+      o.data, "theta", snap.published,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(
+      o.data, "theta_learner", snap.learner,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(
+      o.data, "theta_initial", d_.session->plan().theta_initial,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(
+      o.data, "theta_config", config.feedforward.theta,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   if (theta_optimal_) {
-    put_theta_json(o.data, "theta_optimal", *theta_optimal_);
+    put_theta_json(
+        o.data, "theta_optimal", *theta_optimal_,
+        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   } else {
     o.data["theta_optimal"] = nullptr;  // known only for the embedded emulator's plant model
   }
@@ -342,8 +355,12 @@ ControlOutcome DaemonState::reset_learning() {
   o.data["message"] = done ? "learning restarted from feedforward.theta on a fresh window; the "
                              "loop ramps to it over learning.handover_s"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(o.data, "theta", theta);
-  put_theta_json(o.data, "theta_previous", before.learner);
+  put_theta_json(
+      o.data, "theta", theta,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(
+      o.data, "theta_previous", before.learner,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   o.data["previous"] = kept;
   spdlog::info(
       "learned state: reset-learning: θ back to feedforward.theta {} ({}); the previous θ {} "
@@ -388,8 +405,12 @@ ControlOutcome DaemonState::restore_learning() {
                            : "requested; the learning thread takes it at its next step";
   o.data["from"] = previous;
   o.data["saved_utc"] = record.saved_utc;
-  put_theta_json(o.data, "theta", loaded.theta);
-  put_theta_json(o.data, "theta_replaced", before.learner);
+  put_theta_json(
+      o.data, "theta", loaded.theta,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(
+      o.data, "theta_replaced", before.learner,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   spdlog::info(
       "learned state: restore-learning: θ {} from {} (kept {} at cycle {}) in place of {} ({})",
       theta_text(loaded.theta), previous, record.saved_utc, record.cycle,
@@ -405,7 +426,9 @@ ControlOutcome DaemonState::freeze_learning() {
   if (before.held) {
     o.data["frozen"] = true;
     o.data["message"] = "learning was frozen already; resume-learning ends it";
-    put_theta_json(o.data, "theta", before.published);
+    put_theta_json(
+        o.data, "theta", before.published,
+        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
     return o;
   }
   d_.worker->request_hold();
@@ -415,7 +438,9 @@ ControlOutcome DaemonState::freeze_learning() {
   o.data["message"] = done ? "learning frozen: θ held (resume-learning, reset-learning, "
                              "restore-learning or a restart ends it)"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(o.data, "theta", after.published);
+  put_theta_json(
+      o.data, "theta", after.published,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   spdlog::info("learned state: freeze-learning: θ held at {} ({})", theta_text(after.published),
                done ? "done" : "pending");
   return o;
@@ -429,7 +454,9 @@ ControlOutcome DaemonState::resume_learning() {
   if (!before.held) {
     o.data["resumed"] = false;
     o.data["message"] = "learning was not frozen (freeze-learning freezes it)";
-    put_theta_json(o.data, "theta", before.published);
+    put_theta_json(
+        o.data, "theta", before.published,
+        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
     return o;
   }
   d_.worker->request_release();
@@ -437,7 +464,9 @@ ControlOutcome DaemonState::resume_learning() {
   o.data["resumed"] = done;
   o.data["message"] = done ? "learning resumed from the held θ on a fresh window"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(o.data, "theta", before.published);
+  put_theta_json(
+      o.data, "theta", before.published,
+      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
   spdlog::info("learned state: resume-learning: learning goes on from {} ({})",
                theta_text(before.published), done ? "done" : "pending");
   return o;

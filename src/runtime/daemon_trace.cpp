@@ -6,6 +6,7 @@
 #include <ctime>
 #include <filesystem>
 
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/atomic_file.hpp"
 #include "stagectl/os/file_retention.hpp"
 
@@ -52,19 +53,21 @@ std::string trigger_label(const TraceCaptureInfo& info) {
 
 }  // namespace
 
-std::string trace_csv_header() {
+std::string trace_csv_header(const BasisVector<bool>& listed) {
   std::string h = "t,r,y,e,u,u_ff";
-  for (const auto name : kBasisNames) h += ",theta_" + std::string(name);
+  for (std::size_t i = 0; i < kBasisCount; ++i)
+    if (listed[i]) h += ",theta_" + std::string(kBasisNames[i]);
   return h + ",k,state,fault\n";
 }
 
-void append_trace_row(std::string& out, const TraceSample& s) {
+void append_trace_row(std::string& out, const TraceSample& s, const BasisVector<bool>& listed) {
   for (const double v : {s.t, s.r, s.y, s.e, s.u, s.u_ff}) {
     append_number(out, v);
     out += ',';
   }
-  for (const double v : s.theta) {
-    append_number(out, v);
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    if (!listed[i]) continue;
+    append_number(out, s.theta[i]);
     out += ',';
   }
   out += std::to_string(s.k);
@@ -76,7 +79,10 @@ void append_trace_row(std::string& out, const TraceSample& s) {
 }
 
 DaemonTrace::DaemonTrace(Daemon::Impl& impl)
-    : d_(impl), tap_(std::make_unique<TraceTap>(trace_tap_settings(impl.options.config))) {
+    : d_(impl),
+      tap_(std::make_unique<TraceTap>(trace_tap_settings(impl.options.config))),
+      listed_(
+          listed_bases(impl.options.config.learning.learn, impl.options.config.feedforward.theta)) {
   d_.loop->set_trace_tap(tap_.get());
   // Sized for a whole capture and written once here, so that the first trip's capture neither
   // grows the heap nor faults in pages while the machine is stopping, and the daemon's memory
@@ -85,7 +91,7 @@ DaemonTrace::DaemonTrace(Daemon::Impl& impl)
   const auto rows = static_cast<std::size_t>(settings.pre_samples + settings.post_samples);
   capture_scratch_.resize(rows);
   capture_scratch_.clear();
-  capture_text_.assign(trace_csv_header().size() + rows * kMaxCaptureRowBytes, ' ');
+  capture_text_.assign(trace_csv_header(listed_).size() + rows * kMaxCaptureRowBytes, ' ');
   capture_text_.clear();
 }
 
@@ -130,7 +136,7 @@ void DaemonTrace::drain_locked() {
   buffer_.clear();
   while (tap_->pop(s)) {
     if (!active_ || s.epoch != epoch_) continue;  // a stopped stream's last sample
-    append_trace_row(buffer_, s);
+    append_trace_row(buffer_, s, listed_);
     ++rows_;
     if (first_k_ < 0) first_k_ = s.k;
     last_k_ = s.k;
@@ -166,8 +172,8 @@ void DaemonTrace::write_capture_locked() {
   // Appended, never assigned a new string: that would replace the buffer sized at start-up.
   std::string& text = capture_text_;
   text.clear();
-  text.append(trace_csv_header());
-  for (const TraceSample& s : capture_scratch_) append_trace_row(text, s);
+  text.append(trace_csv_header(listed_));
+  for (const TraceSample& s : capture_scratch_) append_trace_row(text, s, listed_);
   try {
     std::error_code ec;
     std::filesystem::create_directories(dir, ec);
@@ -209,7 +215,7 @@ ControlOutcome DaemonTrace::start(const std::string& path, int decimate) {
   if (!file_) {
     return ControlOutcome::failure("trace start: cannot write '" + path + "'");
   }
-  file_ << trace_csv_header();
+  file_ << trace_csv_header(listed_);
   path_ = path;
   decimate_ = decimate;
   rows_ = 0;

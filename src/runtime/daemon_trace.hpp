@@ -27,10 +27,10 @@
 
 namespace stagectl {
 
-// The CSV header of a trace and of a capture.
-std::string trace_csv_header();
+// The CSV header of a trace and of a capture: a θ column per listed basis (listed_bases).
+std::string trace_csv_header(const BasisVector<bool>& listed);
 // One row (with '\n'), numbers as `stagectl sim --trace` writes them (12 significant digits).
-void append_trace_row(std::string& out, const TraceSample& sample);
+void append_trace_row(std::string& out, const TraceSample& sample, const BasisVector<bool>& listed);
 
 class DaemonTrace {
  public:
@@ -63,6 +63,7 @@ class DaemonTrace {
 
   Daemon::Impl& d_;
   std::unique_ptr<TraceTap> tap_;
+  BasisVector<bool> listed_;  // the θ columns (listed_bases of the configuration at start)
   std::thread writer_;
   std::atomic<bool> writer_stop_{false};
   bool loop_ended_ = false;

@@ -24,6 +24,7 @@
 
 #include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/io/control_protocol.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/atomic_file.hpp"
 #include "stagectl/os/control_socket.hpp"
 #include "stagectl/runtime/daemon.hpp"
@@ -108,7 +109,12 @@ TEST(ControlDaemon, StatusAndTheMachineStateCommands) {
   EXPECT_GT(d.at("can").at("transport").at("rx_frames").get<std::uint64_t>(), 100u);
   EXPECT_TRUE(d.at("can").at("encoder_frames").contains("lost_frames"));
   EXPECT_EQ(d.at("clock_sync").at("mode"), "encoder");
-  EXPECT_EQ(d.at("theta").at("initial").size(), kBasisCount);
+  // θ lists the bases in use only (listed_bases): the papers' four here, no unlearned ripple.
+  const BasisVector<bool> listed =
+      listed_bases(o.config.learning.learn, o.config.feedforward.theta);
+  EXPECT_EQ(d.at("theta").at("initial").size(),
+            static_cast<std::size_t>(std::count(listed.begin(), listed.end(), true)));
+  EXPECT_FALSE(d.at("theta").at("initial").contains("ripple_sin1"));
   // At rest, disabled: the speed the enable rule reads is the noise's, far below 1 mm/s.
   ASSERT_TRUE(d.at("motion").at("measured_velocity_m_s").is_number()) << d.at("motion").dump();
   EXPECT_LT(std::abs(d.at("motion").at("measured_velocity_m_s").get<double>()),

@@ -33,7 +33,11 @@ bool same_bits(const Theta& a, const Theta& b) {
 
 Theta theta_of(const nlohmann::ordered_json& j) {
   Theta t{};
-  for (std::size_t i = 0; i < kBasisCount; ++i) t[i] = j.at(std::string(kBasisNames[i]));
+  // An unlisted basis (listed_bases) is 0.
+  for (std::size_t i = 0; i < kBasisCount; ++i) {
+    const std::string name(kBasisNames[i]);
+    t[i] = j.contains(name) ? j.at(name).get<double>() : 0.0;
+  }
   return t;
 }
 

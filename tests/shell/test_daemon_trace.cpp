@@ -19,6 +19,7 @@
 #include <thread>
 #include <vector>
 
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/protocol/scaling.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/runtime/rt_loop.hpp"
@@ -96,9 +97,14 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   EXPECT_EQ(stopped.data.at("dropped"), 0u);
 
   const Csv trace = read_csv(path);
-  // One θ column per row of the basis table, in its order.
+  // One θ column per basis in use (listed_bases: the papers' four here, none of the unlearned
+  // bases beyond them), in the basis table's order.
+  const BasisVector<bool> in_use =
+      listed_bases(o.config.learning.learn, o.config.feedforward.theta);
   std::vector<std::string> sim_columns = {"t", "r", "y", "e", "u", "u_ff"};
-  for (const auto name : kBasisNames) sim_columns.push_back("theta_" + std::string(name));
+  for (std::size_t i = 0; i < kBasisCount; ++i)
+    if (in_use[i]) sim_columns.push_back("theta_" + std::string(kBasisNames[i]));
+  ASSERT_EQ(sim_columns.size(), 10u);
   ASSERT_EQ(sim_columns[6], "theta_velocity");
   ASSERT_EQ(sim_columns[9], "theta_snap");
   ASSERT_GE(trace.header.size(), sim_columns.size() + 3);
@@ -126,6 +132,8 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   so.trace = [&](const TraceRow& row) { sim_rows.push_back(row); };
   simulate(o.config, *o.plant, *o.profile, so);
   const FrameScaling scaling = rt_loop_settings(o.config).scaling;
+  const BasisVector<bool> listed =
+      listed_bases(o.config.learning.learn, o.config.feedforward.theta);
   const double count = 1.0 / scaling.counts_per_meter;
   std::size_t compared = 0;
   for (std::size_t i = 0; i < trace.rows.size(); ++i) {
@@ -142,6 +150,7 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
         << "k " << k;
     EXPECT_NEAR(trace.num(i, "u_ff"), s.u_ff, 1e-9 + 1e-9 * std::fabs(s.u_ff)) << "k " << k;
     for (std::size_t j = 0; j < kBasisCount; ++j) {
+      if (!listed[j]) continue;  // a basis not in use has no column (listed_bases)
       const double theta = trace.num(i, "theta_" + std::string(kBasisNames[j]));
       EXPECT_NEAR(theta, s.theta[j], 1e-9 * std::fabs(s.theta[j]) + 1e-300) << "k " << k;
     }

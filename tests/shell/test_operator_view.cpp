@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 #include <stdlib.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <map>
@@ -16,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "support/daemon_fixture.hpp"
 #include "support/text_match.hpp"
@@ -205,7 +207,10 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
         << basis;
     ++bases;
   }
-  EXPECT_EQ(bases, static_cast<int>(kBasisCount));  // every row of the basis table
+  // The bases in use (listed_bases), not every row of the basis table.
+  const BasisVector<bool> listed =
+      listed_bases(o.config.learning.learn, o.config.feedforward.theta);
+  EXPECT_EQ(bases, static_cast<int>(std::count(listed.begin(), listed.end(), true)));
   EXPECT_NE(gauge("theta_applied", ",basis=\"acceleration\",unit=\"N s^2/m\""), 0.0)
       << "the θ the loop applies";
 

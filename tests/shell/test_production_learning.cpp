@@ -193,7 +193,9 @@ AppliedTheta read_applied(const std::string& path, const LearningParams& learnin
   std::string line;
   std::getline(in, line);
   const std::vector<std::string> header = split(line);
-  std::vector<std::size_t> column(kBasisCount, 0);
+  // A basis not in use has no column (listed_bases) and is 0.
+  constexpr std::size_t kNoColumn = ~std::size_t{0};
+  std::vector<std::size_t> column(kBasisCount, kNoColumn);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     for (std::size_t c = 0; c < header.size(); ++c) {
       if (header[c] == "theta_" + std::string(kBasisNames[i])) column[i] = c;
@@ -202,7 +204,8 @@ AppliedTheta read_applied(const std::string& path, const LearningParams& learnin
   while (std::getline(in, line)) {
     const std::vector<std::string> cells = split(line);
     Theta t{};
-    for (std::size_t i = 0; i < kBasisCount; ++i) t[i] = std::stod(cells.at(column[i]));
+    for (std::size_t i = 0; i < kBasisCount; ++i)
+      if (column[i] != kNoColumn) t[i] = std::stod(cells.at(column[i]));
     ++out.rows;
     for (std::size_t i = 0; i < kBasisCount; ++i) {
       if (!learning.learn[i]) continue;
@@ -285,8 +288,10 @@ ProductionRun production_run(int moves) {
     // hold after the last move is learned from too, so θ goes on changing until the stop, and
     // the θ saved then must be among the traced ones (under ASan a trace stopped here missed it).
     for (std::size_t i = 0; i < kBasisCount; ++i) {
-      out.theta[i] = params.at("theta").at(std::string(kBasisNames[i])).get<double>();
-      out.star[i] = params.at("theta_optimal").at(std::string(kBasisNames[i])).get<double>();
+      const std::string name(kBasisNames[i]);
+      if (!params.at("theta").contains(name)) continue;  // not in use: 0 (listed_bases)
+      out.theta[i] = params.at("theta").at(name).get<double>();
+      out.star[i] = params.at("theta_optimal").at(name).get<double>();
     }
     running.finish();
   }

@@ -86,6 +86,12 @@ TEST(Runtime, LockstepReproducesTheSimulatorExactly) {
   EXPECT_EQ(dj.at("error").at("last10").at("rms_m").get<double>(), d.metrics.last10.rms);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     const std::string name(kBasisNames[i]);
+    // The summaries list the bases in use (listed_bases); the others are 0.
+    if (!dj.at("theta").contains(name)) {
+      EXPECT_EQ(d.theta[i], 0.0) << name;
+      EXPECT_FALSE(sj.at("theta").contains(name)) << name;
+      continue;
+    }
     EXPECT_EQ(dj.at("theta").at(name).get<double>(), d.theta[i]) << name;
     EXPECT_EQ(sj.at("theta").at(name).get<double>(), sim.theta_final[i]) << name;
     EXPECT_EQ(dj.at("theta_units").at(name), sj.at("theta_units").at(name));

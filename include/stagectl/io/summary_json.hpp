@@ -31,8 +31,10 @@ nlohmann::ordered_json summary_header_json(const ControllerConfig& config, doubl
 void put_metrics_json(nlohmann::ordered_json& doc, const MetricsSummary& metrics);
 // The unit of θ's basis i (the basis table's row i).
 std::string_view theta_unit(std::size_t basis);
-// doc[key] = {name: θᵢ} over the basis table, and doc["theta_units"] = {name: unit}.
-void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta);
+// doc[key] = {name: θᵢ} over the listed bases (listed_bases: the learned ones, the papers'
+// four and any with θ ≠ 0), and doc["theta_units"] = {name: unit} over the same.
+void put_theta_json(nlohmann::ordered_json& doc, std::string_view key, const Theta& theta,
+                    const BasisVector<bool>& listed);
 // enabled, estimator, frozen, the learner's counters, the session's learning-side counters
 // (STAGECTL_LEARNING_COUNTERS) and events [{t_s, event}].
 nlohmann::ordered_json learning_json(bool enabled, EstimatorKind estimator,

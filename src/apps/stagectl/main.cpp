@@ -46,6 +46,7 @@
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/io/summary_report.hpp"
 #include "stagectl/io/travel_check.hpp"
+#include "stagectl/learning/listed_bases.hpp"
 #include "stagectl/os/logging.hpp"
 #include "stagectl/session/theta_optimal.hpp"
 #include "stagectl/sim/simulator.hpp"
@@ -302,14 +303,19 @@ int cmd_sim(const SimArgs& args) {
     trace.open(args.trace);
     if (!trace) throw CliUsageError("--trace: cannot write '" + args.trace + "'");
     trace.precision(12);
+    // The θ columns of the bases this run lists (listed_bases), as the daemon's trace has them.
+    const BasisVector<bool> listed =
+        listed_bases(config.learning.learn, options.fixed_theta.value_or(config.feedforward.theta));
     trace << "t,r,y,e,u,u_ff";
-    for (const std::string_view name : kBasisNames) trace << ",theta_" << name;
+    for (std::size_t i = 0; i < kBasisCount; ++i)
+      if (listed[i]) trace << ",theta_" << kBasisNames[i];
     trace << '\n';
     options.trace_decimation = args.trace_decimation;
-    options.trace = [&trace](const TraceRow& row) {
+    options.trace = [&trace, listed](const TraceRow& row) {
       trace << row.t << ',' << row.r << ',' << row.y << ',' << row.e << ',' << row.u << ','
             << row.u_ff;
-      for (const double theta : row.theta) trace << ',' << theta;
+      for (std::size_t i = 0; i < kBasisCount; ++i)
+        if (listed[i]) trace << ',' << row.theta[i];
       trace << '\n';
     };
   }
