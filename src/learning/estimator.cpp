@@ -206,6 +206,56 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
   return out;
 }
 
+bool gated_pseudo_inverse(const PackedMatrix& R, int k, double collinearity_tolerance,
+                          double unexcited_ratio, PackedMatrix& inverse) {
+  inverse.setZero();
+  double max_diag = 0.0;
+  for (int i = 0; i < k; ++i) {
+    for (int j = 0; j < k; ++j) {
+      if (!std::isfinite(R(i, j))) return false;
+    }
+    max_diag = std::fmax(max_diag, R(i, i));
+  }
+  if (!(max_diag >= DBL_MIN)) return true;
+  std::array<int, kMaxLearned> index{};
+  std::array<double, kMaxLearned> inv_sqrt{};
+  int m = 0;
+  for (int i = 0; i < k; ++i) {
+    const double d = R(i, i);
+    if (d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
+      index[static_cast<std::size_t>(m)] = i;
+      inv_sqrt[static_cast<std::size_t>(m)] = 1.0 / std::sqrt(d);
+      ++m;
+    }
+  }
+  PackedMatrix Rn = PackedMatrix::Zero();
+  for (int a = 0; a < m; ++a) {
+    const auto sa = static_cast<std::size_t>(a);
+    for (int c = 0; c < m; ++c) {
+      const auto sc = static_cast<std::size_t>(c);
+      Rn(a, c) = R(index[sa], index[sc]) * inv_sqrt[sa] * inv_sqrt[sc];
+    }
+    Rn(a, a) = 1.0;
+  }
+  PackedVector lambda;
+  PackedMatrix V;
+  if (!jacobi_eigen(Rn, m, lambda, V)) return false;
+  double lambda_max = 0.0;
+  for (int a = 0; a < m; ++a) lambda_max = std::fmax(lambda_max, lambda(a));
+  for (int j = 0; j < m; ++j) {
+    if (!(lambda(j) >= collinearity_tolerance * lambda_max && lambda(j) > 0.0)) continue;
+    for (int a = 0; a < m; ++a) {
+      const auto sa = static_cast<std::size_t>(a);
+      for (int c = 0; c < m; ++c) {
+        const auto sc = static_cast<std::size_t>(c);
+        inverse(index[sa], index[sc]) +=
+            inv_sqrt[sa] * V(a, j) * V(c, j) / lambda(j) * inv_sqrt[sc];
+      }
+    }
+  }
+  return inverse.allFinite();
+}
+
 WindowEstimator::WindowEstimator(int k, std::size_t window_samples)
     : k_(k), window_(window_samples) {
   if (k < 1 || k > kMaxLearned)

@@ -360,6 +360,12 @@ class LearnerImpl {
     holdoff_ = holdoff_samples(bank_.spectral_radius(), N_, sample_time);
     // The residual floor's time constant: θ moves no faster than time_scale_ratio · ω_T.
     noise_alpha_ = std::min(1.0, sample_time * params.time_scale_ratio / params.horizon);
+    // The window Gram's mean follows the excitation time_scale_ratio times slower than the
+    // slowest adaptation moves θ (its time constant 1/ω_F, default_handover_s).
+    const double adaptation_time = default_handover_s(params);
+    gram_alpha_ = adaptation_time > 0.0
+                      ? std::min(1.0, sample_time * params.time_scale_ratio / adaptation_time)
+                      : 1.0;
     max_block_ = static_cast<std::uint64_t>(
         std::max(1.0, std::round(params.divergence_block_s / sample_time)));
     theta_ = feedforward.theta;
@@ -444,8 +450,12 @@ class LearnerImpl {
           numeric_failure();
           return;
         }
-        delta = sol.delta;
+        if (!average_window_gram()) {
+          numeric_failure();
+          return;
+        }
         updated = sol.rank > 0;
+        if (updated) delta = averaged_estimate(sol);
       }
     } else if (excited) {
       lowpass_.noalloc_push(phi, error);
@@ -562,6 +572,43 @@ class LearnerImpl {
     return sol;
   }
 
+  // The window estimate's normalisation, averaged over the adaptation's time scale
+  // (docs/learning.md, 4.1 "The normalisation"): the adaptation integrates θ^δ = R̄⁺ g_w, with
+  // g_w = Σ_window φ e the window's own moment (van Keulen, Kleefstra, Beerens, eq. (15)) and
+  // R̄ the running mean of the window's Gram R_w = Σ_window φ φᵀ, so that at the fixed point
+  // Σ_t g_w = 0: the stationarity of the servo error's square integral, eq. (11) there (van
+  // Keulen et al., eq. (24)), whatever the bases leave unmodelled. With each window's own
+  // R_w⁺ instead, a window that barely excites a parameter (its regressor's tail at constant
+  // velocity, a ripple basis over a fraction of its period) scales whatever unmodelled error
+  // lies along it by 1/R_w and pulls θ as hard as a well-excited one. The mean is cumulative
+  // over the first 1/α windows, then exponential with time constant (1/ω_F)/time_scale_ratio:
+  // quasi-static for the adaptation as the adaptation is for the window. Its pseudo-inverse is
+  // refreshed once a horizon (every solved sample within the first horizon), so the per-sample
+  // cost is one k×k product. Real-time safe.
+  bool average_window_gram() {
+    const PackedMatrix R = window_.gram();
+    ++gram_count_;
+    const double w = std::max(gram_alpha_, 1.0 / static_cast<double>(gram_count_));
+    for (int a = 0; a < k_; ++a) {
+      for (int b = 0; b < k_; ++b) average_gram_(a, b) += w * (R(a, b) - average_gram_(a, b));
+    }
+    if (gram_count_ > N_ && gram_count_ % N_ != 0) return true;
+    return gated_pseudo_inverse(average_gram_, k_, p_.collinearity_tolerance, p_.unexcited_ratio,
+                                average_inverse_);
+  }
+
+  // θ^δ = R̄⁺ g_w over the parameters the window's gated solve did not hold (a held parameter
+  // keeps its θ, as there). Real-time safe.
+  PackedVector averaged_estimate(const GatedSolve& sol) const {
+    const PackedVector g = window_.moment();
+    PackedVector delta = PackedVector::Zero();
+    for (int a = 0; a < k_; ++a) {
+      if (sol.held[static_cast<std::size_t>(a)]) continue;
+      for (int b = 0; b < k_; ++b) delta(a) += average_inverse_(a, b) * g(b);
+    }
+    return delta;
+  }
+
   std::size_t excited_samples() const {
     return std::min<std::size_t>(window_.size(), static_cast<std::size_t>(excited_run_));
   }
@@ -634,6 +681,9 @@ class LearnerImpl {
     freeze(LearnerEvent::kFrozenNumeric);
     bank_.reset();
     clear_estimators();
+    average_gram_.setZero();
+    average_inverse_.setZero();
+    gram_count_ = 0;
     estimate_.fill(0.0);
   }
 
@@ -701,6 +751,10 @@ class LearnerImpl {
   double noise_variance_ = 0.0;
   bool have_noise_variance_ = false;
   double noise_alpha_ = 0.0;
+  PackedMatrix average_gram_ = PackedMatrix::Zero();     // R̄, the mean window Gram
+  PackedMatrix average_inverse_ = PackedMatrix::Zero();  // its gated pseudo-inverse
+  std::uint64_t gram_count_ = 0;                         // windows averaged into R̄
+  double gram_alpha_ = 1.0;
   std::uint64_t holdoff_ = 1;
   std::uint64_t max_block_ = 1;
   PackedMatrix block_R_ = PackedMatrix::Zero();

@@ -78,6 +78,15 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
                        double error_energy = 0.0, std::size_t samples = 0, double min_t = 0.0,
                        const ExcitationRule& rule = {});
 
+// The pseudo-inverse of the leading k×k block of a symmetric positive semi-definite R in the
+// normalised coordinates gated_solve uses: R⁺ = D V Λ⁺ Vᵀ D with D = diag(R)^(-1/2), over the
+// eigen-directions with λ ≥ collinearity_tolerance × the largest; a parameter whose R_ii is not
+// a positive normal number or is below unexcited_ratio × the largest has a zero row and column.
+// Returns false on non-finite input or when the eigen-decomposition fails (inverse then zero).
+// Real-time safe.
+bool gated_pseudo_inverse(const PackedMatrix& R, int k, double collinearity_tolerance,
+                          double unexcited_ratio, PackedMatrix& inverse);
+
 // Eigen-decomposition of the leading k×k block of a symmetric matrix by cyclic Jacobi.
 // Returns false if it did not converge or met non-finite values. Real-time safe.
 bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
