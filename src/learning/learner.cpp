@@ -450,12 +450,14 @@ class LearnerImpl {
           numeric_failure();
           return;
         }
-        if (!average_window_gram()) {
-          numeric_failure();
-          return;
-        }
         updated = sol.rank > 0;
-        if (updated) delta = averaged_estimate(sol);
+        if (updated) {
+          if (!average_window_gram()) {
+            numeric_failure();
+            return;
+          }
+          delta = averaged_estimate(sol);
+        }
       }
     } else if (excited) {
       lowpass_.noalloc_push(phi, error);
@@ -580,9 +582,11 @@ class LearnerImpl {
   // Keulen et al., eq. (24)), whatever the bases leave unmodelled. With each window's own
   // R_w⁺ instead, a window that barely excites a parameter (its regressor's tail at constant
   // velocity, a ripple basis over a fraction of its period) scales whatever unmodelled error
-  // lies along it by 1/R_w and pulls θ as hard as a well-excited one. The mean is cumulative
-  // over the first 1/α windows, then exponential with time constant (1/ω_F)/time_scale_ratio:
-  // quasi-static for the adaptation as the adaptation is for the window. Its pseudo-inverse is
+  // lies along it by 1/R_w and pulls θ as hard as a well-excited one. The mean is over the
+  // windows that update (those the adaptation integrates, so that its gain is ω_F on average),
+  // cumulative over the first 1/α of them, then exponential with time constant
+  // (1/ω_F)/time_scale_ratio: quasi-static for the adaptation as the adaptation is for the
+  // window. Its pseudo-inverse is
   // refreshed once a horizon (every solved sample within the first horizon), so the per-sample
   // cost is one k×k product. Real-time safe.
   bool average_window_gram() {
