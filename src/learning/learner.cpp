@@ -363,6 +363,11 @@ class LearnerImpl {
     // The window Gram's mean follows the excitation time_scale_ratio times slower than the
     // slowest adaptation moves θ (its time constant 1/ω_F, default_handover_s).
     const double adaptation_time = default_handover_s(params);
+    // ... and averages 1/ω_F of updating windows before it is used, at most the restart's
+    // hold-off (at most 2 s: a very slow adaptation would otherwise never start).
+    gram_warm_ = std::max<std::uint64_t>(
+        N_, std::min<std::uint64_t>(
+                holdoff_, static_cast<std::uint64_t>(std::llround(adaptation_time / sample_time))));
     gram_alpha_ = adaptation_time > 0.0
                       ? std::min(1.0, sample_time * params.time_scale_ratio / adaptation_time)
                       : 1.0;
@@ -444,19 +449,19 @@ class LearnerImpl {
         numeric_failure();
         return;
       }
-      if (excited && estimator_warm()) {
+      if (excited && window_.size() >= N_) {
         const GatedSolve sol = solve_window();
         if (!sol.finite) {
           numeric_failure();
           return;
         }
-        updated = sol.rank > 0;
-        if (updated) {
+        if (sol.rank > 0) {
           if (!average_window_gram()) {
             numeric_failure();
             return;
           }
-          delta = averaged_estimate(sol);
+          updated = estimator_warm();
+          if (updated) delta = averaged_estimate(sol);
         }
       }
     } else if (excited) {
@@ -520,8 +525,13 @@ class LearnerImpl {
   // horizon, fits the few samples it has; at the start of a move those are the first samples,
   // where the error floor (not θ − θ*) dominates the tiny regressors, and the estimate sits at
   // its bound (docs/learning.md, "A resumed θ stays where it was").
+  // The window's normalisation (R̄, 4.1 "The normalisation") counts too: a mean of a few
+  // windows of one move's start would scale θ^δ by their excitation; it has averaged the
+  // adaptation's own time scale 1/ω_F of updating windows (at most the restart hold-off) before
+  // the adaptation takes its estimate.
   bool estimator_warm() const {
-    if (p_.estimator == EstimatorKind::kWindow) return window_.size() >= N_;
+    if (p_.estimator == EstimatorKind::kWindow)
+      return window_.size() >= N_ && gram_count_ >= gram_warm_;
     return lowpass_pushed_ >= N_;
   }
 
@@ -759,6 +769,7 @@ class LearnerImpl {
   PackedMatrix average_inverse_ = PackedMatrix::Zero();  // its gated pseudo-inverse
   std::uint64_t gram_count_ = 0;                         // windows averaged into R̄
   double gram_alpha_ = 1.0;
+  std::uint64_t gram_warm_ = 1;  // updating windows R̄ averages before it is used
   std::uint64_t holdoff_ = 1;
   std::uint64_t max_block_ = 1;
   PackedMatrix block_R_ = PackedMatrix::Zero();

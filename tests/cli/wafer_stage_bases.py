@@ -15,8 +15,7 @@ learning), θ fixed at θ* (every basis at its plant-model optimum: the floor), 
 each estimator. The settling figure is the median peak-to-peak error in [5, 15] ms after each of
 the last 100 moves (van Keulen, Kleefstra, Beerens, eq. (24)).
 
-What is asserted, from the plant files, not from a previous run, for the estimators in
-ASSERTED (the others' figures are printed):
+What is asserted, from the plant files, not from a previous run, for both estimators:
   * both plants: settle p2p at most 10 % of the default feedforward's;
   * the repo's plant:
       - with the bases at θ*, at most 2 % of the default (the floor, "about −99 %");
@@ -25,8 +24,9 @@ ASSERTED (the others' figures are printed):
         phase atan2(−θc, −θs) within 0.1 rad of force_ripple.phase (a sin(θ + φ) is cancelled
         by θs = −a cos φ, θc = −a sin φ: docs/plant.md, "Force ripple and cogging");
       - θa within 5 % of θa*.
-`window` is not in ASSERTED: on these plants it does not reach these figures yet (its settle
-p2p and θ are in docs/results.md). The eight runs take about 20 s of CPU, two at a time.
+`window` reaches them because its update is normalised by the mean window Gram, not by each
+window's own (docs/learning.md, 4.1 "The normalisation"): normalised per window it ended at
++440 % and +324 % of the default. The eight runs take about 20 s of CPU, two at a time.
 """
 import concurrent.futures
 import json
@@ -53,7 +53,7 @@ COULOMB_TOLERANCE = 0.05
 RIPPLE_AMPLITUDE_TOLERANCE = 0.10
 RIPPLE_PHASE_TOLERANCE = 0.1  # rad
 THETA_A_TOLERANCE = 0.05
-ASSERTED = ("lowpass",)
+ASSERTED = ("lowpass", "window")
 
 
 def plant_value(path, *keys, default=0.0):

@@ -392,15 +392,17 @@ TEST(LearningGating, MicrometreAndLongMovesBothLearn) {
     TestLoop loop(m, ff);
     Profile prof;
     prof.add(0.0, 0.0, 0.01);
-    // The move lasts 30 ms, longer than one horizon: a fresh learner holds every parameter
-    // until its window has seen one horizon of excitation (the noise floor of the excitation
-    // rule, docs/learning.md 4.2 item 5), and the check is on the move's second half.
-    prof.add(distance, 0.03, 0.05);
+    // Back and forth, 30 ms a move: a fresh learner holds every parameter until its window has
+    // seen one horizon of excitation (the noise floor of the excitation rule, docs/learning.md
+    // 4.2 item 5) and its normalisation has averaged the restart hold-off's worth of windows
+    // (4.1, "The normalisation"); the check is on the last move's second half.
+    for (int i = 0; i < 24; ++i) prof.add(i % 2 == 0 ? distance : -distance, 0.03, 0.005);
+    const PolyMove& last = prof.moves.back();
     const auto n = static_cast<std::int64_t>(prof.end / kTs);
     for (std::int64_t k = 0; k < n; ++k) {
       learner.step(loop.step(prof, k, learner.theta()));
       const double t = static_cast<double>(k) * kTs;
-      if (prof.moving(t) && t > prof.moves[0].start_time + 0.5 * prof.moves[0].duration) {
+      if (prof.moving(t) && t > last.start_time + 0.5 * last.duration) {
         ratios[run].push_back(learner.estimate()[kA] / (ff.theta[kA] - (m - ff.mass)));
       }
     }
@@ -861,15 +863,21 @@ TEST(LearningRestart, RestartWindowHoldsOffThenLearns) {
   // The fresh window has no noise floor yet: the excitation rule holds every parameter until
   // the window holds one horizon of excited samples (docs/learning.md, 4.2 item 5).
   // An error the regressor explains (a mismatch of 0.1 θ^IV), so that the full window learns.
+  // Then the window's normalisation averages 1/ω_F of updating windows, at most the hold-off,
+  // before the adaptation takes it (docs/learning.md, 4.1 "The normalisation"; 13).
   const auto window = static_cast<std::uint64_t>(std::lround(p.horizon / kTs));
+  const auto warm = std::max<std::uint64_t>(
+      window, std::min<std::uint64_t>(
+                  learner.restart_holdoff_samples(),
+                  static_cast<std::uint64_t>(std::lround(1.0 / (p.adaptation_rate[kA] * kTs)))));
   std::uint64_t first_update = 0;
-  for (std::uint64_t k = 1; k <= 3 * window && first_update == 0; ++k) {
+  for (std::uint64_t k = 1; k <= window + 2 * warm && first_update == 0; ++k) {
     s.error = 0.1 * learner.regressors()[kA];
     learner.step(s);
     if (learner.status().updates > 0) first_update = k;
   }
-  EXPECT_GE(first_update, window);
-  EXPECT_LE(first_update, window + 1);
+  EXPECT_GE(first_update, window + warm - 1);
+  EXPECT_LE(first_update, window + warm + 1);
   learner.freeze(LearnerEvent::kFrozenExternal);
   const Theta th = learner.theta();
   for (int k = 0; k < 100; ++k) learner.step(s);
