@@ -6,6 +6,7 @@
 #include <array>
 #include <cfloat>
 #include <cmath>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 
@@ -21,13 +22,14 @@ namespace {
 // disjoint pairs, whose angles depend only on their own 2×2 blocks, which the other rotations
 // of the round do not touch (they commute). So a round's angles are computed together before
 // any is applied, and the CPU overlaps their divisions and square roots, which in the
-// row-by-row cyclic order form one dependent chain: with nine parameters this ordering took
-// the step from 6.6 to 3.9 µs (bench_learning, BM_LearnerStepWindow9), in as many sweeps.
-// (Brent, Luk 1985; Golub, Van Loan, Matrix Computations, "Parallel Jacobi".)
+// row-by-row cyclic order form one dependent chain. With nine parameters this ordering took
+// the warm-started step from 6.6 to 3.9 µs (bench_learning, BM_LearnerStepDistribution9), in
+// as many sweeps (Brent, Luk 1985; Golub, Van Loan, Matrix Computations, "Parallel Jacobi").
 // An entry whose square is below tolerance / (number of pairs) is not rotated: when all are,
 // the sweeps have converged anyway, so this only saves the rotations of the last sweeps.
 bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
   const int players = k + (k & 1);  // even; when k is odd, player k sits the round out
+  const int seats = players - 1;    // rounds per sweep
   const int per_round = players / 2;
   const double entry_tolerance = tolerance / (0.5 * k * (k - 1) + 1.0);
   std::array<int, kMaxLearned / 2> ps{}, qs{};
@@ -38,19 +40,25 @@ bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
       for (int q = p + 1; q < k; ++q) off += a(p, q) * a(p, q);
     }
     if (off <= tolerance) return true;
-    for (int round = 0; round + 1 < players; ++round) {
-      // The circle method: player players−1 stays, the others move one seat per round.
+    for (int round = 0; round < seats; ++round) {
+      // The circle method: player `seats` stays, the others move one seat per round, and
+      // seat i plays seat −i (indices mod seats; no integer division: it cost a fifth).
       int rotations = 0;
       for (int i = 0; i < per_round; ++i) {
-        int p = i == 0 ? players - 1 : (round + i) % (players - 1);
-        int q = (round - i + players - 1) % (players - 1);
+        int p = round + i;
+        if (p >= seats) p -= seats;
+        if (i == 0) p = seats;
+        int q = round - i;
+        if (q < 0) q += seats;
         if (p > q) std::swap(p, q);
         if (q >= k) continue;  // the bye
         const double apq = a(p, q);
         if (std::fabs(apq) < DBL_MIN || apq * apq <= entry_tolerance) continue;
-        const double theta = (a(q, q) - a(p, p)) / (2.0 * apq);
-        const double t =
-            (theta >= 0.0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        // t = tan φ of the smaller angle, sgn(θ)/(|θ| + √(θ² + 1)) with θ = d/h,
+        // d = a_qq − a_pp, h = 2 a_pq; written sgn(d) h/(|d| + √(d² + h²)), a division fewer.
+        const double d = a(q, q) - a(p, p);
+        const double h = 2.0 * apq;
+        const double t = (d >= 0.0 ? h : -h) / (std::fabs(d) + std::sqrt(d * d + h * h));
         const double c = 1.0 / std::sqrt(t * t + 1.0);
         const auto n = static_cast<std::size_t>(rotations++);
         ps[n] = p;
@@ -143,27 +151,30 @@ bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
   return diagonal_finite(a, k, eigenvalues) && converged;
 }
 
-bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
-                       PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
+namespace {
+
+// jacobi_eigen_from, re-orthonormalising the start only when asked (orthonormalise).
+bool warm_jacobi(const PackedMatrix& A, int k, const PackedMatrix& start, bool orthonormalise,
+                 PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
   eigenvalues.setZero();
   const double scale = frobenius2(A, k);
   if (scale <= 0.0) return false;  // not finite, or zero: the cold start's business
-  // Re-orthonormalise the guess (modified Gram-Schmidt): the rotations accumulated over many
-  // warm starts would otherwise let VᵀV drift from I by a few ulps per sample, and the
-  // eigenvalues of VᵀAV are those of A only up to that drift (Ostrowski).
   PackedMatrix& v = eigenvectors;
   v = start;
-  for (int j = 0; j < k; ++j) {
-    for (int i = 0; i < j; ++i) {
-      double dot = 0.0;
-      for (int r = 0; r < k; ++r) dot += v(r, i) * v(r, j);
-      for (int r = 0; r < k; ++r) v(r, j) -= dot * v(r, i);
+  if (orthonormalise) {
+    // Modified Gram-Schmidt.
+    for (int j = 0; j < k; ++j) {
+      for (int i = 0; i < j; ++i) {
+        double dot = 0.0;
+        for (int r = 0; r < k; ++r) dot += v(r, i) * v(r, j);
+        for (int r = 0; r < k; ++r) v(r, j) -= dot * v(r, i);
+      }
+      double norm2 = 0.0;
+      for (int r = 0; r < k; ++r) norm2 += v(r, j) * v(r, j);
+      if (!(norm2 > 0.25)) return false;  // not a basis (a column nearly in the others' span)
+      const double inv = 1.0 / std::sqrt(norm2);
+      for (int r = 0; r < k; ++r) v(r, j) *= inv;
     }
-    double norm2 = 0.0;
-    for (int r = 0; r < k; ++r) norm2 += v(r, j) * v(r, j);
-    if (!(norm2 > 0.25)) return false;  // not a basis (a column nearly in the others' span)
-    const double inv = 1.0 / std::sqrt(norm2);
-    for (int r = 0; r < k; ++r) v(r, j) *= inv;
   }
   // a = Vᵀ A V (its upper triangle): nearly diagonal when A is near the matrix V diagonalised.
   // Column by column, so that the inner loops run along contiguous columns.
@@ -187,6 +198,20 @@ bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
   return diagonal_finite(a, k, eigenvalues) && converged;
 }
 
+// Warm starts between re-orthonormalisations of the start. Each warm solve's rotations leave
+// VᵀV off I by about 1e-15 (measured: 3.6e-12 after 4000 chained solves without it), and the
+// eigenvalues of VᵀAV are those of A only to that drift (Ostrowski); re-orthonormalising every
+// 32nd keeps it near 5e-14 (tests/core/test_eigen_solve.cpp) at a thirty-second of the
+// Gram-Schmidt's cost (0.3 µs a solve with nine parameters).
+constexpr std::uint32_t kReorthonormaliseEvery = 32;
+
+}  // namespace
+
+bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
+                       PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
+  return warm_jacobi(A, k, start, true, eigenvalues, eigenvectors);
+}
+
 namespace {
 
 // The eigen-decomposition of the normalised block Rn of the excited parameters index[0..m):
@@ -198,10 +223,13 @@ bool normalised_eigen(const PackedMatrix& Rn, int m, const std::array<int, kMaxL
   bool same = warm->size == m;
   for (int a = 0; same && a < m; ++a)
     same = warm->index[static_cast<std::size_t>(a)] == index[static_cast<std::size_t>(a)];
-  if (same && jacobi_eigen_from(Rn, m, warm->vectors, lambda, V)) {
+  const bool orthonormalise = warm->since_orthonormalised + 1 >= kReorthonormaliseEvery;
+  if (same && warm_jacobi(Rn, m, warm->vectors, orthonormalise, lambda, V)) {
     ++warm->warm_solves;
+    warm->since_orthonormalised = orthonormalise ? 0 : warm->since_orthonormalised + 1;
   } else {
     ++warm->cold_solves;
+    warm->since_orthonormalised = 0;
     if (!jacobi_eigen(Rn, m, lambda, V)) {
       warm->size = 0;
       return false;

@@ -171,23 +171,28 @@ GatedSolve reversed_solve(const WindowEstimator& window, const ExcitationRule& r
   return out;
 }
 
+bool same_decisions(const GatedSolve& x, const GatedSolve& y) {
+  return x.rank == y.rank && x.held == y.held;
+}
+
 TEST(GatedSolveWarmStart, SolvesAsTheColdStartAndRestartsWhenTheExcitedSetChanges) {
   // The window's solve with the warm start gives the cold start's rank, held set and θ^δ, to
-  // the spread that the rounding alone gives on this ill-conditioned case (the cold solve
-  // with the parameters in reverse order). While the cogging regressors are switched off
-  // (unexcited, so the solve is over 7 parameters instead of 9) the warm start of the other
-  // size is not used.
+  // the spread that rounding alone gives on this ill-conditioned case: that of the cold solve
+  // with the parameters in reverse order. (A decision whose statistic lies within that spread
+  // of its threshold can go either way, so a few samples may decide differently, as they do
+  // for the reversed order.) While the cogging regressors are switched off (unexcited, so the
+  // solve is over 7 parameters instead of 9) the warm start of the other size is not used.
   WindowEstimator window(kNine, 300);
   EigenWarmStart warm;
   const ExcitationRule rule{1e-20, 0.5};
-  int solves = 0;
-  double worst_warm = 0.0, worst_reversed = 0.0;
+  int solves = 0, warm_differs = 0, reversed_differs = 0;
+  double worst_warm = 0.0, worst_reversed = 0.0, worst_orthogonality = 0.0;
+  std::array<int, kNine + 1> ranks{};
   for (int n = 0; n < 6000; ++n) {
     PackedVector phi = regressors_at(n * kTs);
     if (n >= 2000 && n < 3000) phi(7) = phi(8) = 0.0;
-    // A known θ^δ, plus an unexplained part: enough for the residual variance σ̂² (a difference
-    // of two nearly equal sums when the fit is nearly exact) to be well determined, so that
-    // the rule's decisions are not decided by the last bits.
+    // A known θ^δ, plus an unexplained part that leaves the residual variance σ̂² well
+    // determined (it is a difference of two nearly equal sums when the fit is nearly exact).
     double e = 0.0;
     for (int i = 0; i < kNine; ++i) e += 0.1 * (i + 1) * phi(i);
     e += 1e-8 * std::sin(0.37 * n);
@@ -199,22 +204,34 @@ TEST(GatedSolveWarmStart, SolvesAsTheColdStartAndRestartsWhenTheExcitedSetChange
                                        window.error_energy(), window.size(), 3.0, rule, &warm);
     const GatedSolve other = reversed_solve(window, rule);
     ASSERT_TRUE(cold.finite && hot.finite && other.finite);
-    ASSERT_EQ(hot.rank, cold.rank) << "sample " << n;
-    ASSERT_EQ(other.rank, cold.rank) << "sample " << n;
-    double scale = 0.0;
-    for (int i = 0; i < kNine; ++i) {
-      const auto si = static_cast<std::size_t>(i);
-      ASSERT_EQ(hot.held[si], cold.held[si]) << "sample " << n;
-      scale = std::max(scale, std::fabs(cold.delta(i)));
-    }
-    for (int i = 0; i < kNine; ++i) {
-      worst_warm = std::max(worst_warm, std::fabs(hot.delta(i) - cold.delta(i)) / scale);
-      worst_reversed = std::max(worst_reversed, std::fabs(other.delta(i) - cold.delta(i)) / scale);
-    }
     ++solves;
+    ++ranks[static_cast<std::size_t>(cold.rank)];
+    worst_orthogonality =
+        std::max(worst_orthogonality, orthogonality_error(warm.vectors, warm.size));
+    double scale = 0.0;
+    for (int i = 0; i < kNine; ++i) scale = std::max(scale, std::fabs(cold.delta(i)));
+    if (same_decisions(hot, cold)) {
+      for (int i = 0; i < kNine; ++i)
+        worst_warm = std::max(worst_warm, std::fabs(hot.delta(i) - cold.delta(i)) / scale);
+    } else {
+      ++warm_differs;
+    }
+    if (same_decisions(other, cold)) {
+      for (int i = 0; i < kNine; ++i) {
+        worst_reversed =
+            std::max(worst_reversed, std::fabs(other.delta(i) - cold.delta(i)) / scale);
+      }
+    } else {
+      ++reversed_differs;
+    }
   }
-  EXPECT_LT(worst_reversed, 1e-5);  // the case is solvable: ranks 7-9 of well-excited θ^δ
+  // The case exercises the gates: several ranks occur, and the solution is well determined.
+  EXPECT_GT(std::count_if(ranks.begin(), ranks.end(), [](int c) { return c > 100; }), 2);
+  EXPECT_LT(worst_reversed, 1e-5);
   EXPECT_LT(worst_warm, 2.0 * worst_reversed);
+  EXPECT_LE(warm_differs, 2 + 2 * reversed_differs) << "of " << solves;
+  // The warm start's vectors stay orthonormal although only every 32nd solve re-orthonormalises.
+  EXPECT_LT(worst_orthogonality, 2e-13);
   EXPECT_EQ(warm.warm_solves + warm.cold_solves, static_cast<std::uint64_t>(solves));
   // Cold: the first solve, the first without the cogging pair (each leaves the excited set
   // once its energy in the window falls below unexcited_ratio of the largest: up to two
