@@ -1,16 +1,24 @@
 // Learning step per sample (regressors, estimator, adaptation) for 4 parameters, next to one
 // FeedbackController::rt_step as the baseline measured in the same run. Target:
 // < 2 µs median, i.e. < 2 % of a core at 10 kHz. With 9 bases (the four, Coulomb friction,
-// ripple and cogging of order 1: BM_LearnerStepDistribution9, window, and
-// BM_LearnerStepDistribution9Lowpass) the target is < 5 % of a core at 10 kHz
-// (core_fraction_at_10khz < 0.05). Run with
+// ripple and cogging of order 1) the target is < 5 % of a core at 10 kHz, asserted by
+// BM_LearnerShareNineOverFour: the window estimator's 9-parameter step and its 4-parameter
+// step alternate in blocks in the same run, each timed by the thread's CPU time;
+// nine_cpu_share_at_10khz (the median block's) must stay below 0.05, else the benchmark
+// reports an error and bench_learning exits with status 1; nine_over_four is the ratio to
+// the 4-parameter step.
+// Run with
 //   bench_learning --benchmark_repetitions=10 --benchmark_report_aggregates_only=true
 // BM_LearnerStepDistribution times each step alone: median and p99, and the median over the
-// feedback step's, timed the same way in the same run.
+// feedback step's, timed the same way in the same run; its core_fraction_at_10khz is the mean
+// step by the wall clock, which on a loaded machine also counts the time other processes held
+// the core.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <string>
 #include <vector>
 
 #include "bench_timing.hpp"
@@ -207,6 +215,83 @@ void BM_LearnerStepDistribution9Lowpass(benchmark::State& state) {
 }
 BENCHMARK(BM_LearnerStepDistribution9Lowpass)->Iterations(200000);
 
+// The target for the learning thread with nine bases at 10 kHz: below 5 % of a core.
+constexpr double kNineBasesShareTarget = 0.05;
+bool g_missed_target = false;  // set by a benchmark that missed its target: exit status 1
+
+// The window estimator's step with 9 parameters against the same step with 4 (the papers'
+// bases), alternating in blocks of 128 steps so that both see the same machine load; each
+// block is timed by the thread's CPU time. The share of a core is the CPU time per step over
+// the 100 µs period. Its estimate is the median over the blocks: every block runs the same
+// work (128 is a multiple of the warm start's re-orthonormalisation period, 32), so the
+// blocks differ only by what other processes did to the caches and the core meanwhile, and
+// the median leaves out those bursts where the mean (also reported) keeps them.
+// Counters: the CPU time per step of each, the 9-parameter step's share of a core at 10 kHz,
+// and nine_over_four, the ratio of the two (machine-independent).
+void BM_LearnerShareNineOverFour(benchmark::State& state) {
+  FeedforwardParams four_ff;
+  four_ff.mass = 4.08;
+  Learner four(four_parameters(EstimatorKind::kWindow), three_body_feedback(), four_ff, kTs);
+  Learner nine(nine_parameters(EstimatorKind::kWindow), three_body_feedback(), wafer_feedforward(),
+               kTs);
+  std::vector<LearningSample> samples;
+  for (std::int64_t k = 0; k < 4096; ++k) samples.push_back(sample_at(k));
+  constexpr std::size_t kBlock = 128;
+  std::size_t i4 = 0, i9 = 0;
+  std::vector<double> four_ns, nine_ns;  // per step, one entry per block
+  four_ns.reserve(static_cast<std::size_t>(state.max_iterations));
+  nine_ns.reserve(static_cast<std::size_t>(state.max_iterations));
+  for (auto _ : state) {
+    const double t0 = bench::thread_cpu_ns();
+    for (std::size_t n = 0; n < kBlock; ++n) {
+      four.step(samples[i4]);
+      i4 = (i4 + 1) & 4095u;
+    }
+    const double t1 = bench::thread_cpu_ns();
+    for (std::size_t n = 0; n < kBlock; ++n) {
+      nine.step(samples[i9]);
+      i9 = (i9 + 1) & 4095u;
+    }
+    const double t2 = bench::thread_cpu_ns();
+    benchmark::DoNotOptimize(four.theta().data());
+    benchmark::DoNotOptimize(nine.theta().data());
+    four_ns.push_back((t1 - t0) / static_cast<double>(kBlock));
+    nine_ns.push_back((t2 - t1) / static_cast<double>(kBlock));
+  }
+  if (four.status().frozen || nine.status().frozen) {
+    state.SkipWithError("learner froze during the benchmark");
+    return;
+  }
+  double nine_sum = 0.0;
+  for (double v : nine_ns) nine_sum += v;
+  const double nine_mean = nine_sum / static_cast<double>(nine_ns.size());
+  const double per_four = bench::percentile(four_ns, 0.5);
+  const double per_nine = bench::percentile(nine_ns, 0.5);
+  const double share_nine = per_nine * 1e-9 / kTs;
+  state.counters["four_step_cpu_ns"] = per_four;
+  state.counters["nine_step_cpu_ns"] = per_nine;
+  state.counters["nine_cpu_share_at_10khz"] = share_nine;
+  state.counters["nine_cpu_share_mean_at_10khz"] = nine_mean * 1e-9 / kTs;
+  state.counters["nine_over_four"] = per_nine / per_four;
+  // Every sample of the synthetic motion is excited and solved (as in the other benchmarks).
+  state.counters["nine_updates_per_step"] =
+      static_cast<double>(nine.status().updates) / static_cast<double>(nine.status().samples);
+  if (!(share_nine < kNineBasesShareTarget)) {
+    g_missed_target = true;
+    const std::string message = "the 9-basis window step takes " +
+                                std::to_string(100.0 * share_nine) +
+                                " % of a core at 10 kHz (target: below 5 %)";
+    state.SkipWithError(message.c_str());
+  }
+}
+BENCHMARK(BM_LearnerShareNineOverFour)->Iterations(2000);
+
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return g_missed_target ? 1 : 0;
+}

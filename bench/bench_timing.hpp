@@ -1,10 +1,12 @@
 #pragma once
 // Per-call timing for the distribution benchmarks (bench_cycle, bench_learning): each call is
 // timed with a steady_clock pair, the pair's own cost (its median, measured in the same run) is
-// subtracted, and median and p99 are read off the sorted samples.
+// subtracted, and median and p99 are read off the sorted samples. thread_cpu_ns gives the
+// thread's CPU time, for shares of a core.
 #include <algorithm>
 #include <chrono>
 #include <cstddef>
+#include <ctime>
 #include <vector>
 
 namespace stagectl::bench {
@@ -30,6 +32,14 @@ inline double clock_overhead_ns() {
 
 inline double elapsed_ns(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::nano>(b - a).count();
+}
+
+// The calling thread's CPU time [ns]: what a core spent on it, without the time another
+// process held the core (which a steady_clock pair counts on a loaded machine).
+inline double thread_cpu_ns() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) * 1e9 + static_cast<double>(t.tv_nsec);
 }
 
 }  // namespace stagectl::bench

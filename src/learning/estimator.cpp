@@ -389,26 +389,32 @@ void WindowEstimator::noalloc_push(const PackedVector& phi, double error) {
   const auto stride = static_cast<std::size_t>(k_ + 1);
   double* slot = ring_.data() + head_ * stride;
   if (count_ == window_) {
-    // Subtract exactly the products that were added for the leaving sample.
+    // Subtract exactly the products that were added for the leaving sample, then add the new
+    // sample's: each sum sees the same two operations in the same order as in two passes.
     const double e_old = slot[k_];
     for (int i = 0; i < k_; ++i) {
-      const double pi = slot[i];
+      const double old_i = slot[i];
+      const double new_i = phi(i);
+      CompensatedSum* row = &r_[static_cast<std::size_t>(i * kMaxLearned)];
       for (int j = 0; j <= i; ++j) {
-        r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(-(pi * slot[j]));
+        row[j].add(-(old_i * slot[j]));
+        row[j].add(new_i * phi(j));
       }
-      g_[static_cast<std::size_t>(i)].add(-(pi * e_old));
+      g_[static_cast<std::size_t>(i)].add(-(old_i * e_old));
+      g_[static_cast<std::size_t>(i)].add(new_i * error);
     }
     ee_.add(-(e_old * e_old));
   } else {
     ++count_;
-  }
-  for (int i = 0; i < k_; ++i) {
-    const double pi = phi(i);
-    for (int j = 0; j <= i; ++j) r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(pi * phi(j));
-    g_[static_cast<std::size_t>(i)].add(pi * error);
-    slot[i] = pi;
+    for (int i = 0; i < k_; ++i) {
+      const double new_i = phi(i);
+      CompensatedSum* row = &r_[static_cast<std::size_t>(i * kMaxLearned)];
+      for (int j = 0; j <= i; ++j) row[j].add(new_i * phi(j));
+      g_[static_cast<std::size_t>(i)].add(new_i * error);
+    }
   }
   ee_.add(error * error);
+  for (int i = 0; i < k_; ++i) slot[i] = phi(i);
   slot[k_] = error;
   head_ = (head_ + 1 == window_) ? 0 : head_ + 1;
 }

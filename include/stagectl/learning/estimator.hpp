@@ -23,17 +23,17 @@ using PackedVector = Eigen::Matrix<double, kMaxLearned, 1>;
 
 // Neumaier's compensated summation: the residue after adding and later subtracting the same
 // terms is O(eps²·Σ|x|), so a 1 µm move after a 200 mm move (energy ratio ~1e-11) is not
-// swamped by the round-off of the large one.
+// swamped by the round-off of the large one. Each addition's rounding error is taken by
+// Knuth's TwoSum, exact whatever the operands' magnitudes: the same error, bit for bit, as
+// Neumaier's Fast2Sum on the larger operand first, without its unpredictable branch (Higham,
+// Accuracy and Stability of Numerical Algorithms, 2nd ed., 4.3).
 struct CompensatedSum {
   double sum = 0.0;
   double compensation = 0.0;
   void add(double x) {
     const double t = sum + x;
-    if ((sum >= 0 ? sum : -sum) >= (x >= 0 ? x : -x)) {
-      compensation += (sum - t) + x;
-    } else {
-      compensation += (x - t) + sum;
-    }
+    const double x_rounded = t - sum;
+    compensation += (sum - (t - x_rounded)) + (x - x_rounded);
     sum = t;
   }
   double value() const { return sum + compensation; }
