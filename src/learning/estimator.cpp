@@ -6,7 +6,6 @@
 #include <array>
 #include <cfloat>
 #include <cmath>
-#include <cstdint>
 #include <stdexcept>
 #include <string>
 
@@ -151,30 +150,31 @@ bool jacobi_eigen(const PackedMatrix& A, int k, PackedVector& eigenvalues,
   return diagonal_finite(a, k, eigenvalues) && converged;
 }
 
-namespace {
-
-// jacobi_eigen_from, re-orthonormalising the start only when asked (orthonormalise).
-bool warm_jacobi(const PackedMatrix& A, int k, const PackedMatrix& start, bool orthonormalise,
-                 PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
+bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
+                       PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
   eigenvalues.setZero();
   const double scale = frobenius2(A, k);
   if (scale <= 0.0) return false;  // not finite, or zero: the cold start's business
+  // Re-orthonormalise the start (modified Gram-Schmidt): each warm solve's rotations leave VᵀV
+  // off I by about 1e-15 (3.6e-12 after 4000 chained solves without it, in
+  // tests/core/test_eigen_solve.cpp), and the eigenvalues of VᵀAV are those of A only to that
+  // drift (Ostrowski). Every 32nd solve would do for the eigenvalues, but gated_solve's
+  // formulas take V as orthonormal: on the wafer-stage case with the window estimator, doing
+  // it every 32nd solve moved the final θa by 1.6 %, and every solve leaves it as the cold
+  // start's to the printed digits. It costs 0.3 µs a solve with nine parameters.
   PackedMatrix& v = eigenvectors;
   v = start;
-  if (orthonormalise) {
-    // Modified Gram-Schmidt.
-    for (int j = 0; j < k; ++j) {
-      for (int i = 0; i < j; ++i) {
-        double dot = 0.0;
-        for (int r = 0; r < k; ++r) dot += v(r, i) * v(r, j);
-        for (int r = 0; r < k; ++r) v(r, j) -= dot * v(r, i);
-      }
-      double norm2 = 0.0;
-      for (int r = 0; r < k; ++r) norm2 += v(r, j) * v(r, j);
-      if (!(norm2 > 0.25)) return false;  // not a basis (a column nearly in the others' span)
-      const double inv = 1.0 / std::sqrt(norm2);
-      for (int r = 0; r < k; ++r) v(r, j) *= inv;
+  for (int j = 0; j < k; ++j) {
+    for (int i = 0; i < j; ++i) {
+      double dot = 0.0;
+      for (int r = 0; r < k; ++r) dot += v(r, i) * v(r, j);
+      for (int r = 0; r < k; ++r) v(r, j) -= dot * v(r, i);
     }
+    double norm2 = 0.0;
+    for (int r = 0; r < k; ++r) norm2 += v(r, j) * v(r, j);
+    if (!(norm2 > 0.25)) return false;  // not a basis (a column nearly in the others' span)
+    const double inv = 1.0 / std::sqrt(norm2);
+    for (int r = 0; r < k; ++r) v(r, j) *= inv;
   }
   // a = Vᵀ A V (its upper triangle): nearly diagonal when A is near the matrix V diagonalised.
   // Column by column, so that the inner loops run along contiguous columns.
@@ -198,20 +198,6 @@ bool warm_jacobi(const PackedMatrix& A, int k, const PackedMatrix& start, bool o
   return diagonal_finite(a, k, eigenvalues) && converged;
 }
 
-// Warm starts between re-orthonormalisations of the start. Each warm solve's rotations leave
-// VᵀV off I by about 1e-15 (measured: 3.6e-12 after 4000 chained solves without it), and the
-// eigenvalues of VᵀAV are those of A only to that drift (Ostrowski); re-orthonormalising every
-// 32nd keeps it near 5e-14 (tests/core/test_eigen_solve.cpp) at a thirty-second of the
-// Gram-Schmidt's cost (0.3 µs a solve with nine parameters).
-constexpr std::uint32_t kReorthonormaliseEvery = 32;
-
-}  // namespace
-
-bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
-                       PackedVector& eigenvalues, PackedMatrix& eigenvectors) {
-  return warm_jacobi(A, k, start, true, eigenvalues, eigenvectors);
-}
-
 namespace {
 
 // The eigen-decomposition of the normalised block Rn of the excited parameters index[0..m):
@@ -223,13 +209,10 @@ bool normalised_eigen(const PackedMatrix& Rn, int m, const std::array<int, kMaxL
   bool same = warm->size == m;
   for (int a = 0; same && a < m; ++a)
     same = warm->index[static_cast<std::size_t>(a)] == index[static_cast<std::size_t>(a)];
-  const bool orthonormalise = warm->since_orthonormalised + 1 >= kReorthonormaliseEvery;
-  if (same && warm_jacobi(Rn, m, warm->vectors, orthonormalise, lambda, V)) {
+  if (same && jacobi_eigen_from(Rn, m, warm->vectors, lambda, V)) {
     ++warm->warm_solves;
-    warm->since_orthonormalised = orthonormalise ? 0 : warm->since_orthonormalised + 1;
   } else {
     ++warm->cold_solves;
-    warm->since_orthonormalised = 0;
     if (!jacobi_eigen(Rn, m, lambda, V)) {
       warm->size = 0;
       return false;

@@ -230,8 +230,8 @@ TEST(GatedSolveWarmStart, SolvesAsTheColdStartAndRestartsWhenTheExcitedSetChange
   EXPECT_LT(worst_reversed, 1e-5);
   EXPECT_LT(worst_warm, 2.0 * worst_reversed);
   EXPECT_LE(warm_differs, 2 + 2 * reversed_differs) << "of " << solves;
-  // The warm start's vectors stay orthonormal although only every 32nd solve re-orthonormalises.
-  EXPECT_LT(worst_orthogonality, 2e-13);
+  // The warm start's vectors stay orthonormal along the chain of solves.
+  EXPECT_LT(worst_orthogonality, 1e-13);
   EXPECT_EQ(warm.warm_solves + warm.cold_solves, static_cast<std::uint64_t>(solves));
   // Cold: the first solve, the first without the cogging pair (each leaves the excited set
   // once its energy in the window falls below unexcited_ratio of the largest: up to two

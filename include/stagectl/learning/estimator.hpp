@@ -69,11 +69,10 @@ struct ExcitationRule {
 // solve normalises the same excited parameters; the counters say how often it was.
 struct EigenWarmStart {
   PackedMatrix vectors = PackedMatrix::Identity();
-  std::array<int, kMaxLearned> index{};     // the excited parameters the vectors belong to
-  int size = 0;                             // their number; 0: nothing to start from
-  std::uint64_t warm_solves = 0;            // solves that converged from the warm start
-  std::uint64_t cold_solves = 0;            // solves from the identity (no start, or fallback)
-  std::uint32_t since_orthonormalised = 0;  // warm solves since the vectors were re-orthonormalised
+  std::array<int, kMaxLearned> index{};  // the excited parameters the vectors belong to
+  int size = 0;                          // their number; 0: nothing to start from
+  std::uint64_t warm_solves = 0;         // solves that converged from the warm start
+  std::uint64_t cold_solves = 0;         // solves from the identity (no start, or fallback)
   void reset() { size = 0; }
 };
 
