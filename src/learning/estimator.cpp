@@ -159,9 +159,9 @@ bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
   // off I by about 1e-15 (3.6e-12 after 4000 chained solves without it, in
   // tests/core/test_eigen_solve.cpp), and the eigenvalues of VᵀAV are those of A only to that
   // drift (Ostrowski). Every 32nd solve would do for the eigenvalues, but gated_solve's
-  // formulas take V as orthonormal: on the wafer-stage case with the window estimator, doing
-  // it every 32nd solve moved the final θa by 1.6 %, and every solve leaves it as the cold
-  // start's to the printed digits. It costs 0.3 µs a solve with nine parameters.
+  // formulas take V as orthonormal: doing it every 32nd solve moved a wafer-stage window
+  // run's final θa by 1.6 % (while that estimator's excitation decisions were knife-edge),
+  // every solve left it the cold start's to the printed digits. 0.3 µs a solve for nine.
   PackedMatrix& v = eigenvectors;
   v = start;
   for (int j = 0; j < k; ++j) {
