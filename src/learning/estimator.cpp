@@ -41,7 +41,8 @@ bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
     if (off <= tolerance) return true;
     for (int round = 0; round < seats; ++round) {
       // The circle method: player `seats` stays, the others move one seat per round, and
-      // seat i plays seat −i (indices mod seats; no integer division: it cost a fifth).
+      // seat i plays seat −i (indices mod seats, without an integer division: two per pair
+      // were a tenth of the sweeps).
       int rotations = 0;
       for (int i = 0; i < per_round; ++i) {
         int p = round + i;
