@@ -17,7 +17,6 @@
 #include <stdexcept>
 #include <string>
 
-
 namespace stagectl {
 
 // The core restates the error-frame layout without Linux headers; keep both in step.
