@@ -21,13 +21,14 @@ namespace {
 // disjoint pairs, whose angles depend only on their own 2×2 blocks, which the other rotations
 // of the round do not touch (they commute). So a round's angles are computed together before
 // any is applied, and the CPU overlaps their divisions and square roots, which in the
-// row-by-row cyclic order form one dependent chain: with nine parameters this ordering took
-// the step from 6.6 to 3.9 µs (bench_learning, BM_LearnerStepWindow9), in as many sweeps.
-// (Brent, Luk 1985; Golub, Van Loan, Matrix Computations, "Parallel Jacobi".)
+// row-by-row cyclic order form one dependent chain. With nine parameters this ordering took
+// the warm-started step from 6.6 to 3.9 µs (bench_learning, BM_LearnerStepDistribution9), in
+// as many sweeps (Brent, Luk 1985; Golub, Van Loan, Matrix Computations, "Parallel Jacobi").
 // An entry whose square is below tolerance / (number of pairs) is not rotated: when all are,
 // the sweeps have converged anyway, so this only saves the rotations of the last sweeps.
 bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
   const int players = k + (k & 1);  // even; when k is odd, player k sits the round out
+  const int seats = players - 1;    // rounds per sweep
   const int per_round = players / 2;
   const double entry_tolerance = tolerance / (0.5 * k * (k - 1) + 1.0);
   std::array<int, kMaxLearned / 2> ps{}, qs{};
@@ -38,19 +39,26 @@ bool jacobi_sweeps(PackedMatrix& a, int k, double tolerance, PackedMatrix& v) {
       for (int q = p + 1; q < k; ++q) off += a(p, q) * a(p, q);
     }
     if (off <= tolerance) return true;
-    for (int round = 0; round + 1 < players; ++round) {
-      // The circle method: player players−1 stays, the others move one seat per round.
+    for (int round = 0; round < seats; ++round) {
+      // The circle method: player `seats` stays, the others move one seat per round, and
+      // seat i plays seat −i (indices mod seats, without an integer division: two per pair
+      // were a tenth of the sweeps).
       int rotations = 0;
       for (int i = 0; i < per_round; ++i) {
-        int p = i == 0 ? players - 1 : (round + i) % (players - 1);
-        int q = (round - i + players - 1) % (players - 1);
+        int p = round + i;
+        if (p >= seats) p -= seats;
+        if (i == 0) p = seats;
+        int q = round - i;
+        if (q < 0) q += seats;
         if (p > q) std::swap(p, q);
         if (q >= k) continue;  // the bye
         const double apq = a(p, q);
         if (std::fabs(apq) < DBL_MIN || apq * apq <= entry_tolerance) continue;
-        const double theta = (a(q, q) - a(p, p)) / (2.0 * apq);
-        const double t =
-            (theta >= 0.0 ? 1.0 : -1.0) / (std::fabs(theta) + std::sqrt(theta * theta + 1.0));
+        // t = tan φ of the smaller angle, sgn(θ)/(|θ| + √(θ² + 1)) with θ = d/h,
+        // d = a_qq − a_pp, h = 2 a_pq; written sgn(d) h/(|d| + √(d² + h²)), a division fewer.
+        const double d = a(q, q) - a(p, p);
+        const double h = 2.0 * apq;
+        const double t = (d >= 0.0 ? h : -h) / (std::fabs(d) + std::sqrt(d * d + h * h));
         const double c = 1.0 / std::sqrt(t * t + 1.0);
         const auto n = static_cast<std::size_t>(rotations++);
         ps[n] = p;
@@ -148,9 +156,13 @@ bool jacobi_eigen_from(const PackedMatrix& A, int k, const PackedMatrix& start,
   eigenvalues.setZero();
   const double scale = frobenius2(A, k);
   if (scale <= 0.0) return false;  // not finite, or zero: the cold start's business
-  // Re-orthonormalise the guess (modified Gram-Schmidt): the rotations accumulated over many
-  // warm starts would otherwise let VᵀV drift from I by a few ulps per sample, and the
-  // eigenvalues of VᵀAV are those of A only up to that drift (Ostrowski).
+  // Re-orthonormalise the start (modified Gram-Schmidt): each warm solve's rotations leave VᵀV
+  // off I by about 1e-15 (3.6e-12 after 4000 chained solves without it, in
+  // tests/core/test_eigen_solve.cpp), and the eigenvalues of VᵀAV are those of A only to that
+  // drift (Ostrowski). Every 32nd solve would do for the eigenvalues, but gated_solve's
+  // formulas take V as orthonormal: doing it every 32nd solve moved a wafer-stage window
+  // run's final θa by 1.6 % (while that estimator's excitation decisions were knife-edge),
+  // every solve left it the cold start's to the printed digits. 0.3 µs a solve for nine.
   PackedMatrix& v = eigenvectors;
   v = start;
   for (int j = 0; j < k; ++j) {
@@ -411,26 +423,32 @@ void WindowEstimator::noalloc_push(const PackedVector& phi, double error) {
   const auto stride = static_cast<std::size_t>(k_ + 1);
   double* slot = ring_.data() + head_ * stride;
   if (count_ == window_) {
-    // Subtract exactly the products that were added for the leaving sample.
+    // Subtract exactly the products that were added for the leaving sample, then add the new
+    // sample's: each sum sees the same two operations in the same order as in two passes.
     const double e_old = slot[k_];
     for (int i = 0; i < k_; ++i) {
-      const double pi = slot[i];
+      const double old_i = slot[i];
+      const double new_i = phi(i);
+      CompensatedSum* row = &r_[static_cast<std::size_t>(i * kMaxLearned)];
       for (int j = 0; j <= i; ++j) {
-        r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(-(pi * slot[j]));
+        row[j].add(-(old_i * slot[j]));
+        row[j].add(new_i * phi(j));
       }
-      g_[static_cast<std::size_t>(i)].add(-(pi * e_old));
+      g_[static_cast<std::size_t>(i)].add(-(old_i * e_old));
+      g_[static_cast<std::size_t>(i)].add(new_i * error);
     }
     ee_.add(-(e_old * e_old));
   } else {
     ++count_;
-  }
-  for (int i = 0; i < k_; ++i) {
-    const double pi = phi(i);
-    for (int j = 0; j <= i; ++j) r_[static_cast<std::size_t>(i * kMaxLearned + j)].add(pi * phi(j));
-    g_[static_cast<std::size_t>(i)].add(pi * error);
-    slot[i] = pi;
+    for (int i = 0; i < k_; ++i) {
+      const double new_i = phi(i);
+      CompensatedSum* row = &r_[static_cast<std::size_t>(i * kMaxLearned)];
+      for (int j = 0; j <= i; ++j) row[j].add(new_i * phi(j));
+      g_[static_cast<std::size_t>(i)].add(new_i * error);
+    }
   }
   ee_.add(error * error);
+  for (int i = 0; i < k_; ++i) slot[i] = phi(i);
   slot[k_] = error;
   head_ = (head_ + 1 == window_) ? 0 : head_ + 1;
 }
