@@ -9,13 +9,18 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 # timeout is daemon_lib.sh's 5 s (test_daemon_emulator_killed.sh tests it).
 source "$here/daemon_lib.sh"
 
-# Three short moves and a 1.5 s dwell (1.8 s simulated, 18 000 cycles): the garbage must
+# Six short moves and a 1.5 s dwell (1.9 s simulated, 19 300 cycles): the garbage must
 # arrive while the loop runs (checked by the counts). It is all out about 6 s after the daemon
 # starts (3 s wait, 20 cansend processes, the flood), and lockstep under User-Mode Linux runs
-# at 700–1600 cycles/s (docs/vcan-harness.md), so the loop runs for 11–26 s.
+# at 700–1600 cycles/s (docs/vcan-harness.md), so the loop runs for 12–28 s. Six, not three:
+# the window estimator holds θ until it has averaged 1/ω_F of updating windows
+# (docs/learning.md, 4.1), which three moves of 5 mm do not reach (θa stays 0).
 profile=$work/profile.yaml
 cat >"$profile" <<'YAML'
 moves:
+  - {to: 0.005, dwell: 0.02}
+  - {to: -0.002, dwell: 0.02}
+  - {to: 0.0, dwell: 0.02}
   - {to: 0.005, dwell: 0.02}
   - {to: -0.002, dwell: 0.02}
   - {to: 0.0, dwell: 1.5}
@@ -64,7 +69,7 @@ check("profile done", d["stop_reason"] == "profile_done", d["stop_reason"])
 check("no safety trip", d["safety"]["trips"] == 0, d["safety"]["cause"])
 check("wrong lengths counted", e["wrong_length"] >= 10, str(e["wrong_length"]))
 check("wrong flags counted", e["wrong_flags"] >= 10, str(e["wrong_flags"]))
-# θa as in test 1 (1 %); θd is far from converged after three moves and as sensitive to the
+# θa as in test 1 (1 %); θd is far from converged after six moves and as sensitive to the
 # publication timing as the simulator is to learning.publish_hz (docs/daemon.md): not compared.
 a, b = d["theta"]["acceleration"], s["theta"]["acceleration"]
 rel = abs(a - b) / abs(b)
