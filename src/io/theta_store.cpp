@@ -42,9 +42,6 @@ constexpr std::string_view kFingerprintKeys[] = {
 // keys it had before the basis table.
 constexpr std::size_t kKeysBeforeBasisConstants = 3;
 
-// The papers' bases are the table's first rows, velocity to snap (control/feedforward.hpp).
-constexpr std::size_t kPaperBasisCount = static_cast<std::size_t>(Basis::kSnap) + 1;
-
 // Whether the state file records basis i: the rule of every listing (listed_bases), so that a
 // configuration that adds nothing to the papers' bases reads and writes the files it always did
 // (an upgrade keeps what was learned).
