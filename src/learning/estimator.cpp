@@ -225,6 +225,29 @@ bool normalised_eigen(const PackedMatrix& Rn, int m, const std::array<int, kMaxL
   return true;
 }
 
+// The parameters whose regressor energy R_ii is a positive normal number and not negligible
+// against the largest (unexcited_ratio × max_diag), in packed order, with 1/√R_ii: the
+// diagonal scaling both the gated solve and the pseudo-inverse normalise by.
+struct ExcitedParameters {
+  std::array<int, kMaxLearned> index{};
+  std::array<double, kMaxLearned> inv_sqrt{};
+  int count = 0;
+};
+
+ExcitedParameters excited_parameters(const PackedMatrix& R, int k, double unexcited_ratio,
+                                     double max_diag) {
+  ExcitedParameters out;
+  for (int i = 0; i < k; ++i) {
+    const double d = R(i, i);
+    if (d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
+      out.index[static_cast<std::size_t>(out.count)] = i;
+      out.inv_sqrt[static_cast<std::size_t>(out.count)] = 1.0 / std::sqrt(d);
+      ++out.count;
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
@@ -246,17 +269,10 @@ GatedSolve gated_solve(const PackedMatrix& R, const PackedVector& g, int k,
   // Excited parameters: positive, normal regressor energy, not negligible against the
   // largest (all φᵢ are in metres, so the ratio is dimensionless and independent of the
   // move size).
-  std::array<int, kMaxLearned> index{};
-  std::array<double, kMaxLearned> inv_sqrt{};
-  int m = 0;
-  for (int i = 0; i < k; ++i) {
-    const double d = R(i, i);
-    if (d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
-      index[static_cast<std::size_t>(m)] = i;
-      inv_sqrt[static_cast<std::size_t>(m)] = 1.0 / std::sqrt(d);
-      ++m;
-    }
-  }
+  const ExcitedParameters excited = excited_parameters(R, k, unexcited_ratio, max_diag);
+  const std::array<int, kMaxLearned>& index = excited.index;
+  const std::array<double, kMaxLearned>& inv_sqrt = excited.inv_sqrt;
+  const int m = excited.count;
   if (m == 0) return out;
   for (int a = 0; a < m; ++a)
     out.held[static_cast<std::size_t>(index[static_cast<std::size_t>(a)])] = false;
@@ -372,17 +388,10 @@ bool gated_pseudo_inverse(const PackedMatrix& R, int k, double collinearity_tole
     max_diag = std::fmax(max_diag, R(i, i));
   }
   if (!(max_diag >= DBL_MIN)) return true;
-  std::array<int, kMaxLearned> index{};
-  std::array<double, kMaxLearned> inv_sqrt{};
-  int m = 0;
-  for (int i = 0; i < k; ++i) {
-    const double d = R(i, i);
-    if (d >= DBL_MIN && d >= unexcited_ratio * max_diag) {
-      index[static_cast<std::size_t>(m)] = i;
-      inv_sqrt[static_cast<std::size_t>(m)] = 1.0 / std::sqrt(d);
-      ++m;
-    }
-  }
+  const ExcitedParameters excited = excited_parameters(R, k, unexcited_ratio, max_diag);
+  const std::array<int, kMaxLearned>& index = excited.index;
+  const std::array<double, kMaxLearned>& inv_sqrt = excited.inv_sqrt;
+  const int m = excited.count;
   PackedMatrix Rn = PackedMatrix::Zero();
   for (int a = 0; a < m; ++a) {
     const auto sa = static_cast<std::size_t>(a);

@@ -20,6 +20,11 @@ namespace stagectl {
 
 namespace {
 
+// The bases the replies list (learning/listed_bases.hpp) for the running configuration.
+BasisVector<bool> listed_in(const ControllerConfig& config) {
+  return listed_bases(config.learning.learn, config.feedforward.theta);
+}
+
 namespace fs = std::filesystem;
 
 // How long an operator request waits for the learning thread to take it (it looks at every
@@ -238,9 +243,7 @@ ControlOutcome DaemonState::save_now() {
   ControlOutcome o;
   o.data["path"] = file_;
   o.data["cycle"] = snap.cycle;
-  put_theta_json(
-      o.data, "theta", snap.applied,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", snap.applied, listed_in(d_.options.config));
   return o;
 }
 
@@ -248,22 +251,13 @@ ControlOutcome DaemonState::params(bool as_yaml) const {
   const ControllerConfig& config = d_.options.config;
   const LearningSnapshot snap = d_.worker->snapshot();
   ControlOutcome o;
-  put_theta_json(
-      o.data, "theta", snap.published,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
-  put_theta_json(
-      o.data, "theta_learner", snap.learner,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
-  put_theta_json(
-      o.data, "theta_initial", d_.session->plan().theta_initial,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
-  put_theta_json(
-      o.data, "theta_config", config.feedforward.theta,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", snap.published, listed_in(d_.options.config));
+  put_theta_json(o.data, "theta_learner", snap.learner, listed_in(d_.options.config));
+  put_theta_json(o.data, "theta_initial", d_.session->plan().theta_initial,
+                 listed_in(d_.options.config));
+  put_theta_json(o.data, "theta_config", config.feedforward.theta, listed_in(d_.options.config));
   if (theta_optimal_) {
-    put_theta_json(
-        o.data, "theta_optimal", *theta_optimal_,
-        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+    put_theta_json(o.data, "theta_optimal", *theta_optimal_, listed_in(d_.options.config));
   } else {
     o.data["theta_optimal"] = nullptr;  // known only for the embedded emulator's plant model
   }
@@ -355,12 +349,8 @@ ControlOutcome DaemonState::reset_learning() {
   o.data["message"] = done ? "learning restarted from feedforward.theta on a fresh window; the "
                              "loop ramps to it over learning.handover_s"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(
-      o.data, "theta", theta,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
-  put_theta_json(
-      o.data, "theta_previous", before.learner,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", theta, listed_in(d_.options.config));
+  put_theta_json(o.data, "theta_previous", before.learner, listed_in(d_.options.config));
   o.data["previous"] = kept;
   spdlog::info(
       "learned state: reset-learning: θ back to feedforward.theta {} ({}); the previous θ {} "
@@ -405,12 +395,8 @@ ControlOutcome DaemonState::restore_learning() {
                            : "requested; the learning thread takes it at its next step";
   o.data["from"] = previous;
   o.data["saved_utc"] = record.saved_utc;
-  put_theta_json(
-      o.data, "theta", loaded.theta,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
-  put_theta_json(
-      o.data, "theta_replaced", before.learner,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", loaded.theta, listed_in(d_.options.config));
+  put_theta_json(o.data, "theta_replaced", before.learner, listed_in(d_.options.config));
   spdlog::info(
       "learned state: restore-learning: θ {} from {} (kept {} at cycle {}) in place of {} ({})",
       theta_text(loaded.theta), previous, record.saved_utc, record.cycle,
@@ -426,9 +412,7 @@ ControlOutcome DaemonState::freeze_learning() {
   if (before.held) {
     o.data["frozen"] = true;
     o.data["message"] = "learning was frozen already; resume-learning ends it";
-    put_theta_json(
-        o.data, "theta", before.published,
-        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+    put_theta_json(o.data, "theta", before.published, listed_in(d_.options.config));
     return o;
   }
   d_.worker->request_hold();
@@ -438,9 +422,7 @@ ControlOutcome DaemonState::freeze_learning() {
   o.data["message"] = done ? "learning frozen: θ held (resume-learning, reset-learning, "
                              "restore-learning or a restart ends it)"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(
-      o.data, "theta", after.published,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", after.published, listed_in(d_.options.config));
   spdlog::info("learned state: freeze-learning: θ held at {} ({})", theta_text(after.published),
                done ? "done" : "pending");
   return o;
@@ -454,9 +436,7 @@ ControlOutcome DaemonState::resume_learning() {
   if (!before.held) {
     o.data["resumed"] = false;
     o.data["message"] = "learning was not frozen (freeze-learning freezes it)";
-    put_theta_json(
-        o.data, "theta", before.published,
-        listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+    put_theta_json(o.data, "theta", before.published, listed_in(d_.options.config));
     return o;
   }
   d_.worker->request_release();
@@ -464,9 +444,7 @@ ControlOutcome DaemonState::resume_learning() {
   o.data["resumed"] = done;
   o.data["message"] = done ? "learning resumed from the held θ on a fresh window"
                            : "requested; the learning thread takes it at its next step";
-  put_theta_json(
-      o.data, "theta", before.published,
-      listed_bases(d_.options.config.learning.learn, d_.options.config.feedforward.theta));
+  put_theta_json(o.data, "theta", before.published, listed_in(d_.options.config));
   spdlog::info("learned state: resume-learning: learning goes on from {} ({})",
                theta_text(before.published), done ? "done" : "pending");
   return o;

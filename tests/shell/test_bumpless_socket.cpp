@@ -18,6 +18,7 @@
 #include "stagectl/io/control_protocol.hpp"
 #include "stagectl/os/control_socket.hpp"
 #include "support/daemon_fixture.hpp"
+#include "support/socket_client.hpp"
 
 namespace stagectl {
 namespace {
@@ -26,30 +27,6 @@ using Json = nlohmann::json;
 using namespace std::chrono_literals;
 
 constexpr std::size_t kA = static_cast<std::size_t>(Basis::kAcceleration);
-
-Json call(const std::string& socket, const std::string& cmd, const Json& args = Json::object()) {
-  static int id = 0;
-  return Json::parse(control_request(
-      socket, format_control_request(++id, cmd, nlohmann::ordered_json(args)), 30000ms));
-}
-
-template <typename F>
-bool wait_until(F condition, std::chrono::milliseconds timeout = 60000ms) {
-  const auto t0 = std::chrono::steady_clock::now();
-  while (!condition()) {
-    if (std::chrono::steady_clock::now() - t0 > timeout) return false;
-    std::this_thread::sleep_for(1ms);
-  }
-  return true;
-}
-
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  std::string cell;
-  while (std::getline(ss, cell, ',')) out.push_back(cell);
-  return out;
-}
 
 TEST(BumplessSocket, ResetLearningRampsTheAppliedForce) {
   test::TempDir dir;
@@ -67,49 +44,50 @@ TEST(BumplessSocket, ResetLearningRampsTheAppliedForce) {
   {
     test::Running running(o);
     const std::string& socket = *o.control_socket;
-    ASSERT_TRUE(wait_until([&] {
+    ASSERT_TRUE(test::wait_until([&] {
       try {
-        return call(socket, "status").at("ok").get<bool>();
+        return test::control_call(socket, "status").at("ok").get<bool>();
       } catch (...) {
         return false;
       }
     }));
     const auto idle = [&] {
-      const Json s = call(socket, "status").at("data");
+      const Json s = test::control_call(socket, "status").at("data");
       return s.at("state") == "enabled" && s.at("motion").at("state") == "idle";
     };
-    ASSERT_EQ(call(socket, "enable").at("ok"), true);
-    ASSERT_TRUE(wait_until(idle));
+    ASSERT_EQ(test::control_call(socket, "enable").at("ok"), true);
+    ASSERT_TRUE(test::wait_until(idle));
     // Learn θa away from feedforward.theta's 0 first.
     double at = 0.0;
     for (int m = 0; m < 16; ++m) {
       at = (m % 2 == 0) ? 0.1 : -0.1;
-      ASSERT_EQ(call(socket, "move", {{"to", at}, {"velocity", 1.0}}).at("ok"), true);
-      ASSERT_TRUE(wait_until(idle));
+      ASSERT_EQ(test::control_call(socket, "move", {{"to", at}, {"velocity", 1.0}}).at("ok"), true);
+      ASSERT_TRUE(test::wait_until(idle));
     }
     ASSERT_EQ(
-        call(socket, "trace", {{"action", "start"}, {"file", trace}, {"decimate", 1}}).at("ok"),
+        test::control_call(socket, "trace", {{"action", "start"}, {"file", trace}, {"decimate", 1}})
+            .at("ok"),
         true);
     // A slow long move: the reset lands while the set-point moves (ψ ≠ 0).
-    ASSERT_EQ(call(socket, "move", {{"to", -at}, {"velocity", 0.1}}).at("ok"), true);
+    ASSERT_EQ(test::control_call(socket, "move", {{"to", -at}, {"velocity", 0.1}}).at("ok"), true);
     std::this_thread::sleep_for(50ms);
-    const Json reset = call(socket, "reset-learning");
+    const Json reset = test::control_call(socket, "reset-learning");
     ASSERT_EQ(reset.at("ok"), true) << reset.dump();
-    ASSERT_TRUE(wait_until(idle));
+    ASSERT_TRUE(test::wait_until(idle));
     std::this_thread::sleep_for(200ms);
-    ASSERT_EQ(call(socket, "trace", {{"action", "stop"}}).at("ok"), true);
+    ASSERT_EQ(test::control_call(socket, "trace", {{"action", "stop"}}).at("ok"), true);
     running.finish();
   }
   std::ifstream in(trace);
   std::string line;
   ASSERT_TRUE(std::getline(in, line));
-  const std::vector<std::string> header = split(line);
+  const std::vector<std::string> header = test::csv_cells(line);
   std::size_t column = 0;
   for (std::size_t c = 0; c < header.size(); ++c)
     if (header[c] == "theta_acceleration") column = c;
   ASSERT_GT(column, 0u);
   std::vector<double> theta;
-  while (std::getline(in, line)) theta.push_back(std::stod(split(line).at(column)));
+  while (std::getline(in, line)) theta.push_back(std::stod(test::csv_cells(line).at(column)));
   ASSERT_GT(theta.size(), static_cast<std::size_t>(cycles));
   double largest_step = 0.0;
   for (std::size_t k = 1; k < theta.size(); ++k)

@@ -25,6 +25,7 @@
 #include "stagectl/runtime/rt_loop.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "support/daemon_fixture.hpp"
+#include "support/socket_client.hpp"
 
 namespace stagectl {
 namespace {
@@ -47,20 +48,12 @@ struct Csv {
   }
 };
 
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  std::string cell;
-  while (std::getline(ss, cell, ',')) out.push_back(cell);
-  return out;
-}
-
 Csv read_csv(const std::string& path) {
   Csv c;
   std::ifstream in(path);
   std::string line;
-  if (std::getline(in, line)) c.header = split(line);
-  while (std::getline(in, line)) c.rows.push_back(split(line));
+  if (std::getline(in, line)) c.header = test::csv_cells(line);
+  while (std::getline(in, line)) c.rows.push_back(test::csv_cells(line));
   return c;
 }
 

@@ -32,6 +32,7 @@
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/sim/simulator.hpp"
 #include "support/daemon_fixture.hpp"
+#include "support/socket_client.hpp"
 
 namespace stagectl {
 namespace {
@@ -155,31 +156,6 @@ TEST(ProductionLearning, AnUnexcitedParameterIsHeldWhileTheOthersConverge) {
 using test::Running;
 using test::TempDir;
 
-Json call(const std::string& socket, const std::string& cmd, const Json& args = Json::object()) {
-  static int id = 0;
-  const std::string reply = control_request(
-      socket, format_control_request(++id, cmd, nlohmann::ordered_json(args)), 10000ms);
-  return Json::parse(reply);
-}
-
-template <typename F>
-bool wait_until(F condition, std::chrono::milliseconds timeout = 60000ms) {
-  const auto t0 = std::chrono::steady_clock::now();
-  while (!condition()) {
-    if (std::chrono::steady_clock::now() - t0 > timeout) return false;
-    std::this_thread::sleep_for(1ms);
-  }
-  return true;
-}
-
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  std::string cell;
-  while (std::getline(ss, cell, ',')) out.push_back(cell);
-  return out;
-}
-
 // Every θ the loop applied (the trace's θ columns, every cycle) and the last one.
 struct AppliedTheta {
   std::size_t rows = 0;
@@ -192,7 +168,7 @@ AppliedTheta read_applied(const std::string& path, const LearningParams& learnin
   std::ifstream in(path);
   std::string line;
   std::getline(in, line);
-  const std::vector<std::string> header = split(line);
+  const std::vector<std::string> header = test::csv_cells(line);
   // A basis not in use has no column (listed_bases) and is 0.
   constexpr std::size_t kNoColumn = ~std::size_t{0};
   std::vector<std::size_t> column(kBasisCount, kNoColumn);
@@ -202,7 +178,7 @@ AppliedTheta read_applied(const std::string& path, const LearningParams& learnin
     }
   }
   while (std::getline(in, line)) {
-    const std::vector<std::string> cells = split(line);
+    const std::vector<std::string> cells = test::csv_cells(line);
     Theta t{};
     for (std::size_t i = 0; i < kBasisCount; ++i)
       if (column[i] != kNoColumn) t[i] = std::stod(cells.at(column[i]));
@@ -246,22 +222,23 @@ ProductionRun production_run(int moves) {
   {
     Running running(o);
     const std::string& socket = *o.control_socket;
-    EXPECT_TRUE(wait_until([&] {
+    EXPECT_TRUE(test::wait_until([&] {
       try {
-        return call(socket, "status").at("ok").get<bool>();
+        return test::control_call(socket, "status").at("ok").get<bool>();
       } catch (...) {
         return false;
       }
     }));
     EXPECT_EQ(
-        call(socket, "trace", {{"action", "start"}, {"file", trace}, {"decimate", 1}}).at("ok"),
+        test::control_call(socket, "trace", {{"action", "start"}, {"file", trace}, {"decimate", 1}})
+            .at("ok"),
         true);
-    EXPECT_EQ(call(socket, "enable").at("ok"), true);
+    EXPECT_EQ(test::control_call(socket, "enable").at("ok"), true);
     const auto idle = [&] {
-      const Json s = call(socket, "status").at("data");
+      const Json s = test::control_call(socket, "status").at("data");
       return s.at("state") == "enabled" && s.at("motion").at("state") == "idle";
     };
-    EXPECT_TRUE(wait_until(idle));
+    EXPECT_TRUE(test::wait_until(idle));
     std::mt19937_64 rng(20261225);
     std::uniform_real_distribution<double> distance(0.001, 0.2);
     std::uniform_real_distribution<double> speed(0.1, 1.0);
@@ -270,20 +247,20 @@ ProductionRun production_run(int moves) {
       const double d = distance(rng);
       double to = (rng() >> 63) ? at + d : at - d;
       if (std::fabs(to) > 0.25) to = at - (to - at);
-      const Json r = call(socket, "move", {{"to", to}, {"velocity", speed(rng)}});
+      const Json r = test::control_call(socket, "move", {{"to", to}, {"velocity", speed(rng)}});
       EXPECT_EQ(r.at("ok"), true) << r.dump();
       at = to;
       ++out.moves;
-      EXPECT_TRUE(wait_until(idle)) << "move " << m;
+      EXPECT_TRUE(test::wait_until(idle)) << "move " << m;
       if (m % 50 == 49) {
-        const Json p = call(socket, "profile", {{"file", profile}});
+        const Json p = test::control_call(socket, "profile", {{"file", profile}});
         EXPECT_EQ(p.at("ok"), true) << p.dump();
-        EXPECT_TRUE(wait_until(idle));
+        EXPECT_TRUE(test::wait_until(idle));
         at = 0.0;
         ++out.profiles;
       }
     }
-    const Json params = call(socket, "params").at("data");
+    const Json params = test::control_call(socket, "params").at("data");
     // The trace runs on to the daemon's end (which writes every row the loop recorded): the
     // hold after the last move is learned from too, so θ goes on changing until the stop, and
     // the θ saved then must be among the traced ones (under ASan a trace stopped here missed it).
