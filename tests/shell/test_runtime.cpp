@@ -267,6 +267,10 @@ TEST(Runtime, TimerClockWithRealTimeEmulatorDetectsSilence) {
   // A thread starved on a busy machine (a sanitizer build beside other tests) can overrun ten
   // periods in a row; that trip is tested elsewhere, the silence here.
   o.config.safety.max_consecutive_overruns = 1000;
+  // Such a starved loop also sends no actuator frame for a few periods, and the drive then
+  // removes its force itself (drive.command_timeout_cycles, 3 by default) and the loop trips
+  // drive_not_enabled: right for a machine, tested elsewhere, and not the silence here.
+  o.config.drive.command_timeout_cycles = 100000;
   o.config.learning.enabled = false;
   o.profile.reset();  // hold the start position until stopped
   o.emulator_fault_after_cycles = 3000;
