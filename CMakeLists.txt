@@ -52,7 +52,7 @@ endif()
 
 # --- The pure core: no I/O, no clocks, no threads. Links Eigen only. ---------------------
 # Layers, lowest first; tests/layers_test.py holds the include edges each layer may use.
-set(STAGECTL_CORE_LAYERS schema dynamics trajectory concurrency can protocol control plant learning config
+set(STAGECTL_CORE_LAYERS schema dynamics trajectory concurrency can protocol control plant learning kinematics config
                          session sim)
 set(STAGECTL_CORE_SOURCES "")
 foreach(layer IN LISTS STAGECTL_CORE_LAYERS)

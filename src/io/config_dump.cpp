@@ -148,6 +148,7 @@ class DumpWriter {
         return put(f, std::move(m));  // {} when every learned parameter has the integrator
       }
       case Custom::kInterval:
+      case Custom::kDriveFromAxis:
         break;
     }
   }

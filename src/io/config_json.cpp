@@ -102,6 +102,7 @@ class JsonWriter {
         return put(f, m);
       }
       case Custom::kInterval:
+      case Custom::kDriveFromAxis:
         break;
     }
   }

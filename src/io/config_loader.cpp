@@ -15,6 +15,7 @@
 #include "config_reader.hpp"
 #include "config_yaml.hpp"
 #include "stagectl/config/config_schema.hpp"
+#include "stagectl/config/machine.hpp"
 #include "stagectl/control/loop_analysis.hpp"
 #include "stagectl/plant/plant_schema.hpp"
 
@@ -26,19 +27,28 @@ namespace config_yaml {
 
 namespace {
 
+// The parameter order of the learning section that holds the key at `path`.
+std::vector<std::size_t>& parameter_order_of(const Value& v, ReadContext& ctx) {
+  const std::string& path = v.path();
+  const auto cut = path.find_last_of('.');
+  return ctx.parameter_orders[cut == std::string::npos ? std::string() : path.substr(0, cut)];
+}
+
 void read_parameter_list(const Value& v, LearningParams& p, ReadContext& ctx) {
   const std::vector<Value> items = v.sequence("parameter names");
+  std::vector<std::size_t>& order = parameter_order_of(v, ctx);
   for (std::size_t k = 0; k < items.size(); ++k) {
     const std::size_t i = items[k].choice(Reader::basis_keys());
     for (std::size_t j = 0; j < k; ++j) {
-      if (ctx.parameter_order[j] == i) {
+      if (order[j] == i) {
         items[k].fail("duplicate parameter '" + std::string(kBasisNames[i]) + "' (already at " +
                       v.path() + "[" + std::to_string(j) + "]); each basis may appear once");
       }
     }
-    ctx.parameter_order.push_back(i);
+    order.push_back(i);
     p.learn[i] = true;
   }
+  ctx.parameter_order = order;
 }
 
 void read_rate_or_map(const Value& v, LearningParams& p, ReadContext& ctx) {
@@ -67,7 +77,7 @@ void read_adaptation_systems(const Value& v, LearningParams& p, ReadContext& ctx
   ctx.allowed[v.path()] = join(Reader::basis_keys());
   std::array<AdaptationSystem, kBasisCount> systems;
   std::vector<std::string> learned;
-  for (std::size_t i : ctx.parameter_order) learned.emplace_back(kBasisNames[i]);
+  for (std::size_t i : parameter_order_of(v, ctx)) learned.emplace_back(kBasisNames[i]);
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     const auto entry = sm.find(kBasisNames[i]);
     if (!entry) continue;
@@ -113,7 +123,7 @@ void read_trust_region(const Value& v, LearningParams& p, ReadContext& ctx) {
 // Low-pass estimator gain C: k×k over the learned parameters, rows and columns in the order
 // of `parameters`; stored row-major in basis order (the basis table's).
 void read_gain_matrix(const Value& v, LearningParams& p, ReadContext& ctx) {
-  const std::vector<std::size_t>& order = ctx.parameter_order;
+  const std::vector<std::size_t>& order = parameter_order_of(v, ctx);
   const auto k = static_cast<Eigen::Index>(order.size());
   if (k == 0) v.fail("needs learned parameters (learning.parameters is empty)");
   const Eigen::MatrixXd c = v.matrix(k, k);
@@ -151,6 +161,7 @@ void read_custom(const Value& v, LearningParams& p, schema::Custom kind, ReadCon
     case schema::Custom::kGainMatrix:
       return read_gain_matrix(v, p, ctx);
     case schema::Custom::kInterval:
+    case schema::Custom::kDriveFromAxis:
       break;
   }
   v.fail("internal: no reader for this key");
@@ -181,9 +192,10 @@ void read_custom(const Value& v, PlantParams& p, schema::Custom kind, ReadContex
 
 namespace {
 
+// path: a path in the file (ReadContext::file_path).
 YAML::Mark nearest_mark(const ReadContext& ctx, const std::string& path) {
   std::string at = path;
-  while (!ctx.has(at) && !at.empty()) {
+  while (ctx.marks.count(at) == 0 && !at.empty()) {
     const auto cut = at.find_last_of(".[");
     at = cut == std::string::npos ? std::string() : at.substr(0, cut);
   }
@@ -193,16 +205,23 @@ YAML::Mark nearest_mark(const ReadContext& ctx, const std::string& path) {
 
 }  // namespace
 
+std::string ReadContext::file_path(const std::string& path) const {
+  if (machine_axis != static_cast<std::size_t>(-1)) return machine_key_path(path, machine_axis);
+  if (path_prefix.empty()) return path;
+  return path.empty() ? path_prefix : path_prefix + "." + path;
+}
+
 void ReadContext::blame(const std::string& path, const std::string& message) const {
-  fail_at(*file, nearest_mark(*this, path), path, message);
+  const std::string in_file = file_path(path);
+  fail_at(*file, nearest_mark(*this, in_file), in_file, message);
 }
 
 std::string ReadContext::where(const std::string& path) const {
-  return location(*file, nearest_mark(*this, path));
+  return location(*file, nearest_mark(*this, file_path(path)));
 }
 
 void ReadContext::blame_missing(const std::string& parent, const std::string& key) const {
-  const auto it = allowed.find(parent);
+  const auto it = allowed.find(file_path(parent));
   blame(parent.empty() ? key : parent + "." + key,
         "missing required key '" + key +
             "'; allowed keys: " + (it == allowed.end() ? std::string("?") : it->second));

@@ -11,6 +11,7 @@
 
 #include "config_yaml.hpp"
 #include "stagectl/config/config.hpp"
+#include "stagectl/config/machine.hpp"
 #include "stagectl/schema/field.hpp"
 
 namespace stagectl::config_yaml {
@@ -21,9 +22,19 @@ struct ReadContext {
   std::map<std::string, YAML::Mark> marks;     // key path → position of its value
   std::map<std::string, std::string> allowed;  // mapping path → its allowed keys
   std::vector<std::size_t> parameter_order;    // learning.parameters as written
+  // Per learning section (its path: "learning", "axes[1].learning"), as written.
+  std::map<std::string, std::vector<std::size_t>> parameter_orders;
+  // A machine file's axis: the checks name the paths of a single-axis file ("feedback.kp"),
+  // found in the file where machine_key_path puts them for this axis. SIZE_MAX: the file's own.
+  std::size_t machine_axis = static_cast<std::size_t>(-1);
+  // Otherwise: the paths the checks name are below this one in the file ("axes.x" of a
+  // machine's plant file); empty: the file's own.
+  std::string path_prefix;
 
-  bool has(const std::string& path) const { return marks.count(path) != 0; }
-  bool is_mapping(const std::string& path) const { return allowed.count(path) != 0; }
+  // The path in the file of a path the checks name.
+  std::string file_path(const std::string& path) const;
+  bool has(const std::string& path) const { return marks.count(file_path(path)) != 0; }
+  bool is_mapping(const std::string& path) const { return allowed.count(file_path(path)) != 0; }
   // Fails at `path`'s own position, or at the nearest enclosing key that was given.
   [[noreturn]] void blame(const std::string& path, const std::string& message) const;
   // "file:line:col" of `path`, or of the nearest enclosing key that was given.
@@ -105,6 +116,7 @@ std::vector<std::string> keys_of(S& s) {
 void read_custom(const Value& v, LearningParams& p, schema::Custom kind, ReadContext& ctx);
 void read_custom(const Value& v, LimitsParams& p, schema::Custom kind, ReadContext& ctx);
 void read_custom(const Value& v, PlantParams& p, schema::Custom kind, ReadContext& ctx);
+void read_custom(const Value& v, MapSpec& p, schema::Custom kind, ReadContext& ctx);
 
 template <class S>
 void read_section(const Value& v, S& s, ReadContext& ctx);

@@ -11,7 +11,7 @@ import re
 import sys
 
 CORE = ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
-        "learning", "config", "session", "sim"]
+        "learning", "kinematics", "config", "session", "sim"]
 SHELL = ["os", "can/linux", "io", "emulator", "runtime"]
 
 ALLOWED = {
@@ -24,11 +24,13 @@ ALLOWED = {
     "control": ["schema", "dynamics", "trajectory", "can", "protocol"],
     "plant": ["schema", "dynamics"],
     "learning": ["schema", "dynamics", "trajectory", "can", "protocol", "control"],
-    "config": ["schema", "dynamics", "trajectory", "can", "protocol", "control", "plant", "learning"],
+    "kinematics": ["schema"],
+    "config": ["schema", "dynamics", "trajectory", "can", "protocol", "control", "plant", "learning",
+               "kinematics"],
     "session": ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
-                "learning", "config"],
+                "learning", "kinematics", "config"],
     "sim": ["schema", "dynamics", "trajectory", "concurrency", "can", "protocol", "control", "plant",
-            "learning", "config", "session"],
+            "learning", "kinematics", "config", "session"],
     "os": ["schema"],
     "can/linux": ["schema", "can", "concurrency", "os"],
     "io": CORE,

@@ -60,6 +60,7 @@ enum class Custom {
   kTrustRegion,        // learning.trust_region: param: [min, max]
   kGainMatrix,         // learning.lowpass_gain: k×k in the order of parameters
   kInterval,           // limits.position: [min, max]
+  kDriveFromAxis,      // map.drive_from_axis: a square list of lists (p = T q)
 };
 
 // When a changed value takes effect: at a restart only (the default, so that a new key is never
