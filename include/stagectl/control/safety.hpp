@@ -10,7 +10,9 @@
 //   - the force demand at or beyond the actuator force limit for force_limit_cycles cycles
 //     (category 0),
 // and every cause the shell or the machine reports through rt_trip (transport faults, a drive
-// that does not confirm enable or disable, a silent peer, overruns, learning divergence).
+// that does not confirm enable or disable, a silent peer, overruns, learning divergence, and
+// in a machine of several axes another axis's fault: other_axis_fault where the first cause
+// allows a controlled stop, other_axis_trip where it does not; the value is that axis's index).
 // A latched fault stays until clear(): only the operator's clear command releases it.
 // Thread contract: owned by the real-time thread; rt_* allocate nothing and never throw.
 
@@ -38,7 +40,9 @@ namespace stagectl {
   X(kOverruns, "overruns", 0, "cycles")                        \
   X(kTxFailure, "tx_failure", 0, "frames")                     \
   X(kLearningDiverged, "learning_diverged", 1, "")             \
-  X(kLearningStalled, "learning_stalled", 1, "s")
+  X(kLearningStalled, "learning_stalled", 1, "s")              \
+  X(kOtherAxisFault, "other_axis_fault", 1, "axis")            \
+  X(kOtherAxisTrip, "other_axis_trip", 0, "axis")
 
 enum class SafetyCause : std::uint8_t {
   kNone = 0,

@@ -4,12 +4,16 @@
 // against the ChainPlant, with the frames' quantisation of position and force, both halves of
 // the session driven from one thread. Pure and deterministic.
 
+#include <cstddef>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "stagectl/config/config.hpp"
+#include "stagectl/config/machine.hpp"
 #include "stagectl/plant/chain_plant.hpp"
+#include "stagectl/session/machine_session.hpp"
 #include "stagectl/session/metrics.hpp"
 #include "stagectl/session/servo_session.hpp"
 
@@ -75,9 +79,38 @@ struct SimResult {
   std::uint64_t end_stop_hits = 0;   // the plant's end stops (plant travel) were hit
 };
 
-// Runs one closed-loop simulation. Throws std::invalid_argument on inconsistent inputs.
+// Runs one closed-loop simulation: the machine of one axis (simulate_machine of
+// machine_of_one(config)). Throws std::invalid_argument on inconsistent inputs.
 SimResult simulate(const ControllerConfig& config, const PlantParams& plant,
                    const ProfileSpec& profile, const SimOptions& options = {});
+
+// A machine run's options beyond SimOptions (whose fixed_theta and trace are the single axis's).
+struct MachineSimOptions {
+  SimOptions common;  // duration, tail, quantisation, transport delay, learning override
+  // Per axis: a fixed θ for its loop (empty, or one entry per axis).
+  std::vector<std::optional<Theta>> fixed_theta;
+  // Called for each axis's sample when set (decimated by common.trace_decimation).
+  std::function<void(std::size_t axis, const TraceRow&)> trace;
+};
+
+struct MachineSimResult {
+  std::vector<std::string> axis_names;
+  std::vector<SimResult> axes;  // per axis, as simulate reports one
+  double simulated_s = 0.0;
+  double samples = 0.0;
+  RunEnd run_end = RunEnd::kNone;  // kFault when any axis ended in a fault
+  MachineFault fault{};            // the machine's first fault (axis and cause)
+};
+
+// The machine session (stagectl/session/machine_session.hpp) against one ChainPlant per axis.
+// The simulated drives see p = T q of the plants' measured positions (each quantised with its
+// drive's encoder) and apply F = Tᵀ f of the drive forces (each quantised with its actuator).
+// schedules[i] is axis i's; the run lasts the longest schedule plus the tail (or
+// common.duration). Throws std::invalid_argument on inconsistent inputs.
+MachineSimResult simulate_machine(const MachineConfig& machine,
+                                  const std::vector<PlantParams>& plants,
+                                  std::vector<SetpointSchedule> schedules,
+                                  const MachineSimOptions& options = {});
 
 // Time after which every learned parameter stays near its final level: within the larger of
 // `fraction` of its total travel and 4σ of its fluctuation over the last quarter of the run,
