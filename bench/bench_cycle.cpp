@@ -6,15 +6,22 @@
 // Each run also measures a baseline in the same process — one biquad step, the smallest unit of
 // the feedback path — and reports the cycle as a ratio of it, so the figure is comparable
 // across machines. Per-cycle median and p99 come from timing each cycle individually; the
-// cost of the clock pair itself (measured in the same run) is subtracted.
+// cost of the clock pair itself (measured in the same run) is subtracted. BM_MachineCycle times
+// the machine's whole cycle (every axis's session and the maps) for 1, 2, 4 and 6 axes against
+// one SessionLoop in the same run (docs/machine.md).
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <array>
+#include <memory>
+#include <string>
 #include <vector>
 
 #include "bench_timing.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/protocol/messages.hpp"
+#include "stagectl/session/machine_session.hpp"
 
 namespace {
 
@@ -152,6 +159,90 @@ void BM_ControllerCycleNineBasesOverFour(benchmark::State& state) {
   state.counters["nine_p99_ns"] = percentile(nine_ns, 0.99);
 }
 BENCHMARK(BM_ControllerCycleNineBasesOverFour)->Iterations(200000);
+
+// The machine's cycle (MachineLoop::rt_step: every axis's SessionLoop::rt_step with the maps
+// around them) for 1, 2, 4 and 6 axes of the three-body axis, and the single-axis SessionLoop
+// alone as the baseline, all timed alternately in one loop so that they see the same load: the
+// medians, the cost per axis, and machine / (axes × single) (1: the machine adds nothing per
+// axis). Each loop is enabled and plays the three-body profile (then holds at its end).
+struct MachineRig {
+  std::vector<SetpointSchedule> schedules;
+  std::unique_ptr<MachineLoop> loop;
+  MachineInput input;
+
+  explicit MachineRig(std::size_t axes) {
+    MachineConfig machine = machine_of_one(config());
+    for (std::size_t i = 1; i < axes; ++i) {
+      machine.drives.push_back(DriveConfig{"d" + std::to_string(i), config()});
+      machine.axes.push_back(AxisConfig{"a" + std::to_string(i), config()});
+    }
+    for (std::size_t i = 0; i < axes; ++i) schedules.emplace_back(profile(), config().trajectory);
+    loop = std::make_unique<MachineLoop>(machine, schedules,
+                                         std::vector<SessionOptions>(axes, SessionOptions{}));
+    for (std::size_t j = 0; j < axes; ++j) input.drives[j].fresh = true;
+    input.command = LoopCommand::kEnable;
+  }
+  void step(std::int64_t k) {
+    input.cycle = k;
+    const MachineOutput& out = loop->rt_step(input);
+    input.command = LoopCommand::kNone;
+    for (std::size_t j = 0; j < loop->size(); ++j) {
+      input.drives[j].status = out.drives[j].enable ? EncoderStatus::kDriveEnabled : 0;
+      input.drives[j].position = out.axes[j].cycle.reference.position - 1e-7;
+    }
+    benchmark::DoNotOptimize(out);
+  }
+};
+
+void BM_MachineCycle(benchmark::State& state) {
+  const SetpointSchedule schedule(profile(), config().trajectory);
+  const ControllerConfig& c = config();
+  SessionLoop single(c, schedule, c.feedforward.theta,
+                     session_machine_settings(c, schedule, SessionOptions{}));
+  LoopInput single_in;
+  single_in.fresh = true;
+  single_in.command = LoopCommand::kEnable;
+  constexpr std::array<std::size_t, 4> kAxes = {1, 2, 4, 6};
+  std::vector<std::unique_ptr<MachineRig>> rigs;
+  for (const std::size_t n : kAxes) rigs.push_back(std::make_unique<MachineRig>(n));
+  const double overhead = clock_overhead_ns();
+  std::vector<double> single_ns;
+  std::array<std::vector<double>, kAxes.size()> machine_ns;
+  single_ns.reserve(1 << 18);
+  for (auto& v : machine_ns) v.reserve(1 << 18);
+  std::int64_t k = 0;
+  for (auto _ : state) {
+    single_in.cycle = k;
+    const auto t0 = Clock::now();
+    const LoopOutput out = single.rt_step(single_in);
+    const auto t1 = Clock::now();
+    benchmark::DoNotOptimize(out);
+    single_in.command = LoopCommand::kNone;
+    single_in.status = out.enable ? EncoderStatus::kDriveEnabled : 0;
+    single_in.measured_position = out.cycle.reference.position - 1e-7;
+    if (single_ns.size() < single_ns.capacity()) single_ns.push_back(elapsed_ns(t0, t1) - overhead);
+    for (std::size_t r = 0; r < rigs.size(); ++r) {
+      const auto a = Clock::now();
+      rigs[r]->step(k);
+      const auto b = Clock::now();
+      if (machine_ns[r].size() < machine_ns[r].capacity()) {
+        machine_ns[r].push_back(elapsed_ns(a, b) - overhead);
+      }
+    }
+    ++k;
+  }
+  const double single_median = std::max(1.0, percentile(single_ns, 0.5));
+  state.counters["single_median_ns"] = single_median;
+  for (std::size_t r = 0; r < rigs.size(); ++r) {
+    const double median = percentile(machine_ns[r], 0.5);
+    const auto n = static_cast<double>(kAxes[r]);
+    const std::string axes = std::to_string(kAxes[r]);
+    state.counters["axes" + axes + "_median_ns"] = median;
+    state.counters["axes" + axes + "_per_axis_ns"] = median / n;
+    state.counters["axes" + axes + "_over_single"] = median / (n * single_median);
+  }
+}
+BENCHMARK(BM_MachineCycle)->Iterations(200000);
 
 }  // namespace
 
