@@ -73,7 +73,7 @@ Move Move::plan(double start, double distance, const MotionBounds& bounds) {
   Move m;
   m.start_ = start;
   m.distance_ = distance;
-  m.sign_ = distance < 0.0 ? -1.0 : 1.0;
+  m.scale_ = distance < 0.0 ? -1.0 : 1.0;
   m.bounds_ = bounds;
   if (distance == 0.0) return m;  // empty move: duration 0, rests at start
 
@@ -187,6 +187,17 @@ Move Move::plan(double start, double distance, const MotionBounds& bounds) {
   return m;
 }
 
+Move Move::along_path(const Move& path, double start, double cosine, double displacement) {
+  Move m = path;  // the switch times, states and snaps of the path, unchanged
+  m.start_ = start;
+  m.distance_ = displacement;
+  m.scale_ = path.scale_ * cosine;
+  const double magnitude = std::abs(cosine);
+  m.bounds_ = MotionBounds{path.bounds_.velocity * magnitude, path.bounds_.acceleration * magnitude,
+                           path.bounds_.jerk * magnitude, path.bounds_.snap * magnitude};
+  return m;
+}
+
 MotionBounds Move::peaks() const {
   MotionBounds pk{0.0, 0.0, 0.0, 0.0};
   if (switch_count_ == 0) return pk;
@@ -197,6 +208,12 @@ MotionBounds Move::peaks() const {
   pk.jerk = snap_ * D;
   pk.acceleration = pk.jerk * (D + J);
   pk.velocity = pk.acceleration * (2.0 * D + J + A);
+  // An axis of a path: its peaks are the path's times |cosine| (exactly 1 for a planned move).
+  const double magnitude = std::abs(scale_);
+  pk.velocity *= magnitude;
+  pk.acceleration *= magnitude;
+  pk.jerk *= magnitude;
+  pk.snap *= magnitude;
   return pk;
 }
 
@@ -215,11 +232,11 @@ SetpointSample Move::sample(double t) const {
   int k = static_cast<int>(it - switch_time_) - 1;
   k = std::clamp(k, 0, kSwitchCount - 2);
   const SetpointSample s = propagate(switch_state_[k], switch_snap_[k], t - switch_time_[k]);
-  out.position = start_ + sign_ * s.position;
-  out.velocity = sign_ * s.velocity;
-  out.acceleration = sign_ * s.acceleration;
-  out.jerk = sign_ * s.jerk;
-  out.snap = sign_ * s.snap;
+  out.position = start_ + scale_ * s.position;
+  out.velocity = scale_ * s.velocity;
+  out.acceleration = scale_ * s.acceleration;
+  out.jerk = scale_ * s.jerk;
+  out.snap = scale_ * s.snap;
   return out;
 }
 

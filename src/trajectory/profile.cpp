@@ -5,6 +5,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 namespace stagectl {
 namespace {
@@ -124,6 +125,29 @@ SetpointSchedule::SetpointSchedule(const ProfileSpec& spec, const MotionBounds& 
     moves_.push_back(sm);
   }
   duration_ = t;
+}
+
+SetpointSchedule::SetpointSchedule(double start_position, std::vector<ScheduledMove> moves,
+                                   double duration)
+    : moves_(std::move(moves)), start_position_(start_position), duration_(duration) {
+  require_finite(start_position, "start_position");
+  double free_from = 0.0;  // when the previous move's dwell ends
+  for (std::size_t i = 0; i < moves_.size(); ++i) {
+    const ScheduledMove& m = moves_[i];
+    if (!std::isfinite(m.start_time) || !(m.start_time >= free_from)) {
+      fail("moves[" + std::to_string(i) + "] starts at " + std::to_string(m.start_time) +
+           " s, before the previous move and dwell end (" + std::to_string(free_from) + " s)");
+    }
+    if (!std::isfinite(m.dwell) || m.dwell < 0.0) {
+      fail("moves[" + std::to_string(i) + "].dwell must be finite and >= 0");
+    }
+    // The association of the constructor from a ProfileSpec, so that its times pass exactly.
+    free_from = m.start_time + (m.move.duration() + m.dwell);
+  }
+  if (!(duration_ >= free_from)) {
+    fail("duration " + std::to_string(duration_) + " s ends before the last move and dwell (" +
+         std::to_string(free_from) + " s)");
+  }
 }
 
 int SetpointSchedule::move_index_at(double t) const {

@@ -1,6 +1,9 @@
 #include "stagectl/trajectory/travel.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "stagectl/trajectory/stop_profile.hpp"
@@ -145,14 +148,72 @@ StopRestExtent stop_rest_extent(const Move& move, const MotionBounds& stop_bound
   return out;
 }
 
-std::optional<TravelViolation> check_move_travel(const Move& move, const MotionBounds& stop_bounds,
-                                                 const TravelLimits& limits) noexcept {
+namespace {
+
+// The one travel rule of a move of one axis, shared by the single-axis and the path checks: the
+// start, else the target, else the farthest stop, else the nearest (`extent`, a callable giving
+// the StopRestExtent in the axis's positions, is asked only when start and target are inside).
+template <class Extent>
+std::optional<TravelViolation> axis_travel_violation(double start, double end, const Extent& extent,
+                                                     const TravelLimits& limits) noexcept {
   const auto outside = [&](double x) { return !(x >= limits.min && x <= limits.max); };
-  if (outside(move.start())) return TravelViolation{-1, 0.0, move.start(), false};
-  if (outside(move.end())) return TravelViolation{0, 0.0, move.end(), false};
-  const StopRestExtent rest = stop_rest_extent(move, stop_bounds);
+  if (outside(start)) return TravelViolation{-1, 0.0, start, false};
+  if (outside(end)) return TravelViolation{0, 0.0, end, false};
+  const StopRestExtent rest = extent();
   if (outside(rest.farthest)) return TravelViolation{0, rest.farthest_time, rest.farthest, true};
   if (outside(rest.nearest)) return TravelViolation{0, rest.nearest_time, rest.nearest, true};
+  return std::nullopt;
+}
+
+}  // namespace
+
+std::optional<TravelViolation> check_move_travel(const Move& move, const MotionBounds& stop_bounds,
+                                                 const TravelLimits& limits) noexcept {
+  return axis_travel_violation(
+      move.start(), move.end(), [&] { return stop_rest_extent(move, stop_bounds); }, limits);
+}
+
+std::optional<AxisTravelViolation> check_path_travel(
+    const CoordinatedMove& move, std::span<const MotionBounds> stop_bounds,
+    std::span<const TravelLimits> limits) noexcept {
+  const std::size_t n = move.axis_count();
+  if (stop_bounds.size() < n || limits.size() < n) {
+    // An axis without limits or stop bounds is not inside any: refused at its start.
+    const std::size_t axis = std::min(stop_bounds.size(), limits.size());
+    return AxisTravelViolation{axis, TravelViolation{-1, 0.0, move.start(axis), false}};
+  }
+  // The stops along the path, searched once for all axes (planned lazily: only when some
+  // axis's start and target are inside, which is the usual case).
+  bool searched = false;
+  StopRestExtent along{};
+  const auto path_extent = [&]() -> const StopRestExtent& {
+    if (!searched) {
+      const MotionBounds bounds =
+          move.length() > 0.0
+              ? bounds_along_path(std::span<const double>(move.line().cosine.data(), n),
+                                  stop_bounds.first(n))
+              : MotionBounds{};
+      along = stop_rest_extent(move.path(), bounds);
+      searched = true;
+    }
+    return along;
+  };
+  for (std::size_t i = 0; i < n; ++i) {
+    const double c = move.cosine(i);
+    const double start = move.start(i);
+    const auto extent = [&] {
+      const StopRestExtent& s = path_extent();
+      StopRestExtent out;
+      out.farthest_time = s.farthest_time;
+      out.farthest = start + c * s.farthest;
+      out.nearest_time = s.nearest_time;
+      out.nearest = start + c * s.nearest;
+      return out;
+    };
+    if (auto v = axis_travel_violation(start, move.target(i), extent, limits[i])) {
+      return AxisTravelViolation{i, *v};
+    }
+  }
   return std::nullopt;
 }
 
@@ -169,6 +230,32 @@ std::optional<TravelViolation> check_schedule_travel(const SetpointSchedule& sch
     // target's or a stop's, never the start's.
     if (auto v = check_move_travel(moves[i].move, stop_bounds, limits)) {
       v->move_index = static_cast<int>(i);
+      return v;
+    }
+  }
+  return std::nullopt;
+}
+
+std::optional<AxisTravelViolation> check_machine_schedule_travel(
+    const MachineSchedule& schedule, std::span<const MotionBounds> stop_bounds,
+    std::span<const TravelLimits> limits) {
+  const std::size_t n = schedule.axis_count();
+  if (stop_bounds.size() != n || limits.size() != n) {
+    throw std::invalid_argument("check_machine_schedule_travel: " + std::to_string(n) + " axes, " +
+                                std::to_string(stop_bounds.size()) + " stop bounds and " +
+                                std::to_string(limits.size()) + " limits");
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    const double start = schedule.start()[i];
+    if (!(start >= limits[i].min && start <= limits[i].max)) {
+      return AxisTravelViolation{i, TravelViolation{-1, 0.0, start, false}};
+    }
+  }
+  const std::vector<ScheduledPath>& moves = schedule.moves();
+  for (std::size_t k = 0; k < moves.size(); ++k) {
+    // Move k > 0 starts at the targets of move k - 1, already checked.
+    if (auto v = check_path_travel(moves[k].move, stop_bounds, limits)) {
+      v->violation.move_index = static_cast<int>(k);
       return v;
     }
   }

@@ -30,6 +30,16 @@ class Move {
   // Throws std::invalid_argument for non-positive or non-finite bounds, or for a non-finite
   // start or distance.
   static Move plan(double start, double distance, const MotionBounds& bounds);
+  // One axis of a coordinated straight-line move (stagectl/trajectory/path.hpp): the move
+  // `path`, planned along the path length (from 0 over a distance L >= 0), scaled by the
+  // axis's direction cosine `cosine` and shifted to `start`. Its set-point is
+  // start + cosine·s(t) with the derivatives cosine times the path's; its switch times, timing
+  // and duration are the path's own (copied, not re-planned), so every axis of the path
+  // starts and arrives with it. It ends at start + displacement (the axis's target − start,
+  // cosine·L up to rounding); peaks() and bounds() are the path's times |cosine|. With
+  // cosine = ±1 and displacement = ±L it is bit for bit Move::plan(start, ±L, path bounds);
+  // with cosine = 0 the axis holds at start for the path's duration. Allocates nothing.
+  static Move along_path(const Move& path, double start, double cosine, double displacement);
 
   const MoveTiming& timing() const { return timing_; }
   double duration() const { return timing_.duration; }
@@ -51,8 +61,10 @@ class Move {
  private:
   double start_ = 0.0;
   double distance_ = 0.0;
-  double sign_ = 1.0;
-  double snap_ = 0.0;  // magnitude of the snap actually used
+  // The set-point is start_ + scale_·(the unsigned state below): ±1 for a planned move, the
+  // signed direction cosine for an axis of a path (along_path).
+  double scale_ = 1.0;
+  double snap_ = 0.0;  // magnitude of the snap actually used along the unsigned state
   MotionBounds bounds_{};
   MoveTiming timing_{};
   // Switch times t_0 = 0 ... t_15 = duration, the unsigned state (position relative to

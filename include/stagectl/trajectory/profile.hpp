@@ -60,6 +60,11 @@ class SetpointSchedule {
  public:
   SetpointSchedule() = default;
   SetpointSchedule(const ProfileSpec& spec, const MotionBounds& default_bounds);
+  // A schedule of moves already planned and timed (one axis of a MachineSchedule): starts at
+  // start_position, holds the last move's end() from `duration` [s] on. Throws
+  // std::invalid_argument unless the start times are finite and each move begins after the
+  // previous one's move and dwell, and duration is at least the last move's end of dwell.
+  SetpointSchedule(double start_position, std::vector<ScheduledMove> moves, double duration);
 
   // Moves are planned back to back from spec.start_position: move i starts at the end() of
   // move i-1 and at start_time = initial_dwell + Σ_{k<i} (duration_k + dwell_k).

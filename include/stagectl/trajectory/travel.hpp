@@ -6,8 +6,12 @@
 // edge of the travel can still be overshot by a stop. Pure: no I/O; check_move_travel
 // allocates nothing (a move commanded at run time may be checked on the loop thread).
 
+#include <cstddef>
 #include <optional>
+#include <span>
 
+#include "stagectl/trajectory/machine_profile.hpp"
+#include "stagectl/trajectory/path.hpp"
 #include "stagectl/trajectory/planner.hpp"
 #include "stagectl/trajectory/profile.hpp"
 #include "stagectl/trajectory/setpoint.hpp"
@@ -60,5 +64,33 @@ StopRestExtent stop_rest_extent(const Move& move, const MotionBounds& stop_bound
 
 // The rest position of a stop begun `t` into the move (StopProfile::plan of move.sample(t)).
 double stop_rest_at(const Move& move, const MotionBounds& stop_bounds, double t) noexcept;
+
+// --- Along a coordinated path ------------------------------------------------------------------
+// The same rule per axis: a coordinated move is inside the limits when, for every axis, its
+// start, its target and the rest position of the controlled stop along the path (PathStop: all
+// axes decelerating together on the line, with the path stop bounds min_i b_i/|c_i| of the
+// axes' stop bounds) begun at any time during the move lie within that axis's limits. Axis i
+// rests at start_i + c_i·r(t), r(t) the path coordinate where the stop along the path begun at
+// t rests, so the stop farthest along the path (stop_rest_extent of the path move) is the
+// farthest along every moving axis at once: one search serves all axes.
+struct AxisTravelViolation {
+  std::size_t axis = 0;
+  TravelViolation violation;  // its positions are axis `axis`'s
+};
+
+// stop_bounds and limits: one per axis of the move (an axis without them is refused at its
+// start). The first axis (in order) that violates;
+// per axis the start, else the target, else the farthest stop, else the nearest, as
+// check_move_travel. Allocation-free.
+std::optional<AxisTravelViolation> check_path_travel(const CoordinatedMove& move,
+                                                     std::span<const MotionBounds> stop_bounds,
+                                                     std::span<const TravelLimits> limits) noexcept;
+
+// The schedule's start positions, then each coordinated move in order; the first violation
+// (its move index in schedule.moves(), from 0; -1 for a start position). Throws
+// std::invalid_argument unless stop_bounds and limits have one entry per axis.
+std::optional<AxisTravelViolation> check_machine_schedule_travel(
+    const MachineSchedule& schedule, std::span<const MotionBounds> stop_bounds,
+    std::span<const TravelLimits> limits);
 
 }  // namespace stagectl
