@@ -14,14 +14,11 @@
 #include <cstddef>
 #include <span>
 
+#include "stagectl/schema/machine_size.hpp"
 #include "stagectl/trajectory/planner.hpp"
 #include "stagectl/trajectory/setpoint.hpp"
 
 namespace stagectl {
-
-// The most axes a machine may have: the size of the fixed arrays that keep coordinated planning
-// and the coordinated stop allocation-free.
-inline constexpr std::size_t kMaxAxes = 8;
 
 // A straight line in axis space: axis i is at origin[i] + cosine[i]·s at path coordinate s.
 struct PathLine {
