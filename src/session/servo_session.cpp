@@ -45,63 +45,6 @@ MachineSettings session_machine_settings(const ControllerConfig& config,
   return m;
 }
 
-SessionLoop::SessionLoop(const ControllerConfig& config, const SetpointSchedule& schedule,
-                         const Theta& theta_initial, const MachineSettings& machine,
-                         std::int64_t handover_cycles)
-    : servo_(config.feedback, config.feedforward, schedule, config.loop.sample_time()),
-      safety_(safety_limits_from_config(config)),
-      machine_(machine),
-      sample_time_(config.loop.sample_time()),
-      ff_advance_s_(config.feedforward.time_advance_samples * config.loop.sample_time()),
-      theta_(theta_initial),
-      target_{theta_initial, 0},
-      handover_cycles_(std::max<std::int64_t>(1, handover_cycles)) {}
-
-void SessionLoop::rt_follow_theta() noexcept {
-  if (target_.handover != handover_seen_) {
-    // A ramp in progress starts over from where it is: the offset is always the applied θ's.
-    handover_seen_ = target_.handover;
-    for (std::size_t i = 0; i < theta_.size(); ++i) ramp_offset_[i] = theta_[i] - target_.theta[i];
-    ramp_remaining_ = handover_cycles_;
-  }
-  if (ramp_remaining_ > 0) --ramp_remaining_;
-  const double weight =
-      static_cast<double>(ramp_remaining_) / static_cast<double>(handover_cycles_);
-  for (std::size_t i = 0; i < theta_.size(); ++i) {
-    theta_[i] =
-        ramp_remaining_ > 0 ? target_.theta[i] + weight * ramp_offset_[i] : target_.theta[i];
-  }
-}
-
-ServoCycle SessionLoop::rt_cycle(std::int64_t k, double measured_position) noexcept {
-  rt_follow_theta();
-  return servo_.rt_cycle(k, measured_position, theta_);
-}
-
-RtSample SessionLoop::rt_sample(std::int64_t k, const ServoCycle& cycle) noexcept {
-  RtSample sample;
-  sample.learning =
-      LearningSample{cycle.ff_reference, cycle.error, theta_, cycle.moving, ramp_remaining_ > 0};
-  sample.time = cycle.time;
-  sample.cycle = k;
-  sample.push_sequence = produced_++;
-  sample.move_index = cycle.move_index;
-  sample.after_gap = sample_gap_pending_;
-  sample_gap_pending_ = false;
-  return sample;
-}
-
-void SessionLoop::rt_reset() noexcept {
-  servo_.reset();
-}
-
-void SessionLoop::rt_retune(RetuneSet& set, std::int64_t cycle) noexcept {
-  const double before = servo_.feedback().direct_gain();
-  servo_.rt_retune(set.feedback);
-  set.direct_gain_change = servo_.feedback().direct_gain() - before;
-  set.applied_cycle = cycle;
-}
-
 SessionLearning::SessionLearning(const ControllerConfig& config, const SetpointSchedule& schedule,
                                  const SessionPlan& plan, const SetpointSchedule* nominal)
     : schedule_(schedule),
