@@ -97,6 +97,24 @@ std::string stage_label(const ControllerConfig& config) {
 }  // namespace
 
 DaemonControl::DaemonControl(Daemon& daemon, Daemon::Impl& impl) : daemon_(daemon), d_(impl) {
+  ControlHandlers& h = d_.handlers;
+  h.add("status", [this](const ControlArgs& a) {
+    std::optional<std::uint64_t> since;
+    if (a.contains("since")) {
+      const double block = a.at("since").get<double>();  // an integer ≥ 0 (the table's check)
+      if (block > 1e18) return ControlOutcome::failure("args.since: at most 1e18");
+      since = static_cast<std::uint64_t>(block);
+    }
+    return status(since);
+  });
+  h.add("enable", [this](const ControlArgs&) { return enable(); });
+  h.add("disable", [this](const ControlArgs&) { return disable(); });
+  h.add("clear-fault", [this](const ControlArgs&) { return clear_fault(); });
+  h.add("metrics", [this](const ControlArgs&) {
+    ControlOutcome o;
+    o.data["text"] = metrics_text();
+    return o;
+  });
   socket_path_ = resolve_socket(d_.options);
   if (socket_path_.empty()) return;
   ControlServerOptions so;
@@ -149,7 +167,7 @@ void DaemonControl::end(DaemonSummary&) {
 void DaemonControl::write_textfile() {
   const std::string& path = d_.options.config.metrics.textfile;
   try {
-    write_file_atomic(path, daemon_.metrics_text());
+    write_file_atomic(path, metrics_text());
     if (textfile_failed_) spdlog::info("metrics.textfile: '{}' written again", path);
     textfile_failed_ = false;
   } catch (const std::exception& e) {
@@ -161,12 +179,7 @@ void DaemonControl::write_textfile() {
 std::string DaemonControl::handle(std::string_view line, const ControlPeer& peer) {
   const ControlParseResult parsed = parse_control_request(line);
   if (!parsed.request) return format_control_error(parsed.id, parsed.error);
-  ControlOutcome outcome;
-  try {
-    outcome = dispatch(*parsed.request);
-  } catch (const std::exception& e) {
-    outcome = ControlOutcome::failure(std::string("internal error: ") + e.what());
-  }
+  const ControlOutcome outcome = run(*parsed.request);
   const ControlCommandSpec* spec = find_control_command(parsed.request->cmd);
   if (spec != nullptr && spec->audit) audit(*parsed.request, peer, outcome);
   if (!outcome.ok) return format_control_error(parsed.id, outcome.error);
@@ -193,54 +206,23 @@ void DaemonControl::audit(const ControlRequest& r, const ControlPeer& peer,
   }
 }
 
-ControlOutcome DaemonControl::dispatch(const ControlRequest& r) {
-  const Json& a = r.args;
-  const std::string& c = r.cmd;
-  if (c == "status") {
-    std::optional<std::uint64_t> since;
-    if (a.contains("since")) {
-      const double block = a.at("since").get<double>();  // an integer ≥ 0 (the table's check)
-      if (block > 1e18) return ControlOutcome::failure("args.since: at most 1e18");
-      since = static_cast<std::uint64_t>(block);
-    }
-    return daemon_.status(since);
+ControlOutcome DaemonControl::run(const ControlRequest& request) {
+  try {
+    return d_.handlers.dispatch(request);
+  } catch (const std::exception& e) {
+    return ControlOutcome::failure(std::string("internal error: ") + e.what());
   }
-  if (c == "enable") return daemon_.enable();
-  if (c == "disable") return daemon_.disable();
-  if (c == "clear-fault") return daemon_.clear_fault();
-  if (c == "stop") return daemon_.stop_motion();
-  if (c == "move") {
-    std::optional<double> velocity;
-    if (a.contains("velocity")) velocity = a.at("velocity").get<double>();
-    return daemon_.move_to(a.at("to").get<double>(), velocity);
-  }
-  if (c == "profile") return daemon_.play_profile(a.at("file").get<std::string>());
-  if (c == "params") return daemon_.params(a.value("yaml", false));
-  if (c == "reset-learning") return daemon_.reset_learning();
-  if (c == "restore-learning") return daemon_.restore_learning();
-  if (c == "freeze-learning") return daemon_.freeze_learning();
-  if (c == "resume-learning") return daemon_.resume_learning();
-  if (c == "save") return daemon_.save_state();
-  if (c == "config") return daemon_.running_config();
-  if (c == "reload") return daemon_.reload();
-  if (c == "trace") {
-    if (a.at("action") == "stop") return daemon_.trace_stop();
-    if (a.at("action") == "trigger") return daemon_.trace_trigger();
-    const double decimate = a.value("decimate", 1.0);
-    if (decimate > 1e9) return ControlOutcome::failure("args.decimate: at most 1e9");
-    return daemon_.trace_start(a.at("file").get<std::string>(), static_cast<int>(decimate));
-  }
-  if (c == "metrics") {
-    ControlOutcome o;
-    o.data["text"] = daemon_.metrics_text();
-    return o;
-  }
-  // The table and this list are kept together by test_control_daemon (every command).
-  return ControlOutcome::failure("cmd: '" + c + "' has no handler in this daemon");
 }
 
-ControlOutcome Daemon::status(std::optional<std::uint64_t> since) const {
-  const Impl& d = *impl_;
+ControlOutcome Daemon::request(std::string_view cmd, const nlohmann::ordered_json& args) {
+  // The socket's path from the parsed line on: the same validation, handler and errors.
+  const ControlParseResult parsed = parse_control_request(format_control_request({}, cmd, args));
+  if (!parsed.request) return ControlOutcome::failure(parsed.error);
+  return impl_->control->run(*parsed.request);
+}
+
+ControlOutcome DaemonControl::status(std::optional<std::uint64_t> since) const {
+  const Daemon::Impl& d = d_;
   const RtStats& s = *d.stats;
   const ControllerConfig& config = d.options.config;
   ControlOutcome o;
@@ -332,8 +314,8 @@ ControlOutcome queue(Daemon& daemon, LoopCommand command, const RtStats& stats) 
 
 }  // namespace
 
-ControlOutcome Daemon::enable() {
-  const RtStats& s = *impl_->stats;
+ControlOutcome DaemonControl::enable() {
+  const RtStats& s = *d_.stats;
   const MachineState state = machine_state(s);
   if (state == MachineState::kFault) {
     const auto cause = static_cast<SafetyCause>(s.safety_cause.load(std::memory_order_relaxed));
@@ -345,30 +327,30 @@ ControlOutcome Daemon::enable() {
   // The loop refuses the enable too (it decides on its own newest samples); asking first says
   // why, where the queued command would only be counted as refused.
   const double velocity = s.measured_velocity.load(std::memory_order_relaxed);
-  const double standstill = impl_->options.config.start.standstill_velocity;
+  const double standstill = d_.options.config.start.standstill_velocity;
   if (moving_too_fast_to_enable(velocity, standstill)) {
     return ControlOutcome::failure(fmt::format("{} (the stage at {:.4g} m/s, the limit {:g} m/s)",
                                                command_refusal_text(CommandRefusal::kMoving),
                                                velocity, standstill));
   }
-  return queue(*this, LoopCommand::kEnable, s);
+  return queue(daemon_, LoopCommand::kEnable, s);
 }
 
-ControlOutcome Daemon::disable() {
-  return queue(*this, LoopCommand::kStop, *impl_->stats);
+ControlOutcome DaemonControl::disable() {
+  return queue(daemon_, LoopCommand::kStop, *d_.stats);
 }
 
-ControlOutcome Daemon::clear_fault() {
-  const RtStats& s = *impl_->stats;
+ControlOutcome DaemonControl::clear_fault() {
+  const RtStats& s = *d_.stats;
   if (!s.safe_state.load(std::memory_order_relaxed)) {
     return ControlOutcome::failure("no fault is latched (state " +
                                    std::string(machine_state_name(machine_state(s))) + ")");
   }
-  return queue(*this, LoopCommand::kClear, s);
+  return queue(daemon_, LoopCommand::kClear, s);
 }
 
-std::string Daemon::metrics_text() const {
-  const Impl& d = *impl_;
+std::string DaemonControl::metrics_text() const {
+  const Daemon::Impl& d = d_;
   const RtStats& s = *d.stats;
   const ControllerConfig& config = d.options.config;
   PrometheusWriter w("stagectl_", {{"stage", stage_label(config)}});

@@ -9,6 +9,7 @@
 
 #include <chrono>
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -32,11 +33,22 @@ class DaemonControl {
   // One request line → one reply line (the socket thread; any thread in tests). A command the
   // table marks audit is logged with the peer's uid and its outcome.
   std::string handle(std::string_view line, const ControlPeer& peer = {});
-  // The request → the Daemon method of its command.
-  ControlOutcome dispatch(const ControlRequest& request);
+  // A validated request → its feature's handler (Daemon::Impl::handlers); a handler's exception
+  // is an "internal error" outcome.
+  ControlOutcome run(const ControlRequest& request);
   const std::string& socket_path() const { return socket_path_; }
 
  private:
+  // The commands of the machine's state and views: the status view, enable, disable (a
+  // controlled stop, then the drive disabled), clear-fault, and the Prometheus text of the
+  // counters and histograms. status: its "servo" window merges the blocks from `since` (a
+  // previous reply's servo.window.next_since) to now; without it, the last second
+  // (docs/control.md).
+  ControlOutcome status(std::optional<std::uint64_t> since) const;
+  ControlOutcome enable();
+  ControlOutcome disable();
+  ControlOutcome clear_fault();
+  std::string metrics_text() const;
   void write_textfile();
   static void audit(const ControlRequest& request, const ControlPeer& peer,
                     const ControlOutcome& outcome);

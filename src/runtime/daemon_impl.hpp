@@ -7,6 +7,7 @@
 #include <mutex>
 #include <string>
 
+#include "control_handlers.hpp"
 #include "stagectl/can/linux/split_transport.hpp"
 #include "stagectl/can/linux/virtual_bus.hpp"
 #include "stagectl/runtime/daemon.hpp"
@@ -21,6 +22,9 @@ class DaemonMotion;
 
 struct Daemon::Impl {
   DaemonOptions options;
+  // The control commands' handlers, which each feature adds in its constructor (before the
+  // features: it outlives them).
+  ControlHandlers handlers;
   std::unique_ptr<ServoSession> session;
   std::unique_ptr<SpscRing<RtSample>> ring;
   std::unique_ptr<SpscRing<LoopRequest>> commands;

@@ -32,6 +32,15 @@ DaemonMotion::DaemonMotion(Daemon& daemon, Daemon::Impl& impl)
   limits_where_ = config.limits_location.empty()
                       ? (config.source.empty() ? std::string("<config>") : config.source)
                       : config.limits_location;
+  d_.handlers.add("move", [this](const ControlArgs& a) {
+    std::optional<double> velocity;
+    if (a.contains("velocity")) velocity = a.at("velocity").get<double>();
+    return move_to(a.at("to").get<double>(), velocity);
+  });
+  d_.handlers.add("profile", [this](const ControlArgs& a) {
+    return play_profile(a.at("file").get<std::string>());
+  });
+  d_.handlers.add("stop", [this](const ControlArgs&) { return stop_motion(); });
 }
 
 DaemonMotion::~DaemonMotion() = default;
@@ -266,16 +275,6 @@ ControlOutcome DaemonMotion::stop_motion() {
   out.data["request"] = request.tag;
   out.data["motion"] = motion_state_name(motion);
   return out;
-}
-
-ControlOutcome Daemon::move_to(double target, std::optional<double> velocity) {
-  return impl_->motion->move_to(target, velocity);
-}
-ControlOutcome Daemon::play_profile(const std::string& path) {
-  return impl_->motion->play_profile(path);
-}
-ControlOutcome Daemon::stop_motion() {
-  return impl_->motion->stop_motion();
 }
 
 }  // namespace stagectl

@@ -46,6 +46,8 @@ DaemonReload::DaemonReload(Daemon& daemon, Daemon::Impl& impl)
       file_ = impl.options.config;
     }
   }
+  d_.handlers.add("reload", [this](const ControlArgs&) { return reload(); });
+  d_.handlers.add("config", [this](const ControlArgs&) { return running_config(); });
 }
 
 DaemonReload::~DaemonReload() {
@@ -221,13 +223,6 @@ nlohmann::ordered_json DaemonReload::status_json() const {
   j["changed"] = string_list(changed_);
   j["refused"] = string_list(refused_);
   return j;
-}
-
-ControlOutcome Daemon::reload() {
-  return impl_->reload->reload();
-}
-ControlOutcome Daemon::running_config() const {
-  return impl_->reload->running_config();
 }
 
 }  // namespace stagectl

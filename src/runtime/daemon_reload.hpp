@@ -4,7 +4,7 @@
 // restart-only ones refused by name; and the running configuration (`stagectl config`).
 // Thread contract: constructed at the end of Daemon's constructor (start-up: may throw, exit 2);
 // begin() and tick() on the supervising thread (run()), end() after every thread stopped.
-// reload() (Daemon::reload, the SIGHUP line) and the queries: any non-RT thread, serialised
+// reload() (the socket's reload, the SIGHUP line) and the queries: any non-RT thread, serialised
 // inside; the loop is reached only through RtLoop::offer_retune (a pointer handover).
 
 #include <chrono>
@@ -30,7 +30,7 @@ class DaemonReload {
   void tick(std::chrono::steady_clock::time_point now);  // every supervisor poll
   void end(DaemonSummary& summary);                      // after the threads stopped
 
-  // Daemon::reload and Daemon::running_config.
+  // The socket's reload and config (registered by the constructor).
   ControlOutcome reload();
   ControlOutcome running_config() const;
   // The supervisor saw a SIGHUP: a reload, its outcome logged.

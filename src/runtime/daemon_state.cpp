@@ -57,6 +57,30 @@ bool same_bits(const Theta& a, const Theta& b) {
 DaemonState::DaemonState(Daemon& daemon, Daemon::Impl& impl) : daemon_(daemon), d_(impl) {
   fingerprint_ = theta_fingerprint(d_.options.config);
   load();
+  // A state command that throws (the file system's error) fails with that message, not as the
+  // dispatcher's internal error.
+  const auto guarded = [](auto&& command) {
+    try {
+      return command();
+    } catch (const std::exception& e) {
+      return ControlOutcome::failure(e.what());
+    }
+  };
+  ControlHandlers& h = d_.handlers;
+  h.add("save",
+        [this, guarded](const ControlArgs&) { return guarded([&] { return save_now(); }); });
+  h.add("params", [this, guarded](const ControlArgs& a) {
+    return guarded([&] { return params(a.value("yaml", false)); });
+  });
+  h.add("reset-learning",
+        [this, guarded](const ControlArgs&) { return guarded([&] { return reset_learning(); }); });
+  h.add("restore-learning", [this, guarded](const ControlArgs&) {
+    return guarded([&] { return restore_learning(); });
+  });
+  h.add("freeze-learning",
+        [this, guarded](const ControlArgs&) { return guarded([&] { return freeze_learning(); }); });
+  h.add("resume-learning",
+        [this, guarded](const ControlArgs&) { return guarded([&] { return resume_learning(); }); });
 }
 
 DaemonState::~DaemonState() = default;
@@ -448,49 +472,6 @@ ControlOutcome DaemonState::resume_learning() {
   spdlog::info("learned state: resume-learning: learning goes on from {} ({})",
                theta_text(before.published), done ? "done" : "pending");
   return o;
-}
-
-ControlOutcome Daemon::save_state() {
-  try {
-    return impl_->state->save_now();
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
-}
-ControlOutcome Daemon::params(bool as_yaml) const {
-  try {
-    return impl_->state->params(as_yaml);
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
-}
-ControlOutcome Daemon::reset_learning() {
-  try {
-    return impl_->state->reset_learning();
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
-}
-ControlOutcome Daemon::restore_learning() {
-  try {
-    return impl_->state->restore_learning();
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
-}
-ControlOutcome Daemon::freeze_learning() {
-  try {
-    return impl_->state->freeze_learning();
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
-}
-ControlOutcome Daemon::resume_learning() {
-  try {
-    return impl_->state->resume_learning();
-  } catch (const std::exception& e) {
-    return ControlOutcome::failure(e.what());
-  }
 }
 
 }  // namespace stagectl

@@ -93,6 +93,13 @@ DaemonTrace::DaemonTrace(Daemon::Impl& impl)
   capture_scratch_.clear();
   capture_text_.assign(trace_csv_header(listed_).size() + rows * kMaxCaptureRowBytes, ' ');
   capture_text_.clear();
+  d_.handlers.add("trace", [this](const ControlArgs& a) {
+    if (a.at("action") == "stop") return stop();
+    if (a.at("action") == "trigger") return trigger();
+    const double decimate = a.value("decimate", 1.0);
+    if (decimate > 1e9) return ControlOutcome::failure("args.decimate: at most 1e9");
+    return start(a.at("file").get<std::string>(), static_cast<int>(decimate));
+  });
 }
 
 DaemonTrace::~DaemonTrace() {
@@ -275,16 +282,6 @@ ControlOutcome DaemonTrace::trigger() {
       {"post_trigger_s", static_cast<double>(s.post_samples) * s.sample_time},
       {"directory", dir.empty() ? nlohmann::ordered_json(nullptr) : nlohmann::ordered_json(dir)}};
   return o;
-}
-
-ControlOutcome Daemon::trace_start(const std::string& path, int decimate) {
-  return impl_->trace->start(path, decimate);
-}
-ControlOutcome Daemon::trace_stop() {
-  return impl_->trace->stop();
-}
-ControlOutcome Daemon::trace_trigger() {
-  return impl_->trace->trigger();
 }
 
 }  // namespace stagectl

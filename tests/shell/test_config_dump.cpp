@@ -219,7 +219,7 @@ TEST_F(ConfigDump, DaemonReflectsSocketAndStateDirOverrides) {
   o.control_socket = socket;
   o.state_dir = state;
   Daemon daemon(o);
-  const ControlOutcome shown = daemon.running_config();
+  const ControlOutcome shown = daemon.request("config");
   ASSERT_TRUE(shown.ok);
   const std::string yaml = shown.data["yaml"].get<std::string>();
   EXPECT_EQ(yaml.rfind("# the running configuration of stagectld: ", 0), 0u) << yaml;
@@ -239,7 +239,7 @@ TEST_F(ConfigDump, DaemonReflectsSocketAndStateDirOverrides) {
   o.control_socket = std::string();
   Daemon without(o);
   const ControllerConfig none =
-      parse_controller_config(without.running_config().data["yaml"].get<std::string>(), path);
+      parse_controller_config(without.request("config").data["yaml"].get<std::string>(), path);
   EXPECT_EQ(none.control.socket, "");
 }
 

@@ -363,7 +363,8 @@ TEST(ControlDaemon, MetricsAreTextExpositionAndTheTextfileIsReplacedAtomically) 
       text.find("stagectl_wake_latency_seconds_bucket{" + std::string(kStage) + ",le=\"+Inf\"}"),
       std::string::npos);
   EXPECT_NE(text.find("stagectl_can_rx_frames_total"), std::string::npos);
-  EXPECT_EQ(run.daemon().metrics_text().substr(0, 40), text.substr(0, 40));
+  EXPECT_EQ(run.daemon().request("metrics").data.at("text").get<std::string>().substr(0, 40),
+            text.substr(0, 40));
 
   // The textfile: every read sees a whole exposition (never a part), and it is rewritten.
   const std::string& path = o.config.metrics.textfile;

@@ -1,4 +1,4 @@
-// Commanded motion through the in-process daemon (Daemon::move_to, play_profile, stop_motion;
+// Commanded motion through the in-process daemon (the move, profile and stop commands;
 // docs/stops.md, "Commanded motion") over the VirtualBus with the embedded emulator in lockstep
 // on the three-body case, started with start.enable: command and no profile (a service): the
 // requests refused while disabled, a move whose measured position reaches its target, the
@@ -78,8 +78,8 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
       return static_cast<MotionState>(s.motion_state.load()) == MotionState::kIdle;
     };
     wait_for([&] { return s.fresh_cycles.load() > 200; }, std::chrono::seconds(20));
-    disabled_move = daemon.move_to(0.02, std::nullopt);
-    disabled_stop = daemon.stop_motion();
+    disabled_move = daemon.request("move", {{"to", 0.02}});
+    disabled_stop = daemon.request("stop");
     daemon.command(LoopCommand::kEnable);
     wait_for(
         [&] {
@@ -87,41 +87,42 @@ TEST(DaemonMotion, MovesProfilesAndStopsOnCommand) {
                  std::isfinite(s.motion_rest_position.load());
         },
         std::chrono::seconds(20));
-    outside = daemon.move_to(limit + 0.1, std::nullopt);
+    outside = daemon.request("move", {{"to", limit + 0.1}});
     // From ~0 at full speed to just inside the travel: a stop begun while braking overshoots.
-    overshoot = daemon.move_to(limit - 1e-5, std::nullopt);
-    too_fast = daemon.move_to(0.02, 2.0 * o.config.trajectory.velocity);
+    overshoot = daemon.request("move", {{"to", limit - 1e-5}});
+    too_fast =
+        daemon.request("move", {{"to", 0.02}, {"velocity", 2.0 * o.config.trajectory.velocity}});
 
     // Slow (1 s of the drive's time, ~10 000 cycles): the next request comes while it runs
     // even if this thread is descheduled for tens of milliseconds of lockstep.
-    move = daemon.move_to(0.02, 0.02);
-    busy = daemon.move_to(0.0, std::nullopt);
+    move = daemon.request("move", {{"to", 0.02}, {"velocity", 0.02}});
+    busy = daemon.request("move", {{"to", 0.0}});
     moved = wait_for([&] { return s.moves_done.load() >= 1 && idle(); }, std::chrono::seconds(30));
     rest_after_move = s.motion_rest_position.load();
     const std::uint64_t c0 = s.closed_cycles.load();
     wait_for([&] { return s.closed_cycles.load() > c0 + 1000; }, std::chrono::seconds(20));
     measured_after_move = s.measured_position.load();  // 0.1 s after the move ended
 
-    bad_profile = daemon.play_profile(bad);
-    missing_profile = daemon.play_profile(bad + ".missing");
-    profile = daemon.play_profile(good);
+    bad_profile = daemon.request("profile", {{"file", bad}});
+    missing_profile = daemon.request("profile", {{"file", bad + ".missing"}});
+    profile = daemon.request("profile", {{"file", good}});
     played =
         wait_for([&] { return s.profiles_done.load() >= 1 && idle(); }, std::chrono::seconds(30));
     rest_after_profile = s.motion_rest_position.load();
 
     // 0.23 m at 0.1 m/s: ~2.3 s. Halted mid-move at speed, 1 s after it began, past 0 (at
     // ~-0.07 m); the 1.3 s left (~13 000 cycles) cover a descheduled operator thread.
-    long_move = daemon.move_to(-0.2, 0.1);
+    long_move = daemon.request("move", {{"to", -0.2}, {"velocity", 0.1}});
     const std::uint64_t c1 = s.closed_cycles.load();
     wait_for([&] { return s.closed_cycles.load() > c1 + 10000; }, std::chrono::seconds(20));
-    halt = daemon.stop_motion();
+    halt = daemon.request("stop");
     halted = wait_for(idle, std::chrono::seconds(30));
     rest_after_halt = s.motion_rest_position.load();
     const std::uint64_t c2 = s.closed_cycles.load();
     // Held, enabled, for 0.5 s of the drive's time (longer than stop.hold_s).
     wait_for([&] { return s.closed_cycles.load() > c2 + 5000; }, std::chrono::seconds(30));
     state_after_halt = s.machine_state.load();
-    after_halt = daemon.stop_motion();  // at rest: nothing to stop
+    after_halt = daemon.request("stop");  // at rest: nothing to stop
     stop = true;
   });
   const DaemonSummary d = daemon.run(stop);
@@ -241,7 +242,7 @@ TEST(DaemonProfileChoice, EnableInARunForeverServiceHoldsWhereTheStageIs) {
     };
     wait([&] { return s.fresh_cycles.load() > 200; });
     start = s.measured_position.load();
-    enabled = daemon.enable();
+    enabled = daemon.request("enable");
     wait([&] {
       return static_cast<MachineState>(s.machine_state.load()) == MachineState::kEnabled;
     });

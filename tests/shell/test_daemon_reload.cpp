@@ -1,5 +1,5 @@
-// Daemon::reload and Daemon::running_config on the in-process daemon (the three-body case on the
-// virtual bus, the embedded drive in lockstep): a changed PID gain in the file is applied by
+// The reload and config commands (Daemon::request) on the in-process daemon (the three-body case on
+// the virtual bus, the embedded drive in lockstep): a changed PID gain in the file is applied by
 // the loop at a cycle boundary with a bounded force step; restart-only keys are refused by
 // name; an invalid file changes nothing and names file:line:col (docs/reload.md).
 
@@ -113,7 +113,7 @@ TEST_F(DaemonReloadTest, GainChangeAppliesBumplesslyAndAnInvalidFileChangesNothi
       wait_for([&] { return stats.closed_cycles.load() > 1500; }, std::chrono::seconds(60)));
 
   // Nothing changed yet: a reload is a no-op.
-  const ControlOutcome same = daemon.reload();
+  const ControlOutcome same = daemon.request("reload");
   ASSERT_TRUE(same.ok) << same.error;
   EXPECT_TRUE(same.data["changed"].empty());
   EXPECT_EQ(stats.counters().retunes, 0u);
@@ -123,7 +123,7 @@ TEST_F(DaemonReloadTest, GainChangeAppliesBumplesslyAndAnInvalidFileChangesNothi
   tuned = replaced(tuned, "acceleration: 0.05,", "acceleration: 0.5,");
   write(path_, tuned);
   const std::int64_t before = stats.last_cycle.load();
-  const ControlOutcome r = daemon.reload();
+  const ControlOutcome r = daemon.request("reload");
   ASSERT_TRUE(r.ok) << r.error;
   EXPECT_EQ(r.data["changed"], nlohmann::ordered_json::array({"feedback.pid.kp"}));
   // θ's trust region follows θ₀ when not given: refused with it.
@@ -155,7 +155,7 @@ TEST_F(DaemonReloadTest, GainChangeAppliesBumplesslyAndAnInvalidFileChangesNothi
   EXPECT_LE(step, 2.0 * prior + std::abs(dd) * de);
 
   // The running configuration: the new gain, marked; θ the running one.
-  const ControlOutcome shown = daemon.running_config();
+  const ControlOutcome shown = daemon.request("config");
   ASSERT_TRUE(shown.ok);
   const std::string yaml = shown.data["yaml"].get<std::string>();
   EXPECT_NE(yaml.find("kp: 740225  # changed by the last reload"), std::string::npos) << yaml;
@@ -164,18 +164,18 @@ TEST_F(DaemonReloadTest, GainChangeAppliesBumplesslyAndAnInvalidFileChangesNothi
 
   // An invalid file: refused with its place, nothing applied, the status field says why.
   write(path_, replaced(tuned, "kp: 7.40225e5", "kp: -3"));
-  const ControlOutcome bad = daemon.reload();
+  const ControlOutcome bad = daemon.request("reload");
   EXPECT_FALSE(bad.ok);
   EXPECT_TRUE(test_support::starts_with_place(bad.error, path_, "feedback.pid.kp")) << bad.error;
   EXPECT_EQ(stats.counters().retunes, 1u);
-  const ControlOutcome after = daemon.running_config();
+  const ControlOutcome after = daemon.request("config");
   EXPECT_NE(after.data["yaml"].get<std::string>().find("kp: 740225"), std::string::npos);
   EXPECT_EQ(after.data["last_error"].get<std::string>(), bad.error);
 
   // A file that loads but whose loop the plant cannot take (kp ×100: unstable with the
   // three-body chain): refused by the same check as at start-up.
   write(path_, replaced(tuned, "kp: 7.40225e5", "kp: 5.9218e7"));
-  const ControlOutcome unstable = daemon.reload();
+  const ControlOutcome unstable = daemon.request("reload");
   EXPECT_FALSE(unstable.ok);
   EXPECT_TRUE(unstable.error.find("unstable") != std::string::npos ||
               unstable.error.find("stabilise") != std::string::npos)
@@ -195,12 +195,13 @@ TEST_F(DaemonReloadTest, GainChangeAppliesBumplesslyAndAnInvalidFileChangesNothi
 
 TEST_F(DaemonReloadTest, MissingFileIsAnErrorAndRunningConfigNeedsNoReload) {
   Daemon daemon(options());
-  const ControlOutcome shown = daemon.running_config();
+  const ControlOutcome shown = daemon.request("config");
   ASSERT_TRUE(shown.ok);
   EXPECT_TRUE(shown.data["changed"].empty());
   EXPECT_NE(shown.data["yaml"].get<std::string>().find("kp: 592180"), std::string::npos);
   std::filesystem::remove(path_);
-  const ControlOutcome r = daemon.reload();  // the loop has not started: fails on the file first
+  const ControlOutcome r =
+      daemon.request("reload");  // the loop has not started: fails on the file first
   EXPECT_FALSE(r.ok);
   EXPECT_NE(r.error.find(path_), std::string::npos) << r.error;
 }

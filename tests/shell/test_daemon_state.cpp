@@ -103,7 +103,7 @@ TEST(DaemonState, StopThenRestartResumesWithTheSameThetaBitForBit) {
   // and the learner's are the saved θ, before the loop has run a cycle.
   DaemonOptions o = options_in(dir.path());
   Daemon daemon(o);
-  const ControlOutcome before = daemon.params(false);
+  const ControlOutcome before = daemon.request("params");
   ASSERT_TRUE(before.ok) << before.error;
   EXPECT_TRUE(same_bits(theta_of(before.data["theta"]), saved.theta));
   EXPECT_TRUE(same_bits(theta_of(before.data["theta_learner"]), saved.theta));
@@ -132,7 +132,7 @@ TEST(DaemonState, AMismatchedConfigurationRefusesTheFileAndMovesItAside) {
   DaemonOptions o = options_in(dir.path());
   o.config.feedforward.mass = 4.0;  // θa* = m − m̂: another m̂, another θ
   Daemon daemon(o);
-  const ControlOutcome p = daemon.params(false);
+  const ControlOutcome p = daemon.request("params");
   ASSERT_TRUE(p.ok) << p.error;
   EXPECT_TRUE(same_bits(theta_of(p.data["theta_initial"]), o.config.feedforward.theta));
   EXPECT_TRUE(p.data["state"]["loaded_from"].is_null());
@@ -160,7 +160,7 @@ TEST(DaemonState, SavesAtTheIntervalAndOnRequest) {
   o.config.learning_state.save_interval_s = 0.02;
   Daemon daemon(o);
   ControlOutcome requested;
-  const DaemonSummary s = run_and_stop(daemon, 6000, [&] { requested = daemon.save_state(); });
+  const DaemonSummary s = run_and_stop(daemon, 6000, [&] { requested = daemon.request("save"); });
   ASSERT_TRUE(requested.ok) << requested.error;
   EXPECT_EQ(requested.data["path"], dir.path() + "/theta.json");
   // interval saves (the lockstep run is slower than 20 ms; θ changes between them), the
@@ -174,9 +174,9 @@ TEST(DaemonState, LearningOffPersistsNothing) {
   DaemonOptions o = options_in(dir.path());
   o.config.learning.enabled = false;
   Daemon daemon(o);
-  EXPECT_FALSE(daemon.save_state().ok);
-  EXPECT_FALSE(daemon.reset_learning().ok);
-  EXPECT_FALSE(daemon.freeze_learning().ok);
+  EXPECT_FALSE(daemon.request("save").ok);
+  EXPECT_FALSE(daemon.request("reset-learning").ok);
+  EXPECT_FALSE(daemon.request("freeze-learning").ok);
   const DaemonSummary s = run_and_stop(daemon, 300);
   EXPECT_EQ(s.state.saves, 0u);
   EXPECT_FALSE(s.state.disabled.empty());
@@ -186,7 +186,7 @@ TEST(DaemonState, LearningOffPersistsNothing) {
 TEST(DaemonState, AnUnwritableStateDirIsAWarningNotAFailure) {
   DaemonOptions o = options_in("/proc/stagectl-no-such-dir");
   Daemon daemon(o);
-  const ControlOutcome saved = daemon.save_state();
+  const ControlOutcome saved = daemon.request("save");
   EXPECT_FALSE(saved.ok);
   EXPECT_NE(saved.error.find("not persisted"), std::string::npos) << saved.error;
   const DaemonSummary s = run_and_stop(daemon, 300);
@@ -201,17 +201,17 @@ TEST(DaemonState, FreezeHoldsThetaAndResetReturnsToTheConfiguration) {
   ControlOutcome frozen, frozen_again, reset, after_hold, after_reset;
   Theta held{};
   const DaemonSummary s = run_and_stop(daemon, 6000, [&] {
-    frozen = daemon.freeze_learning();
-    frozen_again = daemon.freeze_learning();
+    frozen = daemon.request("freeze-learning");
+    frozen_again = daemon.request("freeze-learning");
     held = theta_of(frozen.data["theta"]);
     // Several publication periods and moves later θ is still the held one, bit for bit.
     const std::int64_t k = daemon.loop_stats().last_cycle.load();
     while (daemon.loop_stats().last_cycle.load() < k + 3000) {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
-    after_hold = daemon.params(false);
-    reset = daemon.reset_learning();
-    after_reset = daemon.params(false);
+    after_hold = daemon.request("params");
+    reset = daemon.request("reset-learning");
+    after_reset = daemon.request("params");
   });
   ASSERT_TRUE(frozen.ok) << frozen.error;
   EXPECT_EQ(frozen.data["frozen"], true);
@@ -250,20 +250,20 @@ TEST(DaemonState, ResetKeepsThePreviousThetaAndRestoreBringsItBack) {
       after_truncated;
   std::string kept_bytes, kept_after_second_reset;
   const DaemonSummary s = run_and_stop(daemon, 6000, [&] {
-    none = daemon.restore_learning();
-    reset = daemon.reset_learning();
+    none = daemon.request("restore-learning");
+    reset = daemon.request("reset-learning");
     kept_bytes = fs::exists(prev) ? read_file(prev) : std::string();
-    after_reset = daemon.params(false);
-    reset_again = daemon.reset_learning();
+    after_reset = daemon.request("params");
+    reset_again = daemon.request("reset-learning");
     kept_after_second_reset = fs::exists(prev) ? read_file(prev) : std::string();
     // The interval save runs meanwhile and writes the reset θ into theta.json.
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    restored = daemon.restore_learning();
-    after_restore = daemon.params(false);
+    restored = daemon.request("restore-learning");
+    after_restore = daemon.request("params");
     // A .prev cut in half: refused, and neither θ nor the file changes.
     write_file_atomic(prev, kept_bytes.substr(0, kept_bytes.size() / 2));
-    truncated = daemon.restore_learning();
-    after_truncated = daemon.params(false);
+    truncated = daemon.request("restore-learning");
+    after_truncated = daemon.request("params");
   });
   ASSERT_FALSE(none.ok);
   EXPECT_NE(none.error.find("no previous θ: " + prev + " does not exist"), std::string::npos)
@@ -318,13 +318,13 @@ TEST(DaemonState, ResumeEndsAFreeze) {
     }
   };
   run_and_stop(daemon, 4000, [&] {
-    not_frozen = daemon.resume_learning();
-    frozen = daemon.freeze_learning();
+    not_frozen = daemon.request("resume-learning");
+    frozen = daemon.request("freeze-learning");
     wait_cycles(1000);
-    resumed = daemon.resume_learning();
-    after_resume = daemon.params(false);
+    resumed = daemon.request("resume-learning");
+    after_resume = daemon.request("params");
     wait_cycles(8000);
-    later = daemon.params(false);
+    later = daemon.request("params");
   });
   ASSERT_TRUE(not_frozen.ok) << not_frozen.error;
   EXPECT_EQ(not_frozen.data["resumed"], false);
@@ -346,7 +346,7 @@ TEST(DaemonState, ParamsYamlIsASnippetOfFeedforwardTheta) {
   o.profile = test::short_profile();
   Daemon daemon(o);
   ControlOutcome p;
-  run_and_stop(daemon, 4000, [&] { p = daemon.params(true); });
+  run_and_stop(daemon, 4000, [&] { p = daemon.request("params", {{"yaml", true}}); });
   ASSERT_TRUE(p.ok) << p.error;
   const std::string yaml = p.data["yaml"];
   EXPECT_NE(yaml.find("\nfeedforward:\n  theta: {velocity: "), std::string::npos) << yaml;

@@ -74,17 +74,24 @@ TEST(DaemonTrace, RowsAdvanceByTheDecimationAndCarryTheRunsValues) {
   o.state_dir = dir.string();
   Daemon daemon(o);
 
-  EXPECT_FALSE(daemon.trace_stop().ok) << "no trace is running";
-  EXPECT_FALSE(daemon.trace_start(path, 0).ok) << "decimation below 1";
-  EXPECT_FALSE(daemon.trace_start((dir / "no/such/dir/t.csv").string(), 1).ok);
-  const ControlOutcome started = daemon.trace_start(path, kDecimate);
+  EXPECT_FALSE(daemon.request("trace", {{"action", "stop"}}).ok) << "no trace is running";
+  EXPECT_FALSE(daemon.request("trace", {{"action", "start"}, {"file", path}, {"decimate", 0}}).ok)
+      << "decimation below 1";
+  EXPECT_FALSE(daemon
+                   .request("trace", {{"action", "start"},
+                                      {"file", (dir / "no/such/dir/t.csv").string()},
+                                      {"decimate", 1}})
+                   .ok);
+  const ControlOutcome started =
+      daemon.request("trace", {{"action", "start"}, {"file", path}, {"decimate", kDecimate}});
   ASSERT_TRUE(started.ok) << started.error;
   EXPECT_EQ(started.data.at("decimate"), kDecimate);
-  EXPECT_FALSE(daemon.trace_start(path, 1).ok) << "one trace at a time";
+  EXPECT_FALSE(daemon.request("trace", {{"action", "start"}, {"file", path}, {"decimate", 1}}).ok)
+      << "one trace at a time";
 
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
-  const ControlOutcome stopped = daemon.trace_stop();
+  const ControlOutcome stopped = daemon.request("trace", {{"action", "stop"}});
   ASSERT_TRUE(stopped.ok) << stopped.error;
   EXPECT_EQ(stopped.data.at("file"), path);
   EXPECT_EQ(stopped.data.at("dropped"), 0u);
@@ -240,12 +247,12 @@ TEST(DaemonTrace, AFaultWithNoStateDirWritesNoCapture) {
   o.profile = short_profile();
   Daemon daemon(o);
   // Where a capture would go: nowhere (the old code named "", i.e. the root).
-  EXPECT_TRUE(daemon.trace_trigger().data.at("directory").is_null());
+  EXPECT_TRUE(daemon.request("trace", {{"action", "trigger"}}).data.at("directory").is_null());
   std::atomic<bool> stop{false};
   const DaemonSummary d = daemon.run(stop);
   EXPECT_EQ(d.stop_reason, "fault");
   EXPECT_EQ(d.safety_trip_cycle, kFaultCycle);
-  EXPECT_EQ(daemon.status().data.at("trace").at("captures_written"), 0);
+  EXPECT_EQ(daemon.request("status").data.at("trace").at("captures_written"), 0);
   EXPECT_EQ(capture_names("/"), root_before);
   EXPECT_TRUE(capture_names(cwd).empty());
   std::filesystem::current_path(restore.previous);
@@ -266,9 +273,9 @@ TEST(DaemonTrace, StatusReportsTheCapturesWritten) {
     for (int i = 0; i < 2000 && daemon.loop_stats().fresh_cycles.load() < 100; ++i) {
       std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
-    before = daemon.status().data.at("trace");
+    before = daemon.request("status").data.at("trace");
     for (int i = 0; i < 2000; ++i) {
-      after = daemon.status().data.at("trace");
+      after = daemon.request("status").data.at("trace");
       if (after.at("captures_written").get<std::uint64_t>() > 0) break;
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }

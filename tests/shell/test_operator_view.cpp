@@ -47,7 +47,7 @@ TEST(OperatorView, TheServoWindowCoversEveryClosedCycleAndHoldsTheRunsPeak) {
   const DaemonOptions o = short_run();
   FinishedRun run(o);
   ASSERT_EQ(run.summary.stop_reason, "profile_done");
-  const Json servo = run.daemon.status(0).data.at("servo");
+  const Json servo = run.daemon.request("status", {{"since", 0}}).data.at("servo");
   const Json& w = servo.at("window");
   const std::uint64_t closed = run.summary.loop.closed_cycles;
   ASSERT_GT(closed, 10000u);
@@ -67,7 +67,8 @@ TEST(OperatorView, TheServoWindowCoversEveryClosedCycleAndHoldsTheRunsPeak) {
   EXPECT_EQ(block, 100u) << "10 ms at 10 kHz";
   const auto next = w.at("next_since").get<std::uint64_t>();
   EXPECT_EQ(next, closed / block);
-  const Json tail = run.daemon.status(next - 1).data.at("servo").at("window");
+  const Json tail =
+      run.daemon.request("status", {{"since", next - 1}}).data.at("servo").at("window");
   EXPECT_EQ(tail.at("cycles").get<std::uint64_t>(), closed - (next - 1) * block);
   EXPECT_LE(tail.at("error_peak_m").get<double>(), w.at("error_peak_m").get<double>());
   // The last closed cycle's values (before the stop's final, disabling cycles): e = r − y.
@@ -80,16 +81,17 @@ TEST(OperatorView, TheServoWindowCoversEveryClosedCycleAndHoldsTheRunsPeak) {
 TEST(OperatorView, EachReaderChoosesItsOwnWindow) {
   FinishedRun run(short_run());
   // Without `since`: the last second (100 blocks and the partial one).
-  const Json last_second = run.daemon.status().data.at("servo").at("window");
+  const Json last_second = run.daemon.request("status").data.at("servo").at("window");
   EXPECT_NEAR(last_second.at("seconds").get<double>(), 1.0, 0.011);
   // Another reader's windows change nothing for the first: the same `since`, the same answer.
-  const Json a = run.daemon.status(7).data.at("servo").at("window");
-  (void)run.daemon.status(150);
-  (void)run.daemon.status();
-  EXPECT_EQ(run.daemon.status(7).data.at("servo").at("window"), a);
+  const Json a = run.daemon.request("status", {{"since", 7}}).data.at("servo").at("window");
+  (void)run.daemon.request("status", {{"since", 150}});
+  (void)run.daemon.request("status");
+  EXPECT_EQ(run.daemon.request("status", {{"since", 7}}).data.at("servo").at("window"), a);
   EXPECT_EQ(a.at("since"), 7);
   // A `since` beyond the block being filled reads that block alone.
-  const Json future = run.daemon.status(1u << 30).data.at("servo").at("window");
+  const Json future =
+      run.daemon.request("status", {{"since", 1u << 30}}).data.at("servo").at("window");
   EXPECT_EQ(future.at("since"), future.at("next_since"));
 }
 
@@ -112,7 +114,7 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
   o.config.source = "/etc/stagectl/xy-left.yaml";
   ::unsetenv("STAGECTL_INSTANCE");
   FinishedRun run(o);
-  const std::string text = run.daemon.metrics_text();
+  const std::string text = run.daemon.request("metrics").data.at("text").get<std::string>();
   const std::string stage = "stage=\"xy-left\"";
 
   // Every sample carries the stage label first; families and their samples parsed.
@@ -186,7 +188,7 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
   for (const auto& [name, type] : types) EXPECT_NE(type, "summary") << name;
 
   // The servo and θ gauges say what status says.
-  const Json status = run.daemon.status().data;
+  const Json status = run.daemon.request("status").data;
   const Json& servo = status.at("servo");
   auto gauge = [&](const std::string& name, const std::string& labels = "") {
     return sample(text, "stagectl_" + name + "{" + stage + labels + "}").value_or(NAN);
@@ -216,7 +218,7 @@ TEST(OperatorView, MetricsCarryTheStageBuildInfoHistogramsAndTheServoGauges) {
 
   // The unit's instance name (systemd/stagectld@.service: STAGECTL_INSTANCE=%i) over the stem.
   ::setenv("STAGECTL_INSTANCE", "bench 2", 1);
-  const std::string named = run.daemon.metrics_text();
+  const std::string named = run.daemon.request("metrics").data.at("text").get<std::string>();
   ::unsetenv("STAGECTL_INSTANCE");
   EXPECT_NE(named.find("stagectl_cycle{stage=\"bench 2\"} "), std::string::npos);
   EXPECT_EQ(named.find("xy-left"), std::string::npos);

@@ -21,6 +21,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "stagectl/can/linux/link_info.hpp"
@@ -181,42 +182,13 @@ class Daemon {
   // cycle. False when the queue is full.
   bool command(LoopCommand command);
 
-  // Service operations (the control socket's commands). Any non-RT thread, thread-safe; they
-  // reach the loop only through the command queue and publications, and never throw (an
-  // error is an outcome). Each feature's are defined in its own src/runtime/daemon_<feature>.cpp.
-  // Control (daemon_control.cpp): the status view, enable, disable (a controlled stop, then
-  // the drive disabled), clear-fault, and the Prometheus text of the counters and histograms.
-  // status: its "servo" window merges the blocks from `since` (a previous reply's
-  // servo.window.next_since) to now; without it, the last second (docs/control.md).
-  ControlOutcome status(std::optional<std::uint64_t> since = std::nullopt) const;
-  ControlOutcome enable();
-  ControlOutcome disable();
-  ControlOutcome clear_fault();
-  std::string metrics_text() const;
-  // Persisted learned state (daemon_state.cpp).
-  ControlOutcome save_state();
-  ControlOutcome params(bool as_yaml) const;
-  // reset-learning keeps the learner's θ as <state_dir>/theta.json.prev; restore-learning
-  // brings it back (the learner restarts from it, the loop gets it as any published θ).
-  ControlOutcome reset_learning();
-  ControlOutcome restore_learning();
-  // freeze-learning holds θ; resume-learning lets the learner go on from it.
-  ControlOutcome freeze_learning();
-  ControlOutcome resume_learning();
-  // Live retuning (daemon_reload.cpp): reload the configuration file; the running configuration.
-  ControlOutcome reload();
-  ControlOutcome running_config() const;
-  // Traces (daemon_trace.cpp).
-  ControlOutcome trace_start(const std::string& path, int decimate);
-  ControlOutcome trace_stop();
-  // A full-rate capture around the loop's next cycle (trace.pre_trigger_s before it,
-  // trace.post_trigger_s from it on), written next to the running trace or into state_dir.
-  ControlOutcome trace_trigger();
-  // Commanded motion (daemon_motion.cpp): a move planned by the daemon, a profile file, a stop
-  // of the motion (the stage holds where the stop brings it, still enabled).
-  ControlOutcome move_to(double target, std::optional<double> velocity);
-  ControlOutcome play_profile(const std::string& path);
-  ControlOutcome stop_motion();
+  // A control command (docs/control.md) as the socket runs it, without the socket: the command
+  // table's argument checks, then the handler of the feature that owns the command (each in its
+  // src/runtime/daemon_<feature>.cpp). Any non-RT thread, thread-safe; the handlers reach the
+  // loop only through the command queue and publications, and never throw (an error is an
+  // outcome). Not audited (the socket audits, with its peer).
+  ControlOutcome request(std::string_view cmd,
+                         const nlohmann::ordered_json& args = nlohmann::ordered_json::object());
 
   // Live views for tests and the supervisor (any thread).
   const RtStats& loop_stats() const;

@@ -113,7 +113,8 @@ void start_outputs(Daemon& daemon, const SummaryOutput& out) {
     throw std::runtime_error("--summary: cannot write '" + out.summary_file + "'");
   }
   if (out.trace_file.empty()) return;
-  const ControlOutcome started = daemon.trace_start(out.trace_file, out.trace_decimation);
+  const ControlOutcome started = daemon.request(
+      "trace", {{"action", "start"}, {"file", out.trace_file}, {"decimate", out.trace_decimation}});
   if (!started.ok) throw std::runtime_error("--trace: " + started.error);
 }
 
