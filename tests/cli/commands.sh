@@ -167,6 +167,27 @@ for k, v in j["with_transport_delay"].items():
     assert j[k] == v, (k, j[k], v)
 PY
 
+# --- sim on a machine of several axes (docs/machine.md): per-axis objects in the JSON, the trace's
+# columns per axis; both axes learn.
+m=$src/config/machine
+"$stagectl" sim --config "$m/xy-table.yaml" --plant "$m/plant/xy-table.yaml" \
+  --profile "$m/profiles/xy-table.yaml" --trace "$work/xy.csv" --trace-decimation 100 \
+  >"$work/xy.json" 2>"$work/xy.err"
+status=$?
+check "machine sim exits 0 (status $status): $(cat "$work/xy.err")" test "$status" -eq 0
+pycheck "machine sim JSON: axes x and y, each learned θa towards θa* (−0.08 kg)" "$work/xy.json" <<'PY'
+import json, sys
+j = json.load(open(sys.argv[1]))
+assert j["schema_version"] == 1 and j["stop_reason"] == "profile_done", j
+assert list(j["axes"]) == ["x", "y"], list(j["axes"])
+assert j["safety"]["axis"] is None, j["safety"]
+for name, a in j["axes"].items():
+    assert -0.1 < a["theta"]["acceleration"] < -0.04, (name, a["theta"])
+    assert "schema_version" not in a and "rate_hz" not in a, name
+PY
+check "machine trace columns per axis: $(head -1 "$work/xy.csv")" \
+  grep -q "^t,x.r,x.y,x.e,x.u,x.u_ff,.*,y.r,y.y,y.e" "$work/xy.csv"
+
 # --- Logging: stderr normally; the journal when JOURNAL_STREAM names stderr's file. There is
 # no journald here, so the journal sink's records come back on stderr marked as such.
 "$stagectl" frobnicate 2>"$work/plain.log"

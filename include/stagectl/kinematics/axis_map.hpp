@@ -15,10 +15,10 @@
 #include <string_view>
 #include <vector>
 
+#include "stagectl/schema/machine_size.hpp"
+
 namespace stagectl {
 
-// The most axes (and drives) a machine has: the rt_ arrays are this long.
-inline constexpr std::size_t kMaxAxes = 8;
 using AxisVector = std::array<double, kMaxAxes>;
 // Row-major kMaxAxes × kMaxAxes; only the leading n × n block is used.
 using AxisMatrix = std::array<double, kMaxAxes * kMaxAxes>;

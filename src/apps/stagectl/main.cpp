@@ -2,6 +2,8 @@
 //   stagectl plan         --config C.yaml --distance D [--csv FILE]
 //   stagectl analyze      --config C.yaml --plant P.yaml
 //   stagectl sim          --config C.yaml --plant P.yaml --profile PROFILE.yaml [--trace out.csv]
+//                         (a machine config of several axes: its plant and profile files,
+//                         docs/machine.md)
 //                         [--json] [--no-learning] [--theta-optimal] [--no-transport-delay]
 //                         [--estimator window|lowpass] [--duration S] [--trace-decimation N]
 //                         (refuses a profile whose targets or controlled stops leave
@@ -43,6 +45,9 @@
 #include "stagectl/io/check_config.hpp"
 #include "stagectl/io/cli.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/machine_loader.hpp"
+#include "stagectl/io/machine_profile_loader.hpp"
+#include "stagectl/io/machine_summary_json.hpp"
 #include "stagectl/io/summary_json.hpp"
 #include "stagectl/io/summary_report.hpp"
 #include "stagectl/io/travel_check.hpp"
@@ -276,8 +281,110 @@ struct SimArgs {
 // The run ended at a fault (stop_reason "fault"), as stagectld's exit status 3.
 constexpr int kExitSimFault = 3;
 
+// A machine file of several axes (docs/machine.md): a machine plant and a machine profile, the
+// machine session against one chain per axis, per-axis objects in the JSON.
+int cmd_sim_machine(const SimArgs& args, MachineConfig machine) {
+  const std::size_t n = machine.axes.size();
+  std::vector<std::string> names;
+  for (const AxisConfig& a : machine.axes) names.push_back(a.name);
+  const std::vector<PlantParams> plants = load_machine_plant(args.plant, machine);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (args.estimator == "window") {
+      machine.axes[i].part.learning.estimator = EstimatorKind::kWindow;
+    } else if (args.estimator == "lowpass") {
+      machine.axes[i].part.learning.estimator = EstimatorKind::kLowpass;
+    }
+    check_loop_stable(axis_config(machine, i), plants[i], args.plant + " (axis " + names[i] + ")");
+  }
+  std::vector<ControllerConfig> configs;
+  std::vector<MotionBounds> bounds;
+  for (std::size_t i = 0; i < n; ++i) {
+    configs.push_back(axis_config(machine, i));
+    bounds.push_back(configs.back().trajectory);
+  }
+  const MachineSchedule schedule(load_machine_profile(args.profile, names), bounds);
+  // The same refusal as a single axis's, per axis along the path.
+  check_machine_profile_travel(configs, names, schedule, args.profile);
+
+  MachineSimOptions options;
+  options.common.duration = args.duration;
+  options.common.transport_delay = !args.no_transport_delay;
+  if (args.no_learning) options.common.learning_enabled = false;
+  if (args.theta_optimal) {
+    for (std::size_t i = 0; i < n; ++i) {
+      const PlantParams seen =
+          options.common.transport_delay ? with_transport_delay(plants[i], configs[i]) : plants[i];
+      options.fixed_theta.push_back(
+          basis_theta_optimal(seen, configs[i].feedforward, configs[i].loop.sample_time()));
+    }
+  }
+  // The trace: one row per sample, the columns of every axis prefixed by its name (x.e, y.e).
+  std::ofstream trace;
+  std::vector<BasisVector<bool>> listed(n);
+  std::vector<TraceRow> row_of(n);
+  if (!args.trace.empty()) {
+    trace.open(args.trace);
+    if (!trace) throw CliUsageError("--trace: cannot write '" + args.trace + "'");
+    trace.precision(12);
+    trace << "t";
+    for (std::size_t i = 0; i < n; ++i) {
+      const Theta theta =
+          options.fixed_theta.empty() ? configs[i].feedforward.theta : *options.fixed_theta[i];
+      listed[i] = listed_bases(configs[i].learning.learn, theta);
+      for (const char* column : {"r", "y", "e", "u", "u_ff"})
+        trace << ',' << names[i] << '.' << column;
+      for (std::size_t b = 0; b < kBasisCount; ++b)
+        if (listed[i][b]) trace << ',' << names[i] << ".theta_" << kBasisNames[b];
+    }
+    trace << '\n';
+    options.common.trace_decimation = args.trace_decimation;
+    options.trace = [&](std::size_t axis, const TraceRow& row) {
+      row_of[axis] = row;
+      if (axis + 1 < n) return;
+      trace << row_of[0].t;
+      for (std::size_t i = 0; i < n; ++i) {
+        const TraceRow& r = row_of[i];
+        trace << ',' << r.r << ',' << r.y << ',' << r.e << ',' << r.u << ',' << r.u_ff;
+        for (std::size_t b = 0; b < kBasisCount; ++b)
+          if (listed[i][b]) trace << ',' << r.theta[b];
+      }
+      trace << '\n';
+    };
+  }
+
+  const auto wall_start = std::chrono::steady_clock::now();
+  const MachineSimResult r = simulate_machine(machine, plants, schedule.axes(), options);
+  const double wall =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - wall_start).count();
+
+  if (args.json || isatty(STDOUT_FILENO) == 0) {
+    std::cout << machine_sim_summary_json(r, machine, wall) << '\n';
+  } else {
+    // On a terminal: each axis's report, as a single axis's run reports it.
+    for (std::size_t i = 0; i < n; ++i) {
+      SummaryReportRun run;
+      run.program = "stagectl sim, axis " + names[i];
+      run.plant = args.plant;
+      run.profile = args.profile;
+      run.written = {args.trace};
+      std::cout << summary_report(Json::parse(sim_summary_json(r.axes[i], configs[i], wall)),
+                                  configs[i], run);
+    }
+  }
+  if (r.run_end == RunEnd::kFault) {
+    spdlog::error("sim: the run ended in a fault on axis {}: {} (exit status {})",
+                  names[r.fault.axis], safety_cause_name(r.fault.latch.cause), kExitSimFault);
+    return kExitSimFault;
+  }
+  return 0;
+}
+
 int cmd_sim(const SimArgs& args) {
-  ControllerConfig config = load_controller_config(args.config);
+  // Every config runs the machine session: a single-axis file as the machine of one
+  // (simulate), with today's plant, profile and summary.
+  MachineConfig machine = load_machine_config(args.config);
+  if (machine.machine_file) return cmd_sim_machine(args, std::move(machine));
+  ControllerConfig config = axis_config(machine, 0);
   const PlantParams plant = load_plant_config(args.plant);
   check_loop_stable(config, plant, args.plant);
   const ProfileSpec profile = load_profile(args.profile);
