@@ -85,8 +85,10 @@ void MachineLoop::rt_step_axes(const MachineInput& input) noexcept {
     in.measured_position = q_[i];
     in.shell_fault = own.shell_fault;
     in.shell_fault_value = own.shell_fault_value;
+    // The other axes' fault reaches every axis not in the fault state already (the first
+    // faulted axis too, in its controlled stop, when a category-0 cause escalates it).
     if (in.shell_fault == SafetyCause::kNone && pending_cause_ != SafetyCause::kNone &&
-        i != fault_.axis) {
+        loops_[i]->state() != MachineState::kFault) {
       in.shell_fault = pending_cause_;
       in.shell_fault_value = pending_value_;
     }

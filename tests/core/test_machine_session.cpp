@@ -212,6 +212,24 @@ TEST(MachineSession, CategoryZeroFaultTakesEveryForceOffInTheSameCycle) {
   EXPECT_EQ(rig.session.loop().state(), MachineState::kFault);
 }
 
+TEST(MachineSession, CategoryZeroDuringTheStopsEscalatesEveryAxis) {
+  TwoAxisRig rig;
+  rig.step([](MachineInput& in) { in.command = LoopCommand::kEnable; });
+  for (int i = 0; i < 300; ++i) rig.step();
+  rig.step([](MachineInput& in) { in.drives[1].shell_fault = SafetyCause::kLearningDiverged; });
+  for (int i = 0; i < 5; ++i) rig.step();
+  EXPECT_EQ(rig.session.loop().axis(0).state(), MachineState::kStopping);
+  EXPECT_EQ(rig.session.loop().axis(1).state(), MachineState::kStopping);
+  const MachineOutput& at =
+      rig.step([](MachineInput& in) { in.drives[0].status |= EncoderStatus::kDriveFault; });
+  EXPECT_FALSE(at.drives[0].enable);
+  EXPECT_FALSE(at.drives[1].enable);  // y's force off in the same cycle
+  for (int i = 0; i < 3; ++i) EXPECT_FALSE(rig.step().drives[1].enable);
+  EXPECT_EQ(rig.session.loop().axis(1).state(), MachineState::kFault);
+  EXPECT_EQ(rig.session.loop().fault().axis, 1u);  // y's divergence stays the first fault
+  EXPECT_EQ(rig.session.loop().fault().latch.cause, SafetyCause::kLearningDiverged);
+}
+
 // The simulated drives of a beam (translation and yaw on two drives) see p = T q and apply
 // F = Tᵀ f: the axes' physics is the identity machine's, to rounding.
 TEST(MachineSession, BeamMapLeavesTheAxesPhysicsAlone) {
