@@ -16,6 +16,7 @@
 #include "stagectl/io/config_loader.hpp"
 #include "stagectl/io/travel_check.hpp"
 #include "stagectl/learning/learner.hpp"
+#include "stagectl/learning/learning_schema.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/codec.hpp"
 #include "stagectl/trajectory/profile.hpp"
@@ -118,12 +119,9 @@ void add_warnings(Warner& w, const ControllerConfig& config,
                  ": theta will sit on the clamp instead of converging");
       }
     }
-    // The window must hold a move's worth of samples; fewer than ~20 makes the estimate noisy.
-    if (l.horizon * config.loop.rate_hz < 20.0) {
-      warn(w, "learning.horizon",
-           "holds only " + num(l.horizon * config.loop.rate_hz) +
-               " samples; the least-squares estimate will be noisy (20 or more recommended)");
-    }
+    // The window must hold a move's worth of samples (learning_schema.hpp, check_horizon).
+    const HorizonCheck horizon = check_horizon(l.horizon, config.loop.rate_hz);
+    if (!horizon.warning.empty()) warn(w, "learning.horizon", horizon.warning);
   }
   // One encoder count is the position resolution; a following-error limit within a few counts
   // trips on quantisation alone.

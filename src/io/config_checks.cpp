@@ -14,6 +14,7 @@
 #include "stagectl/config/derived.hpp"
 #include "stagectl/control/control_schema.hpp"
 #include "stagectl/control/loop_analysis.hpp"
+#include "stagectl/learning/learning_schema.hpp"
 #include "stagectl/learning/regressor.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/codec.hpp"
@@ -262,13 +263,8 @@ void check_learning_names_parameters(const LearningParams& p, const ReadContext&
 }
 
 void check_horizon_samples(const ControllerConfig& config, const ReadContext& ctx) {
-  // The window holds T / Ts samples; fewer than two cannot form a least-squares estimate.
-  const double ts = config.loop.sample_time();
-  if (config.learning.horizon >= 2.0 * ts) return;
-  const Range r = schema::closed(2.0 * ts, std::numeric_limits<double>::infinity());
-  ctx.blame("learning.horizon", "must be " + r.describe() + " (two samples at " +
-                                    num(config.loop.rate_hz) + " Hz) (got " +
-                                    num(config.learning.horizon) + ")");
+  const HorizonCheck check = check_horizon(config.learning.horizon, config.loop.rate_hz);
+  if (!check.error.empty()) ctx.blame("learning.horizon", check.error);
 }
 
 void check_publish_rate(ControllerConfig& config, const ReadContext& ctx) {

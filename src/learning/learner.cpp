@@ -71,13 +71,10 @@ std::size_t window_samples(const LearningParams& params, double sample_time) {
   if (!(std::isfinite(sample_time) && sample_time > 0.0)) {
     throw std::invalid_argument("learning: the loop sample time must be finite and > 0");
   }
-  const double n = std::round(params.horizon / sample_time);
-  if (n < 1.0) {
-    throw std::invalid_argument("learning.horizon = " + num(params.horizon) +
-                                " s is shorter than one sample (" + num(sample_time) + " s)");
-  }
-  if (n > 1e7) throw std::invalid_argument("learning.horizon: more than 1e7 samples");
-  return static_cast<std::size_t>(n);
+  // The loader's rule (learning_schema.hpp), for a learner built without the loader.
+  const HorizonCheck check = check_horizon(params.horizon, 1.0 / sample_time);
+  if (!check.error.empty()) throw std::invalid_argument("learning.horizon " + check.error);
+  return static_cast<std::size_t>(std::round(params.horizon / sample_time));
 }
 
 std::uint64_t holdoff_samples(double spectral_radius, std::size_t window, double sample_time) {

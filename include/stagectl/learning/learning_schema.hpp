@@ -2,6 +2,8 @@
 // The learning parameters, described once (stagectl/schema/field.hpp). The loader and
 // validate_learning_params (the Learner's constructor) both check against these ranges.
 
+#include <string>
+
 #include "stagectl/control/control_schema.hpp"
 #include "stagectl/learning/learner.hpp"
 #include "stagectl/schema/field.hpp"
@@ -83,5 +85,19 @@ void visit_fields(A& a, P& p) {
                      "adaptation; docs/learning.md, Bumpless θ changes)"},
                     p.handover_s, positive());
 }
+
+// learning.horizon against loop.rate_hz, the one rule the field's range above cannot say (it
+// needs the other key): the window holds T / Ts samples, at least kMinHorizonSamples (fewer
+// cannot form a least-squares estimate) and at most kMaxHorizonSamples (rounded; the window's
+// sample count); below kNoisyHorizonSamples the estimate is noisy. The loader refuses `error`,
+// the Learner's constructor throws it, `stagectl check-config` warns `warning`.
+inline constexpr double kMinHorizonSamples = 2.0;
+inline constexpr double kMaxHorizonSamples = 1e7;
+inline constexpr double kNoisyHorizonSamples = 20.0;
+struct HorizonCheck {
+  std::string error;    // what learning.horizon must be ("": usable)
+  std::string warning;  // why a usable horizon is poor ("": it is not)
+};
+HorizonCheck check_horizon(double horizon, double rate_hz);
 
 }  // namespace stagectl
