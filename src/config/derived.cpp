@@ -21,6 +21,46 @@ SafetyLimits safety_limits_from_config(const ControllerConfig& config) {
   return limits;
 }
 
+MachineSettings machine_settings_from_config(const ControllerConfig& config,
+                                             double start_position) {
+  MachineSettings m;
+  m.stop_bounds = config.trajectory;
+  m.hold_cycles = static_cast<std::int64_t>(std::llround(config.stop.hold_s * config.loop.rate_hz));
+  m.enable_confirm_cycles = config.safety.enable_confirm_cycles;
+  m.disable_confirm_cycles = config.safety.disable_confirm_cycles;
+  // Never below half an encoder count: closer than that the encoder cannot tell.
+  m.start_tolerance =
+      std::max(config.start.position_tolerance, 0.5 / std::fabs(config.encoder.counts_per_meter));
+  m.start_position = start_position;
+  m.travel_min = config.limits.position_min;
+  m.travel_max = config.limits.position_max;
+  m.standstill_velocity = config.start.standstill_velocity;
+  m.learn_commanded_motion = config.learning.from_commanded_motion;
+  return m;
+}
+
+RtLoopSettings rt_loop_settings(const ControllerConfig& config) {
+  RtLoopSettings s;
+  s.clock = config.loop.clock;
+  s.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config.loop.rate_hz));
+  s.rx_window_ns = static_cast<std::int64_t>(std::llround(config.loop.rx_window_us * 1e3));
+  s.clock_sync = config.loop.clock_sync;
+  s.pll = clock_pll_params(s.period_ns,
+                           static_cast<std::int64_t>(std::llround(config.loop.rx_phase_us * 1e3)));
+  s.node_id = config.can.node_id;
+  s.fd = config.can.fd;
+  s.scaling = frame_scaling(config);
+  s.max_frame_age_ns = static_cast<std::int64_t>(
+      std::llround(config.safety.max_frame_age_periods * static_cast<double>(s.period_ns)));
+  s.max_consecutive_overruns = config.safety.max_consecutive_overruns;
+  // The loop restarts the peer's silence after each of its own stalls (rt_cycle_encoder_clock),
+  // so a stopped process (an in-process drive stops with it) is not a lost peer.
+  s.peer_timeout_ns = static_cast<std::int64_t>(std::llround(config.safety.peer_timeout_s * 1e9));
+  s.max_consecutive_tx_failures = std::max(1, config.drive.command_timeout_cycles);
+  s.enable_on_start = config.start.enable == StartParams::Enable::kOnStart;
+  return s;
+}
+
 FrameScaling frame_scaling(const ControllerConfig& config) {
   FrameScaling s;
   s.counts_per_meter = config.encoder.counts_per_meter;

@@ -24,28 +24,6 @@ std::vector<HistogramReport> RtStats::histograms() const {
   return reports;
 }
 
-RtLoopSettings rt_loop_settings(const ControllerConfig& config) {
-  RtLoopSettings s;
-  s.clock = config.loop.clock;
-  s.period_ns = static_cast<std::int64_t>(std::llround(1e9 / config.loop.rate_hz));
-  s.rx_window_ns = static_cast<std::int64_t>(std::llround(config.loop.rx_window_us * 1e3));
-  s.clock_sync = config.loop.clock_sync;
-  s.pll = clock_pll_params(s.period_ns,
-                           static_cast<std::int64_t>(std::llround(config.loop.rx_phase_us * 1e3)));
-  s.node_id = config.can.node_id;
-  s.fd = config.can.fd;
-  s.scaling = frame_scaling(config);
-  s.max_frame_age_ns = static_cast<std::int64_t>(
-      std::llround(config.safety.max_frame_age_periods * static_cast<double>(s.period_ns)));
-  s.max_consecutive_overruns = config.safety.max_consecutive_overruns;
-  // The loop restarts the peer's silence after each of its own stalls (rt_cycle_encoder_clock),
-  // so a stopped process (an in-process drive stops with it) is not a lost peer.
-  s.peer_timeout_ns = static_cast<std::int64_t>(std::llround(config.safety.peer_timeout_s * 1e9));
-  s.max_consecutive_tx_failures = std::max(1, config.drive.command_timeout_cycles);
-  s.enable_on_start = config.start.enable == StartParams::Enable::kOnStart;
-  return s;
-}
-
 std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_duration, double tail_s,
                            bool run_forever) {
   // Exactly the sample count of `stagectl sim` (src/sim/simulator.cpp): ceil(duration / Ts).

@@ -27,19 +27,7 @@ SessionPlan session_plan(const ControllerConfig& config, const SessionOptions& o
 MachineSettings session_machine_settings(const ControllerConfig& config,
                                          const SetpointSchedule& schedule,
                                          const SessionOptions& options) {
-  MachineSettings m;
-  m.stop_bounds = config.trajectory;
-  m.hold_cycles = static_cast<std::int64_t>(std::llround(config.stop.hold_s * config.loop.rate_hz));
-  m.enable_confirm_cycles = config.safety.enable_confirm_cycles;
-  m.disable_confirm_cycles = config.safety.disable_confirm_cycles;
-  // Never below half an encoder count: closer than that the encoder cannot tell.
-  m.start_tolerance =
-      std::max(config.start.position_tolerance, 0.5 / std::fabs(config.encoder.counts_per_meter));
-  m.start_position = schedule.start_position();
-  m.travel_min = config.limits.position_min;
-  m.travel_max = config.limits.position_max;
-  m.standstill_velocity = config.start.standstill_velocity;
-  m.learn_commanded_motion = config.learning.from_commanded_motion;
+  MachineSettings m = machine_settings_from_config(config, schedule.start_position());
   m.end_cycle = options.end_cycle;
   m.has_profile = options.has_profile;
   return m;

@@ -2,20 +2,89 @@
 // Component settings derived from the validated configuration (more than one key feeds each).
 // Pure; runs at start-up, never on the loop thread.
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
 #include "stagectl/can/bus_timing.hpp"
 #include "stagectl/config/config.hpp"
+#include "stagectl/control/clock_pll.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/scaling.hpp"
+#include "stagectl/trajectory/setpoint.hpp"
 
 namespace stagectl {
 
-// The limits from the configuration (safety.*, feedback.force_limit, loop.rate_hz).
-// Throws std::invalid_argument on a non-positive timeout.
+// ---- The settings of the loop's parts, from the configuration ----------------------------
+// The translators of the configuration into the settings the servo session and the real-time
+// loop run on, together: each setting struct is built only here, so that the configuration's
+// schema (its one definition of each default) is the only place a default is written.
+
+// The safety monitor's limits (safety.*, feedback.force_limit).
 SafetyLimits safety_limits_from_config(const ControllerConfig& config);
+
+// The machine around the servo loop (stagectl/session/loop_machine.hpp): its settings.
+struct MachineSettings {
+  MotionBounds stop_bounds{};      // trajectory: the stop profile's and the approach's bounds
+  std::int64_t hold_cycles = 0;    // stop.hold_s in cycles
+  int enable_confirm_cycles = 0;   // safety.enable_confirm_cycles
+  int disable_confirm_cycles = 0;  // safety.disable_confirm_cycles
+  // The stage is "at the profile's start" within start.position_tolerance (at least half an
+  // encoder count); farther, the profile begins with an approach move.
+  double start_tolerance = 0.0;
+  double start_position = 0.0;  // the profile's start [m]
+  // limits.position: an enable with the stage outside it is refused (the approach would be a
+  // move from outside the travel; the profile itself was checked at load).
+  double travel_min = 0.0;
+  double travel_max = 0.0;
+  // start.standstill_velocity: an enable is refused above it (moving_too_fast_to_enable).
+  double standstill_velocity = 0.0;
+  // learning.from_commanded_motion: commanded motion and the holds between motions are handed
+  // to the learning side, not the start-up profile alone.
+  bool learn_commanded_motion = false;
+  // The run's, not the configuration's (session_machine_settings, SessionOptions): the profile
+  // cycles of a finite run (0: no end), and whether a profile plays.
+  std::int64_t end_cycle = 0;
+  bool has_profile = true;
+};
+// The machine's settings for a profile that starts at start_position [m] (no end, a profile).
+MachineSettings machine_settings_from_config(const ControllerConfig& config, double start_position);
+
+// The real-time loop's settings (stagectl/runtime/rt_loop.hpp).
+struct RtLoopSettings {
+  LoopParams::Clock clock = LoopParams::Clock::kTimer;
+  std::int64_t period_ns = 0;     // 1 / loop.rate_hz
+  std::int64_t rx_window_ns = 0;  // loop.rx_window_us
+  // Timer clock: the deadlines phase-locked to the encoder frames (kPll) or on the host's grid.
+  LoopParams::ClockSync clock_sync = LoopParams::ClockSync::kPll;
+  // The PLL (clock_pll_params(period_ns, rx_phase_us)): loop.rx_phase_us.
+  ClockPllParams pll{};
+  int node_id = 0;  // can.node_id
+  bool fd = false;  // can.fd
+  FrameScaling scaling{};
+  // Disable frames sent at shutdown (zero force, enable = 0): the daemon's option, not a key.
+  int shutdown_frames = 3;
+  // Timer clock: a frame older than this is stale (safety.max_frame_age_periods).
+  std::int64_t max_frame_age_ns = 0;
+  // Timer clock: this many overruns in a row trip (safety.max_consecutive_overruns).
+  int max_consecutive_overruns = 0;
+  // Encoder clock: no frame from the drive for this long of the loop's own running time trips
+  // peer_lost (safety.peer_timeout_s); 0: never.
+  std::int64_t peer_timeout_ns = 0;
+  // This many actuator frames in a row that the transport refuses trip tx_failure
+  // (drive.command_timeout_cycles, at least 1: by then the drive has disabled itself).
+  int max_consecutive_tx_failures = 0;
+  // Enable at the first encoder frame (start.enable: on_start).
+  bool enable_on_start = false;
+  // Encoder clock, lockstep handover (RtLoop::set_lockstep_handover): a learning side that has
+  // not consumed what it was given after this much of the loop's own waiting (its stalls, such
+  // as SIGSTOP, left out) is dead: the loop trips learning_stalled and waits no more. Longer
+  // than the supervisor's 2 s stall check, which freezes a slow learner (it then consumes by
+  // discarding, and the wait ends) before this trips. Not a key.
+  std::int64_t learner_wait_timeout_ns = 5'000'000'000;
+};
+RtLoopSettings rt_loop_settings(const ControllerConfig& config);
 
 // The frames' scaling (encoder.counts_per_meter, encoder.offset_m, actuator.newton_per_count):
 // the loop, the embedded emulator and `stagectl sim` all take it from here.

@@ -56,9 +56,12 @@ std::string_view safety_cause_name(SafetyCause cause);
 std::string_view safety_cause_unit(SafetyCause cause);
 StopCategory stop_category(SafetyCause cause);
 
+// Built from the configuration (safety_limits_from_config, stagectl/config/derived.hpp), whose
+// schema holds the defaults; default-constructed, every check is off and the timeout 0, which
+// SafetyMonitor refuses.
 struct SafetyLimits {
-  int encoder_timeout_cycles = 3;        // safety.encoder_timeout_cycles
-  double following_error_limit = 1e-3;   // safety.following_error_limit [m]; ≤ 0: off
+  int encoder_timeout_cycles = 0;        // safety.encoder_timeout_cycles
+  double following_error_limit = 0.0;    // safety.following_error_limit [m]; ≤ 0: off
   double following_error_warning = 0.0;  // safety.following_error_warning [m]; ≤ 0: off
   double force_limit = 0.0;              // feedback.force_limit [N]; ≤ 0: off
   // The force trip waits this many consecutive saturated cycles (10 = 1 ms at 10 kHz) so that

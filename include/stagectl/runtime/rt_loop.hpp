@@ -36,6 +36,7 @@
 #include "stagectl/concurrency/spsc_ring.hpp"
 #include "stagectl/concurrency/triple_buffer.hpp"
 #include "stagectl/config/config.hpp"
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/clock_pll.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/os/realtime.hpp"
@@ -227,41 +228,6 @@ struct RtStats {
   }
 };
 
-struct RtLoopSettings {
-  LoopParams::Clock clock = LoopParams::Clock::kTimer;
-  std::int64_t period_ns = 100'000;
-  std::int64_t rx_window_ns = 30'000;
-  // Timer clock: the deadlines phase-locked to the encoder frames (kPll) or on the host's grid.
-  LoopParams::ClockSync clock_sync = LoopParams::ClockSync::kPll;
-  // The PLL (clock_pll_params(period_ns, rx_phase_us) by default): loop.rx_phase_us.
-  ClockPllParams pll{};
-  int node_id = 1;
-  bool fd = true;
-  FrameScaling scaling{};
-  // Disable frames sent at shutdown (zero force, enable = 0).
-  int shutdown_frames = 3;
-  // Timer clock: a frame older than this is stale (safety.max_frame_age_periods).
-  std::int64_t max_frame_age_ns = 50'000;
-  // Timer clock: this many overruns in a row trip (safety.max_consecutive_overruns).
-  int max_consecutive_overruns = 10;
-  // Encoder clock: no frame from the drive for this long of the loop's own running time trips
-  // peer_lost (safety.peer_timeout_s); 0: never.
-  std::int64_t peer_timeout_ns = 500'000'000;
-  // This many actuator frames in a row that the transport refuses trip tx_failure
-  // (drive.command_timeout_cycles: by then the drive has disabled itself).
-  int max_consecutive_tx_failures = 3;
-  // Enable at the first encoder frame (start.enable: on_start).
-  bool enable_on_start = false;
-  // Encoder clock, lockstep handover (set_lockstep_handover): a learning side that has not
-  // consumed what it was given after this much of the loop's own waiting (its stalls, such as
-  // SIGSTOP, left out) is dead: the loop trips learning_stalled and waits no more. Longer than
-  // the supervisor's 2 s stall check, which freezes a slow learner (it then consumes by
-  // discarding, and the wait ends) before this trips.
-  std::int64_t learner_wait_timeout_ns = 5'000'000'000;
-};
-
-// Settings from the configuration.
-RtLoopSettings rt_loop_settings(const ControllerConfig& config);
 // The profile cycles of a finite run: the schedule's duration plus `tail_s`, exactly the
 // sample count `stagectl sim` runs, or 0 when run_forever.
 std::int64_t run_end_cycle(const ControllerConfig& config, double schedule_duration, double tail_s,

@@ -47,7 +47,8 @@ struct SessionOptions {
   const ProfileSpec* nominal_profile = nullptr;
 };
 
-// The machine's settings of a session from the configuration.
+// The machine's settings of a session: the configuration's (machine_settings_from_config,
+// config/derived.hpp) from the schedule's start, with the run's options.
 MachineSettings session_machine_settings(const ControllerConfig& config,
                                          const SetpointSchedule& schedule,
                                          const SessionOptions& options);

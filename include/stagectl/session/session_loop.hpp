@@ -9,6 +9,7 @@
 #include <cstdint>
 
 #include "stagectl/config/config.hpp"
+#include "stagectl/config/derived.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/control/servo.hpp"
 #include "stagectl/learning/learner.hpp"
@@ -28,29 +29,6 @@ struct RtSample {
   // The loop closed cycles it did not hand over (a stop) since the previous sample: the window
   // restarts here however short the stop was.
   bool after_gap = false;
-};
-
-// The machine's settings, from the configuration (session_machine_settings).
-struct MachineSettings {
-  MotionBounds stop_bounds{};       // trajectory: the stop profile's and the approach's bounds
-  std::int64_t hold_cycles = 0;     // stop.hold_s in cycles
-  int enable_confirm_cycles = 20;   // safety.enable_confirm_cycles
-  int disable_confirm_cycles = 20;  // safety.disable_confirm_cycles
-  // The stage is "at the profile's start" within start.position_tolerance (at least half an
-  // encoder count); farther, the profile begins with an approach move.
-  double start_tolerance = 0.0;
-  double start_position = 0.0;  // the profile's start [m]
-  // limits.position: an enable with the stage outside it is refused (the approach would be a
-  // move from outside the travel; the profile itself was checked at load).
-  double travel_min = -0.5;
-  double travel_max = 0.5;
-  // start.standstill_velocity: an enable is refused above it (moving_too_fast_to_enable).
-  double standstill_velocity = 1.0e-3;
-  // learning.from_commanded_motion: commanded motion and the holds between motions are handed
-  // to the learning side, not the start-up profile alone.
-  bool learn_commanded_motion = false;
-  std::int64_t end_cycle = 0;  // SessionOptions::end_cycle
-  bool has_profile = true;
 };
 
 // What the session decided in one cycle.
