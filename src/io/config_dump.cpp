@@ -20,7 +20,7 @@ using schema::Custom;
 using schema::Field;
 
 // The integrator the loader fills in for a learned parameter without a system of its own
-// (config_checks.cpp, check_adaptation_systems): A = 0, B = ω_F, C = 1.
+// (config_rules.cpp, complete_adaptation_systems): A = 0, B = ω_F, C = 1.
 bool is_default_integrator(const AdaptationSystem& s, double rate) {
   return s.A.rows() == 1 && s.A.cols() == 1 && s.A(0, 0) == 0.0 && s.B.rows() == 1 &&
          s.B.cols() == 1 && s.B(0, 0) == rate && s.C.rows() == 1 && s.C.cols() == 1 &&

@@ -3,7 +3,7 @@
 // descriptions (visit_fields in the *_schema.hpp headers): unknown, duplicate and missing
 // keys, wrong types, non-finite or out-of-range values are errors that name the file, line,
 // column and key path and say what is allowed. The rules between keys are the named checks
-// of config_checks.cpp, run after reading and blaming the key they concern.
+// of config_rules.cpp, run after reading and blaming the key they concern.
 
 #include "stagectl/io/config_loader.hpp"
 
@@ -11,8 +11,8 @@
 #include <string>
 #include <vector>
 
-#include "config_checks.hpp"
 #include "config_reader.hpp"
+#include "config_rules.hpp"
 #include "config_yaml.hpp"
 #include "stagectl/config/config_schema.hpp"
 #include "stagectl/control/loop_analysis.hpp"
@@ -230,21 +230,21 @@ ControllerConfig parse_controller_document(const std::string& text, const std::s
   config = read_document(text, source, config, ctx);
   config.feedback_location =
       ctx.has("feedback") ? config_yaml::location(source, ctx.marks.at("feedback")) : source;
-  config_checks::run_controller_checks(config, ctx);
+  config_rules::run_controller_checks(config, ctx);
   return config;
 }
 
 PlantParams parse_plant_document(const std::string& text, const std::string& source) {
   ReadContext ctx;
   PlantParams p = read_document(text, source, PlantParams{}, ctx);
-  config_checks::run_plant_checks(p, ctx);
+  config_rules::run_plant_checks(p, ctx);
   return p;
 }
 
 ProfileSpec parse_profile_document(const std::string& text, const std::string& source) {
   ReadContext ctx;
   ProfileSpec p = read_document(text, source, ProfileSpec{}, ctx);
-  config_checks::run_profile_checks(p, ctx);
+  config_rules::run_profile_checks(p, ctx);
   return p;
 }
 

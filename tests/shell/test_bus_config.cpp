@@ -8,8 +8,8 @@
 #include <fstream>
 #include <string>
 
-#include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/config_report.hpp"
 
 namespace stagectl {
 namespace {

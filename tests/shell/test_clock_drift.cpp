@@ -186,7 +186,7 @@ void expect_slipping(double ppm, const char* label) {
 }
 
 // loop.rx_phase_us below the period, and with the PLL rx_phase_us + rx_window_us too
-// (src/io/config_checks.cpp).
+// (src/io/config_rules.cpp).
 TEST(ClockDrift, RxPhaseMustFitInThePeriod) {
   std::ifstream in(test::source("config/three-body.yaml"));
   std::stringstream text;

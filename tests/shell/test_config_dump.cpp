@@ -15,10 +15,10 @@
 #include <string>
 #include <vector>
 
-#include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_dump.hpp"
 #include "stagectl/io/config_json.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/config_report.hpp"
 #include "stagectl/runtime/daemon.hpp"
 #include "stagectl/schema/field.hpp"
 #include "support/daemon_fixture.hpp"

@@ -19,9 +19,9 @@
 #include "stagectl/config/derived.hpp"
 #include "stagectl/control/safety.hpp"
 #include "stagectl/control/servo.hpp"
-#include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_json.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/config_report.hpp"
 #include "stagectl/plant/plant_schema.hpp"
 
 namespace stagectl {

@@ -8,8 +8,8 @@
 #include <vector>
 
 #include "stagectl/config/derived.hpp"
-#include "stagectl/io/check_config.hpp"
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/config_report.hpp"
 #include "stagectl/io/travel_check.hpp"
 
 namespace stagectl {

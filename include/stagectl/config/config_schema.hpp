@@ -1,7 +1,7 @@
 #pragma once
 // The controller file, described once (stagectl/schema/field.hpp): every section and key of
 // ControllerConfig in file order. Cross-field rules (ranges that depend on other keys) are
-// the named checks of the loader (src/io/config_checks.cpp).
+// the named checks of the loader (src/io/config_rules.cpp).
 
 #include "stagectl/config/config.hpp"
 #include "stagectl/control/control_schema.hpp"
@@ -26,7 +26,7 @@ void visit_fields(A& a, P& p) {
   a.integer({"cpu", "", "CPU affinity of the loop (the other threads keep off it); -1: none"},
             p.cpu, schema::IntRange{-1, 4095});
   // Timer clock: a cycle whose frame is not in yet waits this long for it (the frame is then
-  // used at once). config_checks.cpp: below the period, and with the PLL rx_phase_us +
+  // used at once). config_rules.cpp: below the period, and with the PLL rx_phase_us +
   // rx_window_us below it too.
   a.number({"rx_window_us", "µs", "timer clock: wait this long for a late encoder frame", false,
             "< 1e6 / rate_hz"},

@@ -1,8 +1,8 @@
-// `stagectl check-config FILE` (check_config.hpp): load, cross-check, construct every
+// `stagectl check-config FILE` (config_report.hpp): load, cross-check, construct every
 // component, check run.profile against the travel, then the warnings a motion-control
 // engineer wants to see before a run.
 
-#include "stagectl/io/check_config.hpp"
+#include "stagectl/io/config_report.hpp"
 
 #include <cmath>
 #include <exception>
@@ -91,7 +91,7 @@ void add_warnings(Warner& w, const ControllerConfig& config,
              ": the drive is enabled at every start, a restart included; a service uses "
              "command (the default)");
   }
-  // Refused above 100 % at loading (config_checks.cpp, check_bus_load), warned above 70 %.
+  // Refused above 100 % at loading (config_rules.cpp, check_bus_load), warned above 70 %.
   for (const BusBudget& b : bus_budgets(config)) {
     const std::string warning = bus_load_warning(b, config);
     if (!warning.empty()) warn(w, b.key, warning);

@@ -1,7 +1,7 @@
-// The rules between configuration keys (config_checks.hpp). Each reports at the key it
+// The rules between configuration keys (config_rules.hpp). Each reports at the key it
 // concerns, in the same file:line:col: key.path: message (allowed …) form as the reader.
 
-#include "config_checks.hpp"
+#include "config_rules.hpp"
 
 #include <algorithm>
 #include <array>
@@ -19,7 +19,7 @@
 #include "stagectl/plant/chain_plant.hpp"
 #include "stagectl/protocol/codec.hpp"
 
-namespace stagectl::config_checks {
+namespace stagectl::config_rules {
 
 namespace {
 
@@ -52,7 +52,7 @@ Range below_nyquist(double rate_hz) {
 
 }  // namespace
 
-void check_pid_form(PidParams& pid, const std::string& path, const ReadContext& ctx) {
+void resolve_pid_form(PidParams& pid, const std::string& path, const ReadContext& ctx) {
   const auto given = [&](std::string_view key) { return ctx.has(path + "." + std::string(key)); };
   const auto any_given = [&](const std::array<std::string_view, 2>& keys) {
     return std::any_of(keys.begin(), keys.end(), given);
@@ -267,7 +267,7 @@ void check_horizon_samples(const ControllerConfig& config, const ReadContext& ct
   if (!check.error.empty()) ctx.blame("learning.horizon", check.error);
 }
 
-void check_publish_rate(ControllerConfig& config, const ReadContext& ctx) {
+void complete_publish_rate(ControllerConfig& config, const ReadContext& ctx) {
   LearningParams& p = config.learning;
   if (!ctx.has("learning.publish_hz")) {
     p.publish_hz = std::min(p.publish_hz, config.loop.rate_hz);  // default min(1000, rate_hz)
@@ -307,7 +307,7 @@ void check_time_scale_separation(const LearningParams& p, const ReadContext& ctx
 
 // A learned parameter without a system gets A = 0, B = ω_F, C = 1 (van Keulen, Kleefstra,
 // Beerens, eq. (17)); each given system must be slow, and its learning loop A − B C Hurwitz.
-void check_adaptation_systems(LearningParams& p, const ReadContext& ctx) {
+void complete_adaptation_systems(LearningParams& p, const ReadContext& ctx) {
   if (!p.adaptation_system) return;
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     AdaptationSystem& s = (*p.adaptation_system)[i];
@@ -326,7 +326,7 @@ void check_adaptation_systems(LearningParams& p, const ReadContext& ctx) {
 
 // Instruments θ^IV: required for each learned parameter (non-zero: they scale regressors),
 // unless its basis row has a default.
-void check_instruments_given(LearningParams& p, const ReadContext& ctx) {
+void complete_instruments(LearningParams& p, const ReadContext& ctx) {
   for (std::size_t i : learned_bases(p)) {
     if (ctx.has(basis_path("instruments", i))) continue;
     if (kBasisTable[i].instrument != 0.0) {
@@ -363,7 +363,7 @@ void check_basis_constants(const ControllerConfig& config, const ReadContext& ct
 // et al. use θa^IV = 1.5 m̂), so the region admits parameters ten times larger than that guess
 // while still catching a runaway. A parameter with neither scale gets ±1 in its own unit. A
 // given [min, max] must contain θ₀.
-void check_trust_region(LearningParams& p, const Theta& theta0, const ReadContext& ctx) {
+void complete_trust_region(LearningParams& p, const Theta& theta0, const ReadContext& ctx) {
   for (std::size_t i = 0; i < kBasisCount; ++i) {
     const std::string path = basis_path("trust_region", i);
     if (!ctx.has(path)) {
@@ -453,7 +453,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   resolve(config.run_profile);
   check_rx_window(config.loop, ctx);
   check_rx_phase(config.loop, ctx);
-  check_pid_form(config.feedback.pid, "feedback.pid", ctx);
+  resolve_pid_form(config.feedback.pid, "feedback.pid", ctx);
   check_filters_below_nyquist(config, ctx);
   check_can_interface(config.can, ctx);
   check_data_bitrate(config.can, ctx);
@@ -467,17 +467,17 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
                                : config.source + " (limits.position: default)";
 
   LearningParams& p = config.learning;
-  if (p.model.pid) check_pid_form(*p.model.pid, "learning.model.pid", ctx);
+  if (p.model.pid) resolve_pid_form(*p.model.pid, "learning.model.pid", ctx);
   check_learning_names_parameters(p, ctx);
   check_horizon_samples(config, ctx);
   check_adaptation_given(p, ctx);
   check_time_scale_separation(p, ctx);
-  check_adaptation_systems(p, ctx);
-  check_instruments_given(p, ctx);
+  complete_adaptation_systems(p, ctx);
+  complete_instruments(p, ctx);
   check_basis_constants(config, ctx);
-  check_trust_region(p, config.feedforward.theta, ctx);
+  complete_trust_region(p, config.feedforward.theta, ctx);
   check_lowpass_gain(p, ctx);
-  check_publish_rate(config, ctx);
+  complete_publish_rate(config, ctx);
   try {
     validate_learning_params(p);
   } catch (const std::invalid_argument& e) {
@@ -487,7 +487,7 @@ void run_controller_checks(ControllerConfig& config, const ReadContext& ctx) {
   check_learning_model_stable(config, ctx);
 }
 
-void check_plant_chain(PlantParams& p, const ReadContext& ctx) {
+void complete_plant_chain(PlantParams& p, const ReadContext& ctx) {
   if (p.masses.empty()) ctx.blame("masses", "must be a non-empty sequence of finite numbers > 0");
   const std::size_t n = p.masses.size();
   const auto links = [&](const char* key, std::vector<double>& values, const Range& range) {
@@ -515,7 +515,7 @@ void check_plant_chain(PlantParams& p, const ReadContext& ctx) {
 }
 
 void run_plant_checks(PlantParams& p, const ReadContext& ctx) {
-  check_plant_chain(p, ctx);
+  complete_plant_chain(p, ctx);
   try {
     validate_force_ripple(p.force_ripple);
   } catch (const std::invalid_argument& e) {
@@ -528,7 +528,7 @@ void run_plant_checks(PlantParams& p, const ReadContext& ctx) {
   }
 }
 
-void check_profile_shape(ProfileSpec& p, const ReadContext& ctx) {
+void complete_profile_shape(ProfileSpec& p, const ReadContext& ctx) {
   const bool moves = ctx.has("moves");
   const bool random = ctx.has("random");
   if (moves && random)
@@ -560,7 +560,7 @@ void check_profile_shape(ProfileSpec& p, const ReadContext& ctx) {
 }
 
 void run_profile_checks(ProfileSpec& p, const ReadContext& ctx) {
-  check_profile_shape(p, ctx);
+  complete_profile_shape(p, ctx);
 }
 
-}  // namespace stagectl::config_checks
+}  // namespace stagectl::config_rules
