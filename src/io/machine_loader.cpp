@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "config_checks.hpp"
+#include "config_rules.hpp"
 #include "config_reader.hpp"
 #include "config_yaml.hpp"
 #include "stagectl/config/machine_schema.hpp"
@@ -243,7 +243,7 @@ MachineConfig parse_machine_document(const YAML::Node& doc, const std::string& s
     axis_ctx.machine_axis = i;
     axis_ctx.parameter_order = ctx.parameter_orders["axes[" + std::to_string(i) + "].learning"];
     config.feedback_location = axis_ctx.has("feedback") ? axis_ctx.where("feedback") : source;
-    config_checks::run_controller_checks(config, axis_ctx);
+    config_rules::run_controller_checks(config, axis_ctx);
     store_axis_config(machine, i, config);
   }
   return machine;
@@ -261,7 +261,7 @@ PlantParams read_plant(const Value& v, const std::string& prefix) {
   ctx.path_prefix = prefix;
   PlantParams p;
   config_yaml::read_section(v, p, ctx);
-  config_checks::run_plant_checks(p, ctx);
+  config_rules::run_plant_checks(p, ctx);
   return p;
 }
 
