@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "config_rules.hpp"
 #include "config_reader.hpp"
+#include "config_rules.hpp"
 #include "config_yaml.hpp"
 #include "stagectl/config/machine_schema.hpp"
 #include "stagectl/plant/plant_schema.hpp"
