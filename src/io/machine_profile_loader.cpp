@@ -211,7 +211,11 @@ MachineProfileSpec parse_machine_profile(const std::string& yaml_text,
     try {
       return machine_profile_of(single);
     } catch (const std::invalid_argument& e) {
-      throw ConfigError(source_name + ": " + e.what());
+      // expand_profile's rules beyond the reader's (a start outside ±random.limit): at the
+      // random section, which they concern, else at the document.
+      const YAML::Node random = doc["random"];
+      config_yaml::fail_at(source_name, random ? random.Mark() : doc.Mark(), random ? "random" : "",
+                           e.what());
     }
   }
   return read_machine_document(doc, source_name, axis_names);

@@ -2,7 +2,8 @@
 // the loader either returns a configuration or throws ConfigError, whose message starts with
 // the source name, a line and a column (include/stagectl/io/config_loader.hpp). Any other
 // exception, a crash or a sanitizer report is a finding. The same text is also read as a plant
-// and as a profile, the two other files the loader takes.
+// and as a profile, the two other files the loader takes, and as the profile of a machine of one
+// axis and of two (stagectl/io/machine_profile_loader.hpp).
 
 #include <cstddef>
 #include <cstdint>
@@ -10,8 +11,10 @@
 #include <cstdlib>
 #include <exception>
 #include <string>
+#include <vector>
 
 #include "stagectl/io/config_loader.hpp"
+#include "stagectl/io/machine_profile_loader.hpp"
 
 namespace {
 
@@ -58,5 +61,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   parse_or_config_error([&] { (void)stagectl::parse_controller_config(text, kSource); });
   parse_or_config_error([&] { (void)stagectl::parse_plant_config(text, kSource); });
   parse_or_config_error([&] { (void)stagectl::parse_profile(text, kSource); });
+  static const std::vector<std::string> one{"x"};
+  static const std::vector<std::string> two{"x", "y"};
+  parse_or_config_error([&] { (void)stagectl::parse_machine_profile(text, one, kSource); });
+  parse_or_config_error([&] { (void)stagectl::parse_machine_profile(text, two, kSource); });
   return 0;
 }

@@ -110,6 +110,12 @@ TEST(MachineProfileFile, SingleAxisFilesStayValidForAOneAxisMachine) {
       parse_machine_profile("start: {x: 0.02}\nmoves: [{to: {x: 0.1}}]\n", kX, "m.yaml");
   EXPECT_EQ(m.start, std::vector<double>{0.02});
   EXPECT_EQ(m.moves[0].target[0], 0.1);
+  // The rules expand_profile adds (a start outside ±random.limit) are placed at `random`.
+  const std::string outside =
+      "start_position: 0.3\nrandom: {count: 3, min_distance: 0.01, max_distance: 0.02, limit: "
+      "0.1}\n";
+  expect_error(profile_error(outside, kX), at("m.yaml", outside, "{count"), "random",
+               "start_position 0.300000 is outside ±random.limit 0.100000");
   // A single-axis file's errors on a one-axis machine are the single-axis reader's.
   const std::string bad = "moves: [{to: 0.1, speed: 2}]\n";
   expect_error(profile_error(bad, kX), at("m.yaml", bad, "speed"), "moves[0].speed",
