@@ -225,7 +225,7 @@ bool SessionLoop::rt_begin_motion(const LoopRequest& r, std::int64_t k, LoopOutp
   // Exactly: the requester's travel check planned from this start (a planned rest position is
   // reproduced bit for bit; anything else means the set-point moved in between).
   if (!(r.from == rest)) return refuse(CommandRefusal::kMovedSinceCheck);
-  // The trajectory bounds are the stop's bounds (session_machine_settings): the planner's, as
+  // The trajectory bounds are the stop's bounds (machine_settings_from_config): the planner's, as
   // for the profile.
   const MotionBounds& trajectory = machine_.stop_bounds;
   if (r.command == LoopCommand::kMove) {
