@@ -173,8 +173,10 @@ struct MachineRig {
   explicit MachineRig(std::size_t axes) {
     MachineConfig machine = machine_of_one(config());
     for (std::size_t i = 1; i < axes; ++i) {
-      machine.drives.push_back(DriveConfig{"d" + std::to_string(i), config()});
-      machine.axes.push_back(AxisConfig{"a" + std::to_string(i), config()});
+      // Appended: "d" + std::to_string(i) trips GCC 12's bogus -Wrestrict at -O3.
+      const std::string number = std::to_string(i);
+      machine.drives.push_back(DriveConfig{std::string("d").append(number), config()});
+      machine.axes.push_back(AxisConfig{std::string("a").append(number), config()});
     }
     for (std::size_t i = 0; i < axes; ++i) schedules.emplace_back(profile(), config().trajectory);
     loop = std::make_unique<MachineLoop>(machine, schedules,

@@ -66,13 +66,19 @@ Place place_of(std::string_view path) {
 }
 
 std::string machine_key_path(std::string_view path, std::size_t axis) {
-  const std::string i = "[" + std::to_string(axis) + "]";
-  if (path == kDriveKeys.moved) return "drives" + i + ".node_id";
+  // Built by appending only: a literal prepended to a temporary string ("[" + to_string(i))
+  // trips GCC 12's bogus -Wrestrict at -O3.
+  auto in = [&](std::string_view list, std::string_view rest) {
+    std::string out(list);
+    out.append("[").append(std::to_string(axis)).append("]").append(rest);
+    return out;
+  };
+  if (path == kDriveKeys.moved) return in("drives", ".node_id");
   switch (place_of(path)) {
     case Place::kAxis:
-      return "axes" + i + "." + std::string(path);
+      return in("axes", ".").append(path);
     case Place::kDrive:
-      return "drives" + i + "." + std::string(path);
+      return in("drives", ".").append(path);
     case Place::kMachine:
       break;
   }

@@ -165,12 +165,13 @@ class Reader {
   template <class S>
   void list(const schema::Field& f, std::vector<S>& items) {
     if (const auto x = find(f)) {
-      S probe{};
+      // Default-initialised, and read in place: GCC 12 at -O3 reports a bogus
+      // -Wmaybe-uninitialized in the destructor of a value-initialised local S (a DriveConfig
+      // holds a whole ControllerConfig).
+      S probe;
       const std::string what = "mappings with keys: " + join(keys_of(probe));
       for (const Value& item : x->sequence(what)) {
-        S value{};
-        read_section(item, value, ctx_);
-        items.push_back(value);
+        read_section(item, items.emplace_back(), ctx_);  // a failed item ends the load
       }
     }
   }

@@ -48,7 +48,8 @@ AxisTargets parse_axis_targets(std::string_view text, const std::vector<std::str
     begin = comma + 1;
     if (pair.empty())
       return failed("an empty axis=position pair in '" + std::string(text) + "': " + form);
-    const std::string quoted = "'" + std::string(pair) + "'";
+    std::string quoted = "'";  // appended: "'" + std::string(pair) trips GCC 12's -Wrestrict
+    quoted.append(pair).append("'");
     const std::size_t eq = pair.find('=');
     if (eq == std::string_view::npos) {
       return failed("no '=' in " + quoted + ": " + form + " (" + allowed + ")");

@@ -66,6 +66,10 @@ MachineSimResult simulate_machine(const MachineConfig& machine,
                                   const MachineSimOptions& machine_options) {
   const SimOptions& options = machine_options.common;
   const std::size_t n = machine.axes.size();
+  if (n == 0 || n > kMaxAxes) {
+    throw std::invalid_argument("simulate_machine: 1 to " + std::to_string(kMaxAxes) +
+                                " axes, got " + std::to_string(n));
+  }
   if (plant_models.size() != n || schedules.size() != n ||
       (!machine_options.fixed_theta.empty() && machine_options.fixed_theta.size() != n)) {
     throw std::invalid_argument("simulate_machine: one plant, schedule (and fixed θ) per axis");
@@ -138,7 +142,9 @@ MachineSimResult simulate_machine(const MachineConfig& machine,
     map.rt_drive_positions(loop.axis_positions(), measured_axes, measured_drives);
     MachineInput input;
     input.cycle = k;
-    for (std::size_t j = 0; j < n; ++j) {
+    // n ≤ kMaxAxes (checked above); the bound says so to GCC 12, which at -O3 otherwise
+    // warns of a write past input.drives.
+    for (std::size_t j = 0; j < std::min(n, kMaxAxes); ++j) {
       DriveInput& d = input.drives[j];
       d.fresh = true;
       d.position = options.frame_quantization ? quantize_position(measured_drives[j], scaling[j])
