@@ -3,8 +3,8 @@
 
 #include "stagectl/io/machine_loader.hpp"
 
+#include <algorithm>
 #include <cmath>
-#include <regex>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -164,11 +164,19 @@ bool is_machine_document(const YAML::Node& doc) {
   return doc.IsMap() && (doc["drives"] || doc["axes"]);
 }
 
+// [a-z][a-z0-9_]*, by hand: std::regex trips GCC 12's bogus -Wmaybe-uninitialized in the
+// sanitizer build.
+bool is_name(const std::string& name) {
+  auto lower = [](char c) { return c >= 'a' && c <= 'z'; };
+  if (name.empty() || !lower(name.front())) return false;
+  return std::all_of(name.begin(), name.end(),
+                     [&](char c) { return lower(c) || (c >= '0' && c <= '9') || c == '_'; });
+}
+
 void check_names(const std::vector<std::string>& names, const char* list, const ReadContext& ctx) {
-  static const std::regex rule("[a-z][a-z0-9_]*");
   for (std::size_t i = 0; i < names.size(); ++i) {
     const std::string path = std::string(list) + "[" + std::to_string(i) + "].name";
-    if (!std::regex_match(names[i], rule)) {
+    if (!is_name(names[i])) {
       ctx.blame(path, "must be a name of the form [a-z][a-z0-9_]* (got '" + names[i] + "')");
     }
     for (std::size_t j = 0; j < i; ++j) {
